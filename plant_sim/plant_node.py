@@ -1,0 +1,407 @@
+"""Plant simulator node: exact zero-order-hold integration of dx/dt = A x + B u.
+
+Topics (relative, so namespaces and remaps apply):
+  state   sensor_msgs/JointState out: x_k in ``position``, ``header.stamp`` = t_k
+  input   sensor_msgs/JointState in: u in ``effort``, ``header.stamp`` = stamp of the answered state
+  /clock  rosgraph_msgs/Clock out (lockstep only): simulated time, published before each state
+
+Modes:
+  lockstep  x_{k+1} is computed only when the input stamped t_k arrives (deterministic,
+            faster than real time); t_k = k * dt counted in integer nanoseconds.
+  realtime  wall-clock timer at 1/dt; the latest input is held; an input older than
+            ``input_timeout`` is replaced by zero (a stale tick).
+"""
+from __future__ import annotations
+
+import array
+import math
+import sys
+import time
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.exceptions import (ParameterException, ParameterUninitializedException,
+                              ROSInterruptException)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
+
+__all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
+
+# Reliable, keep-last 10. In lockstep at most one message per direction is in flight, so
+# the depth never drops anything there; in realtime 10 samples absorb a scheduling hiccup
+# of the peer of up to 10 dt, while a deeper queue would only hand a late reader stale data.
+QOS_DEPTH = 10
+QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                 depth=QOS_DEPTH)
+
+# Lockstep: re-publish the current state when no matching input came within this time,
+# so a late, restarted or message-losing controller resumes the loop.
+RESEND_TIMEOUT = 0.5
+# Lockstep: after the last state, wait at most this long for its delivery before exiting.
+FINAL_ACK_TIMEOUT = 2.0
+WARN_THROTTLE = 1.0
+MODES = ('lockstep', 'realtime')
+NS_PER_S = 1_000_000_000
+
+
+class PlantConfigError(ValueError):
+    """A parameter given at start-up is invalid (message names the parameter)."""
+
+
+def _descriptor(description: str, read_only: bool = False, **ranges: Any) -> ParameterDescriptor:
+    return ParameterDescriptor(description=description, read_only=read_only, **ranges)
+
+
+class PlantNode(Node):
+    """Simulated linear plant with an actuator limit |u_i| <= u_max (see module docstring)."""
+
+    def __init__(self, node_name: str = 'plant', **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare_parameters()
+        self._configure()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+
+        self.finished = Future()
+        self.steps = 0
+        self.dropped = 0          # inputs whose stamp is not the current state's
+        self.nonfinite = 0        # inputs with NaN/inf, never integrated
+        self.malformed = 0        # inputs with the wrong number of efforts
+        self.clipped = 0          # inputs with some |u_i| > u_max
+        self.stale = 0            # realtime ticks integrated with zero input
+        self.resends = 0          # lockstep re-publications of an unanswered state
+
+        self._k = 0
+        self._x = np.empty(self.n + self.m)        # [x; u], so one mat-vec does a step
+        self._x[:self.n] = self._x0
+        self._u = self._x[self.n:]
+        self._state_msg = JointState()
+        self._state_msg.name = [f'x{i + 1}' for i in range(self.n)]
+        self._state_msg.position = array.array('d', self._x[:self.n].tobytes())
+        # A view on the message's own buffer: each step writes x_{k+1} into the prebuilt message.
+        self._position = np.frombuffer(self._state_msg.position, dtype=np.float64)
+        self._clock_msg = Clock()
+        self._clock_msg.clock = self._state_msg.header.stamp   # shared: one update per step
+
+        self._state_pub = self.create_publisher(
+            JointState, 'state', QOS,
+            event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start()))
+        self._input_sub = self.create_subscription(
+            JointState, 'input', self._on_input_lockstep if self.lockstep else self._on_input_rt,
+            QOS, event_callbacks=SubscriptionEventCallbacks(
+                matched=lambda _info: self._try_start()))
+        self.create_service(Trigger, '~/reset', self._on_reset)
+
+        self._started = False
+        self._last_publish = time.monotonic()
+        if self.lockstep:
+            self._clock_pub = self.create_publisher(Clock, '/clock', QOS)
+            self.create_timer(min(RESEND_TIMEOUT / 2, 0.1), self._watchdog)
+        else:
+            self._latest_u = np.zeros(self.m)
+            self._latest_u_time = -math.inf
+            self.create_timer(self.dt, self._tick_realtime)
+        self.get_logger().info(
+            f'{self.mode} plant n={self.n} m={self.m} dt={self.dt} u_max={self.u_max} '
+            f'stop_time={self.stop_time}')
+
+    # ---------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> None:
+        P = Parameter.Type
+        self.declare_parameter('A', P.DOUBLE_ARRAY, _descriptor(
+            'System matrix A, n*n doubles row-major. Settable at run time (same size); '
+            'applies from the next step.'))
+        self.declare_parameter('B', P.DOUBLE_ARRAY, _descriptor(
+            'Input matrix B, n*m doubles row-major (m = len(B)/n). Settable at run time '
+            '(same size); applies from the next step.'))
+        self.declare_parameter('n', 0, _descriptor(
+            'State dimension; 0 infers it from len(A).', read_only=True,
+            integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)]))
+        self.declare_parameter('u_max', 1.0, _descriptor(
+            'Actuator limit (> 0): each input component is clipped to [-u_max, u_max]. '
+            'Settable at run time.'))
+        self.declare_parameter('x0', P.DOUBLE_ARRAY, _descriptor(
+            'Initial state, n doubles (unset: zero). Settable at run time; takes effect '
+            'at the next ~/reset.'))
+        self.declare_parameter('dt', 0.001, _descriptor(
+            'Step (lockstep) or timer period (realtime) in s; rounded to whole ns.',
+            read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=1e-9, to_value=3600.0)]))
+        self.declare_parameter('mode', 'lockstep', _descriptor(
+            'lockstep (simulated time, waits for the input of each sample, publishes '
+            '/clock) or realtime (wall-clock timer, latest input held).', read_only=True))
+        self.declare_parameter('stop_time', 0.0, _descriptor(
+            'Simulated (lockstep) or elapsed (realtime) time in s at which the plant '
+            'publishes its last state and exits 0; <= 0 runs forever.'))
+        self.declare_parameter('input_timeout', 0.05, _descriptor(
+            'Realtime only: an input older than this (s) is replaced by zero.'))
+
+    def _get(self, name: str) -> Any:
+        try:
+            return self.get_parameter(name).value
+        except ParameterUninitializedException:
+            raise PlantConfigError(f"parameter '{name}' is required") from None
+
+    def _configure(self) -> None:
+        """Read and check the start-up parameters (PlantConfigError names the bad one)."""
+        try:
+            a = list(self._get('A'))
+            b = list(self._get('B'))
+            self.n, self.m = infer_dimensions(len(a), len(b), self._get('n'))
+            self._A = np.array(a).reshape(self.n, self.n)
+            self._B = np.array(b).reshape(self.n, self.m)
+            self._check_matrices(self._A, self._B)
+            self.u_max = check_positive('u_max', self._get('u_max'))
+            try:
+                self._x0 = self._check_x0(self.get_parameter('x0').value)
+            except ParameterUninitializedException:
+                self._x0 = np.zeros(self.n)
+            dt = check_positive('dt', self._get('dt'))
+            # Stamps are k * dt_ns exactly; integrating over dt_ns / 1e9 keeps the simulated
+            # time and the stamps identical (dt_ns / 1e9 == dt for dt with <= 9 decimals).
+            self.dt_ns = round(dt * NS_PER_S)
+            if self.dt_ns < 1:
+                raise ValueError(f'dt: must be >= 1e-9 s (stamp resolution), got {dt!r}')
+            self.dt = self.dt_ns / NS_PER_S
+            self.mode = self._get('mode')
+            if self.mode not in MODES:
+                raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
+            self.lockstep = self.mode == 'lockstep'
+            self.stop_time = self._check_stop_time(self._get('stop_time'))
+            self.input_timeout = check_positive('input_timeout', self._get('input_timeout'))
+        except PlantConfigError:
+            raise
+        except ValueError as exc:
+            raise PlantConfigError(str(exc)) from None
+        self._G = np.hstack(zoh_matrices(self._A, self._B, self.dt))
+
+    @staticmethod
+    def _check_matrices(A: np.ndarray, B: np.ndarray) -> None:
+        if not np.all(np.isfinite(A)):
+            raise ValueError('A: all entries must be finite')
+        if not np.all(np.isfinite(B)):
+            raise ValueError('B: all entries must be finite')
+
+    def _check_x0(self, x0: Any) -> np.ndarray:
+        return as_vector('x0', list(x0), self.n)
+
+    @staticmethod
+    def _check_stop_time(value: float) -> float:
+        value = float(value)
+        if math.isnan(value):
+            raise ValueError('stop_time: must be a number (<= 0 runs forever), got nan')
+        return value
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Refuse run-time changes that do not fit the running plant, with a reason."""
+        checks = {
+            'A': lambda v: self._check_matrices(
+                as_vector('A', v, self.n * self.n).reshape(self.n, self.n), self._B),
+            'B': lambda v: as_vector('B', v, self.n * self.m),
+            'x0': self._check_x0,
+            'u_max': lambda v: check_positive('u_max', v),
+            'stop_time': self._check_stop_time,
+            'input_timeout': lambda v: check_positive('input_timeout', v),
+        }
+        for p in params:
+            check = checks.get(p.name)
+            if check is None:
+                continue
+            try:
+                check(p.value)
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        rebuild = False
+        for p in params:
+            if p.name == 'A':
+                self._A = np.array(p.value, dtype=float).reshape(self.n, self.n)
+                rebuild = True
+            elif p.name == 'B':
+                self._B = np.array(p.value, dtype=float).reshape(self.n, self.m)
+                rebuild = True
+            elif p.name == 'x0':
+                self._x0 = self._check_x0(p.value)
+            elif p.name == 'u_max':
+                self.u_max = float(p.value)
+            elif p.name == 'stop_time':
+                self.stop_time = float(p.value)
+            elif p.name == 'input_timeout':
+                self.input_timeout = float(p.value)
+        if rebuild:
+            self._G = np.hstack(zoh_matrices(self._A, self._B, self.dt))
+
+    # ---------------------------------------------------------------- stepping
+    def _set_stamp(self) -> None:
+        sec, nanosec = divmod(self._k * self.dt_ns, NS_PER_S)
+        stamp = self._state_msg.header.stamp
+        stamp.sec = sec
+        stamp.nanosec = nanosec
+
+    def _publish_state(self) -> None:
+        if self.lockstep:
+            self._clock_pub.publish(self._clock_msg)
+        self._state_pub.publish(self._state_msg)
+        self._last_publish = time.monotonic()
+
+    def _step(self) -> None:
+        """x_{k+1} = Ad x_k + Bd u, written into the prebuilt state message."""
+        np.matmul(self._G, self._x, out=self._position)
+        self._x[:self.n] = self._position
+        self._k += 1
+        self.steps += 1
+
+    def _stop_reached(self) -> bool:
+        return self.stop_time > 0 and self._k * self.dt_ns >= round(self.stop_time * NS_PER_S)
+
+    def _load_input(self, effort: array.array) -> bool:
+        """Copy a checked, clipped input into u; False (and counted) if it is unusable."""
+        if len(effort) != self.m:
+            self.malformed += 1
+            self.get_logger().warning(
+                f'input: expected {self.m} efforts, got {len(effort)}; dropped',
+                throttle_duration_sec=WARN_THROTTLE)
+            return False
+        clipped = False
+        u_max = self.u_max
+        for i, value in enumerate(effort):
+            if not math.isfinite(value):
+                self.nonfinite += 1
+                self.get_logger().warning(f'input: non-finite effort {value}; dropped',
+                                          throttle_duration_sec=WARN_THROTTLE)
+                return False
+            if value > u_max:
+                value, clipped = u_max, True
+            elif value < -u_max:
+                value, clipped = -u_max, True
+            self._u[i] = value
+        self.clipped += clipped
+        return True
+
+    def _on_input_lockstep(self, msg: JointState) -> None:
+        stamp = msg.header.stamp
+        mine = self._state_msg.header.stamp
+        if not self._started or stamp.nanosec != mine.nanosec or stamp.sec != mine.sec:
+            self.dropped += 1
+            return
+        if self.finished.done() or not self._load_input(msg.effort):
+            return
+        self._step()
+        self._set_stamp()
+        self._publish_state()
+        if self._stop_reached():
+            self._finish()
+
+    def _finish(self) -> None:
+        self._state_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT))
+        if not self.finished.done():
+            self.finished.set_result(self._k)
+
+    def _try_start(self) -> None:
+        if self._started or not self.lockstep:
+            return
+        if self._state_pub.get_subscription_count() and self._input_sub.get_publisher_count():
+            self._started = True
+            self._set_stamp()
+            self._publish_state()
+            if self._stop_reached():
+                self._finish()
+
+    def _watchdog(self) -> None:
+        if not self._started:
+            self._try_start()
+        elif (not self.finished.done()
+              and time.monotonic() - self._last_publish > RESEND_TIMEOUT):
+            self.resends += 1
+            self._publish_state()
+
+    def _on_input_rt(self, msg: JointState) -> None:
+        if self._load_input(msg.effort):
+            self._latest_u[:] = self._u
+            self._latest_u_time = time.monotonic()
+
+    def _tick_realtime(self) -> None:
+        if self.finished.done():
+            return
+        if self._started:
+            if time.monotonic() - self._latest_u_time > self.input_timeout:
+                self.stale += 1
+                self.get_logger().warning(
+                    'input: none within input_timeout; integrating u = 0',
+                    throttle_duration_sec=WARN_THROTTLE)
+                self._u[:] = 0.0
+            else:
+                self._u[:] = self._latest_u
+            self._step()
+        self._started = True
+        self._state_msg.header.stamp = self.get_clock().now().to_msg()
+        self._publish_state()
+        if self._stop_reached():
+            self._finish()
+
+    def _on_reset(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        self._k = 0
+        self._x[:self.n] = self._x0
+        self._position[:] = self._x0
+        self._set_stamp()
+        if self._started and self.lockstep:
+            self._publish_state()
+        response.success = True
+        response.message = f'state reset to x0 = {self._x0.tolist()}, t = 0'
+        return response
+
+    def summary(self) -> str:
+        """One line of counters for the exit log."""
+        return (f'plant summary: steps={self.steps} t={self._k * self.dt_ns / NS_PER_S:g} '
+                f'dropped={self.dropped} nonfinite={self.nonfinite} '
+                f'malformed={self.malformed} clipped={self.clipped} stale={self.stale} '
+                f'resends={self.resends}')
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point of the `plant` executable; exit 0 at stop_time or Ctrl-C, 2 on bad input."""
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # rcl reports malformed --ros-args as a generic RCLError
+        print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
+        return 2
+    node = None
+    try:
+        node = PlantNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        executor.spin_until_future_complete(node.finished)
+        return 0
+    except (PlantConfigError, ParameterException) as exc:
+        print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException, ROSInterruptException):
+        return 0
+    finally:
+        if node is not None:
+            summary, logger_name = node.summary(), node.get_logger().name
+            node.destroy_node()
+            # Logged after destroy_node so that it does not go to /rosout, whose publisher
+            # is already invalid when Ctrl-C has shut the context down.
+            rclpy.logging.get_logger(logger_name).info(summary)
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    sys.exit(main())
