@@ -1,0 +1,469 @@
+"""The certified design: gamma0 from the initial set, delta_c, f(gamma), T_f, T, T_c, gamma_c."""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq, minimize_scalar
+
+from .chebyshev import PiecewiseChebyshev
+from .ple import NestedPLE
+from .system import DesignError, LinearSystem, as_matrix, check_names
+
+__all__ = [
+    "Omega", "Ball", "Ellipsoid", "PointSet", "omega_from_dict",
+    "DesignSpec", "Design", "design", "SCHEDULES", "LAWS",
+]
+
+SCHEDULES = ("refined", "reciprocal")
+LAWS = ("xie_zhou", "zhou2020", "song2017")
+
+
+# --- initial sets ----------------------------------------------------------------------------
+class Omega:
+    """A bounded initial set; `level(M)` = max over the set of x^T M x."""
+
+    kind = ""
+
+    def level(self, M: NDArray) -> float:
+        raise NotImplementedError
+
+    def to_dict(self) -> dict:
+        raise NotImplementedError
+
+    def corner(self) -> NDArray:
+        """A point of the set used as default initial state for demos."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Ball(Omega):
+    """{x : ||x|| <= D} (the paper's Omega(D))."""
+
+    D: float
+    kind = "ball"
+
+    def __post_init__(self):
+        if not (np.isfinite(self.D) and self.D > 0):
+            raise DesignError(f"D (radius of the initial ball) must be a finite number > 0, got {self.D}")
+
+    def level(self, M):
+        return float(self.D ** 2 * np.linalg.eigvalsh(M)[-1])
+
+    def to_dict(self):
+        return {"kind": "ball", "D": float(self.D)}
+
+
+@dataclass(frozen=True)
+class Ellipsoid(Omega):
+    """{x : x^T Q x <= 1}, Q symmetric positive definite."""
+
+    Q: NDArray
+    kind = "ellipsoid"
+
+    def __post_init__(self):
+        Q = as_matrix(self.Q, "omega Q")
+        if Q.shape[0] != Q.shape[1]:
+            raise DesignError(f"omega Q must be square, got {Q.shape[0]}x{Q.shape[1]}")
+        if not np.allclose(Q, Q.T, rtol=1e-10, atol=1e-12 * np.abs(Q).max()):
+            raise DesignError("omega Q must be symmetric")
+        if np.linalg.eigvalsh(Q)[0] <= 0:
+            raise DesignError("omega Q must be positive definite (a bounded ellipsoid)")
+        object.__setattr__(self, "Q", 0.5 * (Q + Q.T))
+
+    def level(self, M):
+        C = np.linalg.cholesky(self.Q)
+        Ci = sla.solve_triangular(C, np.eye(len(C)), lower=True)
+        return float(np.linalg.eigvalsh(Ci @ M @ Ci.T)[-1])
+
+    def to_dict(self):
+        return {"kind": "ellipsoid", "Q": self.Q.tolist()}
+
+
+@dataclass(frozen=True)
+class PointSet(Omega):
+    """The convex hull of finitely many points (e.g. the vertices of a polytope).
+
+    E(gamma) is convex, so the hull lies in it when every point does.
+    """
+
+    points: NDArray
+    kind = "points"
+
+    def __post_init__(self):
+        pts = np.atleast_2d(np.array(self.points, dtype=float))
+        if pts.size == 0 or not np.all(np.isfinite(pts)):
+            raise DesignError("omega points must be a non-empty list of finite vectors")
+        if not np.any(np.abs(pts) > 0):
+            raise DesignError("omega points must not all be the origin")
+        object.__setattr__(self, "points", pts)
+
+    def level(self, M):
+        return float(np.max(np.einsum("ij,jk,ik->i", self.points, M, self.points)))
+
+    def to_dict(self):
+        return {"kind": "points", "points": self.points.tolist()}
+
+
+def omega_from_dict(d: dict) -> Omega:
+    kind = d.get("kind")
+    if kind == "ball":
+        return Ball(float(d["D"]))
+    if kind == "ellipsoid":
+        return Ellipsoid(np.array(d["Q"], float))
+    if kind == "points":
+        return PointSet(np.array(d["points"], float))
+    raise DesignError(f"unknown omega kind {kind!r}; expected ball, ellipsoid or points")
+
+
+# --- inputs ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DesignSpec:
+    """Everything a design is made from (what the MCAP design record stores).
+
+    gamma0 = None: the largest admissible; T = None: automatic (smallest integer above the
+    certified bound of the chosen schedule); T_c = None: T - margin.
+    """
+
+    A: ArrayLike
+    B: ArrayLike
+    u_max: float = 1.0
+    omega: Omega = field(default_factory=lambda: Ball(1.0))
+    gamma0: float | None = None
+    T: float | None = None
+    T_c: float | None = None
+    margin: float = 0.2
+    eta: float = 5.0
+    schedule: str = "refined"
+    law: str = "xie_zhou"
+
+    def to_dict(self) -> dict:
+        sysd = LinearSystem(self.A, self.B, self.u_max, check=False)
+        return {"A": sysd.A.tolist(), "B": sysd.B.tolist(), "u_max": float(self.u_max),
+                "omega": self.omega.to_dict(), "gamma0": self.gamma0, "T": self.T,
+                "T_c": self.T_c, "margin": self.margin, "eta": self.eta,
+                "schedule": self.schedule, "law": self.law}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DesignSpec":
+        return cls(A=np.array(d["A"], float), B=np.array(d["B"], float), u_max=float(d["u_max"]),
+                   omega=omega_from_dict(d["omega"]), gamma0=d.get("gamma0"), T=d.get("T"),
+                   T_c=d.get("T_c"), margin=float(d.get("margin", 0.2)),
+                   eta=float(d.get("eta", 5.0)), schedule=d.get("schedule", "refined"),
+                   law=d.get("law", "xie_zhou"))
+
+
+# --- helpers ---------------------------------------------------------------------------------
+def _largest_admissible(level: Callable[[float], float], limit: float, what: str) -> float:
+    """Largest gamma with level(gamma) <= limit; level is increasing in gamma."""
+    def phi(v):
+        return math.log(level(math.exp(v))) - math.log(limit)
+    lo, hi = -2.0, 2.0
+    while phi(lo) > 0:
+        lo -= 4.0
+        if lo < -60:
+            raise DesignError(f"no admissible gamma0 found for {what}: the initial set is too large")
+    while phi(hi) < 0:
+        hi += 4.0
+        if hi > 60:
+            break
+    v = brentq(phi, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+    g = math.exp(v)
+    while level(g) > limit:  # land on the admissible side of the boundary
+        g = math.nextafter(g, 0.0)
+    return g
+
+
+def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count: int) -> float:
+    """sup of func(gamma) over [lo, hi]: log grid, then a local refinement around the best."""
+    logs = np.linspace(math.log(lo), math.log(hi), count)
+    vals = np.array([func(math.exp(v)) for v in logs])
+    k = int(np.argmax(vals))
+    best = float(vals[k])
+    if 0 < k < count - 1:
+        res = minimize_scalar(lambda v: -func(math.exp(v)), bounds=(logs[k - 1], logs[k + 1]),
+                              method="bounded", options={"xatol": 1e-10})
+        best = max(best, -float(res.fun))
+    return best
+
+
+# --- the design ------------------------------------------------------------------------------
+class Design:
+    """A frozen, serializable design; everything the run stage evaluates is precomputed.
+
+    Attributes (paper names): n, m, gamma0, gamma0_max, delta_c, T_f (Remark 1),
+    T_theorem2 = (2n + delta_c)/(2n gamma0) (eq. defT), T, T_c, gamma_c (Remark 2), eta,
+    schedule, law. `bound` is the certified bound T must exceed for the chosen law/schedule.
+    """
+
+    GAIN_TOL = 1e-13
+
+    def __init__(self, spec: DesignSpec, *, fast: bool = False):
+        check_names(spec.schedule, SCHEDULES, "schedule")
+        check_names(spec.law, LAWS, "law")
+        if not (np.isfinite(spec.eta) and spec.eta >= 0):
+            raise DesignError(f"eta must be a finite number >= 0, got {spec.eta}")
+        if not (np.isfinite(spec.margin) and spec.margin > 0):
+            raise DesignError(f"margin (T - T_c) must be a finite number > 0, got {spec.margin}")
+        self.spec = spec
+        self.system = LinearSystem(spec.A, spec.B, spec.u_max)
+        self.n, self.m = self.system.n, self.system.m
+        if spec.omega.kind == "ellipsoid" and spec.omega.Q.shape[0] != self.n:
+            raise DesignError(f"omega Q must be {self.n}x{self.n}, got {spec.omega.Q.shape[0]}x{spec.omega.Q.shape[1]}")
+        if spec.omega.kind == "points" and spec.omega.points.shape[1] != self.n:
+            raise DesignError(f"omega points must have {self.n} coordinates, got {spec.omega.points.shape[1]}")
+        # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
+        self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
+        self.ple = NestedPLE(self.normalized)
+        self.eta = float(spec.eta)
+        self.schedule = spec.schedule
+        self.law = spec.law
+        n = self.n
+
+        self.gamma0_max = _largest_admissible(
+            lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
+        if spec.gamma0 is None or spec.gamma0 == 0:
+            self.gamma0 = self.gamma0_max
+        else:
+            g0 = float(spec.gamma0)
+            if not (np.isfinite(g0) and g0 > 0):
+                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {g0}")
+            v = 2 * n * g0 * spec.omega.level(self.ple.P(g0))
+            if v > 4.0:
+                raise DesignError(
+                    f"gamma0 = {g0:.6g} is not admissible: the initial set is not inside E(gamma0)"
+                    f" (max 2 n gamma0 x^T P x = {v:.6g} > 4); the largest admissible gamma0 is"
+                    f" {self.gamma0_max:.6g}")
+            self.gamma0 = g0
+
+        self.delta_c = self._delta_c()
+        self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
+        self._build_psi()
+        self.T_f = float(self._K(1.0 / self.gamma0))
+        if self.law == "zhou2020":
+            self._zhou_design()
+        bound = {"refined": self.T_f, "reciprocal": self.T_theorem2}[self.schedule]
+        if self.law == "zhou2020":
+            bound = self.zhou_T_bound
+        self.bound = bound
+        if spec.T is None or spec.T == 0:
+            self.T = float(math.floor(bound) + 1)
+        else:
+            T = float(spec.T)
+            if not (np.isfinite(T) and T > bound):
+                what = {"refined": "T_f(gamma0) of Remark 1", "reciprocal": "(2n + delta_c)/(2n gamma0) of Theorem 2"}[self.schedule]
+                if self.law == "zhou2020":
+                    what = "(1 + delta_0)/gamma0 of the Zhou 2020 law"
+                raise DesignError(
+                    f"T = {T:g} is below the certified bound: T must exceed {what} = {bound:.6g}"
+                    f" (gamma0 = {self.gamma0:.6g})")
+            self.T = T
+        if spec.T_c is None or spec.T_c == 0:
+            self.T_c = self.T - float(spec.margin)
+        else:
+            self.T_c = float(spec.T_c)
+        if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
+            raise DesignError(f"T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}")
+        self.gamma_c = self.gamma_of_t(self.T_c)
+        self._build_run_table()
+
+    # --- delta_c, f, T_f ------------------------------------------------------------------
+    def _delta_c(self) -> float:
+        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), limit included."""
+        r = self.ple.rho_ref
+        inner = _sup_on_log_grid(lambda g: self.ple.h_stats(1.0 / g).delta, 1e-4 * r, 1e6 * r, 101)
+        return max(inner, self.ple.h_stats(0.0).delta)
+
+    def f_of_u(self, stats: NDArray) -> NDArray:
+        """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""
+        n = self.n
+        tr, tr2 = stats[..., 1], stats[..., 2]
+        dbar = tr / n + np.sqrt((n - 1) / n * np.maximum(0.0, tr2 - tr ** 2 / n))
+        return np.minimum(self.delta_c, dbar)
+
+    def _build_psi(self) -> None:
+        """psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0]; K(u) = integral_0^u psi_f(1/w) dw.
+
+        With u = 1/gamma, T_f(gamma0) = K(1/gamma0) and the refined schedule (eq. refinedgamma)
+        is K(1/gamma(t)) = T_f (T - t)/T: a bounded, monotone integrand (1 <= psi_f <= 1 +
+        delta_c/2n) on a finite interval, including the limit gamma -> infinity at u = 0.
+        """
+        u0 = 1.0 / self.gamma0
+        stats = PiecewiseChebyshev.fit(
+            self._stats_row,
+            0.0, u0, degree=16, tol=1e-12, groups=[slice(0, 1), slice(1, 2), slice(2, 3)])
+        self.stats_table = stats
+        # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
+        grid = np.linspace(0.0, u0, 40 * stats.segments + 1)
+        gap = self._dbar(stats.many(grid)) - self.delta_c
+        kinks = []
+        for i in np.nonzero(np.sign(gap[:-1]) * np.sign(gap[1:]) < 0)[0]:
+            kinks.append(brentq(lambda u: self._dbar(stats(u)[None, :])[0] - self.delta_c,
+                                grid[i], grid[i + 1], xtol=1e-14))
+        breaks = sorted(set([0.0, u0] + kinks))
+        n = self.n
+        psi = PiecewiseChebyshev.fit(lambda u: 1.0 + self.f_of_u(stats(u)[None, :]) / (2 * n),
+                                     0.0, u0, degree=16, tol=1e-14, initial=breaks,
+                                     min_width=1e-12 * u0)
+        self.psi_table = psi
+        self.kinks = kinks
+        self._K_table = psi.integral()
+
+    def _stats_row(self, u: float) -> NDArray:
+        h = self.ple.h_stats(u)
+        return np.array([h.delta, h.trace, h.trace_sq])
+
+    def _dbar(self, stats: NDArray) -> NDArray:
+        n = self.n
+        tr, tr2 = stats[..., 1], stats[..., 2]
+        return tr / n + np.sqrt((n - 1) / n * np.maximum(0.0, tr2 - tr ** 2 / n))
+
+    def _K(self, u: float) -> float:
+        return float(self._K_table(u)[0])
+
+    def T_f_of(self, gamma0: float) -> float:
+        """T_f at another gamma0 >= the design's (for Table 1 style comparisons)."""
+        return self._K(1.0 / gamma0)
+
+    # --- schedules --------------------------------------------------------------------------
+    def gamma_of_t(self, t: float) -> float:
+        """The schedule gamma(t) on [0, T) (not truncated): Theorem 2 or Remark 1."""
+        t = float(t)
+        if not (0.0 <= t < self.T):
+            raise ValueError(f"gamma(t) is defined for 0 <= t < T = {self.T}, got {t}")
+        if self.schedule == "reciprocal" or self.law == "zhou2020":
+            return self.T * self.gamma0 / (self.T - t)
+        target = self.T_f * (self.T - t) / self.T
+        u0 = 1.0 / self.gamma0
+        if target >= self.T_f:
+            return self.gamma0
+        u = brentq(lambda u: self._K(u) - target, 0.0, u0, xtol=1e-16, rtol=4 * np.finfo(float).eps)
+        return 1.0 / u
+
+    def t_of_gamma(self, gamma: float) -> float:
+        """Inverse of the schedule: the time at which gamma is reached."""
+        if self.schedule == "reciprocal" or self.law == "zhou2020":
+            return self.T * (1.0 - self.gamma0 / gamma)
+        return self.T * (1.0 - self._K(1.0 / gamma) / self.T_f)
+
+    def gamma_bar(self, t: float) -> float:
+        """Truncated schedule of Remark 2: gamma(t) before T_c, gamma_c after (gamma0 before 0)."""
+        if t >= self.T_c:
+            return self.gamma_c
+        if t <= 0.0:
+            return self.gamma0
+        return float(self.run_table(t)[0])
+
+    # --- the run-stage table ---------------------------------------------------------------
+    def _gain_row(self, t: float) -> NDArray:
+        g = self.gamma_of_t(t)
+        P = self._P_law(g)
+        K = self.normalized.B.T @ P
+        iu = np.triu_indices(self.n)
+        return np.concatenate([[g], K.ravel(), P[iu]])
+
+    def _P_law(self, g: float) -> NDArray:
+        if self.law == "zhou2020":
+            return self.zhou_P0(g)
+        return self.ple.P(g)
+
+    def _build_run_table(self) -> None:
+        n, m = self.n, self.m
+        nk = m * n
+        full = PiecewiseChebyshev.fit(
+            self._gain_row, 0.0, self.T_c, degree=16, tol=self.GAIN_TOL,
+            groups=[slice(0, 1), slice(1, 1 + nk), slice(1 + nk, None)],
+            min_width=1e-9 * self.T_c)
+        self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
+        self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
+        Pc = self._P_law(self.gamma_c)
+        self.P_c = Pc
+        self.K_c = self.normalized.B.T @ Pc
+
+    def P_bar(self, t: float) -> NDArray:
+        """P(gamma_bar(t)) from the table (for V and the status)."""
+        if t >= self.T_c:
+            return self.P_c
+        n = self.n
+        P = np.zeros((n, n))
+        iu = np.triu_indices(n)
+        P[iu] = self.P_table(max(t, 0.0))
+        return P + np.triu(P, 1).T
+
+    # --- Zhou 2020 (single PLE) -------------------------------------------------------------
+    def zhou_P0(self, g: float) -> NDArray:
+        """P0 = W^-1, (A + g/2 I) W + W (A + g/2 I)^T = B B^T (paper eq. PLE, Lemma 2)."""
+        A, B = self.normalized.A, self.normalized.B
+        W = sla.solve_continuous_lyapunov(A + 0.5 * g * np.eye(self.n), B @ B.T)
+        P0 = np.linalg.inv(0.5 * (W + W.T))
+        return 0.5 * (P0 + P0.T)
+
+    def _zhou_dP0(self, g: float) -> tuple[NDArray, NDArray]:
+        A, B = self.normalized.A, self.normalized.B
+        F = A + 0.5 * g * np.eye(self.n)
+        W = sla.solve_continuous_lyapunov(F, B @ B.T)
+        dW = sla.solve_continuous_lyapunov(F, -W)  # d/dg of the PLE: F W' + W' F^T = -W
+        P0 = np.linalg.inv(0.5 * (W + W.T))
+        return P0, -P0 @ dW @ P0
+
+    def _zhou_design(self) -> None:
+        if not self.system.critical_only():
+            eig = ", ".join(f"{z:.4g}" for z in self.system.eigenvalues if abs(z.real) > 1e-9)
+            raise DesignError(
+                f"law zhou2020 needs Assumption 2 (every eigenvalue of A on the imaginary axis);"
+                f" A has eigenvalue(s) {eig} off the axis: use law xie_zhou")
+        n = self.n
+
+        def delta0(g):
+            P0, dP0 = self._zhou_dP0(g)
+            return float(np.max(np.real(sla.eigvals(g * dP0, P0))))
+        r = self.ple.rho_ref
+        self.zhou_delta0 = _sup_on_log_grid(delta0, 1e-3 * r, 1e4 * r, 61)
+        if self.spec.gamma0 is None or self.spec.gamma0 == 0:
+            self.gamma0 = _largest_admissible(
+                lambda g: n * g * self.spec.omega.level(self.zhou_P0(g)), 1.0, "E0(gamma)")
+        else:
+            v = n * self.gamma0 * self.spec.omega.level(self.zhou_P0(self.gamma0))
+            if v > 1.0:
+                raise DesignError(f"gamma0 = {self.gamma0:.6g} is not admissible for zhou2020:"
+                                  f" max n gamma0 x^T P0 x = {v:.6g} > 1")
+        self.zhou_T_bound = (1.0 + self.zhou_delta0) / self.gamma0
+
+    # --- output -----------------------------------------------------------------------------
+    def summary(self) -> dict:
+        """The JSON keys of `ptstab design --json`."""
+        return {"n": self.n, "m": self.m, "gamma0": self.gamma0, "T_f": self.T_f,
+                "T_theorem2": self.T_theorem2, "T": self.T, "T_c": self.T_c,
+                "gamma_c": self.gamma_c, "delta_c": self.delta_c}
+
+    def to_dict(self) -> dict:
+        """Inputs and results: what an MCAP design record holds."""
+        from .. import __version__
+        d = {"spec": self.spec.to_dict(), "version": __version__}
+        d.update(self.summary())
+        d.update({"gamma0_max": self.gamma0_max, "bound": self.bound, "eta": self.eta,
+                  "schedule": self.schedule, "law": self.law, "u_max": self.system.u_max,
+                  "omega": self.spec.omega.to_dict(), "A": self.system.A.tolist(),
+                  "B": self.system.B.tolist()})
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Design":
+        """Rebuild from a design record (the stored inputs; results are recomputed)."""
+        spec = DesignSpec.from_dict(d["spec"])
+        return cls(spec)
+
+
+def design(spec: DesignSpec | None = None, **kwargs) -> Design:
+    """Build a Design from a DesignSpec or keyword arguments of DesignSpec."""
+    if spec is None:
+        spec = DesignSpec(**kwargs)
+    return Design(spec)
