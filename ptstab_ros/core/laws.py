@@ -1,0 +1,175 @@
+"""Control laws with one call, (t, x) -> (u, U): this paper's, Zhou 2020's and Song et al. 2017's."""
+from __future__ import annotations
+
+from math import comb
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .design import Design
+from .system import DesignError
+
+__all__ = ["XieZhouLaw", "Zhou2020Law", "Song2017Law", "make_law", "naive_law"]
+
+
+class _TableLaw:
+    """u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
+
+    t is the maneuver time (0 at the start). For t >= T_c the gain is frozen at gamma_c
+    (Remark 2 of the paper), so the law is defined, finite and exponentially stabilizing for
+    every t >= 0, including t >= T.
+    """
+
+    name = ""
+
+    def __init__(self, design: Design, factor: float):
+        self.design = design
+        self.n, self.m = design.n, design.m
+        self.u_max = design.system.u_max
+        self.T_c = design.T_c
+        tab = design.run_table
+        self._breaks = tab.breaks
+        self._coefs = [np.ascontiguousarray(c[:, 1:]) for c in tab.coefs]
+        self._deg = tab.degree
+        self._K_c = np.ascontiguousarray(design.K_c)
+        self._K_0 = np.ascontiguousarray(tab(0.0)[1:].reshape(self.m, self.n))
+        self.set_factor(factor)
+
+    def set_factor(self, factor: float) -> None:
+        # u_max scales the normalized command back to physical units (B_n = u_max B).
+        self.factor = float(factor)
+        self._c = -self.factor * self.u_max
+
+    def gain(self, t: float) -> NDArray:
+        """B_n^T P(gamma_bar(t)) (m x n, normalized input units)."""
+        if t >= self.T_c:
+            return self._K_c
+        if t <= 0.0:
+            return self._K_0
+        from bisect import bisect_right
+        b = self._breaks
+        i = min(bisect_right(b, t) - 1, len(b) - 2)
+        lo, hi = b[i], b[i + 1]
+        x = (2.0 * t - lo - hi) / (hi - lo)
+        basis = [1.0, x]
+        x2 = x + x
+        for _ in range(self._deg - 1):
+            basis.append(x2 * basis[-1] - basis[-2])
+        return np.dot(basis, self._coefs[i]).reshape(self.m, self.n)
+
+    def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
+        U = self._c * (self.gain(t) @ x)
+        u = np.minimum(np.maximum(U, -self.u_max), self.u_max)
+        return u, U
+
+
+class XieZhouLaw(_TableLaw):
+    """This paper's law, eq. defgamat with the truncation of Remark 2:
+    u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x), P from the nested PLEs (Theorem 1)."""
+
+    name = "xie_zhou"
+
+    def __init__(self, design: Design, eta: float | None = None):
+        eta = design.eta if eta is None else float(eta)
+        if not (np.isfinite(eta) and eta >= 0):
+            raise DesignError(f"eta must be a finite number >= 0, got {eta}")
+        self.eta = eta
+        super().__init__(design, 0.5 + eta)
+
+    def set_eta(self, eta: float) -> None:
+        if not (np.isfinite(eta) and eta >= 0):
+            raise DesignError(f"eta must be a finite number >= 0, got {eta}")
+        self.eta = float(eta)
+        self.set_factor(0.5 + self.eta)
+
+
+class Zhou2020Law(_TableLaw):
+    """The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x) with the single
+    PLE A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 and gamma(t) = T gamma0/(T - t), truncated at
+    T_c. Needs Assumption 2 (the design refuses otherwise)."""
+
+    name = "zhou2020"
+
+    def __init__(self, design: Design):
+        if design.law != "zhou2020":
+            raise DesignError("Zhou2020Law needs a design made with law='zhou2020'")
+        super().__init__(design, 1.0)
+
+
+class Song2017Law:
+    """Song et al. 2017 as in Appendix C: the unconstrained command U2 (no saturation: the
+    paper compares its actuator demand). Defined for single-input systems in controller
+    canonical form x_i' = x_(i+1), x_n' = a^T x + b u; parameters p = 2, k = 2 and
+    k_1..k_(n-1) the coefficients of (s + 2)^(n-1) (for n = 4: 8, 12, 6 as in the paper).
+    Time-varying gains frozen at T_c, like the other laws, so it stays finite at T.
+    """
+
+    name = "song2017"
+
+    def __init__(self, design: Design, p: int = 2, k: float = 2.0):
+        A, B = design.system.A, design.system.B
+        n = design.n
+        chain = np.allclose(A[:-1], np.eye(n, k=1)[:-1], rtol=0, atol=1e-12)
+        e_n = np.zeros((n, 1))
+        e_n[-1, 0] = 1.0
+        if B.shape[1] != 1 or not chain or not np.allclose(B[:-1], 0.0, atol=1e-12) or B[-1, 0] == 0:
+            raise DesignError(
+                "law song2017 applies to single-input systems in controller canonical form"
+                " (x_i' = x_(i+1) for i < n, x_n' = a^T x + b u); this (A, B) is not")
+        self.design = design
+        self.n = n
+        self.T = design.T
+        self.T_c = design.T_c
+        self.a = A[-1].copy()
+        self.b = float(B[-1, 0])
+        self.N = n + p
+        self.k = float(k)
+        self.kj = np.poly1d([1.0, 2.0]) ** (n - 1)
+        self.kj = self.kj.coeffs[::-1][: n - 1]          # k_1 .. k_(n-1)
+        self.u_max = design.system.u_max
+        self.C = [[comb(j, i) for i in range(j + 1)] for j in range(n + 1)]
+
+    def command(self, t: float, x: NDArray) -> float:
+        n, N, T = self.n, self.N, self.T
+        t = min(t, self.T_c)
+        s = T - t
+        mu = (T / s) ** N
+        a = [1.0]
+        for j in range(1, n + 1):
+            a.append(a[-1] * (N + j - 1) / s)
+        C = self.C
+        w = [mu * sum(C[k][i] * a[k - i] * x[i] for i in range(k + 1)) for k in range(n)]
+        L0 = mu * sum(C[n][i] * a[n - i] * x[i] for i in range(n))
+        L1 = sum(self.kj[j - 1] * w[j] for j in range(1, n))
+        z = w[n - 1] + sum(self.kj[j - 1] * w[j - 1] for j in range(1, n))
+        return (-(self.a @ x) - (L0 + L1 + self.k * z) / mu) / self.b
+
+    def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
+        U = np.array([self.command(t, x)])
+        return U.copy(), U
+
+
+def make_law(design: Design, name: str | None = None):
+    """The law object the design was made for (or `name`)."""
+    name = name or design.law
+    if name == "xie_zhou":
+        return XieZhouLaw(design)
+    if name == "zhou2020":
+        return Zhou2020Law(design)
+    if name == "song2017":
+        return Song2017Law(design)
+    raise DesignError(f"unknown law {name!r}; expected one of: xie_zhou, zhou2020, song2017")
+
+
+def naive_law(design: Design):
+    """The baseline run stage: both Lyapunov solves and inverses at every step."""
+    from .ple import naive_P
+    A, Bn = design.normalized.A, design.normalized.B
+    c = -(0.5 + design.eta) * design.system.u_max
+    u_max = design.system.u_max
+
+    def law(t: float, x: NDArray) -> tuple[NDArray, NDArray]:
+        _, K = naive_P(A, Bn, design.gamma_bar(t))
+        U = c * (K @ x)
+        return np.clip(U, -u_max, u_max), U
+    return law

@@ -1,0 +1,156 @@
+"""Offline closed-loop simulation and the paper's metrics (u_max, E_u, ||x(T)||)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from .design import Design
+from .laws import make_law
+from .system import DesignError, as_vector
+
+__all__ = ["SimResult", "simulate", "zoh", "metrics"]
+
+
+def zoh(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
+    """Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = sla.expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+@dataclass
+class SimResult:
+    """Samples of the closed loop; u is what the plant applies, U the unsaturated command."""
+
+    t: NDArray
+    x: NDArray
+    u: NDArray
+    U: NDArray
+    gamma_bar: NDArray
+    T: float
+    law: str
+    metrics: dict = field(default_factory=dict)
+
+
+def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: float,
+            sampled: bool, x_T: NDArray) -> dict:
+    """The paper's definitions over [0, T]: u_max = max |u|, E_u = integral of u^2 (Section 4).
+
+    For a sampled (zero-order-hold) run, u is piecewise constant and the integral is exact;
+    for a continuous run it is the trapezoid rule on the dense output.
+    """
+    inside = t < T
+    uu = np.sum(u ** 2, axis=1)
+    UU = np.sum(U ** 2, axis=1)
+    if sampled:
+        dt = np.diff(np.append(t, t[-1] + (t[-1] - t[-2]))) if t.size > 1 else np.ones(1)
+        h = np.minimum(dt, np.maximum(T - t, 0.0))
+        E_u, E_U = float(np.sum(uu * h)), float(np.sum(UU * h))
+        sat_time = float(np.sum(h * np.any(np.abs(U) > u_max, axis=1)))
+    else:
+        k = np.searchsorted(t, T)
+        ts = np.append(t[:k], T) if k < t.size else t
+        E_u = float(np.trapezoid(np.append(uu[:k], uu[min(k, t.size - 1)]), ts)) if k < t.size else float(np.trapezoid(uu, t))
+        E_U = float(np.trapezoid(np.append(UU[:k], UU[min(k, t.size - 1)]), ts)) if k < t.size else float(np.trapezoid(UU, t))
+        sat = np.any(np.abs(U) > u_max, axis=1).astype(float)
+        sat_time = float(np.trapezoid(sat[:k], t[:k])) if k > 1 else 0.0
+    x0n = float(np.linalg.norm(x[0]))
+    norms = np.linalg.norm(x, axis=1)
+    return {"u_max": float(np.max(np.abs(u[inside]))) if inside.any() else 0.0,
+            "E_u": E_u, "U_max": float(np.max(np.abs(U[inside]))) if inside.any() else 0.0,
+            "E_U": E_U, "x_norm_T": float(np.linalg.norm(x_T)),
+            "x_norm_T_rel": float(np.linalg.norm(x_T)) / x0n if x0n else 0.0,
+            "min_x_norm_before_T": float(np.min(norms[inside])) if inside.any() else 0.0,
+            "time_saturated": sat_time}
+
+
+def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
+             law: str | None = None, rtol: float = 1e-10, samples: int = 20001,
+             progress=None) -> SimResult:
+    """Closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
+
+    dt given: the sampled loop the ROS nodes run (input held over each sample, plant
+    integrated exactly). dt None: continuous time with an adaptive DOP853 integrator, split
+    at T_c (the gain freezes there), bounded steps near T.
+    """
+    law_obj = make_law(design, law)
+    n = design.n
+    x0 = as_vector(x0, "x0", n)
+    T = design.T
+    t_end = T + 1.0 if t_end is None else float(t_end)
+    if not (np.isfinite(t_end) and t_end > 0):
+        raise DesignError(f"t_end must be a finite number > 0, got {t_end}")
+    A, B = design.system.A, design.system.B
+    if law_obj.name == "song2017":
+        t_end = min(t_end, T)  # unconstrained command of Song et al.: compared on [0, T]
+    if dt is not None:
+        if not (np.isfinite(dt) and dt > 0):
+            raise DesignError(f"dt must be a finite number > 0, got {dt}")
+        Ad, Bd = zoh(A, B, dt)
+        steps = int(round(t_end / dt))
+        ts = np.arange(steps + 1) * dt
+        xs = np.empty((steps + 1, n))
+        us = np.empty((steps + 1, design.m))
+        Us = np.empty_like(us)
+        x = x0.copy()
+        kT = int(round(T / dt))
+        x_T = None
+        for k in range(steps + 1):
+            xs[k] = x
+            if k == kT:
+                x_T = x.copy()
+            u, U = law_obj(ts[k], x)
+            us[k], Us[k] = u, U
+            x = Ad @ x + Bd @ u
+            if progress is not None and k % 1000 == 0:
+                progress(ts[k])
+        if x_T is None:
+            x_T = xs[-1]
+        gb = np.array([design.gamma_bar(t) for t in ts[:: max(1, steps // 2000)]])
+        res = SimResult(ts, xs, us, Us, gb, T, law_obj.name)
+        res.metrics = metrics(ts, xs, us, Us, T, design.system.u_max, True, x_T)
+        return res
+
+    def rhs(t, x):
+        return A @ x + B @ law_obj(t, x)[0]
+
+    pieces = [(0.0, min(design.T_c, t_end))]
+    if t_end > design.T_c:
+        pieces.append((design.T_c, t_end))
+    t_all, x_all = [], []
+    x = x0.copy()
+    # The state falls by many decades before T: a relative-only error control follows it down.
+    atol = 1e-40 * max(1.0, float(np.linalg.norm(x0)))
+    for a, b in pieces:
+        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+                        max_step=max((b - a) / 200.0, 1e-3))
+        if not sol.success:
+            raise RuntimeError(f"integration failed on [{a}, {b}]: {sol.message}")
+        share = max(50, int(samples * (b - a) / t_end))
+        grid = np.union1d(np.linspace(a, b, share), sol.t)
+        if a <= T <= b:
+            grid = np.union1d(grid, [T])
+        t_all.append(grid)
+        x_all.append(sol.sol(grid).T)
+        x = sol.y[:, -1]
+        if progress is not None:
+            progress(b)
+    ts = np.concatenate(t_all)
+    xs = np.concatenate(x_all)
+    ts, idx = np.unique(ts, return_index=True)
+    xs = xs[idx]
+    uU = [law_obj(t, xv) for t, xv in zip(ts, xs)]
+    us = np.array([p[0] for p in uU])
+    Us = np.array([p[1] for p in uU])
+    x_T = xs[np.argmin(np.abs(ts - T))] if ts[-1] >= T else xs[-1]
+    gb = np.array([design.gamma_bar(t) for t in ts[:: max(1, ts.size // 2000)]])
+    res = SimResult(ts, xs, us, Us, gb, T, law_obj.name)
+    res.metrics = metrics(ts, xs, us, Us, T, design.system.u_max, False, x_T)
+    return res
