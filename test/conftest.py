@@ -1,0 +1,40 @@
+"""Shared pytest fixtures: a private ROS domain per test, child environments, rclpy contexts."""
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+from typing import Iterator
+
+import pytest
+
+# Localhost-only discovery for this process's own nodes too (set before rclpy is imported):
+# without it DDS sends multicast out of the machine's network interface.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import rosproc  # noqa: E402
+
+REPO = rosproc.REPO
+PAPER_EXAMPLE = REPO / 'config' / 'paper_example.yaml'
+
+
+@pytest.fixture
+def domain_id() -> Iterator[int]:
+    """A ROS_DOMAIN_ID no other test (of this or a parallel run) is using."""
+    domain = rosproc.allocate_domain_id()
+    yield domain
+    rosproc.release_domain_id(domain)
+
+
+@pytest.fixture
+def node_env(domain_id: int, tmp_path: Path) -> dict[str, str]:
+    """Environment for node processes on this test's domain (logs under tmp_path)."""
+    return rosproc.child_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
+
+
+@pytest.fixture
+def ros(domain_id: int) -> Iterator[rosproc.RosContext]:
+    """An initialized rclpy Context on this test's domain, with an executor."""
+    with rosproc.RosContext(domain_id) as ctx:
+        yield ctx
