@@ -1,0 +1,305 @@
+"""Recorder node: writes the run's topics as received (raw CDR) into a rosbag2-compatible MCAP file."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+from ptstab_ros.mcap_io import McapRunWriter, decode_string, qos_profiles_yaml
+
+__all__ = ["DEFAULT_TOPICS", "TOPIC_TYPES", "RecorderNode", "main"]
+
+# Types of the run's topics are fixed by the interfaces; other topics are resolved from the graph.
+TOPIC_TYPES = {
+    "state": "sensor_msgs/msg/JointState",
+    "input": "sensor_msgs/msg/JointState",
+    "status": "sensor_msgs/msg/JointState",
+    "design": "std_msgs/msg/String",
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
+}
+DEFAULT_TOPICS = list(TOPIC_TYPES)
+
+# Deep subscription queues: a burst while the executor is busy flushing is kept, not dropped.
+_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+_DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Best effort matches both reliable and best-effort publishers (rclpy's own /clock
+# subscription is best effort, so plants may well publish it that way).
+_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                        reliability=ReliabilityPolicy.BEST_EFFORT,
+                        durability=DurabilityPolicy.VOLATILE)
+_PLANT_GONE_S = 1.0
+_GRAPH_PERIOD_S = 0.2
+
+
+class RecorderError(RuntimeError):
+    """The output file cannot be opened or written (message names the path and OS error)."""
+
+
+def _message_class(type_name: str) -> Any:
+    package, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+
+
+def _qos_dict(qos: QoSProfile) -> dict[str, Any]:
+    return {
+        "history": qos.history.name.lower(),
+        "depth": qos.depth,
+        "reliability": qos.reliability.name.lower(),
+        "durability": qos.durability.name.lower(),
+        "deadline_ns": qos.deadline.nanoseconds,
+        "lifespan_ns": qos.lifespan.nanoseconds,
+        "liveliness": qos.liveliness.name.lower(),
+        "liveliness_lease_duration_ns": qos.liveliness_lease_duration.nanoseconds,
+        "avoid_ros_namespace_conventions": qos.avoid_ros_namespace_conventions,
+    }
+
+
+def _subscription_qos(topic: str, type_name: str) -> QoSProfile:
+    if topic.rsplit("/", 1)[-1] == "design" and type_name == TOPIC_TYPES["design"]:
+        return _DESIGN_QOS
+    if topic == "/clock":
+        return _CLOCK_QOS
+    return _RUN_QOS
+
+
+class RecorderNode(Node):
+    """Subscribe raw to the run's topics and write every message to an MCAP file.
+
+    Parameters (all read only, set at start)
+    ----------------------------------------
+    output : str
+        File path (default ``run.mcap``); its parent directory is created.
+    topics : string array
+        Topics to record, relative to the node namespace unless absolute.
+    flush_period : double
+        Seconds between flushes; bounds what a SIGKILL loses.
+    stop_on_plant_exit : bool
+        Finish and exit once ``state`` had a publisher and has had none for 1 s.
+
+    Raises
+    ------
+    RecorderError
+        The output cannot be created or written at start-up.
+
+    Notes
+    -----
+    log_time = publish_time = receive time (system clock, ns). A write error
+    during the run is logged once; recording stops, the node keeps spinning
+    and never blocks the publishers (they are separate processes).
+    """
+
+    def __init__(self, node_name: str = "recorder", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self.declare_parameter("output", "run.mcap", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="MCAP output file; the parent directory is created"))
+        self.declare_parameter("topics", DEFAULT_TOPICS, ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description="topics to record (relative names resolve in the node namespace); "
+                        "types of the run topics are fixed, others come from the graph"))
+        self.declare_parameter("flush_period", 0.5, ParameterDescriptor(
+            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+            description="seconds between flushes to the OS; a SIGKILL loses about this much",
+            floating_point_range=[_float_range(0.01, 10.0)]))
+        self.declare_parameter("stop_on_plant_exit", True, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description="finish and exit 0 when 'state' had a publisher and has none for 1 s"))
+        self.output = Path(self.get_parameter("output").value).expanduser()
+        self.stop_on_plant_exit = bool(self.get_parameter("stop_on_plant_exit").value)
+        self.finished = Future()
+        self.exit_code = 0
+        self._failed = False
+        self._size = 0
+        self._pending: dict[str, str] = {}  # resolved topic -> requested name, type unknown yet
+        self._recorded: dict[str, Any] = {}
+
+        self._writer = _open_writer(self.output)
+
+        for name in self.get_parameter("topics").value:
+            resolved = self.resolve_topic_name(name)
+            type_name = TOPIC_TYPES.get(name) or _fixed_type_for(resolved, self)
+            if type_name:
+                self._subscribe(resolved, type_name)
+            else:
+                self._pending[resolved] = name
+
+        self._state_topic = self.resolve_topic_name("state")
+        self._plant_seen = False
+        self._plant_last_seen = 0.0
+        self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
+        self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
+        self.get_logger().info(
+            f"recording {sorted(self._recorded)} to {self.output}"
+            + (f"; waiting for the types of {sorted(self._pending)}" if self._pending else ""))
+
+    # ----------------------------------------------------------------- subscriptions
+
+    def _subscribe(self, topic: str, type_name: str) -> None:
+        def on_message(data: bytes, topic: str = topic, type_name: str = type_name) -> None:
+            self._record(topic, type_name, data)
+
+        self._recorded[topic] = self.create_subscription(
+            _message_class(type_name), topic, on_message,
+            _subscription_qos(topic, type_name), raw=True)
+
+    def _register(self, topic: str, type_name: str) -> None:
+        """Channel at the first message, with the offered QoS of the publishers then known."""
+        infos = self.get_publishers_info_by_topic(topic)
+        profiles = [_qos_dict(info.qos_profile) for info in infos] or [
+            _qos_dict(_subscription_qos(topic, type_name))]
+        self._writer.add_channel(topic, type_name, qos_profiles_yaml(profiles))
+
+    def _record(self, topic: str, type_name: str, data: bytes) -> None:
+        if self._failed or self._writer.finished:
+            return
+        now = time.time_ns()
+        try:
+            if not self._writer.has_channel(topic):
+                self._register(topic, type_name)
+            self._writer.write(topic, data, now, now)
+            if type_name == TOPIC_TYPES["design"] and topic.rsplit("/", 1)[-1] == "design":
+                self._record_design(data, now)
+        except OSError as exc:
+            self._fail(exc)
+
+    def _record_design(self, data: bytes, log_time_ns: int) -> None:
+        try:
+            design = json.loads(decode_string(data))
+        except (ValueError, UnicodeDecodeError) as exc:
+            self.get_logger().warning(f"design message is not JSON ({exc}); no design record")
+            return
+        if not isinstance(design, dict):
+            self.get_logger().warning("design message is not a JSON object; no design record")
+            return
+        self._writer.add_design(design, log_time_ns)
+
+    # ----------------------------------------------------------------- timers
+
+    def _flush(self) -> None:
+        if self._failed or self._writer.finished:
+            return
+        try:
+            self._writer.flush()
+        except OSError as exc:
+            self._fail(exc)
+
+    def _watch_graph(self) -> None:
+        if self._pending:
+            known = dict(self.get_topic_names_and_types())
+            for topic in [t for t in self._pending if t in known]:
+                type_name = known[topic][0]
+                self._subscribe(topic, type_name)
+                del self._pending[topic]
+                self.get_logger().info(f"recording {topic} ({type_name})")
+        if not self.stop_on_plant_exit or self.finished.done():
+            return
+        now = time.monotonic()
+        if self.count_publishers(self._state_topic) > 0:
+            self._plant_seen = True
+            self._plant_last_seen = now
+        elif self._plant_seen and now - self._plant_last_seen > _PLANT_GONE_S:
+            self.get_logger().info(f"{self._state_topic} has no publisher any more: finishing")
+            self.finished.set_result(True)
+
+    # ----------------------------------------------------------------- end of run
+
+    def _fail(self, exc: OSError) -> None:
+        self._failed = True
+        self.exit_code = 1
+        self._writer.abort()
+        self.get_logger().error(_os_error_text(self.output, exc) + "; recording stopped")
+
+    def finish(self) -> None:
+        """Write the summary and close the file (idempotent), then log a summary."""
+        if not self._failed and not self._writer.finished:
+            try:
+                self._size = self._writer.finish()
+            except OSError as exc:
+                self._fail(exc)
+        counts = ", ".join(f"{t} {n}" for t, n in sorted(self._writer.counts.items())) or "none"
+        size = self.output.stat().st_size if self.output.exists() else 0
+        print(f"recorder: {'wrote' if not self._failed else 'FAILED, partial'} {self.output} "
+              f"({size} bytes, {self._writer.design_count} design records); messages: {counts}",
+              file=sys.stderr, flush=True)
+
+
+def _float_range(lo: float, hi: float) -> Any:
+    from rcl_interfaces.msg import FloatingPointRange
+
+    return FloatingPointRange(from_value=lo, to_value=hi, step=0.0)
+
+
+def _fixed_type_for(resolved: str, node: Node) -> str | None:
+    """Type of a run topic given by its resolved name (e.g. ``/ns/state`` for ``state``)."""
+    for name, type_name in TOPIC_TYPES.items():
+        if node.resolve_topic_name(name) == resolved:
+            return type_name
+    return None
+
+
+def _open_writer(path: Path) -> McapRunWriter:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except FileExistsError as exc:
+        raise RecorderError(
+            f"cannot write {path}: {exc.filename} exists and is not a directory") from exc
+    except OSError as exc:
+        raise RecorderError(
+            f"cannot write {path}: cannot create directory {exc.filename}: {exc.strerror}"
+        ) from exc
+    try:
+        return McapRunWriter(path)
+    except OSError as exc:
+        raise RecorderError(_os_error_text(path, exc)) from exc
+
+
+def _os_error_text(path: Path, exc: OSError) -> str:
+    return f"cannot write {path}: {exc.strerror or exc}"
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point: record until SIGINT/SIGTERM or until the plant stops; finish the file."""
+    # rclpy's handlers for SIGINT and SIGTERM shut the context down and wake the executor, so
+    # both signals leave the spin below (KeyboardInterrupt / ExternalShutdownException) and
+    # reach the finally that finishes the file.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    node = None
+    try:
+        node = RecorderNode()
+        rclpy.spin_until_future_complete(node, node.finished)
+    except RecorderError as exc:
+        print(f"recorder: {exc}", file=sys.stderr, flush=True)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            # Late signals must not interrupt the summary being written.
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            node.finish()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return node.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
