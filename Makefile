@@ -1,0 +1,57 @@
+# Local development: a venv with pinned dependencies and the package installed editable.
+#   make venv    create/refresh .venv (fast no-op when nothing changed)
+#   make test    run the test suite (real node processes, localhost-only DDS)
+#   make bench   run the benchmarks in bench/ (print tables, assert nothing)
+#   make demo    run the demo
+PYTHON ?= python3.11
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PACKAGE := ptstab_ros
+ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
+export ROS_AUTOMATIC_DISCOVERY_RANGE
+
+.PHONY: venv test bench demo
+
+venv: $(VENV)/.stamp-package
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+$(VENV)/.stamp-requirements: requirements.txt | $(PY)
+	$(PY) -m pip install -r requirements.txt
+	touch $@
+
+# Where pip puts things (checked with pip 23.2 / setuptools 65.5):
+# - `pip install .` builds a wheel; wheels have no place for setup.cfg's install_scripts,
+#   so the console scripts land in $(VENV)/bin and [install] is ignored; data_files
+#   (ament marker, package.xml, config, launch) go to $(VENV)/share.
+# - `pip install -e .` without --use-pep517 runs the legacy `setup.py develop`, which does
+#   honour [develop] script_dir (scripts only in $(VENV)/lib/$(PACKAGE), not on PATH) and
+#   installs no data_files at all.
+# - `pip install -e . --use-pep517` (PEP 660): scripts in $(VENV)/bin, no data_files.
+# colcon runs setup.py itself: scripts in <prefix>/lib/$(PACKAGE), data_files in share.
+# So: a PEP 660 editable install (tests and node processes always run the working tree),
+# `setup.py install_data` for the data_files named in setup.py, and links
+# lib/$(PACKAGE)/<exe> -> bin/<exe>. The venv is then a complete ament prefix like a colcon
+# install (`ros2 run`-style look-ups in test/rosproc.py find lib/$(PACKAGE)/<exe>) and the
+# scripts are on PATH as well. setuptools/wheel are pinned in requirements.txt, hence no
+# build isolation.
+$(VENV)/.stamp-package: $(VENV)/.stamp-requirements setup.py setup.cfg package.xml \
+		resource/$(PACKAGE) $(wildcard config/*.yaml launch/*.py)
+	$(PY) -m pip install --no-deps --no-build-isolation --use-pep517 -e .
+	PYTHONWARNINGS=ignore $(PY) setup.py -q install_data --install-dir $(VENV)
+	mkdir -p $(VENV)/lib/$(PACKAGE)
+	for exe in $$($(PY) -c "from importlib.metadata import distribution; \
+		print(*(e.name for e in distribution('$(PACKAGE)').entry_points \
+		if e.group == 'console_scripts'))"); do \
+		ln -sfn ../../bin/$$exe $(VENV)/lib/$(PACKAGE)/$$exe; done
+	touch $@
+
+test: venv
+	$(PY) -m pytest -q test
+
+bench: venv
+	for script in bench/*.py; do $(PY) $$script || exit 1; done
+
+demo: venv
+	$(PY) -m $(PACKAGE).demo
