@@ -40,11 +40,6 @@ _RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 _DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# Best effort matches both reliable and best-effort publishers (rclpy's own /clock
-# subscription is best effort, so plants may well publish it that way).
-_CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
-                        reliability=ReliabilityPolicy.BEST_EFFORT,
-                        durability=DurabilityPolicy.VOLATILE)
 _PLANT_GONE_S = 1.0
 _GRAPH_PERIOD_S = 0.2
 
@@ -73,10 +68,14 @@ def _qos_dict(qos: QoSProfile) -> dict[str, Any]:
 
 
 def _subscription_qos(topic: str, type_name: str) -> QoSProfile:
+    """Reliable for every topic, /clock included, as the run's interfaces fix it.
+
+    A best-effort subscription would also match best-effort publishers, but it drops
+    the first samples sent before it has matched the writer (seen with /clock here);
+    rclpy logs an incompatible-QoS warning if a publisher offers only best effort.
+    """
     if topic.rsplit("/", 1)[-1] == "design" and type_name == TOPIC_TYPES["design"]:
         return _DESIGN_QOS
-    if topic == "/clock":
-        return _CLOCK_QOS
     return _RUN_QOS
 
 

@@ -1,0 +1,258 @@
+"""Tests of the recorder node as a real process over DDS, read back with rosbags and read_run."""
+
+import fcntl
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from rosbags.highlevel import AnyReader
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+from ptstab_ros.mcap_io import TruncatedRunWarning, read_run
+
+REPO = Path(__file__).resolve().parent.parent
+DESIGN = {"T": 64.0, "u_max": 1.0, "eta": 0.5, "law": "bounded_pt"}
+# Same lock files as the shared test helpers use, so parallel test runs never share a domain.
+_LOCK_DIR = Path(tempfile.gettempdir()) / "ptstab_ros_domain_locks"
+
+
+@pytest.fixture
+def domain_id():
+    _LOCK_DIR.mkdir(exist_ok=True)
+    for domain in range(61, 101):
+        fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        yield domain
+        os.close(fd)
+        return
+    pytest.skip("no free ROS domain id in 61..100")
+
+
+class Recorder:
+    """The recorder as a child process, its output in files under tmp_path."""
+
+    def __init__(self, tmp_path, domain_id, *params, output=None):
+        self.output = output or tmp_path / "out" / "run.mcap"
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                   PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+                   ROS_LOG_DIR=str(tmp_path / "log"))
+        args = ["-p", f"output:={self.output}"]
+        for p in params:
+            args += ["-p", p]
+        self._err = open(tmp_path / "recorder.err", "w+")
+        self.proc = subprocess.Popen([sys.executable, "-m", "ptstab_ros.recorder", "--ros-args", *args],
+                                     env=env, cwd=tmp_path, stdin=subprocess.DEVNULL,
+                                     stdout=subprocess.DEVNULL, stderr=self._err)
+
+    def stop(self, sig=signal.SIGINT, timeout=15.0):
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        return self.wait(timeout)
+
+    def wait(self, timeout):
+        try:
+            return self.proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            raise
+
+    def stderr(self):
+        self._err.flush()
+        self._err.seek(0)
+        return self._err.read()
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._err.close()
+
+
+class Publisher:
+    """The run's publishers in a node of its own context and domain."""
+
+    def __init__(self, domain_id):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node("fake_run", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.pubs = {t: self.node.create_publisher(JointState, t, 10)
+                     for t in ("state", "input", "status")}
+        self.pubs["/clock"] = self.node.create_publisher(Clock, "/clock", 10)
+        self.pubs["design"] = self.node.create_publisher(
+            String, "design", QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self.sent = {t: 0 for t in self.pubs}
+        self.last_state_stamp = None
+
+    def wait_matched(self, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
+                return
+            self.executor.spin_once(timeout_sec=0.05)
+        raise AssertionError("the recorder did not subscribe to all topics within "
+                             f"{timeout} s: {[t for t, p in self.pubs.items() if not p.get_subscription_count()]}")
+
+    def publish_design(self, design=DESIGN):
+        self.pubs["design"].publish(String(data=json.dumps(design)))
+        self.sent["design"] += 1
+
+    def publish_step(self, k, dt=0.005):
+        t = k * dt
+        sec, nanosec = int(t), int(round((t - int(t)) * 1e9)) % 1_000_000_000
+        msgs = {}
+        for topic, names, field, values in [
+            ("state", ["x1", "x2"], "position", [float(k), -float(k)]),
+            ("input", ["u1"], "effort", [0.1 * k]),
+            ("status", ["t", "gamma_bar", "V", "saturated", "U1"], "position",
+             [t, 1.0, 2.0, 0.0, 0.1 * k]),
+        ]:
+            msg = JointState(name=names)
+            msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nanosec
+            setattr(msg, field, values)
+            msgs[topic] = msg
+        clock = Clock()
+        clock.clock.sec, clock.clock.nanosec = sec, nanosec
+        msgs["/clock"] = clock
+        for topic, msg in msgs.items():
+            self.pubs[topic].publish(msg)
+            self.sent[topic] += 1
+        self.last_state_stamp = t
+
+    def publish_for(self, seconds, rate=200.0):
+        period = 1.0 / rate
+        start = time.monotonic()
+        k = 0
+        while time.monotonic() - start < seconds:
+            self.publish_step(k, period)
+            k += 1
+            next_time = start + k * period
+            self.executor.spin_once(timeout_sec=max(0.0, next_time - time.monotonic()))
+        return k
+
+    def spin(self, seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+@pytest.fixture
+def run(tmp_path, domain_id):
+    """Factory of (recorder, publisher) pairs, cleaned up afterwards."""
+    made = []
+
+    def start(*params, output=None, publisher=True):
+        rec = Recorder(tmp_path, domain_id, *params, output=output)
+        pub = Publisher(domain_id) if publisher else None
+        made.append((rec, pub))
+        return rec, pub
+
+    yield start
+    for rec, pub in made:
+        rec.close()
+        if pub is not None:
+            pub.close()
+
+
+def rosbags_counts(path):
+    with AnyReader([Path(path)]) as reader:
+        counts = {}
+        for connection, _, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    return counts
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_signal_finishes_file(run, sig):
+    rec, pub = run("stop_on_plant_exit:=false")
+    pub.wait_matched()
+    pub.publish_design()
+    for k in range(100):
+        pub.publish_step(k)
+        pub.spin(0.005)
+    pub.spin(1.0)
+    assert rec.stop(sig) == 0, rec.stderr()
+    counts = rosbags_counts(rec.output)
+    for topic in ("state", "input", "status", "design"):
+        assert counts[f"/{topic}"] == pub.sent[topic], (topic, counts)
+    assert counts["/clock"] == pub.sent["/clock"]
+    log = read_run(rec.output)
+    assert not log.truncated
+    assert log.design == DESIGN and len(log.designs) == 1
+    assert log.state.values[-1].tolist() == [99.0, -99.0]
+    assert log.input.column("u1")[-1] == pytest.approx(9.9)
+    assert "wrote" in rec.stderr() and "/state 100" in rec.stderr()
+
+
+def test_sigkill_loses_at_most_one_second(run):
+    rec, pub = run("stop_on_plant_exit:=false")
+    pub.wait_matched()
+    pub.publish_design()
+    n = pub.publish_for(3.0, rate=200.0)
+    rec.proc.kill()
+    rec.wait(10.0)
+    with pytest.warns(TruncatedRunWarning):
+        log = read_run(rec.output)
+    assert log.truncated and "incomplete" in log.warning
+    assert log.design == DESIGN
+    lost = pub.last_state_stamp - log.state.t[-1]
+    print(f"SIGKILL after {n} steps at 200 Hz: {lost:.3f} s of state lost, "
+          f"{len(log.state)} of {pub.sent['state']} kept, file {rec.output.stat().st_size} bytes")
+    assert 0.0 <= lost <= 1.0
+
+
+def test_stop_on_plant_exit(run):
+    rec, pub = run()
+    pub.wait_matched()
+    pub.publish_design()
+    for k in range(20):
+        pub.publish_step(k)
+        pub.spin(0.005)
+    pub.spin(0.5)
+    pub.node.destroy_publisher(pub.pubs.pop("state"))
+    assert rec.wait(15.0) == 0, rec.stderr()
+    log = read_run(rec.output)
+    assert not log.truncated and len(log.state) == 20
+    assert "has no publisher any more" in rec.stderr()
+
+
+@pytest.mark.parametrize("where", ["under_file", "disk_full"])
+def test_unwritable_output_exits_2(run, tmp_path, where):
+    if where == "under_file":
+        (tmp_path / "blocker").write_text("a file, not a directory")
+        output = tmp_path / "blocker" / "run.mcap"
+        expected = f"cannot write {output}: {tmp_path / 'blocker'} exists and is not a directory"
+    else:
+        if not os.path.exists("/dev/full"):
+            pytest.skip("no /dev/full")
+        output = Path("/dev/full")
+        expected = "cannot write /dev/full: No space left on device"
+    rec, _ = run(output=output, publisher=False)
+    assert rec.wait(20.0) == 2
+    lines = [line for line in rec.stderr().splitlines() if line.strip()]
+    assert lines == [f"recorder: {expected}"]
