@@ -3,6 +3,7 @@
 import fcntl
 import json
 import os
+import resource
 import signal
 import subprocess
 import sys
@@ -48,7 +49,8 @@ def domain_id():
 class Recorder:
     """The recorder as a child process, its output in files under tmp_path."""
 
-    def __init__(self, tmp_path, domain_id, *params, output=None):
+    def __init__(self, tmp_path, domain_id, *params, output=None, max_file_size=None,
+                 ros_args=()):
         self.output = output or tmp_path / "out" / "run.mcap"
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
@@ -56,10 +58,14 @@ class Recorder:
         args = ["-p", f"output:={self.output}"]
         for p in params:
             args += ["-p", p]
+        args += list(ros_args)
         self._err = open(tmp_path / "recorder.err", "w+")
         self.proc = subprocess.Popen([sys.executable, "-m", "ptstab_ros.recorder", "--ros-args", *args],
                                      env=env, cwd=tmp_path, stdin=subprocess.DEVNULL,
-                                     stdout=subprocess.DEVNULL, stderr=self._err)
+                                     stdout=subprocess.DEVNULL, stderr=self._err,
+                                     preexec_fn=None if max_file_size is None else
+                                     lambda: resource.setrlimit(resource.RLIMIT_FSIZE,
+                                                                (max_file_size, max_file_size)))
 
     def stop(self, sig=signal.SIGINT, timeout=15.0):
         if self.proc.poll() is None:
@@ -89,10 +95,10 @@ class Recorder:
 class Publisher:
     """The run's publishers in a node of its own context and domain."""
 
-    def __init__(self, domain_id):
+    def __init__(self, domain_id, namespace=""):
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = Node("fake_run", context=self.context)
+        self.node = Node("fake_run", namespace=namespace, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.pubs = {t: self.node.create_publisher(JointState, t, 10)
@@ -134,6 +140,8 @@ class Publisher:
         clock.clock.sec, clock.clock.nanosec = sec, nanosec
         msgs["/clock"] = clock
         for topic, msg in msgs.items():
+            if topic not in self.pubs:  # a test that dropped some publishers
+                continue
             self.pubs[topic].publish(msg)
             self.sent[topic] += 1
         self.last_state_stamp = t
@@ -165,9 +173,10 @@ def run(tmp_path, domain_id):
     """Factory of (recorder, publisher) pairs, cleaned up afterwards."""
     made = []
 
-    def start(*params, output=None, publisher=True):
-        rec = Recorder(tmp_path, domain_id, *params, output=output)
-        pub = Publisher(domain_id) if publisher else None
+    def start(*params, output=None, publisher=True, max_file_size=None, namespace=""):
+        rec = Recorder(tmp_path, domain_id, *params, output=output, max_file_size=max_file_size,
+                       ros_args=["-r", f"__ns:={namespace}"] if namespace else [])
+        pub = Publisher(domain_id, namespace) if publisher else None
         made.append((rec, pub))
         return rec, pub
 
@@ -256,3 +265,40 @@ def test_unwritable_output_exits_2(run, tmp_path, where):
     assert rec.wait(20.0) == 2
     lines = [line for line in rec.stderr().splitlines() if line.strip()]
     assert lines == [f"recorder: {expected}"]
+
+
+def test_write_error_during_run_is_reported_once(run):
+    """A file size limit (RLIMIT_FSIZE, EFBIG) stands in for a disk filling up mid-run."""
+    rec, pub = run("stop_on_plant_exit:=false", max_file_size=40_000)
+    pub.wait_matched()
+    pub.publish_design()
+    pub.publish_for(2.5, rate=200.0)
+    assert rec.proc.poll() is None, "the recorder must keep running after a write error"
+    assert rec.stop(signal.SIGINT) == 1
+    err = rec.stderr()
+    assert err.count(f"cannot write {rec.output}: File too large; recording stopped") == 1, err
+    assert "Traceback" not in err and "FAILED, partial" in err
+    with pytest.warns(TruncatedRunWarning):
+        log = read_run(rec.output)
+    assert 0 < len(log.state) < pub.sent["state"] and rec.output.stat().st_size <= 40_000
+
+
+def test_namespace_and_extra_topic_from_graph(run):
+    rec, pub = run('topics:=["state", "design", "extra"]', namespace="/robot1")
+    extra = pub.node.create_publisher(String, "extra", 10)
+    pub.pubs = {t: pub.pubs[t] for t in ("state", "design")}
+    pub.wait_matched()
+    deadline = time.monotonic() + 20.0
+    while extra.get_subscription_count() == 0 and time.monotonic() < deadline:
+        pub.spin(0.05)
+    pub.publish_design()
+    for k in range(10):
+        pub.publish_step(k)
+        extra.publish(String(data=f"m{k}"))
+        pub.spin(0.01)
+    pub.spin(0.5)
+    assert rec.stop() == 0, rec.stderr()
+    log = read_run(rec.output)
+    assert log.types["/robot1/extra"] == "std_msgs/msg/String"
+    assert log.counts() == {"/robot1/state": 10, "/robot1/design": 1, "/robot1/extra": 10}
+    assert len(log.state) == 10 and log.design == DESIGN
