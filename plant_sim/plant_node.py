@@ -50,8 +50,10 @@ QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.K
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.
 RESEND_TIMEOUT = 0.5
-# Lockstep: after the last state, wait at most this long for its delivery before exiting.
-FINAL_ACK_TIMEOUT = 2.0
+# After the last state, exit once every reader acknowledged it, or (lockstep) the input
+# answering it arrived, but wait no longer than this. Fast DDS acknowledges on its
+# heartbeat period (3 s by default), so the acknowledgement alone can take that long.
+FINAL_ACK_TIMEOUT = 3.5
 WARN_THROTTLE = 1.0
 MODES = ('lockstep', 'realtime')
 NS_PER_S = 1_000_000_000
@@ -106,6 +108,7 @@ class PlantNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         self._started = False
+        self._final_deadline: float | None = None
         self._last_publish = time.monotonic()
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, '/clock', QOS)
@@ -299,7 +302,10 @@ class PlantNode(Node):
         if not self._started or stamp.nanosec != mine.nanosec or stamp.sec != mine.sec:
             self.dropped += 1
             return
-        if self.finished.done() or not self._load_input(msg.effort):
+        if self._final_deadline is not None:
+            self._set_finished()  # the answer to the last state proves its delivery
+            return
+        if not self._load_input(msg.effort):
             return
         self._step()
         self._set_stamp()
@@ -308,7 +314,15 @@ class PlantNode(Node):
             self._finish()
 
     def _finish(self) -> None:
-        self._state_pub.wait_for_all_acked(Duration(seconds=FINAL_ACK_TIMEOUT))
+        """The last state is out: stop stepping, exit once it was delivered (see _poll_final)."""
+        self._final_deadline = time.monotonic() + FINAL_ACK_TIMEOUT
+
+    def _poll_final(self) -> None:
+        if (self._state_pub.wait_for_all_acked(Duration(seconds=0))
+                or time.monotonic() > self._final_deadline):
+            self._set_finished()
+
+    def _set_finished(self) -> None:
         if not self.finished.done():
             self.finished.set_result(self._k)
 
@@ -325,8 +339,9 @@ class PlantNode(Node):
     def _watchdog(self) -> None:
         if not self._started:
             self._try_start()
-        elif (not self.finished.done()
-              and time.monotonic() - self._last_publish > RESEND_TIMEOUT):
+        elif self._final_deadline is not None:
+            self._poll_final()
+        elif time.monotonic() - self._last_publish > RESEND_TIMEOUT:
             self.resends += 1
             self._publish_state()
 
@@ -336,7 +351,8 @@ class PlantNode(Node):
             self._latest_u_time = time.monotonic()
 
     def _tick_realtime(self) -> None:
-        if self.finished.done():
+        if self._final_deadline is not None:
+            self._poll_final()
             return
         if self._started:
             if time.monotonic() - self._latest_u_time > self.input_timeout:
