@@ -225,28 +225,14 @@ class Design:
         self.law = spec.law
         n = self.n
 
-        self.gamma0_max = _largest_admissible(
-            lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
-        if spec.gamma0 is None or spec.gamma0 == 0:
-            self.gamma0 = self.gamma0_max
-        else:
-            g0 = float(spec.gamma0)
-            if not (np.isfinite(g0) and g0 > 0):
-                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {g0}")
-            v = 2 * n * g0 * spec.omega.level(self.ple.P(g0))
-            if v > 4.0:
-                raise DesignError(
-                    f"gamma0 = {g0:.6g} is not admissible: the initial set is not inside E(gamma0)"
-                    f" (max 2 n gamma0 x^T P x = {v:.6g} > 4); the largest admissible gamma0 is"
-                    f" {self.gamma0_max:.6g}")
-            self.gamma0 = g0
-
-        self.delta_c = self._delta_c()
-        self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
-        self._build_psi()
-        self.T_f = float(self._K(1.0 / self.gamma0))
         if self.law == "zhou2020":
+            # The single-PLE design of Zhou 2020: its own gamma0, delta_0 and bound (reported
+            # under the same keys: delta_c = delta_0, T_f = T_theorem2 = (1 + delta_0)/gamma0).
             self._zhou_design()
+            self.delta_c = self.zhou_delta0
+            self.T_f = self.T_theorem2 = self.zhou_T_bound
+        else:
+            self._xie_zhou_design()
         bound = {"refined": self.T_f, "reciprocal": self.T_theorem2}[self.schedule]
         if self.law == "zhou2020":
             bound = self.zhou_T_bound
@@ -271,6 +257,29 @@ class Design:
             raise DesignError(f"T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}")
         self.gamma_c = self.gamma_of_t(self.T_c)
         self._build_run_table()
+
+    def _xie_zhou_design(self) -> None:
+        spec, n = self.spec, self.n
+        self.gamma0_max = _largest_admissible(
+            lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
+        if spec.gamma0 is None or spec.gamma0 == 0:
+            self.gamma0 = self.gamma0_max
+        else:
+            g0 = float(spec.gamma0)
+            if not (np.isfinite(g0) and g0 > 0):
+                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {g0}")
+            v = 2 * n * g0 * spec.omega.level(self.ple.P(g0))
+            if v > 4.0:
+                raise DesignError(
+                    f"gamma0 = {g0:.6g} is not admissible: the initial set is not inside E(gamma0)"
+                    f" (max 2 n gamma0 x^T P x = {v:.6g} > 4); the largest admissible gamma0 is"
+                    f" {self.gamma0_max:.6g}")
+            self.gamma0 = g0
+
+        self.delta_c = self._delta_c()
+        self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
+        self._build_psi()
+        self.T_f = float(self._K(1.0 / self.gamma0))
 
     # --- delta_c, f, T_f ------------------------------------------------------------------
     def _delta_c(self) -> float:
@@ -357,11 +366,11 @@ class Design:
             return self.gamma_c
         if t <= 0.0:
             return self.gamma0
-        return float(self.run_table(t)[0])
+        return float(self.run_table(math.log(self.T - t))[0])
 
     # --- the run-stage table ---------------------------------------------------------------
     def _gain_row(self, t: float) -> NDArray:
-        g = self.gamma_of_t(t)
+        g = self.gamma_of_t(min(max(t, 0.0), self.T_c))
         P = self._P_law(g)
         K = self.normalized.B.T @ P
         iu = np.triu_indices(self.n)
@@ -373,12 +382,20 @@ class Design:
         return self.ple.P(g)
 
     def _build_run_table(self) -> None:
+        """gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
+
+        Both schedules blow up like 1/(T - t) (Remark 1: K(u) ~ psi_f(inf) u near u = 0), so in
+        s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1): segments of
+        equal width in s, no crowding near T_c.
+        """
         n, m = self.n, self.m
         nk = m * n
+        lo, hi = math.log(self.T - self.T_c), math.log(self.T)
+        count = max(2, int(math.ceil((hi - lo) / 0.5)))
         full = PiecewiseChebyshev.fit(
-            self._gain_row, 0.0, self.T_c, degree=16, tol=self.GAIN_TOL,
+            lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=16, tol=self.GAIN_TOL,
             groups=[slice(0, 1), slice(1, 1 + nk), slice(1 + nk, None)],
-            min_width=1e-9 * self.T_c)
+            min_width=1e-9, initial=list(np.linspace(lo, hi, count + 1)))
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
         self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
         Pc = self._P_law(self.gamma_c)
@@ -392,8 +409,14 @@ class Design:
         n = self.n
         P = np.zeros((n, n))
         iu = np.triu_indices(n)
-        P[iu] = self.P_table(max(t, 0.0))
+        P[iu] = self.P_table(math.log(self.T - max(t, 0.0)))
         return P + np.triu(P, 1).T
+
+    def V(self, t: float, x: NDArray) -> float:
+        """The Lyapunov function of the proof: 2 n g x^T P(g) x at g = gamma_bar(t) (Theorem 2);
+        n g x^T P0(g) x for zhou2020. V <= 4 (resp. 1) keeps every input unsaturated."""
+        factor = self.n if self.law == "zhou2020" else 2 * self.n
+        return float(factor * self.gamma_bar(t) * (x @ self.P_bar(t) @ x))
 
     # --- Zhou 2020 (single PLE) -------------------------------------------------------------
     def zhou_P0(self, g: float) -> NDArray:
@@ -424,10 +447,14 @@ class Design:
             return float(np.max(np.real(sla.eigvals(g * dP0, P0))))
         r = self.ple.rho_ref
         self.zhou_delta0 = _sup_on_log_grid(delta0, 1e-3 * r, 1e4 * r, 61)
+        self.gamma0_max = _largest_admissible(
+            lambda g: n * g * self.spec.omega.level(self.zhou_P0(g)), 1.0, "E0(gamma)")
         if self.spec.gamma0 is None or self.spec.gamma0 == 0:
-            self.gamma0 = _largest_admissible(
-                lambda g: n * g * self.spec.omega.level(self.zhou_P0(g)), 1.0, "E0(gamma)")
+            self.gamma0 = self.gamma0_max
         else:
+            self.gamma0 = float(self.spec.gamma0)
+            if not (np.isfinite(self.gamma0) and self.gamma0 > 0):
+                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {self.gamma0}")
             v = n * self.gamma0 * self.spec.omega.level(self.zhou_P0(self.gamma0))
             if v > 1.0:
                 raise DesignError(f"gamma0 = {self.gamma0:.6g} is not admissible for zhou2020:"

@@ -1,7 +1,9 @@
 """Control laws with one call, (t, x) -> (u, U): this paper's, Zhou 2020's and Song et al. 2017's."""
 from __future__ import annotations
 
-from math import comb
+import math
+from bisect import bisect_right
+from math import comb, log
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,7 +34,8 @@ class _TableLaw:
         self._coefs = [np.ascontiguousarray(c[:, 1:]) for c in tab.coefs]
         self._deg = tab.degree
         self._K_c = np.ascontiguousarray(design.K_c)
-        self._K_0 = np.ascontiguousarray(tab(0.0)[1:].reshape(self.m, self.n))
+        self.T = design.T
+        self._K_0 = np.ascontiguousarray(tab(math.log(self.T))[1:].reshape(self.m, self.n))
         self.set_factor(factor)
 
     def set_factor(self, factor: float) -> None:
@@ -46,11 +49,11 @@ class _TableLaw:
             return self._K_c
         if t <= 0.0:
             return self._K_0
-        from bisect import bisect_right
+        s = log(self.T - t)   # the table's variable (Design._build_run_table)
         b = self._breaks
-        i = min(bisect_right(b, t) - 1, len(b) - 2)
+        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
         lo, hi = b[i], b[i + 1]
-        x = (2.0 * t - lo - hi) / (hi - lo)
+        x = (2.0 * s - lo - hi) / (hi - lo)
         basis = [1.0, x]
         x2 = x + x
         for _ in range(self._deg - 1):
