@@ -1,4 +1,4 @@
-"""Recorder node: writes the run's topics as received (raw CDR) into a rosbag2-compatible MCAP file."""
+"""Recorder node: the run's topics as received (raw CDR) into a rosbag2-compatible MCAP file."""
 
 from __future__ import annotations
 
@@ -281,6 +281,7 @@ def main(args: list[str] | None = None) -> int:
     # reach the finally that finishes the file.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
     node = None
+    exit_code = 0
     try:
         node = RecorderNode()
         rclpy.spin_until_future_complete(node, node.finished)
@@ -295,9 +296,10 @@ def main(args: list[str] | None = None) -> int:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             signal.signal(signal.SIGTERM, signal.SIG_IGN)
             node.finish()
+            exit_code = node.exit_code
             node.destroy_node()
         rclpy.try_shutdown()
-    return node.exit_code
+    return exit_code
 
 
 if __name__ == "__main__":

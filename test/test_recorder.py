@@ -52,7 +52,8 @@ class Recorder:
     def __init__(self, tmp_path, domain_id, *params, output=None, max_file_size=None,
                  ros_args=()):
         self.output = output or tmp_path / "out" / "run.mcap"
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                    PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
                    ROS_LOG_DIR=str(tmp_path / "log"))
         args = ["-p", f"output:={self.output}"]
@@ -60,7 +61,8 @@ class Recorder:
             args += ["-p", p]
         args += list(ros_args)
         self._err = open(tmp_path / "recorder.err", "w+")
-        self.proc = subprocess.Popen([sys.executable, "-m", "ptstab_ros.recorder", "--ros-args", *args],
+        self.proc = subprocess.Popen([sys.executable, "-m", "ptstab_ros.recorder",
+                                      "--ros-args", *args],
                                      env=env, cwd=tmp_path, stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL, stderr=self._err,
                                      preexec_fn=None if max_file_size is None else
@@ -115,8 +117,8 @@ class Publisher:
             if all(p.get_subscription_count() > 0 for p in self.pubs.values()):
                 return
             self.executor.spin_once(timeout_sec=0.05)
-        raise AssertionError("the recorder did not subscribe to all topics within "
-                             f"{timeout} s: {[t for t, p in self.pubs.items() if not p.get_subscription_count()]}")
+        missing = [t for t, p in self.pubs.items() if not p.get_subscription_count()]
+        raise AssertionError(f"the recorder did not subscribe to {missing} within {timeout} s")
 
     def publish_design(self, design=DESIGN):
         self.pubs["design"].publish(String(data=json.dumps(design)))
