@@ -10,7 +10,7 @@ from .design import Ball, DesignSpec, Ellipsoid, LAWS, Omega, PointSet, SCHEDULE
 from .system import DesignError, as_matrix, check_names
 
 __all__ = ["DESIGN_PARAMETERS", "load_params_file", "spec_from_params", "x0_from_params",
-           "parse_value"]
+           "parse_value", "params_from_spec"]
 
 # name: (type, default, description). One table for the controller node's declarations,
 # the CLI and README's parameter reference.
@@ -140,3 +140,23 @@ def x0_from_params(p: Mapping, n: int) -> np.ndarray:
     if not np.all(np.isfinite(x0)):
         raise DesignError(f"x0 has a non-finite entry: {x0.tolist()}")
     return x0
+
+
+def params_from_spec(spec: Mapping) -> dict:
+    """ROS parameters (flat, row-major) for a DesignSpec dict: the inverse of spec_from_params."""
+    A = np.array(spec["A"], float)
+    B = np.array(spec["B"], float)
+    omega = spec["omega"]
+    p = {"A": A.ravel().tolist(), "B": B.ravel().tolist(), "n": int(A.shape[0]),
+         "u_max": float(spec["u_max"]), "omega": omega["kind"],
+         "gamma0": float(spec.get("gamma0") or 0.0), "T": float(spec.get("T") or 0.0),
+         "T_c": float(spec.get("T_c") or 0.0), "margin": float(spec.get("margin", 0.2)),
+         "eta": float(spec.get("eta", 5.0)), "schedule": spec.get("schedule", "refined"),
+         "law": spec.get("law", "xie_zhou")}
+    if omega["kind"] == "ball":
+        p["D"] = float(omega["D"])
+    elif omega["kind"] == "ellipsoid":
+        p["omega_Q"] = np.array(omega["Q"], float).ravel().tolist()
+    else:
+        p["omega_points"] = np.array(omega["points"], float).ravel().tolist()
+    return p
