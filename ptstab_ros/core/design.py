@@ -192,6 +192,9 @@ def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count
     return best
 
 
+_DELTA_C_CACHE: dict = {}
+
+
 # --- the design ------------------------------------------------------------------------------
 class Design:
     """A frozen, serializable design; everything the run stage evaluates is precomputed.
@@ -283,10 +286,16 @@ class Design:
 
     # --- delta_c, f, T_f ------------------------------------------------------------------
     def _delta_c(self) -> float:
-        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), limit included."""
-        r = self.ple.rho_ref
-        inner = _sup_on_log_grid(lambda g: self.ple.h_stats(1.0 / g).delta, 1e-4 * r, 1e6 * r, 101)
-        return max(inner, self.ple.h_stats(0.0).delta)
+        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), limit included.
+
+        A property of (A, B u_max) alone: cached, so designs for several initial sets share it.
+        """
+        key = (self.normalized.A.tobytes(), self.normalized.B.tobytes(), self.normalized.B.shape)
+        if key not in _DELTA_C_CACHE:
+            r = self.ple.rho_ref
+            inner = _sup_on_log_grid(lambda g: self.ple.h_stats(1.0 / g).delta, 1e-4 * r, 1e6 * r, 101)
+            _DELTA_C_CACHE[key] = max(inner, self.ple.h_stats(0.0).delta)
+        return _DELTA_C_CACHE[key]
 
     def f_of_u(self, stats: NDArray) -> NDArray:
         """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""

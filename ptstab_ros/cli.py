@@ -1,0 +1,312 @@
+"""`ptstab`: design, simulate, reproduce the paper, check and replay recorded runs."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .core.design import Ball, Design, DesignSpec, LAWS
+from .core.params import load_params_file, parse_value, spec_from_params, x0_from_params
+from .core.system import DesignError
+
+__all__ = ["main", "default_params_file", "PAPER"]
+
+# The paper's Table 1 (Section 4): what `reproduce` runs and prints beside its own values.
+PAPER = {
+    "D": [1, 2, 3, 4],
+    "gamma0": [0.0856, 0.0466, 0.0320, 0.0244],
+    "T_f": [63.74, 107.38, 149.97, 191.85],
+    "T": [64, 108, 150, 192],
+    "T_c": [63.8, 107.8, 149.8, 191.8],
+}
+
+
+class UsageError(ValueError):
+    """Bad command-line input (exit code 2)."""
+
+
+def default_params_file() -> str:
+    """config/paper_example.yaml: from the installed share directory, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        path = Path(get_package_share_directory("ptstab_ros")) / "config" / "paper_example.yaml"
+        if path.is_file():
+            return str(path)
+    except Exception:  # noqa: BLE001 - no ament index: fall back to the source tree
+        pass
+    return str(Path(__file__).resolve().parents[1] / "config" / "paper_example.yaml")
+
+
+def _params(args) -> dict:
+    p = load_params_file(args.params_file or default_params_file(), "controller")
+    for name in ("D", "gamma0", "eta", "T", "T_c"):
+        value = getattr(args, name, None)
+        if value is not None:
+            p[name] = value
+    if getattr(args, "law", None):
+        p["law"] = args.law
+    if getattr(args, "schedule", None):
+        p["schedule"] = args.schedule
+    if getattr(args, "x0", None):
+        p["x0"] = parse_value(args.x0)
+    for item in getattr(args, "param", None) or []:
+        if "=" not in item:
+            raise UsageError(f"--param expects NAME=VALUE, got {item!r}")
+        name, value = item.split("=", 1)
+        p[name.strip()] = parse_value(value)
+    return p
+
+
+def _progress(total: float, desc: str, enable: bool):
+    """A tqdm bar on stderr advanced to a time value; a no-op when not wanted."""
+    if not enable:
+        return None, lambda t: None
+    from tqdm import tqdm
+    bar = tqdm(total=round(total, 3), desc=desc, unit="s", file=sys.stderr, leave=False,
+               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s [{elapsed}]")
+
+    def update(t):
+        bar.n = min(round(float(t), 3), bar.total)
+        bar.refresh()
+    return bar, update
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+# --- commands ----------------------------------------------------------------------------------
+def cmd_design(args) -> int:
+    d = Design(spec_from_params(_params(args)))
+    out = d.summary()
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"design for n = {d.n}, m = {d.m} ({d.law}, {d.schedule} schedule, eta = {d.eta:g})")
+        for key, value in out.items():
+            print(f"  {key:<11} {_fmt(value)}")
+        print(f"  certified bound T > {d.bound:.6g}; largest admissible gamma0 = {d.gamma0_max:.6g}")
+    return 0
+
+
+def cmd_simulate(args) -> int:
+    p = _params(args)
+    spec = spec_from_params(p)
+    d = Design(spec)
+    x0 = x0_from_params(p, d.n)
+    from .core.simulate import simulate
+    t_end = args.t_end if args.t_end is not None else d.T + 1.0
+    bar, update = _progress(t_end, "simulate", not args.json and sys.stderr.isatty())
+    res = simulate(d, x0, t_end=t_end, dt=args.dt, law=args.law or spec.law, progress=update)
+    if bar is not None:
+        bar.close()
+    out = {k: res.metrics[k] for k in ("u_max", "E_u", "x_norm_T")}
+    if res.law == "song2017":
+        out.update(U_max=res.metrics["U_max"], E_U=res.metrics["E_U"])
+    if args.plot:
+        from .plots import plot_run
+        gt = res.t[:: max(1, res.t.size // res.gamma_bar.size)][: res.gamma_bar.size]
+        plot_run(args.plot, res.t, res.x, res.u, gt, res.gamma_bar, T=d.T, T_c=d.T_c, U=res.U,
+                 u_max=d.system.u_max, title=f"{res.law}: n = {d.n}, T = {d.T:g}")
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"{res.law}: T = {d.T:g}, T_c = {d.T_c:g}, gamma0 = {d.gamma0:.6g}, x0 = {x0.tolist()}")
+        for key, value in out.items():
+            print(f"  {key:<9} {value:.6g}")
+        print(f"  ||x(T)||/||x0|| = {res.metrics['x_norm_T_rel']:.3e}, time saturated "
+              f"{res.metrics['time_saturated']:.3g} s")
+        if args.plot:
+            print(f"  figure: {args.plot}")
+    return 0
+
+
+def _reproduce_case(D: int, gamma0: float, A, B):
+    from .core.simulate import simulate
+    d = Design(DesignSpec(A=A, B=B, u_max=1.0, omega=Ball(float(D)), gamma0=gamma0, eta=5.0,
+                          schedule="refined", law="xie_zhou"))
+    x0 = (D / 2.0) * np.array([1.0, -1.0, 1.0, -1.0])
+    ours = simulate(d, x0, t_end=d.T + 1.0)
+    song = simulate(d, x0, law="song2017")
+    return d, ours, song
+
+
+def cmd_reproduce(args) -> int:
+    out_dir = Path(args.out)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"cannot create output directory {out_dir}: {exc.strerror}") from None
+    p = load_params_file(default_params_file(), "controller")
+    spec = spec_from_params(p)
+    A, B = np.asarray(spec.A), np.asarray(spec.B)
+    show = not args.json and sys.stderr.isatty()
+    from concurrent.futures import ProcessPoolExecutor
+    import multiprocessing
+    from tqdm import tqdm
+    # The four cases are independent: one process per core (2 here), results in D order.
+    workers = max(1, min(len(PAPER["D"]), os.cpu_count() or 1))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork")) as pool, \
+            tqdm(total=len(PAPER["D"]), desc="reproduce", file=sys.stderr, disable=not show) as bar:
+        futures = [pool.submit(_reproduce_case, D, g0, A, B)
+                   for D, g0 in zip(PAPER["D"], PAPER["gamma0"])]
+        cases = []
+        for fut in futures:
+            cases.append(fut.result())
+            bar.update(1)
+    designs = [c[0] for c in cases]
+    res = {
+        "D": PAPER["D"],
+        "gamma0": [d.gamma0 for d in designs],
+        "gamma0_max": [d.gamma0_max for d in designs],
+        "T_f": [d.T_f for d in designs],
+        "T": [d.T for d in designs],
+        "T_c": [d.T_c for d in designs],
+        "gamma_c": [d.gamma_c for d in designs],
+        "delta_c": designs[0].delta_c,
+        "u_max": [c[1].metrics["u_max"] for c in cases],
+        "E_u": [c[1].metrics["E_u"] for c in cases],
+        "U2_max": [c[2].metrics["U_max"] for c in cases],
+        "E_U2": [c[2].metrics["E_U"] for c in cases],
+        "x_norm_T_rel": [c[1].metrics["x_norm_T_rel"] for c in cases],
+    }
+    _write_tables(out_dir, res)
+    _write_figures(out_dir, cases)
+    (out_dir / "reproduce.json").write_text(json.dumps(res, indent=1))
+    if args.json:
+        keys = ("D", "gamma0", "T_f", "T", "T_c", "gamma_c", "delta_c", "u_max", "E_u",
+                "U2_max", "E_U2")
+        print(json.dumps({k: res[k] for k in keys}))
+    else:
+        print((out_dir / "tables.md").read_text())
+        print(f"figures: {', '.join(str(out_dir / f) for f in FIGURES)}")
+    return 0
+
+
+FIGURES = ("fig1_delta.png", "fig2_xie_zhou.png", "fig3_song.png")
+
+
+def _write_tables(out_dir: Path, res: dict) -> None:
+    cols = range(len(res["D"]))
+    row = lambda name, vals: f"| {name} | " + " | ".join(vals) + " |"  # noqa: E731
+    lines = ["## Table 1: settings for each D (paper | this implementation)", "",
+             "| | " + " | ".join(f"D = {D}" for D in res["D"]) + " |",
+             "|---|" + "---|" * len(res["D"]),
+             row("beta", [f"{D / 2:g}" for D in res["D"]]),
+             row("gamma0 (paper, used)", [f"{g:.4f}" for g in PAPER["gamma0"]]),
+             row("largest admissible gamma0", [f"{g:.6f}" for g in res["gamma0_max"]]),
+             row("T_f(gamma0)", [f"{PAPER['T_f'][i]:.2f} \\| {res['T_f'][i]:.4f}" for i in cols]),
+             row("T", [f"{PAPER['T'][i]} \\| {res['T'][i]:g}" for i in cols]),
+             row("T_c", [f"{PAPER['T_c'][i]} \\| {res['T_c'][i]:g}" for i in cols]),
+             row("gamma_c", [f"withheld \\| {res['gamma_c'][i]:.4f}" for i in cols]),
+             "", f"delta_c = {res['delta_c']:.6f} (the paper withholds it; approached as gamma -> infinity)",
+             "", "## Table 2: saturated input of this paper vs the unconstrained command U2 of Song et al.",
+             "", "(the paper withholds these values; its text: U2_max < u_max for D = 1, comparable for"
+             " D = 2, U2_max > 1 for D = 3, 4)", "",
+             "| | " + " | ".join(f"D = {D}" for D in res["D"]) + " |",
+             "|---|" + "---|" * len(res["D"]),
+             row("u_max", [f"{v:.4f}" for v in res["u_max"]]),
+             row("U2_max", [f"{v:.4f}" for v in res["U2_max"]]),
+             row("E_u", [f"{v:.4f}" for v in res["E_u"]]),
+             row("E_U2", [f"{v:.4f}" for v in res["E_U2"]]),
+             row("\\|\\|x(T)\\|\\| / \\|\\|x(0)\\|\\|", [f"{v:.2e}" for v in res["x_norm_T_rel"]]), ""]
+    (out_dir / "tables.md").write_text("\n".join(lines))
+
+
+def _write_figures(out_dir: Path, cases) -> None:
+    from .plots import plot_delta, plot_responses, plot_song
+    d = cases[0][0]
+    gam = np.logspace(-3, 4, 400)
+    stats = np.array([[h.delta, h.trace, h.trace_sq]
+                      for h in (d.ple.h_stats(1.0 / g) for g in gam)])
+    plot_delta(str(out_dir / FIGURES[0]), gam, stats[:, 0], d.f_of_u(stats), d.delta_c)
+    labels = [f"D = {c[0].spec.omega.D:g} (T = {c[0].T:g})" for c in cases]
+    plot_responses(str(out_dir / FIGURES[1]), [c[1] for c in cases], labels,
+                   title="This paper's controller, x0 = (D/2)(1, -1, 1, -1)")
+    plot_song(str(out_dir / FIGURES[2]), [c[2] for c in cases], labels)
+
+
+def cmd_check(args) -> int:
+    from .check import check_run
+    return check_run(args.run, as_json=args.json, plot=args.plot)
+
+
+def cmd_replay(args) -> int:
+    from .replay import replay_run
+    return replay_run(args.run, params=args.param or [], timeout=args.timeout)
+
+
+# --- parser ------------------------------------------------------------------------------------
+def _design_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params-file", help="ROS 2 parameter YAML (ros__parameters); default: the paper example")
+    p.add_argument("--D", type=float, help="radius of the initial ball")
+    p.add_argument("--gamma0", type=float, help="gamma(0) (0: the largest admissible)")
+    p.add_argument("--eta", type=float, help="feedback factor eta >= 0")
+    p.add_argument("--T", type=float, help="prescribed time (0: automatic)")
+    p.add_argument("--T_c", type=float, help="truncation time (0: T - margin)")
+    p.add_argument("--schedule", help="refined | reciprocal")
+    p.add_argument("--x0", help="initial state, e.g. 1,-1,1,-1")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="any parameter of the file, e.g. --param 'B=[0,0,0,1]' (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="ptstab", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("design", help="the certified design (gamma0, delta_c, T_f, T, T_c, gamma_c)")
+    _design_options(p)
+    p.add_argument("--law", help="|".join(LAWS))
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=cmd_design)
+    p = sub.add_parser("simulate", help="offline closed loop and the paper's metrics")
+    _design_options(p)
+    p.add_argument("--law", help="|".join(LAWS))
+    p.add_argument("--dt", type=float, help="sampled loop with zero-order hold (default: continuous time)")
+    p.add_argument("--t-end", type=float, help="end time (default T + 1)")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE.png", help="figure of ||x||, u and gamma_bar")
+    p.set_defaults(func=cmd_simulate)
+    p = sub.add_parser("reproduce", help="the paper's Tables 1-2 and Figures 1-3")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_reproduce)
+    p = sub.add_parser("check", help="verify the paper's claims on a recorded run (MCAP)")
+    p.add_argument("run", help="RUN.mcap")
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--plot", metavar="FILE.png")
+    p.set_defaults(func=cmd_check)
+    p = sub.add_parser("replay", help="feed a recorded state stream to a live controller and compare inputs")
+    p.add_argument("run", help="RUN.mcap")
+    p.add_argument("--param", action="append", metavar="NAME=VALUE",
+                   help="override a controller parameter for the replay (repeatable)")
+    p.add_argument("--timeout", type=float, default=120.0, help="seconds to wait for the controller")
+    p.set_defaults(func=cmd_replay)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (DesignError, UsageError) as exc:
+        print(f"ptstab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as exc:   # RunLogError and other input problems name themselves
+        print(f"ptstab {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
