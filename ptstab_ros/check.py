@@ -1,0 +1,453 @@
+"""`ptstab check`: verify the paper's claims on a recorded run (input bound, convergence, law)."""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import sys
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .core.design import Design
+from .core.laws import make_law
+from .core.system import DesignError
+from .mcap_io import RunLog, TruncatedRunWarning, read_run
+
+__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "LoadedRun", "RunCheck", "analyze_run",
+           "check_run", "load_run", "stamps_ns"]
+
+# ||x(T)|| / ||x(0)|| below this counts as "x -> 0 at T". The paper's continuous-time
+# claim is exact convergence; in double precision the offline continuous loop of the paper
+# example reaches ~1e-20, a fine sampled loop (dt = 1 ms) ~1e-22, so 1e-6 separates
+# "converged up to sampling and rounding" from "did not converge" with decades to spare.
+CONVERGENCE_TOL = 1e-6
+# A logged input against the law evaluated offline on the logged state: the controller runs
+# the same code on the same doubles, so any difference beyond rounding means another law,
+# another design or a state other than the one logged.
+RECOMPUTE_TOL = 1e-9
+NS_PER_S = 1_000_000_000
+_SPEC_KEYS = ("A", "B", "u_max", "omega")
+# Recorded results a rebuilt design must reproduce (relative), else the record is not its own.
+_SUMMARY_CHECK = ("gamma0", "T", "T_c", "gamma_c")
+_SUMMARY_RTOL = 1e-9
+
+
+def stamps_ns(records: list[tuple[int, bytes]]) -> NDArray[np.int64]:
+    """``header.stamp`` in integer ns of CDR messages that start with a std_msgs/Header.
+
+    The controller computes the maneuver time from integer nanoseconds; the float seconds of
+    :class:`~ptstab_ros.mcap_io.JointSeries` would round the stamp.
+    """
+    out = np.empty(len(records), dtype=np.int64)
+    for k, (_, data) in enumerate(records):
+        end = "<" if data[1] & 1 else ">"
+        sec, nanosec = struct.unpack_from(end + "iI", data, 4)
+        out[k] = sec * NS_PER_S + nanosec
+    return out
+
+
+@dataclass
+class _Record:
+    """A design record with its rebuilt design, law, eta and resolved maneuver start."""
+
+    index: int
+    log_time_ns: int
+    record: dict[str, Any]
+    design: Design
+    law: Any
+    eta: float
+    start_ns: int
+
+
+@dataclass
+class LoadedRun:
+    """A run file validated against its design records, samples keyed by integer stamps.
+
+    Attributes
+    ----------
+    log : RunLog
+    records : list of _Record
+        Design records in file order, each with its Design and law at the recorded eta.
+    n, m : int
+    state_ns, x : unique state stamps (first occurrence, file order) and states
+    state_repeated : int
+        States whose stamp was seen before (a lockstep plant re-sends an unanswered state).
+    input_ns, input_log, u : every logged input (file order)
+    """
+
+    log: RunLog
+    records: list[_Record]
+    n: int
+    m: int
+    state_ns: NDArray[np.int64]
+    state_log: NDArray[np.int64]
+    x: NDArray[np.float64]
+    state_repeated: int
+    input_ns: NDArray[np.int64]
+    input_log: NDArray[np.int64]
+    u: NDArray[np.float64]
+
+    def record_at(self, log_time_ns: int) -> _Record:
+        """The design record in force at a log time: the last one logged at or before it."""
+        best = self.records[0]
+        for rec in self.records:
+            if rec.log_time_ns <= log_time_ns:
+                best = rec
+        return best
+
+
+def _fail(log: RunLog, text: str) -> ValueError:
+    return ValueError(f"{log.path}: {text}")
+
+
+def _series(log: RunLog, name: str):
+    try:
+        return log.joint_series(name)
+    except KeyError as exc:
+        raise _fail(log, f"no {name!r} topic ({exc.args[0].split('; ', 1)[-1]}): "
+                         "not a closed-loop run of the ptstab_ros nodes") from None
+
+
+def _check_record(log: RunLog, k: int, record: dict[str, Any]) -> None:
+    spec = record.get("spec")
+    what = f"design record {k + 1} of {len(log.designs)}"
+    if not isinstance(spec, dict):
+        raise _fail(log, f"{what} has no 'spec' (keys: {sorted(record)}); expected the JSON "
+                         "a ptstab_ros controller publishes on 'design'")
+    missing = [key for key in _SPEC_KEYS if key not in spec]
+    if missing:
+        raise _fail(log, f"{what}: 'spec' lacks {missing}")
+
+
+def _build(log: RunLog, k: int, record: dict[str, Any], cache: dict[str, Design]) -> Design:
+    key = json.dumps(record["spec"], sort_keys=True)
+    if key not in cache:
+        try:
+            design = Design.from_dict(record)
+        except (DesignError, KeyError, TypeError, ValueError) as exc:
+            raise _fail(log, f"design record {k + 1}: cannot rebuild its design from 'spec': "
+                             f"{exc}") from None
+        for name in _SUMMARY_CHECK:
+            recorded = record.get(name)
+            if recorded is None:
+                continue
+            rebuilt = getattr(design, name)
+            if not math.isclose(float(recorded), rebuilt, rel_tol=_SUMMARY_RTOL):
+                raise _fail(log, f"design record {k + 1}: recorded {name} = {recorded!r}, its "
+                                 f"spec gives {rebuilt!r}: the record does not match its spec")
+        cache[key] = design
+    return cache[key]
+
+
+def _law(design: Design, eta: float):
+    law = make_law(design)
+    if hasattr(law, "set_eta"):
+        law.set_eta(eta)
+    return law
+
+
+def load_run(path: str | Path) -> LoadedRun:
+    """Read and validate a run: design records rebuilt, state/input sizes against n and m.
+
+    Raises
+    ------
+    ValueError
+        Not a run file, no usable design record, or samples of another system (the message
+        names the mismatch). A truncated file warns (:class:`TruncatedRunWarning`) and loads.
+    """
+    log = read_run(path)
+    cache: dict[str, Design] = {}
+    states = _series(log, "state")
+    inputs = _series(log, "input")
+    if len(states) == 0:
+        raise _fail(log, "no state samples")
+    state_topic, input_topic = log.topic("state"), log.topic("input")
+    state_ns = stamps_ns(log.raw[state_topic])
+
+    records = []
+    for k, rec in enumerate(log.designs):
+        _check_record(log, k, rec.design)
+        design = _build(log, k, rec.design, cache)
+        eta = float(rec.design.get("eta", rec.design["spec"].get("eta", design.eta)))
+        log_time = rec.log_time_ns if rec.log_time_ns is not None else 0
+        start = float(rec.design.get("maneuver_start", -1.0))
+        if start >= 0:
+            start_ns = round(start * NS_PER_S)
+        else:
+            # -1: the stamp of the first state the controller receives after publishing it.
+            later = np.nonzero(states.log_time >= log_time)[0]
+            start_ns = int(state_ns[later[0]] if later.size else state_ns[0])
+        records.append(_Record(k, log_time, rec.design, design, _law(design, eta), eta,
+                               start_ns))
+    n, m = records[0].design.n, records[0].design.m
+    for rec in records[1:]:
+        if (rec.design.n, rec.design.m) != (n, m):
+            raise _fail(log, f"design record {rec.index + 1} is for n = {rec.design.n}, "
+                             f"m = {rec.design.m}, record 1 for n = {n}, m = {m}")
+    for series, size, letter, what in ((states, n, "x", "n"), (inputs, m, "u", "m")):
+        names = series.names
+        if len(names) != size or np.isnan(series.values).any():
+            raise _fail(log, f"{series is states and 'state' or 'input'} messages carry "
+                             f"{len(names)} values ({', '.join(names)}), the design has "
+                             f"{what} = {size} ({letter}1..{letter}{size}): a run of another "
+                             "system, or a message with a missing entry")
+
+    _, first = np.unique(state_ns, return_index=True)
+    first.sort()
+    return LoadedRun(
+        log=log, records=records, n=n, m=m,
+        state_ns=state_ns[first], state_log=states.log_time[first], x=states.values[first],
+        state_repeated=len(state_ns) - len(first),
+        input_ns=stamps_ns(log.raw[input_topic]), input_log=inputs.log_time, u=inputs.values)
+
+
+@dataclass
+class RunCheck:
+    """The claims on one run; ``holds`` is None for a claim the run does not reach."""
+
+    report: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def all_hold(self) -> bool:
+        return bool(self.report["all_hold"])
+
+
+def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]:
+    """Input bound and recomputation of every logged input; u aligned to the unique states."""
+    index = {int(s): k for k, s in enumerate(run.state_ns)}
+    first_u: dict[int, NDArray] = {}
+    u_on_states = np.full((len(run.state_ns), run.m), np.nan)
+    worst = (0.0, None)
+    max_abs, u_max_at, bound_ok = 0.0, run.records[-1].design.system.u_max, True
+    counts = {"recomputed": 0, "reanswered": 0, "zero_commands": 0, "unpaired_nonzero": 0}
+    for k in range(len(run.input_ns)):
+        u = run.u[k]
+        rec = run.record_at(int(run.input_log[k]))
+        u_max = rec.design.system.u_max
+        peak = float(np.max(np.abs(u)))
+        if peak > max_abs:
+            max_abs, u_max_at = peak, u_max
+        bound_ok &= peak <= u_max
+        stamp = int(run.input_ns[k])
+        j = index.get(stamp)
+        if stamp in first_u and np.array_equal(u, first_u[stamp]):
+            counts["reanswered"] += 1       # the answer to a re-sent state
+            continue
+        if stamp in first_u or j is None:
+            if not np.any(u):
+                counts["zero_commands"] += 1  # stale/stopped controller: u = 0 by design
+                continue
+            if j is None:
+                counts["unpaired_nonzero"] += 1
+                continue
+        u_law, _ = rec.law((stamp - rec.start_ns) / NS_PER_S, run.x[j])
+        dev = float(np.max(np.abs(u - u_law)))
+        counts["recomputed"] += 1
+        if stamp not in first_u:
+            first_u[stamp] = u
+            u_on_states[j] = u
+        if dev > worst[0] or worst[1] is None:
+            worst = (dev, (stamp - rec.start_ns) / NS_PER_S)
+    bound = {"max_abs_u": max_abs, "u_max": u_max_at, "holds": bool(bound_ok)}
+    max_dev = worst[0] if counts["recomputed"] else None
+    holds = (counts["recomputed"] > 0 and max_dev <= RECOMPUTE_TOL
+             and counts["unpaired_nonzero"] == 0)
+    recompute = {"max_deviation": max_dev, "at_t": worst[1], "tolerance": RECOMPUTE_TOL,
+                 **counts, "holds": bool(holds)}
+    return bound, recompute, u_on_states
+
+
+def _convergence(run: LoadedRun) -> tuple[dict[str, Any], NDArray]:
+    """||x|| at T_c and T relative to ||x(0)|| of the last maneuver; x != 0 before T."""
+    rec = run.records[-1]
+    design = rec.design
+    t = (run.state_ns - rec.start_ns) / NS_PER_S
+    norms = np.linalg.norm(run.x, axis=1)
+    in_maneuver = np.nonzero(t >= 0)[0]
+    if in_maneuver.size == 0:
+        raise _fail(run.log, f"no state at or after the maneuver start "
+                             f"{rec.start_ns / NS_PER_S:g} s")
+    k0 = in_maneuver[np.argmin(t[in_maneuver])]
+    x0 = float(norms[k0])
+    if x0 == 0.0:
+        raise _fail(run.log, "x(0) = 0 at the maneuver start: nothing to stabilize")
+    dt = float(np.median(np.diff(t[in_maneuver]))) if in_maneuver.size > 1 else 0.0
+    t_last = float(t[in_maneuver].max())
+
+    def at(time: float) -> float | None:
+        if t_last < time - 0.5 * dt:
+            return None  # the run ends before `time`
+        k = in_maneuver[np.argmin(np.abs(t[in_maneuver] - time))]
+        return float(norms[k] / x0)
+
+    before = in_maneuver[t[in_maneuver] < design.T]
+    nonzero = bool(np.all(norms[before] > 0.0))
+    x_T = at(design.T)
+    if not nonzero:
+        holds: bool | None = False
+    elif x_T is None:
+        holds = None
+    else:
+        holds = x_T <= CONVERGENCE_TOL
+    conv = {"x0_norm": x0, "x_Tc_rel": at(design.T_c), "x_T_rel": x_T,
+            "min_rel_before_T": float(norms[before].min() / x0) if before.size else None,
+            "nonzero_before_T": nonzero, "reached_T": x_T is not None,
+            "t0": float(t[k0]), "t_last": t_last, "tolerance": CONVERGENCE_TOL,
+            "holds": holds}
+    return conv, t
+
+
+def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray]:
+    """All claims on a run: (RunCheck, LoadedRun, maneuver times of the states, u on them)."""
+    run = load_run(path)
+    bound, recompute, u_states = _recompute(run)
+    conv, t = _convergence(run)
+    d = run.records[-1].design
+    claims = [bound["holds"], conv["holds"], recompute["holds"]]
+    counts = run.log.counts()
+    status = [c for topic, c in counts.items() if topic.rsplit("/", 1)[-1] == "status"]
+    report = {
+        "file": str(run.log.path), "truncated": run.log.truncated, "warning": run.log.warning,
+        "design": {"n": d.n, "m": d.m, "gamma0": d.gamma0, "T": d.T, "T_c": d.T_c,
+                   "gamma_c": d.gamma_c, "law": d.law, "eta": run.records[-1].eta,
+                   "maneuver_start": run.records[-1].start_ns / NS_PER_S,
+                   "records": len(run.records)},
+        "samples": {"states": len(run.state_ns), "states_repeated": run.state_repeated,
+                    "inputs": len(run.input_ns), "status": status[0] if status else 0},
+        "input_bound": bound, "convergence": conv, "recompute": recompute,
+        "all_hold": all(c is not False for c in claims),
+    }
+    return RunCheck(report), run, t, u_states
+
+
+def _fmt(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3g}"
+
+
+def _verdict(holds: bool | None) -> str:
+    return {True: "yes", False: "NO", None: "not reached"}[holds]
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The claim | value | holds table of `ptstab check`."""
+    d, s = report["design"], report["samples"]
+    b, c, r = report["input_bound"], report["convergence"], report["recompute"]
+    rows = [
+        (f"|u_i| <= u_max at every input", f"max |u| = {_fmt(b['max_abs_u'])}, "
+         f"u_max = {_fmt(b['u_max'])}", _verdict(b["holds"])),
+        ("x(t) != 0 for 0 <= t < T", f"min ||x||/||x0|| = {_fmt(c['min_rel_before_T'])}",
+         _verdict(c["nonzero_before_T"])),
+        (f"||x(T_c)||/||x0|| (T_c = {d['T_c']:g} s)", _fmt(c["x_Tc_rel"]),
+         "" if c["x_Tc_rel"] is not None else "not reached"),
+        (f"||x(T)||/||x0|| <= {CONVERGENCE_TOL:g} (T = {d['T']:g} s)",
+         _fmt(c["x_T_rel"]) if c["reached_T"] else f"run ends at t = {c['t_last']:g} s",
+         _verdict(c["holds"])),
+        (f"u = law(t, x), |du| <= {RECOMPUTE_TOL:g}",
+         f"max |du| = {_fmt(r['max_deviation'])} ({r['recomputed']} inputs)",
+         _verdict(r["holds"])),
+    ]
+    w0 = max(len(row[0]) for row in rows)
+    w1 = max(len(row[1]) for row in rows)
+    lines = [f"file: {report['file']}" + (" (truncated)" if report["truncated"] else ""),
+             f"design: n={d['n']} m={d['m']} law={d['law']} gamma0={d['gamma0']:.6g} "
+             f"T={d['T']:g} T_c={d['T_c']:g} gamma_c={d['gamma_c']:.6g} eta={d['eta']:g} "
+             f"({d['records']} record(s), maneuver start {d['maneuver_start']:g} s)",
+             f"samples: {s['states']} states ({s['states_repeated']} re-sent), "
+             f"{s['inputs']} inputs ({r['reanswered']} re-answers, {r['zero_commands']} "
+             f"u = 0 commands, {r['unpaired_nonzero']} without a state), {s['status']} status",
+             "",
+             f"{'claim':<{w0}} | {'value':<{w1}} | holds",
+             f"{'-' * w0}-+-{'-' * w1}-+------"]
+    lines += [f"{a:<{w0}} | {v:<{w1}} | {h}" for a, v, h in rows]
+    lines.append(f"all claims hold: {'yes' if report['all_hold'] else 'NO'}")
+    return "\n".join(lines)
+
+
+def _plot(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
+    from .plots import plot_run
+    rec = run.records[-1]
+    design = rec.design
+    keep = t >= 0
+    gamma = np.array([design.gamma_bar(v) for v in t[keep]])
+    U = None
+    try:
+        status = run.log.status
+        U_cols = [f"U{i + 1}" for i in range(run.m)]
+        if all(c in status.names for c in U_cols):
+            idx = {int(s): k for k, s in enumerate(stamps_ns(run.log.raw[run.log.topic("status")]))}
+            U = np.full((len(t), run.m), np.nan)
+            for j, stamp in enumerate(run.state_ns):
+                k = idx.get(int(stamp))
+                if k is not None:
+                    U[j] = [status.column(c)[k] for c in U_cols]
+            U = U[keep]
+    except KeyError:
+        pass  # a run without status: no unsaturated command to draw
+    plot_run(path, t[keep], run.x[keep], u[keep], t[keep], gamma, T=design.T,
+             T_c=design.T_c, U=U, u_max=design.system.u_max,
+             title=f"{Path(run.log.path).name}: n={design.n} m={design.m} T={design.T:g} s")
+
+
+def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) -> int:
+    """Verify the paper's claims on a recorded run and print the result.
+
+    Parameters
+    ----------
+    path : str or Path
+        Run file (MCAP) of the recorder.
+    as_json : bool
+        Print one JSON object instead of the table.
+    plot : str, optional
+        Write a figure of ||x||, u and gamma_bar over the maneuver time to this file.
+
+    Returns
+    -------
+    int
+        0 when every claim the run reaches holds, 1 when one fails.
+
+    Raises
+    ------
+    ValueError
+        Unusable input: not an MCAP run, no design record, a record without a usable
+        'spec', samples of another system (the message names the mismatch).
+
+    Notes
+    -----
+    Claims (Xie & Zhou, Theorem 2 with the truncation of Remark 2):
+
+    - input bound: |u_i| <= u_max at every logged input, compared exactly (the saturation
+      clips to u_max exactly);
+    - convergence: x(t) != 0 for every state with 0 <= t < T, and
+      ||x(T)|| / ||x(0)|| <= CONVERGENCE_TOL (1e-6) at the state nearest T, t the maneuver
+      time (stamp - maneuver start of the last design record). A run ending before T does
+      not reach the claim ("not reached", JSON null), which does not fail the check;
+      ||x(T_c)|| / ||x(0)|| is reported for information;
+    - recomputation: every logged input against the law rebuilt from the design record in
+      force at its log time (the last one logged at or before it, at that record's eta),
+      evaluated on the logged state of the same stamp: max |u_logged - u_law| <=
+      RECOMPUTE_TOL (1e-9). A repeated input equal to the first for its stamp (answer to a
+      re-sent state) and an input u = 0 repeating a stamp or without a state (the
+      controller's stale/stopped command) are counted, not recomputed; a nonzero input
+      without a state of its stamp fails the claim.
+
+    A truncated file (recorder killed) is checked on what it holds; its warning goes to
+    stderr as one line.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TruncatedRunWarning)
+        result, run, t, u = analyze_run(path)
+    report = result.report
+    if report["truncated"]:
+        print(f"ptstab check: warning: {' '.join(report['warning'].split())}", file=sys.stderr)
+    if plot:
+        _plot(plot, run, t, u)
+    if as_json:
+        print(json.dumps(report, sort_keys=False))
+    else:
+        print(format_report(report))
+    return 0 if result.all_hold else 1
