@@ -2,11 +2,12 @@
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python test/data/make_fixtures.py [NAME ...]
 
-Each scenario is one lockstep closed loop on a private ROS domain: the recorder and the
-controller start first; the plant starts once a probe node sees both subscribed to ``state``
-(the plant starts stepping as soon as the controller has matched, and a volatile reader that
-matches later would miss the first states). The plant exits at ``stop_time``, the recorder
-finishes when the plant is gone, the controller gets SIGINT. A recording is kept only if it
+Each scenario is one lockstep closed loop on a private ROS domain: the recorder and the plant
+start first, the controller once a probe node sees them on the graph and a moment later (the
+plant steps as soon as the controller has matched, and a volatile reader that matched later
+would miss the first states; the controller's start-up design record is latched). The plant
+exits at ``stop_time``, the recorder finishes when the plant is gone, the controller gets
+SIGINT. A recording is kept only if it
 holds every state stamp from t = 0 to stop_time, each answered by an input and a status
 (a state the plant re-sent, its re-answer and the controller's u = 0 commands after the plant
 stopped are kept: they are part of a real run, and ``ptstab check`` accounts for them).
@@ -32,6 +33,8 @@ from ptstab_ros.mcap_io import read_run  # noqa: E402
 PAPER_A = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, -2.0]
 TWO_DI_A = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
 TWO_DI_B = [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+
+SETTLE_S = 2.0
 
 # T = 64 s for the paper example, 13 s for the two double integrators (automatic T):
 # stop_time = T + 1 s.
@@ -62,12 +65,8 @@ def write_params(path: Path, params: dict) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
-def _wait_subscribed(domain: int, timeout: float, procs: list) -> None:
-    """Until the controller and the recorder subscribe to /state and the design is out.
-
-    The controller builds its design in __init__, before it creates any subscription, so a
-    controller subscribed to /state is ready to answer.
-    """
+def _wait_graph(domain: int, timeout: float, procs: list) -> None:
+    """Until the recorder subscribes to /state and /design and the plant publishes /state."""
     with rosproc.RosContext(domain) as ros:
         probe = ros.node("fixture_probe")
 
@@ -75,13 +74,13 @@ def _wait_subscribed(domain: int, timeout: float, procs: list) -> None:
             for proc in procs:
                 if proc.returncode is not None:
                     raise RuntimeError(f"{proc.cmd[0]} exited early:\n{proc.output()}")
-            return (probe.count_subscribers("/state") >= 2
-                    and probe.count_publishers("/design") >= 1
-                    and probe.count_subscribers("/input") >= 1)
+            return (probe.count_subscribers("/state") >= 1
+                    and probe.count_subscribers("/design") >= 1
+                    and probe.count_publishers("/state") >= 1)
 
         if not ros.spin_until(ready, timeout):
-            raise RuntimeError("controller/recorder did not come up within "
-                               f"{timeout:g} s:\n" + "\n".join(p.output() for p in procs))
+            raise RuntimeError(f"recorder/plant did not come up within {timeout:g} s:\n"
+                               + "\n".join(p.output() for p in procs))
 
 
 def record(name: str, params: dict, out: Path, domain: int, workdir: Path) -> Path:
@@ -93,18 +92,19 @@ def record(name: str, params: dict, out: Path, domain: int, workdir: Path) -> Pa
     ros_args = ["--ros-args", "--params-file", str(params_file)]
     started = time.monotonic()
     with rosproc.NodeProcess("recorder", ros_args + ["-p", f"output:={tmp_out}"], env) as rec, \
-            rosproc.NodeProcess("controller", ros_args + ["-p", "use_sim_time:=true"],
-                                env) as ctrl:
-        _wait_subscribed(domain, 120.0, [rec, ctrl])
-        with rosproc.NodeProcess("plant", ros_args, env) as plant:
+            rosproc.NodeProcess("plant", ros_args, env) as plant:
+        _wait_graph(domain, 60.0, [rec, plant])
+        # The plant waits for the controller; meanwhile the recorder matches the plant.
+        time.sleep(SETTLE_S)
+        with rosproc.NodeProcess("controller", ros_args + ["-p", "use_sim_time:=true"],
+                                 env) as ctrl:
             steps = round(params["stop_time"] / params["dt"])
-            code = plant.wait(60.0 + steps / 100.0)
+            code = plant.wait(120.0 + steps / 100.0)
             if code != 0:
                 raise RuntimeError(f"plant exited with {code}:\n{plant.output()}")
-        code = rec.wait(30.0)
-        if code != 0:
-            raise RuntimeError(f"recorder exited with {code}:\n{rec.output()}")
-        ctrl.stop()
+            code = rec.wait(30.0)
+            if code != 0:
+                raise RuntimeError(f"recorder exited with {code}:\n{rec.output()}")
     elapsed = time.monotonic() - started
     log = read_run(tmp_out)
     n_states = round(params["stop_time"] / params["dt"]) + 1

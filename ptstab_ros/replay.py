@@ -1,0 +1,334 @@
+"""`ptstab replay`: feed a recorded state stream to a live controller and compare its inputs."""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .check import NS_PER_S, LoadedRun, load_run
+from .core.params import DESIGN_PARAMETERS, params_from_spec, parse_value
+from .mcap_io import TruncatedRunWarning
+
+__all__ = ["IDENTICAL_TOL", "REPLAY_DOMAIN_IDS", "controller_command", "replay_run"]
+
+# Same code, same doubles, same maneuver time: a replay without overrides must give the
+# recorded inputs up to rounding noise of the order of one ulp of |u| <= u_max.
+IDENTICAL_TOL = 1e-12
+# Kept apart from the test suite's ids (1..101) and the manual range (101..120); the lock
+# files are the test helpers' (test/rosproc.py), so concurrent replays never share a domain.
+REPLAY_DOMAIN_IDS = range(160, 231)
+_LOCK_DIR = Path(tempfile.gettempdir()) / "ptstab_ros_domain_locks"
+STEP_TIMEOUT = 10.0        # s of wall time for one input before the replay gives up
+PROGRESS_PERIOD = 2.0      # s of wall time between progress lines
+STOP_TIMEOUT = 10.0
+
+
+def _allocate_domain() -> tuple[int, int]:
+    """A free ROS_DOMAIN_ID and the fd of its lock (held until closed)."""
+    _LOCK_DIR.mkdir(exist_ok=True)
+    for domain in REPLAY_DOMAIN_IDS:
+        fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        return domain, fd
+    raise ValueError(f"no free ROS domain id in {REPLAY_DOMAIN_IDS.start}.."
+                     f"{REPLAY_DOMAIN_IDS.stop - 1} for the replay")
+
+
+def controller_command(env: Mapping[str, str]) -> list[str]:
+    """The controller executable as ``ros2 run ptstab_ros controller`` would find it.
+
+    ``<prefix>/lib/ptstab_ros/controller`` of the package in the ament index, else the
+    module run by this interpreter (a checkout without install).
+    """
+    try:
+        from unittest import mock
+
+        from ament_index_python.packages import get_package_prefix
+        with mock.patch.dict(os.environ, {"AMENT_PREFIX_PATH": env.get("AMENT_PREFIX_PATH", "")}):
+            prefix = get_package_prefix("ptstab_ros")
+        exe = Path(prefix) / "lib" / "ptstab_ros" / "controller"
+        if os.access(exe, os.X_OK):
+            return [str(exe)]
+    except (ImportError, LookupError, OSError):  # not installed: no ament index entry
+        pass
+    return [sys.executable, "-m", "ptstab_ros.controller_node"]
+
+
+def _overrides(params: Sequence[str]) -> dict[str, Any]:
+    out = {}
+    for item in params:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
+        out[name.strip()] = parse_value(value)
+    return out
+
+
+def _yaml_scalar(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_yaml_scalar(v) for v in value) + "]"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    return '"' + str(value).replace('"', '\\"') + '"'
+
+
+def controller_parameters(run: LoadedRun, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Parameters that rebuild the controller of the run's last design record."""
+    rec = run.records[-1]
+    p = params_from_spec(rec.record["spec"])
+    p["eta"] = float(rec.eta)
+    p["maneuver_start"] = rec.start_ns / NS_PER_S
+    p["use_sim_time"] = True
+    # A replay is paced by this process: a wall-time gap must not turn the controller stale.
+    p["stale_timeout"] = 3600.0
+    for name, value in overrides.items():
+        # '--param eta=2' parses as an int; rcl refuses an integer for a double parameter.
+        kind = DESIGN_PARAMETERS.get(name, ("",))[0]
+        if kind == "double" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        elif kind == "double_array" and isinstance(value, list):
+            value = [float(v) for v in value]
+        p[name] = value
+    return p
+
+
+def _write_params(path: Path, params: Mapping[str, Any]) -> None:
+    lines = ["/**:", "  ros__parameters:"]
+    lines += [f"    {k}: {_yaml_scalar(v)}" for k, v in params.items()]
+    path.write_text("\n".join(lines) + "\n")
+
+
+class _Replayer:
+    """The replay's own node: /clock and state out, input in."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        self._rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = Node("ptstab_replay", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=10)
+        self.clock_pub = self.node.create_publisher(Clock, "/clock", qos)
+        self.state_pub = self.node.create_publisher(JointState, "state", qos)
+        self.inputs: dict[int, np.ndarray] = {}
+        self.node.create_subscription(JointState, "input", self._on_input, qos)
+        self.Clock, self.JointState = Clock, JointState
+
+    def _on_input(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        self.inputs.setdefault(stamp, np.array(msg.effort, dtype=float))
+
+    def matched(self) -> bool:
+        return (self.state_pub.get_subscription_count() > 0
+                and self.clock_pub.get_subscription_count() > 0
+                and self.node.count_publishers("input") > 0)
+
+    def publish(self, stamp_ns: int, x: np.ndarray, names: list[str]) -> None:
+        clock = self.Clock()
+        clock.clock.sec, clock.clock.nanosec = divmod(int(stamp_ns), NS_PER_S)
+        self.clock_pub.publish(clock)
+        msg = self.JointState()
+        msg.header.stamp = clock.clock
+        msg.name = names
+        msg.position = [float(v) for v in x]
+        self.state_pub.publish(msg)
+
+    def spin_until(self, predicate, timeout: float, proc: subprocess.Popen) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline or proc.poll() is not None:
+                return predicate()
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+
+def _tail(path: Path, lines: int = 5) -> str:
+    try:
+        text = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return " | ".join(text[-lines:])
+
+
+def _stop(proc: subprocess.Popen) -> int:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(STOP_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
+           progress=None) -> dict[str, Any]:
+    """Replay a run through a new controller process; the comparison as a dict.
+
+    The recorded states (each stamp once, in file order) are published one at a time,
+    /clock first, then the state, waiting for the input of the same stamp before the next.
+    Each new input is compared with the first recorded input of that stamp.
+
+    Raises
+    ------
+    ValueError
+        An unusable run file, a controller that exits (e.g. an override gives an invalid
+        design: its message is quoted) or does not come up within ``timeout`` s, or an
+        input that does not come within STEP_TIMEOUT s.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", TruncatedRunWarning)
+        run = load_run(path)
+    if run.log.truncated:
+        print(f"ptstab replay: warning: {' '.join(run.log.warning.split())}", file=sys.stderr)
+    if len({(r.eta, str(r.record["spec"])) for r in run.records}) > 1:
+        print("ptstab replay: warning: the run has design records with different designs or "
+              "eta; the replay uses the last one throughout", file=sys.stderr)
+    recorded: dict[int, np.ndarray] = {}
+    for stamp, u in zip(run.input_ns, run.u):
+        recorded.setdefault(int(stamp), u)
+    params = controller_parameters(run, overrides)
+    names = [f"x{i + 1}" for i in range(run.n)]
+    domain, lock = _allocate_domain()
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="ptstab_replay_") as tmp:
+        tmp_path = Path(tmp)
+        params_file = tmp_path / "params.yaml"
+        _write_params(params_file, params)
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        env.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
+        # A pip install into a venv puts the ament index under sys.prefix (as test/rosproc).
+        prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+        env["AMENT_PREFIX_PATH"] = os.pathsep.join(dict.fromkeys(prefixes + [sys.prefix]))
+        err_path = tmp_path / "controller.err"
+        cmd = controller_command(env) + ["--ros-args", "--params-file", str(params_file)]
+        replayer = None
+        with open(err_path, "wb") as err:
+            proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            replayer = _Replayer(domain)
+            if not replayer.spin_until(replayer.matched, timeout, proc):
+                if proc.poll() is not None:
+                    raise ValueError(f"controller exited with code {proc.returncode}: "
+                                     f"{_tail(err_path)}")
+                raise ValueError(f"controller did not come up within {timeout:g} s")
+            ready = time.monotonic()
+            diffs = np.full(len(run.state_ns), np.nan)
+            next_progress = ready + PROGRESS_PERIOD
+            for k, (stamp, x) in enumerate(zip(run.state_ns, run.x)):
+                stamp = int(stamp)
+                replayer.publish(stamp, x, names)
+                if not replayer.spin_until(lambda: stamp in replayer.inputs, STEP_TIMEOUT, proc):
+                    raise ValueError(
+                        f"no input for the state stamped {stamp / NS_PER_S:.9f} s "
+                        f"({k + 1} of {len(run.state_ns)}) within {STEP_TIMEOUT:g} s"
+                        + (f"; controller exited with {proc.returncode}: {_tail(err_path)}"
+                           if proc.poll() is not None else ""))
+                if stamp in recorded:
+                    diffs[k] = float(np.max(np.abs(replayer.inputs[stamp] - recorded[stamp])))
+                if progress is not None and time.monotonic() >= next_progress:
+                    next_progress += PROGRESS_PERIOD
+                    progress(k + 1, len(run.state_ns))
+            finished = time.monotonic()
+        finally:
+            if replayer is not None:
+                replayer.close()
+            code = _stop(proc)
+            os.close(lock)
+    compared = ~np.isnan(diffs)
+    t = (run.state_ns - run.records[-1].start_ns) / NS_PER_S
+    worst = int(np.nanargmax(diffs)) if compared.any() else None
+    return {
+        "file": str(run.log.path), "overrides": dict(overrides), "domain_id": domain,
+        "states": len(run.state_ns), "compared": int(compared.sum()),
+        "max_difference": float(diffs[worst]) if worst is not None else None,
+        "at_t": float(t[worst]) if worst is not None else None,
+        "nonzero": int(np.sum(diffs[compared] > 0)),
+        "startup_s": ready - started, "replay_s": finished - ready,
+        "steps_per_s": len(run.state_ns) / max(finished - ready, 1e-9),
+        "controller_exit": code,
+    }
+
+
+def replay_run(path: str | Path, params: list[str], timeout: float) -> int:
+    """`ptstab replay`: print the comparison; the exit code of the claim.
+
+    Parameters
+    ----------
+    path : str or Path
+        Run file (MCAP) of the recorder.
+    params : list of str
+        ``NAME=VALUE`` overrides of controller parameters (values as YAML / '1,2,3').
+    timeout : float
+        Seconds to wait for the controller to come up (it builds its design first).
+
+    Returns
+    -------
+    int
+        Without overrides: 0 if every replayed input equals the recorded one within
+        IDENTICAL_TOL (1e-12), else 1. With overrides: 0 (the differences are the result).
+
+    Notes
+    -----
+    The controller gets the last design record's spec as parameters (``params_from_spec``),
+    its ``eta`` and its resolved ``maneuver_start``, ``use_sim_time:=true``, then the
+    overrides; it runs on a free ROS_DOMAIN_ID of REPLAY_DOMAIN_IDS with localhost-only
+    discovery and is stopped with SIGINT at the end.
+    """
+    overrides = _overrides(params)
+
+    def progress(done: int, total: int) -> None:
+        print(f"ptstab replay: {done}/{total} states", file=sys.stderr)
+
+    print(f"ptstab replay: {path}: starting the controller"
+          + (f" with {', '.join(params)}" if params else ""), file=sys.stderr)
+    result = replay(path, overrides, timeout, progress)
+    where = ("" if result["at_t"] is None
+             else f" at t = {result['at_t']:.6g} s")
+    print(f"replayed {result['states']} states in {result['replay_s']:.2f} s "
+          f"({result['steps_per_s']:.0f} steps/s; controller start-up "
+          f"{result['startup_s']:.1f} s, exit code {result['controller_exit']})")
+    max_diff = result["max_difference"]
+    print(f"compared {result['compared']} inputs: max |u_replay - u_recorded| = "
+          f"{'-' if max_diff is None else f'{max_diff:.3g}'}{where}; "
+          f"{result['nonzero']} differ")
+    if overrides:
+        print(f"overrides {', '.join(params)}: differences reported, no claim")
+        return 0
+    holds = result["compared"] > 0 and max_diff <= IDENTICAL_TOL
+    print(f"claim: identical within {IDENTICAL_TOL:g}: {'holds' if holds else 'FAILS'}")
+    return 0 if holds else 1
