@@ -19,7 +19,7 @@ from .core.system import DesignError
 from .mcap_io import RunLog, TruncatedRunWarning, read_run
 
 __all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "LoadedRun", "RunCheck", "analyze_run",
-           "check_run", "load_run", "stamps_ns"]
+           "check_run", "format_report", "load_run", "stamps_ns"]
 
 # ||x(T)|| / ||x(0)|| below this counts as "x -> 0 at T". The paper's continuous-time
 # claim is exact convergence; in double precision the offline continuous loop of the paper
@@ -189,10 +189,11 @@ def load_run(path: str | Path) -> LoadedRun:
         if (rec.design.n, rec.design.m) != (n, m):
             raise _fail(log, f"design record {rec.index + 1} is for n = {rec.design.n}, "
                              f"m = {rec.design.m}, record 1 for n = {n}, m = {m}")
-    for series, size, letter, what in ((states, n, "x", "n"), (inputs, m, "u", "m")):
+    for topic, series, size, letter, what in (("state", states, n, "x", "n"),
+                                              ("input", inputs, m, "u", "m")):
         names = series.names
         if len(names) != size or np.isnan(series.values).any():
-            raise _fail(log, f"{series is states and 'state' or 'input'} messages carry "
+            raise _fail(log, f"{topic} messages carry "
                              f"{len(names)} values ({', '.join(names)}), the design has "
                              f"{what} = {size} ({letter}1..{letter}{size}): a run of another "
                              "system, or a message with a missing entry")

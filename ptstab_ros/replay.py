@@ -194,12 +194,13 @@ def _stop(proc: subprocess.Popen) -> int:
 
 
 def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
-           progress=None) -> dict[str, Any]:
+           progress=None, domain_id: int | None = None) -> dict[str, Any]:
     """Replay a run through a new controller process; the comparison as a dict.
 
     The recorded states (each stamp once, in file order) are published one at a time,
     /clock first, then the state, waiting for the input of the same stamp before the next.
-    Each new input is compared with the first recorded input of that stamp.
+    Each new input is compared with the first recorded input of that stamp. ``domain_id``
+    None: a free id of REPLAY_DOMAIN_IDS, held for the replay.
 
     Raises
     ------
@@ -221,7 +222,7 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         recorded.setdefault(int(stamp), u)
     params = controller_parameters(run, overrides)
     names = [f"x{i + 1}" for i in range(run.n)]
-    domain, lock = _allocate_domain()
+    domain, lock = (domain_id, None) if domain_id is not None else _allocate_domain()
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="ptstab_replay_") as tmp:
         tmp_path = Path(tmp)
@@ -268,7 +269,8 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
             if replayer is not None:
                 replayer.close()
             code = _stop(proc)
-            os.close(lock)
+            if lock is not None:
+                os.close(lock)
     compared = ~np.isnan(diffs)
     t = (run.state_ns - run.records[-1].start_ns) / NS_PER_S
     worst = int(np.nanargmax(diffs)) if compared.any() else None
