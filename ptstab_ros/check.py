@@ -380,7 +380,8 @@ def _plot(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
         status = run.log.status
         U_cols = [f"U{i + 1}" for i in range(run.m)]
         if all(c in status.names for c in U_cols):
-            idx = {int(s): k for k, s in enumerate(stamps_ns(run.log.raw[run.log.topic("status")]))}
+            status_ns = stamps_ns(run.log.raw[run.log.topic("status")])
+            idx = {int(s): k for k, s in enumerate(status_ns)}
             U = np.full((len(t), run.m), np.nan)
             for j, stamp in enumerate(run.state_ns):
                 k = idx.get(int(stamp))
