@@ -11,6 +11,10 @@ import pytest
 # Localhost-only discovery for this process's own nodes too (set before rclpy is imported):
 # without it DDS sends multicast out of the machine's network interface.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+# Small matrices: a multi-threaded BLAS only adds contention (see ptstab_ros/__init__.py);
+# set before any test module imports numpy.
+for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import rosproc  # noqa: E402

@@ -427,6 +427,29 @@ class Design:
         factor = self.n if self.law == "zhou2020" else 2 * self.n
         return float(factor * self.gamma_bar(t) * (x @ self.P_bar(t) @ x))
 
+    def sampled_spectral_radius(self, dt: float, eta: float | None = None) -> float:
+        """Spectral radius of the sampled loop after T_c: x+ = (Ad - c Bd B^T P(gamma_c)) x.
+
+        The paper's claims are for continuous time; a zero-order-hold loop with sample time dt
+        keeps them near the origin only if this is < 1 (the frozen gain is the largest one).
+        For the paper example with eta = 5 that takes dt <= about 1 ms.
+        """
+        from .simulate import zoh
+        eta = self.eta if eta is None else float(eta)
+        Ad, Bd = zoh(self.system.A, self.system.B, float(dt))
+        c = (1.0 if self.law == "zhou2020" else 0.5 + eta) * self.system.u_max
+        return float(np.max(np.abs(np.linalg.eigvals(Ad - c * Bd @ self.K_c))))
+
+    def max_sample_time(self, eta: float | None = None) -> float:
+        """Largest dt with sampled_spectral_radius(dt) < 1 (bisection from 1e-6 s)."""
+        lo, hi = 1e-6, 1e-6
+        while self.sampled_spectral_radius(hi, eta) < 1.0 and hi < 1e3:
+            lo, hi = hi, hi * 2.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self.sampled_spectral_radius(mid, eta) < 1.0 else (lo, mid)
+        return lo
+
     # --- Zhou 2020 (single PLE) -------------------------------------------------------------
     def zhou_P0(self, g: float) -> NDArray:
         """P0 = W^-1, (A + g/2 I) W + W (A + g/2 I)^T = B B^T (paper eq. PLE, Lemma 2)."""
