@@ -109,6 +109,7 @@ class PlantNode(Node):
 
         self._started = False
         self._final_deadline: float | None = None
+        self._first_publish: float | None = None   # when x_1 went out
         self._last_publish = time.monotonic()
         if self.lockstep:
             self._clock_pub = self.create_publisher(Clock, '/clock', QOS)
@@ -261,6 +262,8 @@ class PlantNode(Node):
             self._clock_pub.publish(self._clock_msg)
         self._state_pub.publish(self._state_msg)
         self._last_publish = time.monotonic()
+        if self.steps == 1:
+            self._first_publish = self._last_publish
 
     def _step(self) -> None:
         """x_{k+1} = Ad x_k + Bd u, written into the prebuilt state message."""
@@ -383,11 +386,17 @@ class PlantNode(Node):
         return response
 
     def summary(self) -> str:
-        """One line of counters for the exit log."""
+        """One line of counters for the exit log.
+
+        ``wall`` runs from publishing x_1 to publishing the last state, so start-up and
+        discovery do not count in ``steps_per_s``.
+        """
+        wall = 0.0 if self._first_publish is None else self._last_publish - self._first_publish
+        rate = f'{(self.steps - 1) / wall:.0f}' if wall > 0 else '-'
         return (f'plant summary: steps={self.steps} t={self._k * self.dt_ns / NS_PER_S:g} '
                 f'dropped={self.dropped} nonfinite={self.nonfinite} '
                 f'malformed={self.malformed} clipped={self.clipped} stale={self.stale} '
-                f'resends={self.resends}')
+                f'resends={self.resends} wall={wall:.3f}s steps_per_s={rate}')
 
 
 def main(args: list[str] | None = None) -> int:
