@@ -89,7 +89,7 @@ class LockstepPeer:
     ``answers`` returns a list of (stamp, effort) pairs, published in that order.
     """
 
-    def __init__(self, ros, answers):
+    def __init__(self, ros, answers, namespace=''):
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
         self.JointState = JointState
@@ -97,7 +97,7 @@ class LockstepPeer:
         self.states: dict[int, list[float]] = {}
         self.clock_ns: list[int] = []
         self.names: list[str] = []
-        self.node = ros.node('lockstep_peer')
+        self.node = ros.node('lockstep_peer', namespace=namespace)
         self.pub = self.node.create_publisher(JointState, 'input', 10)
         self.node.create_subscription(JointState, 'state', self.on_state, 10)
         self.node.create_subscription(Clock, '/clock', self.on_clock, 10)
@@ -184,7 +184,7 @@ def test_lockstep_drops_inputs_with_other_stamps(ros, node_env):
     with NodeProcess('plant', plant_args('stop_time:=0.2'), node_env) as plant:
         ros.spin_until(lambda: plant.returncode is not None, timeout=60)
         assert plant.returncode == 0, plant.output()
-        log = plant.stderr()
+        log = plant.stderr() + plant.stdout()
     assert summary_count(log, 'steps') == 20
     assert summary_count(log, 'dropped') >= 20
     assert summary_count(log, 'clipped') == 0
@@ -208,8 +208,20 @@ def test_bad_parameters_exit_2_with_one_line(node_env, override, message):
 def test_realtime_runs_to_stop_time_and_counts_stale_ticks(node_env):
     result = run_node('plant', plant_args('mode:=realtime', 'stop_time:=0.2'), node_env)
     assert result.returncode == 0, result
-    assert summary_count(result.stderr, 'steps') == 20
-    assert summary_count(result.stderr, 'stale') == 20
+    assert summary_count(result.stderr + result.stdout, 'steps') == 20
+    assert summary_count(result.stderr + result.stdout, 'stale') == 20
+
+
+def test_topics_are_relative_and_clock_absolute(ros, node_env):
+    """In namespace /sim the loop runs on /sim/state and /sim/input; /clock stays global."""
+    peer = LockstepPeer(ros, constant(0.0), namespace='/sim')
+    args = plant_args('stop_time:=0.05') + ['-r', '__ns:=/sim']
+    with NodeProcess('plant', args, node_env) as plant:
+        ros.spin_until(lambda: plant.returncode is not None, timeout=60)
+        ros.spin_until(lambda: 50_000_000 in peer.states, timeout=5)
+        assert plant.returncode == 0, plant.output()
+    assert sorted(peer.states) == [k * 10_000_000 for k in range(6)]
+    assert peer.clock_ns[-1] == 50_000_000
 
 
 def test_runtime_parameters_are_validated_and_reset_applies_x0(ros, node_env):
