@@ -44,34 +44,45 @@ class PiecewiseChebyshev:
         self.degree = self.coefs.shape[1] - 1
         self._lo = self.breaks[0]
         self._hi = self.breaks[-1]
+        # largest relative coefficient tail of the fit (an estimate of its relative error)
+        self.tail = 0.0
 
     @classmethod
     def fit(cls, func: Callable[[float], NDArray], a: float, b: float, *, degree: int = 16,
             tol: float = 1e-13, groups: Sequence[slice] | None = None, max_segments: int = 4096,
-            min_width: float = 0.0, initial: Sequence[float] | None = None) -> "PiecewiseChebyshev":
+            min_width: float = 0.0, initial: Sequence[float] | None = None,
+            noise_floor: float = 1e-9) -> "PiecewiseChebyshev":
         x = _cheb_points(degree)
-        pending = list(zip(initial[:-1], initial[1:])) if initial else [(a, b)]
+        pending = [(lo, hi, np.inf) for lo, hi in
+                   (zip(initial[:-1], initial[1:]) if initial else [(a, b)])]
         done: list[tuple[float, float, NDArray]] = []
+        worst = 0.0
         while pending:
-            lo, hi = pending.pop()
+            lo, hi, parent_tail = pending.pop()
             pts = 0.5 * (lo + hi) + 0.5 * (hi - lo) * x
             vals = np.array([np.atleast_1d(func(float(p))) for p in pts], dtype=float)
             c = _coefficients(vals)
             cols = [slice(None)] if groups is None else groups
-            ok = True
+            tail = 0.0
             for g in cols:
                 scale = np.max(np.abs(vals[:, g]))
-                tail = np.max(np.abs(c[-3:, g])) if c.shape[0] > 3 else 0.0
-                if scale > 0 and tail > tol * scale:
-                    ok = False
-            if ok or (hi - lo) <= min_width or len(done) + len(pending) >= max_segments:
+                if scale > 0 and c.shape[0] > 3:
+                    tail = max(tail, np.max(np.abs(c[-3:, g])) / scale)
+            # A resolved smooth function's tail falls by orders of magnitude when the segment
+            # is halved; a small tail that does not fall is the noise floor of `func`.
+            at_noise_floor = noise_floor > tail > 0.25 * parent_tail
+            if (tail <= tol or at_noise_floor or (hi - lo) <= min_width
+                    or len(done) + len(pending) >= max_segments):
                 done.append((lo, hi, c))
+                worst = max(worst, tail)
             else:
                 mid = 0.5 * (lo + hi)
-                pending.extend([(mid, hi), (lo, mid)])
+                pending.extend([(mid, hi, tail), (lo, mid, tail)])
         done.sort(key=lambda item: item[0])
         breaks = [done[0][0]] + [hi for _, hi, _ in done]
-        return cls(breaks, np.array([c for _, _, c in done]))
+        out = cls(breaks, np.array([c for _, _, c in done]))
+        out.tail = worst
+        return out
 
     @property
     def segments(self) -> int:

@@ -204,7 +204,7 @@ class Design:
     schedule, law. `bound` is the certified bound T must exceed for the chosen law/schedule.
     """
 
-    GAIN_TOL = 1e-13
+    GAIN_TOL = 1e-12
 
     def __init__(self, spec: DesignSpec, *, fast: bool = False):
         check_names(spec.schedule, SCHEDULES, "schedule")
@@ -407,6 +407,7 @@ class Design:
             min_width=1e-9, initial=list(np.linspace(lo, hi, count + 1)))
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
         self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
+        self.run_table.tail = self.P_table.tail = full.tail
         Pc = self._P_law(self.gamma_c)
         self.P_c = Pc
         self.K_c = self.normalized.B.T @ Pc

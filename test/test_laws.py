@@ -1,0 +1,138 @@
+"""Control laws: the table-driven run stage against exact solves; Zhou 2020; Song et al. 2017."""
+import math
+
+import numpy as np
+import pytest
+
+from ptstab_ros.core.design import Ball, design
+from ptstab_ros.core.laws import Song2017Law, XieZhouLaw, Zhou2020Law, make_law, naive_law
+from ptstab_ros.core.system import DesignError
+from paper_reference import A, B, P_exact
+
+
+@pytest.fixture(scope="module")
+def d1():
+    return design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
+
+
+def test_run_stage_gain_matches_exact_polynomial(d1):
+    """What the run stage evaluates (Chebyshev table in ln(T - t)) within 1e-10 of the paper's P."""
+    law = XieZhouLaw(d1)
+    for t in np.linspace(0.0, d1.T_c, 301):
+        g = d1.gamma_bar(t)
+        exact = B.T @ P_exact(g)
+        assert np.linalg.norm(law.gain(t) - exact) <= 1e-10 * np.linalg.norm(exact), t
+    assert np.allclose(law.gain(d1.T_c + 5.0), B.T @ P_exact(d1.gamma_c), rtol=1e-10)
+
+
+def test_law_is_sat_of_minus_half_plus_eta_BTPx(d1):
+    law = XieZhouLaw(d1)
+    rng = np.random.default_rng(1)
+    for t in (0.0, 10.0, 50.0, 63.0, 63.9, 64.0, 1e4):
+        x = rng.standard_normal(4) * 1e-2
+        u, U = law(t, x)
+        U_ref = -(0.5 + 5.0) * B.T @ P_exact(d1.gamma_bar(t)) @ x
+        assert np.allclose(U, U_ref, rtol=1e-10, atol=1e-14)
+        assert np.allclose(u, np.clip(U_ref, -1.0, 1.0), rtol=1e-10, atol=1e-14)
+        assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.0)
+
+
+def test_saturates_large_states_and_is_finite_after_T(d1):
+    law = XieZhouLaw(d1)
+    u, U = law(63.9, np.array([1.0, -1.0, 1.0, -1.0]))
+    assert abs(U[0]) > 1.0 and abs(u[0]) == 1.0
+    for t in (d1.T, d1.T + 1e-9, 2 * d1.T, 1e9):
+        assert np.all(np.isfinite(law(t, np.ones(4))[1]))
+
+
+def test_eta_live_and_checked(d1):
+    law = XieZhouLaw(d1)
+    x = np.full(4, 1e-3)
+    _, U5 = law(1.0, x)
+    law.set_eta(0.0)
+    _, U0 = law(1.0, x)
+    assert U0[0] == pytest.approx(U5[0] * 0.5 / 5.5, rel=1e-14)
+    with pytest.raises(DesignError, match="eta must be a finite number >= 0"):
+        law.set_eta(-0.1)
+
+
+def test_u_max_other_than_one():
+    """|u| <= u_max is the paper's unit bound for B_n = u_max B: P_n = P/u_max^2 solves the
+    nested PLEs of (A, B_n), so U = -(1/2 + eta) u_max B_n^T P_n x = -(1/2 + eta) B^T P x."""
+    d = design(A=A, B=B, u_max=2.0, omega=Ball(1.0), gamma0=0.0856)
+    law = make_law(d)
+    for t in (0.0, 30.0, 63.0):
+        u, U = law(t, np.array([1.0, -1.0, 1.0, -1.0]))
+        ref = -(5.5) * B.T @ P_exact(d.gamma_bar(t)) @ np.array([1.0, -1.0, 1.0, -1.0])
+        assert np.allclose(U, ref, rtol=1e-10)
+        assert abs(u[0]) <= 2.0
+
+
+def test_naive_law_agrees(d1):
+    fast, slow = XieZhouLaw(d1), naive_law(d1)
+    for t in (0.0, 20.0, 60.0):
+        x = np.array([0.1, -0.2, 0.3, -0.4])
+        assert np.allclose(fast(t, x)[1], slow(t, x)[1], rtol=1e-7)
+
+
+def test_zhou2020_on_harmonic_oscillator():
+    Ah = np.array([[0.0, 1.0], [-4.0, 0.0]])
+    Bh = np.array([[0.0], [1.0]])
+    d = design(A=Ah, B=Bh, omega=Ball(1.0), law="zhou2020")
+    law = make_law(d)
+    assert isinstance(law, Zhou2020Law)
+    # P0 solves A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 (paper eq. PLE)
+    g = 0.7
+    P0 = d.zhou_P0(g)
+    res = Ah.T @ P0 + P0 @ Ah - P0 @ Bh @ Bh.T @ P0 + g * P0
+    assert np.linalg.norm(res) <= 1e-12 * np.linalg.norm(P0)
+    assert np.trace(Bh.T @ P0 @ Bh) == pytest.approx(2 * g, rel=1e-12)   # tr = n gamma
+    x = np.array([0.1, 0.2])
+    u, U = law(1.0, x)
+    assert np.allclose(U, -Bh.T @ d.zhou_P0(d.gamma_bar(1.0)) @ x, rtol=1e-9)
+
+
+def test_zhou2020_refused_for_stable_poles():
+    with pytest.raises(DesignError, match=r"zhou2020 needs Assumption 2.*-1\+1j"):
+        design(A=A, B=B, omega=Ball(1.0), law="zhou2020")
+
+
+def song_appendix_c(t, x, T):
+    """Appendix C of the paper, transcribed literally for n = 4, p = 2, k = 2, k_i = 8, 12, 6."""
+    n, p, k = 4, 2, 2.0
+    k1, k2, k3 = 8.0, 12.0, 6.0
+    x1, x2, x3, x4 = x
+    mu = T ** (n + p) / (T - t) ** (n + p)
+    a1 = (n + p) / (T - t)
+    a2 = (n + p) * (n + p + 1) / (T - t) ** 2
+    a3 = (n + p) * (n + p + 1) * (n + p + 2) / (T - t) ** 3
+    a4 = (n + p) * (n + p + 1) * (n + p + 2) * (n + p + 3) / (T - t) ** 4
+    w1 = mu * x1
+    w2 = mu * (a1 * x1 + x2)
+    w3 = mu * (a2 * x1 + 2 * a1 * x2 + x3)
+    w4 = mu * (a3 * x1 + 3 * a2 * x2 + 3 * a1 * x3 + x4)
+    L0 = mu * (a4 * x1 + 4 * a3 * x2 + 6 * a2 * x3 + 4 * a1 * x4)
+    L1 = k1 * w2 + k2 * w3 + k3 * w4
+    z = w4 + k1 * w1 + k2 * w2 + k3 * w3
+    return 2 * x3 + 2 * x4 - (L0 + L1 + k * z) / mu
+
+
+def test_song2017_matches_appendix_c(d1):
+    law = Song2017Law(d1)
+    rng = np.random.default_rng(2)
+    for t in (0.0, 10.0, 40.0, 63.0, 63.7):
+        x = rng.standard_normal(4)
+        assert law(t, x)[1][0] == pytest.approx(song_appendix_c(t, x, d1.T), rel=1e-12)
+
+
+def test_song2017_refused_outside_controller_form():
+    A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
+    B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
+    d = design(A=A2, B=B2, omega=Ball(1.0))
+    with pytest.raises(DesignError, match="song2017 applies to single-input systems in controller canonical form"):
+        make_law(d, "song2017")
+
+
+def test_unknown_law_name(d1):
+    with pytest.raises(DesignError, match="unknown law 'pid'"):
+        make_law(d1, "pid")
