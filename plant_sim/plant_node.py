@@ -2,7 +2,8 @@
 
 Topics (relative, so namespaces and remaps apply):
   state   sensor_msgs/JointState out: x_k in ``position``, ``header.stamp`` = t_k
-  input   sensor_msgs/JointState in: u in ``effort``, ``header.stamp`` = stamp of the answered state
+  input   sensor_msgs/JointState in: u in ``effort``, ``header.stamp`` = stamp of the state
+          it answers
   /clock  rosgraph_msgs/Clock out (lockstep only): simulated time, published before each state
 
 Modes:

@@ -1,4 +1,4 @@
-"""Packaging: colcon builds the package, and its executables are found like `ros2 run` finds them."""
+"""Packaging: colcon builds the package; executables resolve as `ros2 run` resolves them."""
 from __future__ import annotations
 
 import os
