@@ -133,12 +133,14 @@ def plant_args(*overrides: str) -> list[str]:
     return args
 
 
-def run_lockstep(ros, node_env, inputs, *overrides):
-    peer = LockstepPeer(ros, inputs)
+def run_lockstep(ros, node_env, answers, *overrides, final_ns=1_000_000_000):
+    """Run the plant against a LockstepPeer until it exits; (peer, plant log)."""
+    peer = LockstepPeer(ros, answers)
     with NodeProcess('plant', plant_args(*overrides), node_env) as plant:
         ros.spin_until(lambda: plant.returncode is not None, timeout=60)
-        # The last state was acknowledged before the plant exited; take it off the queue.
-        ros.spin_until(lambda: 100 * 10_000_000 in peer.states, timeout=5)
+        # The last state was delivered (answered or acknowledged) before the plant exited;
+        # take it off the queue.
+        ros.spin_until(lambda: final_ns in peer.states, timeout=5)
         assert plant.returncode == 0, plant.output()
         return peer, plant.stderr() + plant.stdout()
 
@@ -270,3 +272,17 @@ def test_runtime_parameters_are_validated_and_reset_applies_x0(ros, node_env):
         assert ros.spin_until(lambda: 0 in peer.states, timeout=10)
         assert peer.states[0] == [1.0, 2.0, 3.0, 4.0]
         assert plant.stop() == 0, plant.output()
+
+
+def test_unanswered_state_is_resent_so_a_late_controller_resumes(ros, node_env):
+    """The first x_0 goes unanswered (controller not ready); the re-sent one restarts the loop."""
+    seen = []
+
+    def answers(stamp):
+        seen.append(stamp.nanosec)
+        return [] if len(seen) == 1 else [(stamp, 0.3)]
+
+    peer, log = run_lockstep(ros, node_env, answers, 'stop_time:=0.1', final_ns=100_000_000)
+    assert seen[:2] == [0, 0]
+    assert sorted(peer.states) == [k * 10_000_000 for k in range(11)]
+    assert summary_count(log, 'resends') >= 1
