@@ -213,6 +213,10 @@ class Design:
             raise DesignError(f"eta must be a finite number >= 0, got {spec.eta}")
         if not (np.isfinite(spec.margin) and spec.margin > 0):
             raise DesignError(f"margin (T - T_c) must be a finite number > 0, got {spec.margin}")
+        import time
+        clock = time.perf_counter
+        start = clock()
+        self.timings: dict[str, float] = {}
         self.spec = spec
         self.system = LinearSystem(spec.A, spec.B, spec.u_max)
         self.n, self.m = self.system.n, self.system.m
@@ -223,6 +227,7 @@ class Design:
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
         self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
         self.ple = NestedPLE(self.normalized)
+        self.timings["ple"] = clock() - start
         self.eta = float(spec.eta)
         self.schedule = spec.schedule
         self.law = spec.law
@@ -259,10 +264,15 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f"T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}")
         self.gamma_c = self.gamma_of_t(self.T_c)
+        mark = clock()
         self._build_run_table()
+        self.timings["run_table"] = clock() - mark
+        self.timings["total"] = clock() - start
 
     def _xie_zhou_design(self) -> None:
+        import time
         spec, n = self.spec, self.n
+        mark = time.perf_counter()
         self.gamma0_max = _largest_admissible(
             lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
         if spec.gamma0 is None or spec.gamma0 == 0:
@@ -279,10 +289,15 @@ class Design:
                     f" {self.gamma0_max:.6g}")
             self.gamma0 = g0
 
+        self.timings["gamma0"] = time.perf_counter() - mark
+        mark = time.perf_counter()
         self.delta_c = self._delta_c()
+        self.timings["delta_c"] = time.perf_counter() - mark
+        mark = time.perf_counter()
         self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
         self._build_psi()
         self.T_f = float(self._K(1.0 / self.gamma0))
+        self.timings["T_f"] = time.perf_counter() - mark
 
     # --- delta_c, f, T_f ------------------------------------------------------------------
     def _delta_c(self) -> float:
