@@ -1,0 +1,542 @@
+"""Controller node: u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x) answering every plant state.
+
+Topics (relative, so namespaces and remaps apply):
+  state        sensor_msgs/JointState in: x in ``position``, ``header.stamp`` = sample time
+  input        sensor_msgs/JointState out: u in ``effort`` (u1..um), stamp = the answered state's
+  status       sensor_msgs/JointState out, same stamp: position = [t, gamma_bar, V, saturated,
+               U1..Um] with V = 2 n gamma_bar x^T P(gamma_bar) x (the proof's Lyapunov function)
+  design       std_msgs/String out (transient local): the design record as JSON, plus the
+               ``maneuver_start`` and ``eta`` in force
+  /diagnostics diagnostic_msgs/DiagnosticArray out, 1 Hz of wall time
+
+Services (std_srvs/Trigger): ``~/start`` restarts the maneuver at the next state and applies an
+accepted design change; ``~/stop`` answers every state with u = 0 until the next ``~/start``.
+
+Parameters: every entry of ``ptstab_ros.core.params.DESIGN_PARAMETERS`` plus ``stale_timeout``
+and ``maneuver_start``. ``eta``, ``stale_timeout`` and ``maneuver_start`` change live; a change
+of any other design parameter is checked by building the new Design in the parameter callback
+(refused with the DesignError message) and takes effect at the next ``~/start``.
+"""
+from __future__ import annotations
+
+import array
+import copy
+import json
+import math
+import sys
+import time
+from bisect import bisect_right
+from typing import Any, Iterable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from numpy.typing import NDArray
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from std_srvs.srv import Trigger
+
+from ptstab_ros.core.design import Design
+from ptstab_ros.core.laws import make_law
+from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
+from ptstab_ros.core.system import DesignError
+
+__all__ = ['ControllerNode', 'StatusTable', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
+           'DESIGN_CHANGE_PARAMETERS']
+
+# Reliable, keep-last 10 on state/input/status. In lockstep one state is in flight at a time,
+# so nothing is ever dropped; in realtime 10 samples absorb a scheduling hiccup of up to 10 dt
+# while a deeper queue would only make the controller answer states that are already stale.
+QOS_DEPTH = 10
+QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                 depth=QOS_DEPTH)
+# The design record is latched: a recorder or checker started later still gets it.
+DESIGN_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                        depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+WARN_THROTTLE = 1.0
+DIAGNOSTICS_PERIOD = 1.0
+DIAGNOSTIC_NAME = 'ptstab_ros/controller'
+NS_PER_S = 1_000_000_000
+LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start')
+DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
+COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
+            'reanswered', 'nonfinite_inputs', 'saturated_steps', 'stale_events', 'maneuvers')
+
+_TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
+          'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+          'integer': ParameterType.PARAMETER_INTEGER,
+          'string': ParameterType.PARAMETER_STRING}
+# Inclusive ranges rclpy enforces; the strict inequalities (u_max > 0, D > 0, T_c < T, ...) are
+# the Design's, which names the parameter and the bound.
+_NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta')
+
+
+class StatusTable:
+    """gamma_bar(t) and V = 2 n gamma_bar x^T P_bar(t) x from one Chebyshev evaluation.
+
+    The design keeps gamma(t) and the upper triangle of P(gamma(t)) in two piecewise Chebyshev
+    tables on the same breaks; here they are merged into one coefficient matrix per piece whose
+    P columns carry the factor 2 of the off-diagonal terms, so x^T P x is a dot product with the
+    upper triangle of x x^T. For t >= T_c the frozen gamma_c and P(gamma_c) are used (Remark 2).
+    """
+
+    def __init__(self, design: Design) -> None:
+        n = design.n
+        self.n = n
+        self.T_c = design.T_c
+        self.gamma0 = design.gamma0
+        self.gamma_c = design.gamma_c
+        self._iu = np.triu_indices(n)
+        weight = np.where(self._iu[0] == self._iu[1], 1.0, 2.0)
+        gam = design.run_table.coefs[:, :, :1]
+        P = design.P_table.coefs * weight
+        self._coefs = [np.ascontiguousarray(c) for c in np.concatenate([gam, P], axis=2)]
+        self._breaks = list(design.run_table.breaks)
+        self._deg = design.run_table.degree
+        self._Pc = design.P_c[self._iu] * weight
+        self._P0 = np.dot(self._basis(-1.0), self._coefs[0])
+        self._two_n = 2.0 * n
+
+    def _basis(self, s: float) -> list[float]:
+        basis = [1.0, s]
+        s2 = s + s
+        for _ in range(self._deg - 1):
+            basis.append(s2 * basis[-1] - basis[-2])
+        return basis
+
+    def __call__(self, t: float, x: NDArray) -> tuple[float, float]:
+        """(gamma_bar(t), V(t, x))."""
+        if t >= self.T_c:
+            gamma, Pw = self.gamma_c, self._Pc
+        else:
+            if t <= 0.0:
+                row = self._P0
+            else:
+                b = self._breaks
+                i = min(bisect_right(b, t) - 1, len(b) - 2)
+                lo, hi = b[i], b[i + 1]
+                row = np.dot(self._basis((2.0 * t - lo - hi) / (hi - lo)), self._coefs[i])
+            gamma, Pw = float(row[0]), row[1:]
+        xx = np.multiply.outer(x, x)[self._iu]
+        return gamma, self._two_n * gamma * float(np.dot(Pw, xx))
+
+
+class _Maneuver:
+    """The frozen snapshot one state callback reads: design, law, status table, eta."""
+
+    __slots__ = ('design', 'law', 'status', 'eta', 'record')
+
+    def __init__(self, design: Design, law: Any, eta: float) -> None:
+        self.design = design
+        self.law = law
+        self.status = StatusTable(design)
+        self.eta = eta
+        self.record = json.loads(design.to_json())
+
+    @classmethod
+    def build(cls, design: Design, eta: float) -> '_Maneuver':
+        law = make_law(design)
+        if hasattr(law, 'set_eta'):
+            law.set_eta(eta)
+        return cls(design, law, eta)
+
+    def with_eta(self, eta: float) -> '_Maneuver':
+        """The same design and tables with a law copy at another eta."""
+        law = self.law
+        if hasattr(law, 'set_eta'):
+            law = copy.copy(law)
+            law.set_eta(eta)
+        new = copy.copy(self)
+        new.law, new.eta = law, eta
+        return new
+
+    def describe(self) -> str:
+        d = self.design
+        return (f'law={d.law} schedule={d.schedule} gamma0={d.gamma0:.6g} T={d.T:g} '
+                f'T_c={d.T_c:g} gamma_c={d.gamma_c:.6g} eta={self.eta:g}')
+
+
+def _parameter_value(param: Parameter) -> Any:
+    value = param.value
+    if isinstance(value, array.array):
+        return value.tolist()
+    return value
+
+
+def _descriptor(name: str, kind: str, description: str, read_only: bool = False
+                ) -> ParameterDescriptor:
+    desc = ParameterDescriptor(name=name, type=_TYPES[kind], description=description,
+                               read_only=read_only)
+    if name in _NONNEGATIVE:
+        desc.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=math.inf)]
+    elif name == 'n':
+        desc.integer_range = [IntegerRange(from_value=0, to_value=10000, step=1)]
+    return desc
+
+
+class ControllerNode(Node):
+    """Bounded prescribed-time controller of Xie & Zhou (see the module docstring)."""
+
+    def __init__(self, node_name: str = 'controller', **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        self._declare_parameters()
+        self._eta = float(self.get_parameter('eta').value)
+        self.stale_timeout = self._check_stale_timeout(self.get_parameter('stale_timeout').value)
+        self._start_param = self._check_maneuver_start(self.get_parameter('maneuver_start').value)
+        # DesignError propagates to main(), which prints it as one line.
+        self._active = _Maneuver.build(Design(spec_from_params(self._design_values())),
+                                       self._eta)
+        self._pending: _Maneuver | None = None
+        self._pending_changes: dict[str, Any] = {}
+        self._candidate: tuple[dict[str, Any], Design] | None = None
+
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self._reported = dict(self.counters)
+        self.phase = 'waiting'
+        self._stale_episode = False
+        self._start_ns: int | None = None
+        if self._start_param >= 0:
+            self._start_ns = round(self._start_param * NS_PER_S)
+        self._last_stamp_ns: int | None = None
+        self._last_state_wall = time.monotonic()
+        self._last_x = np.empty(0)
+
+        m = self._active.design.m
+        self._m = m
+        self._n = self._active.design.n
+        self._u_max = self._active.design.system.u_max
+        self._input_msg = JointState()
+        self._input_msg.name = [f'u{i + 1}' for i in range(m)]
+        self._input_msg.effort = array.array('d', bytes(8 * m))
+        # Views on the prebuilt messages' own buffers: a step writes into them, no new arrays.
+        self._effort = np.frombuffer(self._input_msg.effort, dtype=np.float64)
+        self._status_msg = JointState()
+        self._status_msg.name = ['t', 'gamma_bar', 'V', 'saturated'] + [f'U{i + 1}'
+                                                                         for i in range(m)]
+        self._status_msg.position = array.array('d', bytes(8 * (4 + m)))
+        self._status = np.frombuffer(self._status_msg.position, dtype=np.float64)
+
+        self._input_pub = self.create_publisher(JointState, 'input', QOS)
+        self._status_pub = self.create_publisher(JointState, 'status', QOS)
+        self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(JointState, 'state', self._on_state, QOS)
+        self.create_service(Trigger, '~/start', self._on_start)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        # Wall-clock timers: the node clock stands still in lockstep when the plant does.
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
+        self._stale_timer = self.create_timer(self.stale_timeout / 4, self._check_stale,
+                                              clock=self._steady)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._publish_design()
+        self.get_logger().info(f'design: {self._active.describe()}')
+
+    # ---------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> None:
+        for name, (kind, default, description) in DESIGN_PARAMETERS.items():
+            desc = _descriptor(name, kind, description, read_only=name == 'n')
+            if kind == 'double_array':
+                # An empty default cannot carry a type; undeclared arrays read as [].
+                self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
+            else:
+                self.declare_parameter(name, default, desc)
+        self.declare_parameter('stale_timeout', 0.5, ParameterDescriptor(
+            name='stale_timeout', type=ParameterType.PARAMETER_DOUBLE,
+            description='s of wall time without a state after which a running controller '
+                        'publishes u = 0 (phase stale) until states resume; > 0',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=math.inf)]))
+        self.declare_parameter('maneuver_start', -1.0, ParameterDescriptor(
+            name='maneuver_start', type=ParameterType.PARAMETER_DOUBLE,
+            description='start of the maneuver on the node clock in s (t = stamp - '
+                        'maneuver_start); -1: the stamp of the first state after start-up '
+                        'or ~/start. Lets a restarted controller resume a maneuver.'))
+
+    def _design_values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
+        values = {}
+        for name in DESIGN_PARAMETERS:
+            try:
+                values[name] = _parameter_value(self.get_parameter(name))
+            except ParameterUninitializedException:
+                values[name] = DESIGN_PARAMETERS[name][1]
+        values.update(changes or {})
+        return values
+
+    @staticmethod
+    def _check_eta(value: float) -> float:
+        value = float(value)
+        if not (math.isfinite(value) and value >= 0):
+            raise DesignError(f'eta must be a finite number >= 0, got {value}')
+        return value
+
+    @staticmethod
+    def _check_stale_timeout(value: float) -> float:
+        value = float(value)
+        if not (math.isfinite(value) and value > 0):
+            raise DesignError(f'stale_timeout must be a finite number > 0 s, got {value}')
+        return value
+
+    @staticmethod
+    def _check_maneuver_start(value: float) -> float:
+        value = float(value)
+        if not (math.isfinite(value) and (value >= 0 or value == -1.0)):
+            raise DesignError(f'maneuver_start must be -1 (first state) or a time >= 0 s, '
+                              f'got {value}')
+        return value
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate without changing anything; a design change builds the candidate Design."""
+        self._candidate = None
+        changes = {}
+        try:
+            for p in params:
+                if p.name == 'eta':
+                    self._check_eta(p.value)
+                elif p.name == 'stale_timeout':
+                    self._check_stale_timeout(p.value)
+                elif p.name == 'maneuver_start':
+                    self._check_maneuver_start(p.value)
+                if p.name in DESIGN_CHANGE_PARAMETERS:
+                    changes[p.name] = _parameter_value(p)
+            if changes:
+                eta = {p.name: _parameter_value(p) for p in params if p.name == 'eta'}
+                values = self._design_values({**self._pending_changes, **changes, **eta})
+                started = time.monotonic()
+                candidate = Design(spec_from_params(values))
+                # Building takes a second or two on this executor: not the plant's fault.
+                self._last_state_wall += time.monotonic() - started
+                self._candidate = (changes, candidate)
+        except DesignError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _after_set_parameters(self, params: list[Parameter]) -> None:
+        for p in params:
+            if p.name == 'eta':
+                self._eta = float(p.value)
+                self._active = self._active.with_eta(self._eta)
+                if self._pending is not None:
+                    self._pending = self._pending.with_eta(self._eta)
+                self.get_logger().info(f'eta = {self._eta:g} in force now')
+                self._publish_design()
+            elif p.name == 'stale_timeout':
+                self.stale_timeout = float(p.value)
+                self.destroy_timer(self._stale_timer)
+                self._stale_timer = self.create_timer(self.stale_timeout / 4, self._check_stale,
+                                                      clock=self._steady)
+            elif p.name == 'maneuver_start':
+                self._start_param = float(p.value)
+                if self._start_param >= 0:
+                    self._start_ns = round(self._start_param * NS_PER_S)
+                    self._publish_design()
+        if self._candidate is not None:
+            changes, candidate = self._candidate
+            self._candidate = None
+            self._pending_changes.update(changes)
+            self._pending = _Maneuver.build(candidate, self._eta)
+            text = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
+            self.get_logger().info(f'design change accepted ({text}): '
+                                   f'{self._pending.describe()}; applies at the next ~/start')
+
+    # ---------------------------------------------------------------- the loop
+    def _on_state(self, msg: JointState) -> None:
+        snap = self._active
+        c = self.counters
+        position = msg.position
+        if len(position) != self._n:
+            c['dropped_length'] += 1
+            self.get_logger().warning(
+                f'state: expected {self._n} positions, got {len(position)}; dropped',
+                throttle_duration_sec=WARN_THROTTLE)
+            return
+        x = np.frombuffer(position, dtype=np.float64) if isinstance(position, array.array) \
+            else np.asarray(position, dtype=np.float64)
+        # A finite sum implies finite entries; only a non-finite sum needs the full check.
+        if not math.isfinite(x.sum()) and not np.isfinite(x).all():
+            c['dropped_nonfinite'] += 1
+            self.get_logger().warning(f'state: non-finite position {x.tolist()}; dropped',
+                                      throttle_duration_sec=WARN_THROTTLE)
+            return
+        stamp = msg.header.stamp
+        stamp_ns = stamp.sec * NS_PER_S + stamp.nanosec
+        last = self._last_stamp_ns
+        if last is not None and stamp_ns <= last:
+            c['dropped_stamp'] += 1
+            if stamp_ns == last and np.array_equal(x, self._last_x):
+                # A lockstep plant re-sends a state whose answer it has not seen: answer again.
+                c['reanswered'] += 1
+                self._input_pub.publish(self._input_msg)
+                return
+            self.get_logger().warning(
+                f'state: stamp {stamp_ns * 1e-9:.9f} s not after the last accepted '
+                f'{last * 1e-9:.9f} s; dropped', throttle_duration_sec=WARN_THROTTLE)
+            return
+        self._last_stamp_ns = stamp_ns
+        self._last_x = x.copy()
+        self._last_state_wall = time.monotonic()
+        c['states'] += 1
+        if self._start_ns is None:
+            self._start_maneuver(stamp_ns)
+        t = (stamp_ns - self._start_ns) * 1e-9
+        status = self._status
+        if self.phase == 'stopped':
+            self._effort[:] = 0.0
+            status[3:] = 0.0
+        else:
+            u, U = snap.law(t, x)
+            if not math.isfinite(u.sum()):
+                c['nonfinite_inputs'] += 1
+                self.get_logger().error(f'law gave non-finite u = {u.tolist()} at t = {t:g}; '
+                                        'publishing u = 0', throttle_duration_sec=WARN_THROTTLE)
+                u = U = np.zeros(self._m)
+            self._effort[:] = u
+            saturated = bool(np.any(np.abs(U) > self._u_max))
+            c['saturated_steps'] += saturated
+            status[3] = saturated
+            status[4:] = U
+            self.phase = 'running' if t < snap.design.T_c else 'frozen'
+        status[0] = t
+        status[1], status[2] = snap.status(t, x)
+        self._input_msg.header.stamp = stamp
+        self._status_msg.header.stamp = stamp
+        self._input_pub.publish(self._input_msg)
+        self._status_pub.publish(self._status_msg)
+        c['inputs'] += 1
+        if self._stale_episode:
+            self._stale_episode = False
+            self.get_logger().info('states resumed')
+
+    def _start_maneuver(self, stamp_ns: int) -> None:
+        self._start_ns = stamp_ns
+        self.counters['maneuvers'] += 1
+        self.get_logger().info(f'maneuver {self.counters["maneuvers"]} starts at '
+                               f'{stamp_ns * 1e-9:.9f} s: {self._active.describe()}')
+        self._publish_design()
+
+    def _check_stale(self) -> None:
+        if self.phase not in ('running', 'frozen', 'stale'):
+            return
+        if time.monotonic() - self._last_state_wall <= self.stale_timeout:
+            return
+        if not self._stale_episode:
+            self._stale_episode = True
+            self.counters['stale_events'] += 1
+            self.get_logger().warning(f'no state for {self.stale_timeout:g} s: publishing u = 0')
+        self.phase = 'stale'
+        self._effort[:] = 0.0
+        self._input_msg.header.stamp = self.get_clock().now().to_msg()
+        self._input_pub.publish(self._input_msg)
+
+    # ---------------------------------------------------------------- services
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        changed = self._pending is not None
+        if changed:
+            self._active = self._pending
+            self._pending = None
+            applied = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
+            self._pending_changes = {}
+        self._start_ns = None
+        self._last_stamp_ns = None   # a reset plant starts its stamps again
+        self.phase = 'waiting'
+        self._stale_episode = False
+        what = f'new design ({applied})' if changed else 'unchanged design'
+        response.success = True
+        response.message = (f'maneuver restarts at the next state with the {what}: '
+                            f'{self._active.describe()}')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_stop(self, _request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        self.phase = 'stopped'
+        response.success = True
+        response.message = 'stopped: answering states with u = 0 until ~/start'
+        self.get_logger().info(response.message)
+        return response
+
+    # ---------------------------------------------------------------- outputs
+    def _publish_design(self) -> None:
+        record = dict(self._active.record)
+        record['eta'] = self._eta
+        record['maneuver_start'] = (-1.0 if self._start_ns is None
+                                    else self._start_ns / NS_PER_S)
+        self._design_pub.publish(String(data=json.dumps(record, sort_keys=True)))
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """The node's DiagnosticStatus; drops and non-finite inputs are since the last call."""
+        c = self.counters
+        since = {k: c[k] - self._reported[k] for k in COUNTERS}
+        self._reported = dict(c)
+        level = DiagnosticStatus.OK
+        if self.phase == 'stale' or any(since[k] for k in ('dropped_length', 'dropped_nonfinite',
+                                                           'dropped_stamp')):
+            level = DiagnosticStatus.WARN
+        if since['nonfinite_inputs']:
+            level = DiagnosticStatus.ERROR
+        d = self._active.design
+        values: list[tuple[str, Any]] = [
+            ('phase', self.phase), ('gamma0', d.gamma0), ('T', d.T), ('T_c', d.T_c),
+            ('gamma_c', d.gamma_c), ('delta_c', d.delta_c), ('T_f', d.T_f),
+            ('eta', self._active.eta), ('law', d.law), ('schedule', d.schedule),
+            ('design_pending', self._pending is not None)]
+        values += list(c.items())
+        return DiagnosticStatus(level=level, name=DIAGNOSTIC_NAME,
+                                hardware_id=self.get_name(), message=self.phase,
+                                values=[KeyValue(key=k, value=str(v)) for k, v in values])
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self.diagnostic_status()]
+        self._diag_pub.publish(msg)
+
+    def summary(self) -> str:
+        """One line of counters for the exit log."""
+        return 'controller summary: phase=' + self.phase + ' ' + ' '.join(
+            f'{k}={v}' for k, v in self.counters.items())
+
+
+def _one_line(exc: BaseException) -> str:
+    return ' '.join(str(exc).split())
+
+
+def main(args: Iterable[str] | None = None) -> int:
+    """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        try:
+            node = ControllerNode()
+        except DesignError as exc:
+            print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
+            return 2
+        except ParameterException as exc:
+            print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
+            return 2
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            summary, logger_name = node.summary(), node.get_logger().name
+            node.destroy_node()
+            # After destroy_node, so that it does not go to /rosout, whose publisher is
+            # invalid once Ctrl-C has shut the context down.
+            rclpy.logging.get_logger(logger_name).info(summary)
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
