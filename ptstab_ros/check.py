@@ -369,7 +369,8 @@ def format_report(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def _plot(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
+def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
+    """||x||, u (and U from the status topic) and gamma_bar over the maneuver time."""
     from .plots import plot_run
     rec = run.records[-1]
     design = rec.design
@@ -447,7 +448,7 @@ def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) 
     if report["truncated"]:
         print(f"ptstab check: warning: {' '.join(report['warning'].split())}", file=sys.stderr)
     if plot:
-        _plot(plot, run, t, u)
+        plot_checked_run(plot, run, t, u)
     if as_json:
         print(json.dumps(report, sort_keys=False))
     else:
