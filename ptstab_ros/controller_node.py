@@ -4,7 +4,8 @@ Topics (relative, so namespaces and remaps apply):
   state        sensor_msgs/JointState in: x in ``position``, ``header.stamp`` = sample time
   input        sensor_msgs/JointState out: u in ``effort`` (u1..um), stamp = the answered state's
   status       sensor_msgs/JointState out, same stamp: position = [t, gamma_bar, V, saturated,
-               U1..Um] with V = 2 n gamma_bar x^T P(gamma_bar) x (the proof's Lyapunov function)
+               U1..Um] with V = 2 n gamma_bar x^T P(gamma_bar) x, the proof's Lyapunov function
+               (Design.V: n gamma_bar x^T P0 x for law zhou2020)
   design       std_msgs/String out (transient local): the design record as JSON, plus the
                ``maneuver_start`` and ``eta`` in force
   /diagnostics diagnostic_msgs/DiagnosticArray out, 1 Hz of wall time
@@ -25,13 +26,11 @@ import json
 import math
 import sys
 import time
-from bisect import bisect_right
 from typing import Any, Iterable
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from numpy.typing import NDArray
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.clock import Clock, ClockType
@@ -49,7 +48,7 @@ from ptstab_ros.core.laws import make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
 from ptstab_ros.core.system import DesignError
 
-__all__ = ['ControllerNode', 'StatusTable', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
+__all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
            'DESIGN_CHANGE_PARAMETERS']
 
 # Reliable, keep-last 10 on state/input/status. In lockstep one state is in flight at a time,
@@ -80,65 +79,14 @@ _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
 _NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta')
 
 
-class StatusTable:
-    """gamma_bar(t) and V = 2 n gamma_bar x^T P_bar(t) x from one Chebyshev evaluation.
-
-    The design keeps gamma(t) and the upper triangle of P(gamma(t)) in two piecewise Chebyshev
-    tables on the same breaks; here they are merged into one coefficient matrix per piece whose
-    P columns carry the factor 2 of the off-diagonal terms, so x^T P x is a dot product with the
-    upper triangle of x x^T. For t >= T_c the frozen gamma_c and P(gamma_c) are used (Remark 2).
-    """
-
-    def __init__(self, design: Design) -> None:
-        n = design.n
-        self.n = n
-        self.T_c = design.T_c
-        self.gamma0 = design.gamma0
-        self.gamma_c = design.gamma_c
-        self._iu = np.triu_indices(n)
-        weight = np.where(self._iu[0] == self._iu[1], 1.0, 2.0)
-        gam = design.run_table.coefs[:, :, :1]
-        P = design.P_table.coefs * weight
-        self._coefs = [np.ascontiguousarray(c) for c in np.concatenate([gam, P], axis=2)]
-        self._breaks = list(design.run_table.breaks)
-        self._deg = design.run_table.degree
-        self._Pc = design.P_c[self._iu] * weight
-        self._P0 = np.dot(self._basis(-1.0), self._coefs[0])
-        self._two_n = 2.0 * n
-
-    def _basis(self, s: float) -> list[float]:
-        basis = [1.0, s]
-        s2 = s + s
-        for _ in range(self._deg - 1):
-            basis.append(s2 * basis[-1] - basis[-2])
-        return basis
-
-    def __call__(self, t: float, x: NDArray) -> tuple[float, float]:
-        """(gamma_bar(t), V(t, x))."""
-        if t >= self.T_c:
-            gamma, Pw = self.gamma_c, self._Pc
-        else:
-            if t <= 0.0:
-                row = self._P0
-            else:
-                b = self._breaks
-                i = min(bisect_right(b, t) - 1, len(b) - 2)
-                lo, hi = b[i], b[i + 1]
-                row = np.dot(self._basis((2.0 * t - lo - hi) / (hi - lo)), self._coefs[i])
-            gamma, Pw = float(row[0]), row[1:]
-        xx = np.multiply.outer(x, x)[self._iu]
-        return gamma, self._two_n * gamma * float(np.dot(Pw, xx))
-
-
 class _Maneuver:
-    """The frozen snapshot one state callback reads: design, law, status table, eta."""
+    """The frozen snapshot one state callback reads: design, law, eta, design record."""
 
-    __slots__ = ('design', 'law', 'status', 'eta', 'record')
+    __slots__ = ('design', 'law', 'eta', 'record')
 
     def __init__(self, design: Design, law: Any, eta: float) -> None:
         self.design = design
         self.law = law
-        self.status = StatusTable(design)
         self.eta = eta
         self.record = json.loads(design.to_json())
 
@@ -406,7 +354,8 @@ class ControllerNode(Node):
             status[4:] = U
             self.phase = 'running' if t < snap.design.T_c else 'frozen'
         status[0] = t
-        status[1], status[2] = snap.status(t, x)
+        status[1] = snap.design.gamma_bar(t)
+        status[2] = snap.design.V(t, x)
         self._input_msg.header.stamp = stamp
         self._status_msg.header.stamp = stamp
         self._input_pub.publish(self._input_msg)

@@ -1,0 +1,331 @@
+"""Tests of the controller node as an OS process over DDS, driven by a test-side rclpy node."""
+from __future__ import annotations
+
+import array
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+
+from conftest import PAPER_EXAMPLE
+from rosproc import NodeProcess, run_node
+
+NS = 1_000_000_000
+# Any parameter change builds a Design (1-3 s); parameter and start-up waits allow for a
+# loaded machine.
+SERVICE_TIMEOUT = 30.0
+STARTUP_TIMEOUT = 60.0
+
+
+@pytest.fixture(scope='module')
+def paper_params() -> dict:
+    from ptstab_ros.core.params import load_params_file
+    return load_params_file(str(PAPER_EXAMPLE))
+
+
+def make_design(params: dict, **changes):
+    from ptstab_ros.core.design import Design
+    from ptstab_ros.core.params import spec_from_params
+    return Design(spec_from_params({**params, **changes}))
+
+
+@pytest.fixture(scope='module')
+def paper_design(paper_params):
+    return make_design(paper_params)
+
+
+def controller_args(*params: str) -> list[str]:
+    args = ['--ros-args', '--params-file', str(PAPER_EXAMPLE)]
+    for p in params:
+        args += ['-p', p]
+    return args
+
+
+# ------------------------------------------------------------------ start-up errors
+@pytest.mark.parametrize('params, match', [
+    (['n:=2', 'A:=[0.0, 0.0, 0.0, 0.0]', 'B:=[1.0, 1.0]'], r'not controllable'),
+    (['T:=10.0'], r'T = 10 is below the certified bound.*= 63\.67'),
+    (['eta:=-1.0'], r'eta'),
+    (['law:=bogus'], r"unknown law 'bogus'"),
+], ids=['uncontrollable', 'T_below_bound', 'negative_eta', 'unknown_law'])
+def test_invalid_design_exits_2_with_one_line(node_env, params, match):
+    result = run_node('controller', controller_args(*params), node_env, timeout=STARTUP_TIMEOUT)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith('controller: invalid ')
+    assert 'Traceback' not in result.stderr + result.stdout
+    assert re.search(match, lines[0]), lines[0]
+
+
+# ------------------------------------------------------------------ a test-side peer
+class Peer:
+    """Publishes states to the controller and collects everything it sends back."""
+
+    def __init__(self, ros) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rcl_interfaces.srv import SetParameters
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        from ptstab_ros.controller_node import DESIGN_QOS, QOS
+        self.ros = ros
+        self.JointState = JointState
+        self.node = ros.node('controller_peer')
+        self.state_pub = self.node.create_publisher(JointState, 'state', QOS)
+        self.inputs: list = []
+        self.statuses: list = []
+        self.designs: list[dict] = []
+        self.diagnostics: list = []
+        self.node.create_subscription(JointState, 'input', self.inputs.append, QOS)
+        self.node.create_subscription(JointState, 'status', self.statuses.append, QOS)
+        self.node.create_subscription(String, 'design',
+                                      lambda m: self.designs.append(json.loads(m.data)),
+                                      DESIGN_QOS)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                      lambda m: self.diagnostics.append(m.status[0]), 10)
+        self.set_client = self.node.create_client(SetParameters, '/controller/set_parameters')
+        self.start_client = self.node.create_client(Trigger, '/controller/start')
+        self.stop_client = self.node.create_client(Trigger, '/controller/stop')
+        self.Trigger = Trigger
+        self.SetParameters = SetParameters
+
+    def wait_ready(self, proc: NodeProcess) -> None:
+        ok = self.ros.spin_until(
+            lambda: (self.designs and self.state_pub.get_subscription_count() > 0
+                     and self.set_client.service_is_ready()
+                     and self.start_client.service_is_ready()),
+            STARTUP_TIMEOUT, until_exit=proc)
+        assert ok, 'controller not ready\n' + proc.output()
+
+    def send(self, stamp_ns: int, x) -> None:
+        msg = self.JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS)
+        msg.name = [f'x{i + 1}' for i in range(len(x))]
+        msg.position = array.array('d', [float(v) for v in x])
+        self.state_pub.publish(msg)
+
+    def answers(self, stamp_ns: int) -> list:
+        return [m for m in self.inputs if stamp_of(m) == stamp_ns]
+
+    def exchange(self, stamp_ns: int, x) -> tuple:
+        """Send one state and wait for its input and status."""
+        self.send(stamp_ns, x)
+        ok = self.ros.spin_until(
+            lambda: self.answers(stamp_ns) and any(stamp_of(s) == stamp_ns
+                                                   for s in self.statuses), 10.0)
+        assert ok, f'no answer to the state stamped {stamp_ns} ns'
+        status = [s for s in self.statuses if stamp_of(s) == stamp_ns][-1]
+        return np.array(self.answers(stamp_ns)[-1].effort), status
+
+    def settle(self, seconds: float = 0.3) -> None:
+        self.ros.spin_until(lambda: False, seconds)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(request)
+        assert self.ros.spin_until(future.done, SERVICE_TIMEOUT), 'service call timed out'
+        return future.result()
+
+    def set_parameter(self, name: str, value):
+        from rclpy.parameter import Parameter
+        request = self.SetParameters.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        return self.call(self.set_client, request).results[0]
+
+    def trigger(self, which: str):
+        client = {'start': self.start_client, 'stop': self.stop_client}[which]
+        return self.call(client, self.Trigger.Request())
+
+    def diagnostic_values(self, predicate, timeout: float = 5.0) -> dict:
+        """Values of the first diagnostics report (from now on) satisfying predicate(values)."""
+        seen = len(self.diagnostics)
+
+        def found():
+            return any(predicate(values_of(s)) for s in self.diagnostics[seen:])
+        assert self.ros.spin_until(found, timeout), \
+            f'no matching diagnostics; last: {values_of(self.diagnostics[-1])}'
+        return next(values_of(s) for s in self.diagnostics[seen:] if predicate(values_of(s)))
+
+
+def stamp_of(msg) -> int:
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+def values_of(status) -> dict:
+    values = {kv.key: kv.value for kv in status.values}
+    values['_level'] = int.from_bytes(status.level, 'little') if isinstance(status.level, bytes) \
+        else int(status.level)
+    values['_message'] = status.message
+    return values
+
+
+def expected(design, t: float, x, eta: float | None = None):
+    from ptstab_ros.core.laws import make_law
+    law = make_law(design)
+    if eta is not None:
+        law.set_eta(eta)
+    return law(t, np.asarray(x, float))
+
+
+def lyapunov(design, t: float, x) -> float:
+    x = np.asarray(x, float)
+    g = design.gamma_bar(t)
+    return 2 * design.n * g * float(x @ design.P_bar(t) @ x)
+
+
+@pytest.fixture
+def controller(node_env, ros):
+    """A controller process on the paper example and a connected peer.
+
+    The test sends states far apart in wall time; a long stale_timeout keeps the controller
+    from going stale between them (the stale test shortens it).
+    """
+    with NodeProcess('controller', controller_args('stale_timeout:=100.0'), node_env) as proc:
+        peer = Peer(ros)
+        peer.wait_ready(proc)
+        yield proc, peer
+        assert proc.returncode is None, proc.output()
+
+
+# ------------------------------------------------------------------ the per-state loop
+def test_inputs_equal_the_law_and_are_stamped(controller, paper_design):
+    proc, peer = controller
+    d = paper_design
+    assert peer.designs[-1]['gamma0'] == pytest.approx(d.gamma0, rel=1e-12)
+    assert peer.designs[-1]['eta'] == 5.0
+    rng = np.random.default_rng(1)
+    start = 3 * NS + 250_000_000
+    # t spans the start, the schedule (several Chebyshev pieces), T_c and beyond T.
+    times = [0.0, 0.001, 1.5, 17.25, 40.0, 60.1, 63.5, 63.79, 63.8, 63.9, 64.0, 70.0]
+    states = [rng.uniform(-1, 1, 4) * 0.5 for _ in times]
+    states[3] = np.array([3.0, 3.0, 3.0, 3.0])          # far outside: saturates
+    saturated = 0
+    for t, x in zip(times, states):
+        stamp = start + round(t * NS)
+        u, status = peer.exchange(stamp, x)
+        u_ref, U_ref = expected(d, t, x)
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
+        assert np.all(np.abs(u) <= d.system.u_max)
+        assert list(status.name) == ['t', 'gamma_bar', 'V', 'saturated', 'U1']
+        s = np.array(status.position)
+        assert s[0] == pytest.approx(t, abs=1e-12)
+        assert s[1] == pytest.approx(d.gamma_bar(t), rel=1e-12)
+        assert s[2] == pytest.approx(lyapunov(d, t, x), rel=1e-10)
+        assert s[3] == float(np.any(np.abs(U_ref) > d.system.u_max))
+        np.testing.assert_allclose(s[4:], U_ref, rtol=1e-12)
+        saturated += s[3] == 1.0
+    assert saturated >= 1
+    assert all(len(peer.answers(start + round(t * NS))) == 1 for t in times)
+    values = peer.diagnostic_values(lambda v: v['states'] == str(len(times)))
+    assert values['phase'] == 'frozen' and values['_message'] == 'frozen'
+    assert values['saturated_steps'] == str(saturated)
+    assert float(values['gamma_c']) == pytest.approx(d.gamma_c, rel=1e-12)
+    assert values['maneuvers'] == '1'
+
+
+def test_bad_states_are_dropped_counted_and_never_answered(controller, paper_design):
+    proc, peer = controller
+    x = np.array([0.1, -0.2, 0.3, -0.4])
+    peer.exchange(1 * NS, x)
+    bad = [(2 * NS, [0.1, 0.2, 0.3]),                       # wrong length
+           (3 * NS, [0.1, math.nan, 0.3, 0.4]),            # NaN
+           (4 * NS, [0.1, 0.2, math.inf, 0.4]),            # inf
+           (1 * NS, [0.5, 0.5, 0.5, 0.5]),                 # repeated stamp, other state
+           (NS // 2, x)]                                   # backward stamp
+    for stamp, state in bad:
+        peer.send(stamp, state)
+    u, _ = peer.exchange(5 * NS, x)                         # still running, answers again
+    np.testing.assert_allclose(u, expected(paper_design, 4.0, x)[0], rtol=0, atol=1e-12)
+    peer.settle()
+    for stamp in (2 * NS, 3 * NS, 4 * NS, NS // 2):
+        assert not peer.answers(stamp)
+    assert len(peer.answers(1 * NS)) == 1
+    assert all(np.all(np.isfinite(m.effort)) for m in peer.inputs)
+    values = peer.diagnostic_values(lambda v: v['states'] == '2')
+    assert (values['dropped_length'], values['dropped_nonfinite'], values['dropped_stamp']) \
+        == ('1', '2', '2')
+    assert values['inputs'] == '2'
+    warned = [values_of(s) for s in peer.diagnostics if values_of(s)['dropped_stamp'] == '2']
+    assert warned[0]['_level'] == 1, 'drops since the last report give WARN'
+
+    # A lockstep plant re-sends a state it got no answer to: the same answer comes again.
+    peer.send(5 * NS, x)
+    assert peer.ros.spin_until(lambda: len(peer.answers(5 * NS)) == 2, 5.0)
+    assert list(peer.answers(5 * NS)[1].effort) == list(peer.answers(5 * NS)[0].effort)
+
+
+def test_stale_states_give_zero_input_then_recover(controller, paper_design):
+    proc, peer = controller
+    assert peer.set_parameter('stale_timeout', 0.2).successful
+    assert not peer.set_parameter('stale_timeout', 0.0).successful
+    x = np.array([0.2, -0.2, 0.2, -0.2])
+    u, _ = peer.exchange(1 * NS, x)
+    assert abs(u[0]) > 0
+    values = peer.diagnostic_values(lambda v: v['phase'] == 'stale', timeout=5.0)
+    assert values['stale_events'] == '1' and values['_level'] == 1
+    zeros = [m for m in peer.inputs if stamp_of(m) != 1 * NS]
+    assert zeros and all(list(m.effort) == [0.0] for m in zeros)
+    u, _ = peer.exchange(2 * NS, x)
+    np.testing.assert_allclose(u, expected(paper_design, 1.0, x)[0], rtol=0, atol=1e-12)
+    # Recovered, then stale again after 0.2 s: one event per episode, not per zero input.
+    values = peer.diagnostic_values(lambda v: v['stale_events'] == '2', timeout=5.0)
+    peer.settle(1.5)
+    assert values_of(peer.diagnostics[-1])['stale_events'] == '2'
+    assert len([m for m in peer.inputs if stamp_of(m) not in (1 * NS, 2 * NS)]) > 5
+
+
+# ------------------------------------------------------------------ parameters and services
+def test_parameters_and_services(controller, paper_params, paper_design):
+    proc, peer = controller
+    x = np.array([0.3, -0.1, 0.2, -0.3])
+    peer.exchange(10 * NS, x)
+
+    # eta: live, seen in the very next input, and in the design record.
+    result = peer.set_parameter('eta', 2.0)
+    assert result.successful, result.reason
+    u, status = peer.exchange(11 * NS, x)
+    u_ref, U_ref = expected(paper_design, 1.0, x, eta=2.0)
+    np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(status.position[4:], U_ref, rtol=1e-12)
+    assert peer.ros.spin_until(lambda: peer.designs[-1]['eta'] == 2.0, 5.0)
+    refused = peer.set_parameter('eta', -0.5)
+    assert not refused.successful and 'eta' in refused.reason
+
+    # T below the certified bound: refused with the bound named, old value kept.
+    refused = peer.set_parameter('T', 10.0)
+    assert not refused.successful
+    assert 'certified bound' in refused.reason and '63.67' in refused.reason, refused.reason
+
+    # D = 2: accepted, pending until ~/start.
+    result = peer.set_parameter('D', 2.0)
+    assert result.successful, result.reason
+    u, _ = peer.exchange(12 * NS, x)
+    np.testing.assert_allclose(u, expected(paper_design, 2.0, x, eta=2.0)[0], rtol=0,
+                               atol=1e-12)
+    assert peer.designs[-1]['gamma0'] == pytest.approx(paper_design.gamma0, rel=1e-12)
+
+    response = peer.trigger('start')
+    assert response.success and 'D=2.0' in response.message, response.message
+    new = make_design(paper_params, D=2.0, eta=2.0)
+    assert new.gamma0 == pytest.approx(0.0466, rel=1e-3)
+    u, _ = peer.exchange(20 * NS, x)                       # the new maneuver's t = 0
+    np.testing.assert_allclose(u, expected(new, 0.0, x, eta=2.0)[0], rtol=0, atol=1e-12)
+    u, _ = peer.exchange(21 * NS, x)
+    np.testing.assert_allclose(u, expected(new, 1.0, x, eta=2.0)[0], rtol=0, atol=1e-12)
+    assert peer.ros.spin_until(lambda: peer.designs[-1]['maneuver_start'] == 20.0, 5.0)
+    record = peer.designs[-1]
+    assert record['gamma0'] == pytest.approx(new.gamma0, rel=1e-12)
+    assert record['T'] == new.T and record['eta'] == 2.0
+
+    # ~/stop: states are still answered, with zero input.
+    response = peer.trigger('stop')
+    assert response.success
+    for k in range(3):
+        u, _ = peer.exchange((22 + k) * NS, x)
+        assert list(u) == [0.0]
+    values = peer.diagnostic_values(lambda v: v['phase'] == 'stopped')
+    assert values['maneuvers'] == '2' and values['eta'] == '2.0'
