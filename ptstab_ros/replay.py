@@ -1,9 +1,7 @@
 """`ptstab replay`: feed a recorded state stream to a live controller and compare its inputs."""
 from __future__ import annotations
 
-import fcntl
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -17,8 +15,9 @@ import numpy as np
 from .check import NS_PER_S, LoadedRun, load_run
 from .core.params import DESIGN_PARAMETERS, params_from_spec, parse_value
 from .mcap_io import TruncatedRunWarning
+from .processes import allocate_domain, executable_command, node_env, stop
 
-__all__ = ["IDENTICAL_TOL", "REPLAY_DOMAIN_IDS", "controller_command", "replay_run"]
+__all__ = ["IDENTICAL_TOL", "REPLAY_DOMAIN_IDS", "replay_run"]
 
 # Same code, same doubles, same maneuver time: a replay without overrides must give the
 # recorded inputs up to rounding noise of the order of one ulp of |u| <= u_max.
@@ -26,45 +25,9 @@ IDENTICAL_TOL = 1e-12
 # Kept apart from the test suite's ids (1..101) and the manual range (101..120); the lock
 # files are the test helpers' (test/rosproc.py), so concurrent replays never share a domain.
 REPLAY_DOMAIN_IDS = range(160, 231)
-_LOCK_DIR = Path(tempfile.gettempdir()) / "ptstab_ros_domain_locks"
 STEP_TIMEOUT = 10.0        # s of wall time for one input before the replay gives up
 PROGRESS_PERIOD = 2.0      # s of wall time between progress lines
 STOP_TIMEOUT = 10.0
-
-
-def _allocate_domain() -> tuple[int, int]:
-    """A free ROS_DOMAIN_ID and the fd of its lock (held until closed)."""
-    _LOCK_DIR.mkdir(exist_ok=True)
-    for domain in REPLAY_DOMAIN_IDS:
-        fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        return domain, fd
-    raise ValueError(f"no free ROS domain id in {REPLAY_DOMAIN_IDS.start}.."
-                     f"{REPLAY_DOMAIN_IDS.stop - 1} for the replay")
-
-
-def controller_command(env: Mapping[str, str]) -> list[str]:
-    """The controller executable as ``ros2 run ptstab_ros controller`` would find it.
-
-    ``<prefix>/lib/ptstab_ros/controller`` of the package in the ament index, else the
-    module run by this interpreter (a checkout without install).
-    """
-    try:
-        from unittest import mock
-
-        from ament_index_python.packages import get_package_prefix
-        with mock.patch.dict(os.environ, {"AMENT_PREFIX_PATH": env.get("AMENT_PREFIX_PATH", "")}):
-            prefix = get_package_prefix("ptstab_ros")
-        exe = Path(prefix) / "lib" / "ptstab_ros" / "controller"
-        if os.access(exe, os.X_OK):
-            return [str(exe)]
-    except (ImportError, LookupError, OSError):  # not installed: no ament index entry
-        pass
-    return [sys.executable, "-m", "ptstab_ros.controller_node"]
 
 
 def _overrides(params: Sequence[str]) -> dict[str, Any]:
@@ -182,17 +145,6 @@ def _tail(path: Path, lines: int = 5) -> str:
     return " | ".join(text[-lines:])
 
 
-def _stop(proc: subprocess.Popen) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-        try:
-            proc.wait(STOP_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    return proc.returncode
-
-
 def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
            progress=None, domain_id: int | None = None) -> dict[str, Any]:
     """Replay a run through a new controller process; the comparison as a dict.
@@ -222,20 +174,16 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         recorded.setdefault(int(stamp), u)
     params = controller_parameters(run, overrides)
     names = [f"x{i + 1}" for i in range(run.n)]
-    domain, lock = (domain_id, None) if domain_id is not None else _allocate_domain()
+    domain, lock = (domain_id, None) if domain_id is not None else allocate_domain(REPLAY_DOMAIN_IDS)
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="ptstab_replay_") as tmp:
         tmp_path = Path(tmp)
         params_file = tmp_path / "params.yaml"
         _write_params(params_file, params)
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1")
+        env = node_env(domain, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
         env.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
-        # A pip install into a venv puts the ament index under sys.prefix (as test/rosproc).
-        prefixes = [p for p in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-        env["AMENT_PREFIX_PATH"] = os.pathsep.join(dict.fromkeys(prefixes + [sys.prefix]))
         err_path = tmp_path / "controller.err"
-        cmd = controller_command(env) + ["--ros-args", "--params-file", str(params_file)]
+        cmd = executable_command("controller", env) + ["--ros-args", "--params-file", str(params_file)]
         replayer = None
         with open(err_path, "wb") as err:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
@@ -268,7 +216,7 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         finally:
             if replayer is not None:
                 replayer.close()
-            code = _stop(proc)
+            code = stop(proc, STOP_TIMEOUT)
             if lock is not None:
                 os.close(lock)
     compared = ~np.isnan(diffs)
