@@ -136,3 +136,14 @@ def test_song2017_refused_outside_controller_form():
 def test_unknown_law_name(d1):
     with pytest.raises(DesignError, match="unknown law 'pid'"):
         make_law(d1, "pid")
+
+
+def test_status_evaluator_matches_design(d1):
+    from ptstab_ros.core.laws import StatusEvaluator
+    ev = StatusEvaluator(d1)
+    rng = np.random.default_rng(4)
+    for t in (-1.0, 0.0, 3.0, 40.0, 63.5, 63.8, 70.0):
+        x = rng.standard_normal(4)
+        g, V = ev(t, x)
+        assert g == pytest.approx(d1.gamma_bar(t), rel=1e-12)
+        assert V == pytest.approx(8 * d1.gamma_bar(t) * x @ P_exact(d1.gamma_bar(t)) @ x, rel=1e-10)

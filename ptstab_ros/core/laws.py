@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from .design import Design
 from .system import DesignError
 
-__all__ = ["XieZhouLaw", "Zhou2020Law", "Song2017Law", "make_law", "naive_law"]
+__all__ = ["XieZhouLaw", "Zhou2020Law", "Song2017Law", "StatusEvaluator", "make_law", "naive_law"]
 
 
 class _TableLaw:
@@ -176,3 +176,48 @@ def naive_law(design: Design):
         U = c * (K @ x)
         return np.clip(U, -u_max, u_max), U
     return law
+
+
+class StatusEvaluator:
+    """(gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
+
+    V = 2 n gamma x^T P(gamma) x (Theorem 2's Lyapunov function; n gamma x^T P0 x for zhou2020,
+    the level 1 that keeps its input unsaturated). gamma and the upper triangle of P share one
+    coefficient matrix per table piece, with the factor 2 of the off-diagonal terms folded in,
+    so x^T P x is one dot product with the upper triangle of x x^T.
+    """
+
+    def __init__(self, design: Design):
+        n = design.n
+        self.T, self.T_c = design.T, design.T_c
+        self.gamma_c = design.gamma_c
+        self._iu = np.triu_indices(n)
+        weight = np.where(self._iu[0] == self._iu[1], 1.0, 2.0)
+        gam = design.run_table.coefs[:, :, :1]
+        P = design.P_table.coefs * weight
+        self._coefs = [np.ascontiguousarray(c) for c in np.concatenate([gam, P], axis=2)]
+        self._breaks = list(design.run_table.breaks)
+        self._deg = design.run_table.degree
+        self._Pc = design.P_c[self._iu] * weight
+        self._factor = float(n if design.law == "zhou2020" else 2 * n)
+        self._row0 = self._row(math.log(self.T))
+
+    def _row(self, s: float) -> NDArray:
+        b = self._breaks
+        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
+        lo, hi = b[i], b[i + 1]
+        x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
+        basis = [1.0, x]
+        x2 = x + x
+        for _ in range(self._deg - 1):
+            basis.append(x2 * basis[-1] - basis[-2])
+        return np.dot(basis, self._coefs[i])
+
+    def __call__(self, t: float, x: NDArray) -> tuple[float, float]:
+        if t >= self.T_c:
+            gamma, Pw = self.gamma_c, self._Pc
+        else:
+            row = self._row0 if t <= 0.0 else self._row(log(self.T - t))
+            gamma, Pw = float(row[0]), row[1:]
+        xx = np.multiply.outer(x, x)[self._iu]
+        return gamma, self._factor * gamma * float(np.dot(Pw, xx))
