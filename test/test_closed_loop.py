@@ -1,0 +1,193 @@
+"""Closed loop over DDS: plant and controller processes on the paper example, lockstep, 1 ms.
+
+Every state, input and status is collected by a test-side subscriber and held against the
+offline sampled-loop simulation of the same design (ptstab_ros.core.simulate).
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+import pytest
+
+from conftest import PAPER_EXAMPLE
+from rosproc import NodeProcess
+
+NS = 1_000_000_000
+DT = 1e-3
+STOP_TIME = 65.0
+RUN_TIMEOUT = 600.0
+PINGPONG_ROUND_TRIPS = 3000
+
+# A bare rclpy ping-pong between two processes with the loop's message types and QoS: the
+# ceiling for a lockstep loop on this machine, measured in the same run for comparison.
+_PINGPONG = textwrap.dedent('''
+    import array, sys, time
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from sensor_msgs.msg import JointState
+    from ptstab_ros.controller_node import QOS
+    role, count = sys.argv[1], int(sys.argv[2])
+    rclpy.init()
+    node = rclpy.create_node('pingpong_' + role)
+    if role == 'echo':
+        pub = node.create_publisher(JointState, 'pong', QOS)
+        answer = JointState(name=['u1'], effort=array.array('d', [0.0]))
+        def on_ping(msg):
+            answer.header.stamp = msg.header.stamp
+            pub.publish(answer)
+        node.create_subscription(JointState, 'ping', on_ping, QOS)
+        try:
+            rclpy.spin(node)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+    else:
+        pub = node.create_publisher(JointState, 'ping', QOS)
+        ping = JointState(name=['x1', 'x2', 'x3', 'x4'], position=array.array('d', [0.5] * 4))
+        done = [0, 0.0]
+        def on_pong(msg):
+            done[0] += 1
+            if done[0] == 1:
+                done[1] = time.monotonic()
+            ping.header.stamp.nanosec = done[0]
+            pub.publish(ping)
+        node.create_subscription(JointState, 'pong', on_pong, QOS)
+        while pub.get_subscription_count() == 0 or node.count_publishers('pong') == 0:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        time.sleep(0.5)
+        pub.publish(ping)
+        while done[0] <= count:
+            rclpy.spin_once(node, timeout_sec=1.0)
+        print(count / (time.monotonic() - done[1]))
+''')
+
+
+def pingpong_rate(env: dict[str, str]) -> float:
+    """Round trips/s of the bare ping-pong (two child processes)."""
+    with NodeProcess([sys.executable, '-c', _PINGPONG, 'echo', '0'], env=env):
+        result = subprocess.run([sys.executable, '-c', _PINGPONG, 'ping',
+                                 str(PINGPONG_ROUND_TRIPS)], env=env, capture_output=True,
+                                text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    return float(result.stdout.split()[-1])
+
+
+class Collector:
+    """Raw (undecoded) copies of every state, input and status, decoded after the run."""
+
+    def __init__(self, ros) -> None:
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        from ptstab_ros.controller_node import DESIGN_QOS
+        # Deep reader queues: the test process must not be the one that loses samples.
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=10000)
+        self.JointState = JointState
+        self.raw: dict[str, list[bytes]] = {'state': [], 'input': [], 'status': []}
+        self.first_state = self.last_state = 0.0
+        self.designs: list[str] = []
+        self.node = ros.node('closed_loop_collector')
+        for topic, store in self.raw.items():
+            callback = self._on_state if topic == 'state' else store.append
+            self.node.create_subscription(JointState, topic, callback, qos, raw=True)
+        self.node.create_subscription(String, 'design', lambda m: self.designs.append(m.data),
+                                      DESIGN_QOS)
+
+    def _on_state(self, data: bytes) -> None:
+        now = time.monotonic()
+        if not self.raw['state']:
+            self.first_state = now
+        self.last_state = now
+        self.raw['state'].append(data)
+
+    def decoded(self, topic: str) -> dict[int, np.ndarray]:
+        """stamp (ns) -> position (state, status) or effort (input)."""
+        from rclpy.serialization import deserialize_message
+        out = {}
+        for data in self.raw[topic]:
+            msg = deserialize_message(data, self.JointState)
+            values = msg.effort if topic == 'input' else msg.position
+            out[msg.header.stamp.sec * NS + msg.header.stamp.nanosec] = np.array(values)
+        return out
+
+
+@pytest.fixture(scope='module')
+def design_and_sim():
+    from ptstab_ros.core.design import Design
+    from ptstab_ros.core.params import load_params_file, spec_from_params, x0_from_params
+    from ptstab_ros.core.simulate import simulate
+    params = load_params_file(str(PAPER_EXAMPLE))
+    design = Design(spec_from_params(params))
+    x0 = x0_from_params(params, design.n)
+    return design, x0, simulate(design, x0, dt=DT, t_end=STOP_TIME)
+
+
+def test_paper_example_lockstep_closed_loop(node_env, ros, design_and_sim, capsys):
+    from ptstab_ros.core.simulate import metrics
+    design, x0, sim = design_and_sim
+    baseline = pingpong_rate(node_env)
+
+    collector = Collector(ros)
+    common = ['--ros-args', '--params-file', str(PAPER_EXAMPLE)]
+    with NodeProcess('controller', common + ['-p', 'use_sim_time:=true'], node_env) as ctl:
+        assert ros.spin_until(lambda: collector.designs, 60.0, until_exit=ctl), ctl.output()
+        started = time.monotonic()
+        with NodeProcess('plant', common + ['-p', f'stop_time:={STOP_TIME}', '-p',
+                                            f'dt:={DT}'], node_env) as plant:
+            assert ros.spin_until(lambda: plant.returncode is not None, RUN_TIMEOUT), \
+                'plant did not reach stop_time\n' + plant.output() + ctl.output()
+            wall = time.monotonic() - started
+            assert plant.returncode == 0, plant.output()
+        steps = round(STOP_TIME / DT)
+        ros.spin_until(lambda: len(collector.raw['input']) >= steps
+                       and len(collector.raw['status']) >= steps, 10.0)
+        assert ctl.returncode is None, ctl.output()
+    loop_rate = (len(collector.raw['state']) - 1) / (collector.last_state
+                                                     - collector.first_state)
+
+    states, inputs, statuses = (collector.decoded(k) for k in ('state', 'input', 'status'))
+    stamps = np.arange(steps + 1) * round(DT * NS)
+    missing = {k: [s for s in stamps[:steps] if s not in d][:5]
+               for k, d in (('state', states), ('input', inputs), ('status', statuses))}
+    assert not any(missing.values()), f'samples not received (first few): {missing}'
+    assert stamps[-1] in states
+    t = stamps / NS
+    x = np.array([states[s] for s in stamps])
+    u = np.array([inputs[s] for s in stamps[:steps]])
+    status = np.array([statuses[s] for s in stamps[:steps]])
+    assert np.all(np.isfinite(x)) and np.all(np.isfinite(u)) and np.all(np.isfinite(status))
+    np.testing.assert_allclose(status[:, 0], t[:steps], rtol=0, atol=1e-12)
+
+    # Every input within the bound; the loop is the offline sampled loop, sample by sample.
+    assert np.max(np.abs(u)) <= design.system.u_max
+    np.testing.assert_allclose(x, sim.x[:steps + 1], rtol=0, atol=1e-9 * np.linalg.norm(x0))
+    np.testing.assert_allclose(u, sim.u[:steps], rtol=0, atol=1e-9)
+
+    # Prescribed time: ||x(T)|| <= 1e-6 ||x(0)||.
+    kT = round(design.T / DT)
+    assert np.linalg.norm(x[kT]) <= 1e-6 * np.linalg.norm(x0)
+    # After T_c the gain is frozen at gamma_c and ||x|| keeps decaying.
+    kc = int(np.ceil(design.T_c / DT - 1e-9))
+    np.testing.assert_allclose(status[kc:, 1], design.gamma_c, rtol=1e-12)
+    assert np.all(status[:kc, 1] < design.gamma_c)
+    norms = np.linalg.norm(x, axis=1)
+    assert norms[-1] < 1e-3 * norms[kT]
+    assert np.all(norms[kT:] <= norms[kT] * (1 + 1e-9))
+
+    # The paper's metrics of the ROS run equal those of the offline simulation.
+    ros_metrics = metrics(t[:steps], x[:steps], u, status[:, 4:], design.T,
+                          design.system.u_max, True, x[kT])
+    for key in ('E_u', 'u_max'):
+        assert ros_metrics[key] == pytest.approx(sim.metrics[key], rel=0.01), key
+
+    with capsys.disabled():
+        print(f'\nclosed loop: {steps} steps, wall {wall:.1f} s (plant start to exit), '
+              f'loop {loop_rate:.0f} steps/s = {loop_rate / baseline:.0%} of a bare rclpy '
+              f'ping-pong ({baseline:.0f} round trips/s); E_u = {ros_metrics["E_u"]:.6g}, '
+              f'u_max = {ros_metrics["u_max"]:.6g}, ||x(T)||/||x0|| = '
+              f'{np.linalg.norm(x[kT]) / np.linalg.norm(x0):.3g}')
