@@ -76,7 +76,15 @@ def pingpong_rate(env: dict[str, str]) -> float:
 
 
 class Collector:
-    """Raw (undecoded) copies of every state, input and status, decoded after the run."""
+    """Raw (undecoded) copies of every state, input and status, decoded after the run.
+
+    The run's samples are taken straight from the subscriptions' queues in batches
+    (:meth:`run_until`) instead of one executor callback each: a third busy process on this
+    2-core machine would otherwise slow the loop it measures. The queues are deep enough for
+    the time between two batches.
+    """
+
+    BATCH_PERIOD = 0.01
 
     def __init__(self, ros) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -84,7 +92,6 @@ class Collector:
         from std_msgs.msg import String
 
         from ptstab_ros.controller_node import DESIGN_QOS
-        # Deep reader queues: the test process must not be the one that loses samples.
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, depth=10000)
         self.JointState = JointState
@@ -92,18 +99,37 @@ class Collector:
         self.first_state = self.last_state = 0.0
         self.designs: list[str] = []
         self.node = ros.node('closed_loop_collector')
-        for topic, store in self.raw.items():
-            callback = self._on_state if topic == 'state' else store.append
-            self.node.create_subscription(JointState, topic, callback, qos, raw=True)
+        # The executor is not spun while samples flow: run_until() takes them, the callbacks
+        # never see any.
+        self.subs = {topic: self.node.create_subscription(JointState, topic, lambda _m: None,
+                                                          qos, raw=True)
+                     for topic in self.raw}
         self.node.create_subscription(String, 'design', lambda m: self.designs.append(m.data),
                                       DESIGN_QOS)
 
-    def _on_state(self, data: bytes) -> None:
-        now = time.monotonic()
-        if not self.raw['state']:
-            self.first_state = now
-        self.last_state = now
-        self.raw['state'].append(data)
+    def drain(self) -> None:
+        for topic, sub in self.subs.items():
+            store = self.raw[topic]
+            before = len(store)
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    store.append(taken[0])
+            if topic == 'state' and len(store) > before:
+                now = time.monotonic()
+                if not before:
+                    self.first_state = now
+                self.last_state = now
+
+    def run_until(self, predicate, timeout: float) -> bool:
+        """Take samples every BATCH_PERIOD until predicate() or timeout (no executor)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            self.drain()
+            if predicate():
+                return True
+            time.sleep(self.BATCH_PERIOD)
+        self.drain()
+        return predicate()
 
     def decoded(self, topic: str) -> dict[int, np.ndarray]:
         """stamp (ns) -> position (state, status) or effort (input)."""
@@ -139,12 +165,12 @@ def test_paper_example_lockstep_closed_loop(node_env, ros, design_and_sim, capsy
         started = time.monotonic()
         with NodeProcess('plant', common + ['-p', f'stop_time:={STOP_TIME}', '-p',
                                             f'dt:={DT}'], node_env) as plant:
-            assert ros.spin_until(lambda: plant.returncode is not None, RUN_TIMEOUT), \
+            assert collector.run_until(lambda: plant.returncode is not None, RUN_TIMEOUT), \
                 'plant did not reach stop_time\n' + plant.output() + ctl.output()
             wall = time.monotonic() - started
             assert plant.returncode == 0, plant.output()
         steps = round(STOP_TIME / DT)
-        ros.spin_until(lambda: len(collector.raw['input']) >= steps
+        collector.run_until(lambda: len(collector.raw['input']) >= steps
                        and len(collector.raw['status']) >= steps, 10.0)
         assert ctl.returncode is None, ctl.output()
     loop_rate = (len(collector.raw['state']) - 1) / (collector.last_state
