@@ -1,0 +1,420 @@
+"""Robustness: bad parameters, bad messages, stale state, process faults, the time after T.
+
+Every test runs real node processes over DDS (localhost discovery, a private domain) and fails
+if the behaviour it pins regresses. Figures worth keeping (stale detection latency, convergence
+after a restart, counters) are printed; run with ``-s`` to see them.
+"""
+from __future__ import annotations
+
+import array
+import json
+import math
+import re
+import signal
+import subprocess
+import time
+import warnings
+from pathlib import Path
+from typing import Any, Callable, Iterator, Sequence
+
+import numpy as np
+import pytest
+
+import rosproc
+from conftest import PAPER_EXAMPLE
+from rosproc import NodeProcess
+
+NS = 1_000_000_000
+STARTUP_TIMEOUT = 60.0
+SERVICE_TIMEOUT = 30.0
+# The double integrator of the brief: T is about 10 s, so a realtime run is short.
+DOUBLE_INTEGRATOR: dict[str, Any] = {
+    'A': [0.0, 1.0, 0.0, 0.0], 'B': [0.0, 1.0], 'n': 2, 'u_max': 1.0, 'omega': 'ball',
+    'D': 1.0, 'gamma0': 0.0, 'T': 0.0, 'T_c': 0.0, 'margin': 0.2, 'eta': 5.0,
+    'schedule': 'refined', 'law': 'xie_zhou', 'x0': [0.5, -0.3]}
+
+
+# ------------------------------------------------------------------ helpers (shared by the
+# other robustness modules: test_two_hosts.py, test_load.py)
+def write_params(path: Path, **params: Any) -> Path:
+    """A ROS parameter file giving `params` to every node (the /** section)."""
+    import yaml
+    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False))
+    return path
+
+
+def ros_args(params_file: Path | str, *overrides: str) -> list[str]:
+    args = ['--ros-args', '--params-file', str(params_file)]
+    for p in overrides:
+        args += ['-p', p]
+    return args
+
+
+def make_design(params: dict, **changes: Any):
+    from ptstab_ros.core.design import Design
+    from ptstab_ros.core.params import spec_from_params
+    return Design(spec_from_params({**params, **changes}))
+
+
+def expected_input(design, t: float, x, eta: float | None = None) -> np.ndarray:
+    from ptstab_ros.core.laws import make_law
+    law = make_law(design)
+    if eta is not None:
+        law.set_eta(eta)
+    return law(t, np.asarray(x, float))[0]
+
+
+def stamp_of(msg) -> int:
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+def values_of(status) -> dict:
+    """A DiagnosticStatus as a dict of its values plus _level and _message."""
+    values = {kv.key: kv.value for kv in status.values}
+    level = status.level
+    values['_level'] = int.from_bytes(level, 'little') if isinstance(level, bytes) else int(level)
+    values['_message'] = status.message
+    return values
+
+
+def no_traceback(proc: NodeProcess) -> None:
+    text = proc.stdout() + proc.stderr()
+    assert 'Traceback' not in text, proc.output()
+
+
+class Peer:
+    """A test-side node: publishes states, collects inputs, status, design and diagnostics.
+
+    Every received message is kept with its receive time (time.monotonic()).
+    """
+
+    def __init__(self, ros: rosproc.RosContext, namespace: str = '', status: bool = True,
+                 name: str = 'robustness_peer') -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rcl_interfaces.srv import GetParameters, SetParameters
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        from ptstab_ros.controller_node import DESIGN_QOS, QOS
+        self.ros = ros
+        self.JointState = JointState
+        self.node = ros.node(name, namespace=namespace)
+        self.state_pub = self.node.create_publisher(JointState, 'state', QOS)
+        self.inputs: list = []
+        self.statuses: list = []
+        self.states: list = []
+        self.designs: list[dict] = []
+        self.diagnostics: list[tuple[float, dict]] = []
+        self.node.create_subscription(
+            JointState, 'input', lambda m: self.inputs.append((time.monotonic(), m)), QOS)
+        if status:
+            self.node.create_subscription(JointState, 'status', self.statuses.append, QOS)
+        self.node.create_subscription(String, 'design',
+                                      lambda m: self.designs.append(json.loads(m.data)),
+                                      DESIGN_QOS)
+        self.node.create_subscription(
+            DiagnosticArray, '/diagnostics',
+            lambda m: self.diagnostics.extend((time.monotonic(), values_of(s))
+                                              for s in m.status), 10)
+        prefix = (namespace.rstrip('/') + '/controller') if namespace else '/controller'
+        self.set_client = self.node.create_client(SetParameters, f'{prefix}/set_parameters')
+        self.get_client = self.node.create_client(GetParameters, f'{prefix}/get_parameters')
+        self.SetParameters, self.GetParameters = SetParameters, GetParameters
+
+    def subscribe_states(self) -> None:
+        """Also collect the plant's states (for closed-loop runs)."""
+        from ptstab_ros.controller_node import QOS
+        self.node.create_subscription(self.JointState, 'state', self.states.append, QOS)
+
+    def wait_ready(self, proc: NodeProcess, services: bool = True) -> None:
+        ok = self.ros.spin_until(
+            lambda: (self.designs and self.state_pub.get_subscription_count() > 0
+                     and (not services or self.set_client.service_is_ready())),
+            STARTUP_TIMEOUT, until_exit=proc)
+        assert ok, 'controller not ready\n' + proc.output()
+
+    def send(self, stamp_ns: int, x: Sequence[float]) -> None:
+        msg = self.JointState()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS)
+        msg.name = [f'x{i + 1}' for i in range(len(x))]
+        msg.position = array.array('d', [float(v) for v in x])
+        self.state_pub.publish(msg)
+
+    def answers(self, stamp_ns: int) -> list:
+        return [m for _, m in self.inputs if stamp_of(m) == stamp_ns]
+
+    def exchange(self, stamp_ns: int, x: Sequence[float]) -> np.ndarray:
+        """Send one state and wait for the input answering it."""
+        self.send(stamp_ns, x)
+        ok = self.ros.spin_until(lambda: self.answers(stamp_ns), 10.0)
+        assert ok, f'no answer to the state stamped {stamp_ns} ns'
+        return np.array(self.answers(stamp_ns)[-1].effort)
+
+    def spin(self, seconds: float) -> None:
+        self.ros.spin_until(lambda: False, seconds)
+
+    def call(self, client, request):
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(request)
+        assert self.ros.spin_until(future.done, SERVICE_TIMEOUT), 'service call timed out'
+        return future.result()
+
+    def set_parameter(self, name: str, value: Any):
+        from rclpy.parameter import Parameter
+        request = self.SetParameters.Request()
+        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        return self.call(self.set_client, request).results[0]
+
+    def get_parameter(self, name: str) -> Any:
+        from rclpy.parameter import parameter_value_to_python
+        request = self.GetParameters.Request(names=[name])
+        value = parameter_value_to_python(self.call(self.get_client, request).values[0])
+        return list(value) if isinstance(value, (array.array, np.ndarray)) else value
+
+    def wait_diagnostics(self, predicate: Callable[[dict], bool], timeout: float = 5.0,
+                         since: float | None = None) -> tuple[float, dict]:
+        """(receive time, values) of the first report after `since` (default: now) matching."""
+        since = time.monotonic() if since is None else since
+
+        def match():
+            return next(((t, v) for t, v in self.diagnostics if t >= since and predicate(v)),
+                        None)
+        self.ros.spin_until(lambda: match() is not None, timeout)
+        found = match()
+        last = self.diagnostics[-1][1] if self.diagnostics else None
+        assert found is not None, f'no matching diagnostics within {timeout} s; last: {last}'
+        return found
+
+
+def wall_stamp_ns() -> int:
+    """Now on the system clock, the clock of a node without use_sim_time."""
+    return time.time_ns()
+
+
+@pytest.fixture(scope='module')
+def paper_params() -> dict:
+    from ptstab_ros.core.params import load_params_file
+    return load_params_file(str(PAPER_EXAMPLE))
+
+
+@pytest.fixture(scope='module')
+def paper_design(paper_params):
+    return make_design(paper_params)
+
+
+# ------------------------------------------------------------------ 1. bad design parameters
+_ZERO16 = [0.0] * 16
+_RHP = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, 2.0]
+_NAN = float('nan')
+_INF = float('inf')
+# id: (start-up overrides, run-time (name, value) or None, what the one line / reason must say)
+BAD_DESIGNS: dict[str, tuple[list[str], tuple[str, Any] | None, str]] = {
+    'uncontrollable': (['n:=2', 'A:=[0.0, 0.0, 0.0, 0.0]', 'B:=[1.0, 1.0]'],
+                       ('A', _ZERO16), r'\(A, B\) is not controllable'),
+    'rhp_eigenvalue': ([f'A:={_RHP}'], ('A', _RHP),
+                       r'A has eigenvalue\(s\) 1\+1j, 1-1j with positive real part'),
+    'A_size': ([f'A:={[0.0] * 15}'], ('A', [0.0] * 15), r'A must have n\*n = 16 entries'),
+    'B_size': (['B:=[0.0, 0.0, 1.0]'], ('B', [0.0, 0.0, 1.0]), r'B must have n\*m entries'),
+    'A_nan': ([f'A:={[".nan"] + [0.0] * 15}'.replace("'", '')], ('A', [_NAN] + [0.0] * 15),
+              r'A has a non-finite entry nan'),
+    'B_inf': (['B:=[0.0, 0.0, 0.0, .inf]'], ('B', [0.0, 0.0, 0.0, _INF]),
+              r'B has a non-finite entry inf'),
+    'D_nan': (['D:=.nan'], ('D', _NAN), r'\bD\b.*nan'),
+    'D_zero': (['D:=0.0'], ('D', 0.0), r'D \(radius of the initial ball\) must be .*> 0'),
+    'D_negative': (['D:=-1.0'], ('D', -1.0), r'\bD out of range'),
+    'gamma0_not_admissible': (['gamma0:=0.5'], ('gamma0', 0.5),
+                              r'gamma0 = 0.5 is not admissible.*largest admissible gamma0 is '
+                              r'0\.08569'),
+    'T_below_bound': (['T:=10.0'], ('T', 10.0), r'T = 10 is below the certified bound.*63\.67'),
+    'T_inf': (['T:=.inf'], ('T', _INF), r'T must be finite'),
+    'T_c_not_below_T': (['T_c:=64.0'], ('T_c', 64.0), r'T_c must satisfy 0 < T_c < T = 64'),
+    'eta_negative': (['eta:=-1.0'], ('eta', -1.0), r'\beta\b.*-1'),
+    'eta_inf': (['eta:=.inf'], ('eta', _INF), r'eta must be (a )?finite'),
+    'u_max_zero': (['u_max:=0.0'], ('u_max', 0.0), r'u_max must be > 0'),
+    'u_max_negative': (['u_max:=-1.0'], ('u_max', -1.0), r'\bu_max\b.*-1'),
+    'schedule_unknown': (['schedule:=bogus'], ('schedule', 'bogus'),
+                         r"unknown schedule 'bogus'; expected one of: refined, reciprocal"),
+    'law_unknown': (['law:=bogus'], ('law', 'bogus'),
+                    r"unknown law 'bogus'; expected one of: xie_zhou"),
+    'omega_unknown': (['omega:=bogus'], ('omega', 'bogus'), r"unknown omega 'bogus'"),
+    # At run time rclpy's own type check answers, without the parameter's name.
+    'D_wrong_type': (['D:=two'], ('D', 'two'),
+                     r"parameter 'D' to 'two' of type 'STRING'|Wrong parameter type, "
+                     r"expected 'Type.DOUBLE' got 'Type.STRING'"),
+    'stale_timeout_zero': (['stale_timeout:=0.0'], ('stale_timeout', 0.0),
+                           r'stale_timeout must be a finite number > 0'),
+    'maneuver_start_negative': (['maneuver_start:=-5.0'], ('maneuver_start', -5.0),
+                                r'maneuver_start must be -1'),
+    'n_read_only': ([], ('n', 2), r'read-only parameter: n\b'),
+}
+STARTUP_CASES = [k for k, v in BAD_DESIGNS.items() if v[0]]
+RUNTIME_CASES = [k for k, v in BAD_DESIGNS.items() if v[1] is not None]
+
+
+@pytest.fixture(scope='module')
+def startup_results(tmp_path_factory) -> Iterator[dict[str, subprocess.CompletedProcess]]:
+    """Every start-up case run once, a few at a time (each is a ~1 s process)."""
+    domain = rosproc.allocate_domain_id()
+    env = rosproc.child_env(domain, {'ROS_LOG_DIR': str(tmp_path_factory.mktemp('log'))})
+    cmd = rosproc.resolve_executable('controller', env)
+    results: dict[str, subprocess.CompletedProcess] = {}
+    try:
+        pending = list(STARTUP_CASES)
+        while pending:
+            batch, pending = pending[:4], pending[4:]
+            procs = {k: subprocess.Popen(cmd + ros_args(PAPER_EXAMPLE, *BAD_DESIGNS[k][0]),
+                                         env=env, stdin=subprocess.DEVNULL, text=True,
+                                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                     for k in batch}
+            for k, p in procs.items():
+                try:
+                    out, err = p.communicate(timeout=STARTUP_TIMEOUT)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    out, err = p.communicate()
+                results[k] = subprocess.CompletedProcess(p.args, p.returncode, out, err)
+        yield results
+    finally:
+        rosproc.release_domain_id(domain)
+
+
+@pytest.mark.parametrize('case', STARTUP_CASES)
+def test_bad_parameter_at_startup_exits_with_one_line(startup_results, case):
+    result = startup_results[case]
+    assert result.returncode not in (0, None, -signal.SIGKILL), result
+    assert result.returncode == 2, result.stderr
+    assert 'Traceback' not in result.stderr + result.stdout, result.stderr
+    lines = [line for line in result.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith('controller: invalid '), lines[0]
+    assert re.search(BAD_DESIGNS[case][2], lines[0]), lines[0]
+
+
+class RuntimeGroup:
+    """One controller on the paper example for every run-time case, and its peer."""
+
+    def __init__(self, proc: NodeProcess, peer: Peer, design) -> None:
+        self.proc, self.peer, self.design = proc, peer, design
+        self.x = np.array([0.3, -0.1, 0.2, -0.3])
+        self.start_ns = 100 * NS
+        self.k = 0
+
+    def next_input(self) -> tuple[float, np.ndarray]:
+        """Exchange the next state (t = k * 0.5 s) and return (t, u)."""
+        self.k += 1
+        t = 0.5 * self.k
+        return t, self.peer.exchange(self.start_ns + round(t * NS), self.x)
+
+
+@pytest.fixture(scope='module')
+def runtime_group(tmp_path_factory, paper_design) -> Iterator[RuntimeGroup]:
+    domain = rosproc.allocate_domain_id()
+    env = rosproc.child_env(domain, {'ROS_LOG_DIR': str(tmp_path_factory.mktemp('log'))})
+    try:
+        with NodeProcess('controller', ros_args(PAPER_EXAMPLE), env) as proc, \
+                rosproc.RosContext(domain) as ros:
+            peer = Peer(ros)
+            peer.wait_ready(proc)
+            group = RuntimeGroup(proc, peer, paper_design)
+            u = peer.exchange(group.start_ns, group.x)      # the maneuver starts here, t = 0
+            np.testing.assert_allclose(u, expected_input(paper_design, 0.0, group.x),
+                                       rtol=0, atol=1e-12)
+            yield group
+            assert proc.returncode is None, proc.output()
+            no_traceback(proc)
+    finally:
+        rosproc.release_domain_id(domain)
+
+
+@pytest.mark.parametrize('case', RUNTIME_CASES)
+def test_bad_parameter_at_run_time_is_refused_and_changes_nothing(runtime_group, case):
+    g = runtime_group
+    peer = g.peer
+    name, value = BAD_DESIGNS[case][1]
+    before = peer.get_parameter(name)
+    designs = len(peer.designs)
+    result = peer.set_parameter(name, value)
+    assert not result.successful, f'{name} = {value!r} accepted'
+    assert re.search(BAD_DESIGNS[case][2], result.reason), result.reason
+    # The running design is untouched: the old law answers, no new design record, the
+    # parameter still reads its old value, nothing pending.
+    for _ in range(2):
+        t, u = g.next_input()
+        np.testing.assert_allclose(u, expected_input(g.design, t, g.x), rtol=0, atol=1e-12)
+    peer.spin(0.05)
+    assert len(peer.designs) == designs, peer.designs[designs:]
+    after = peer.get_parameter(name)
+    assert after == before or (isinstance(before, float) and math.isnan(before)
+                               and math.isnan(after)), (before, after)
+
+
+def test_run_time_refusals_leave_no_pending_design(runtime_group):
+    g = runtime_group
+    _, values = g.peer.wait_diagnostics(lambda v: True, timeout=5.0)
+    assert values['design_pending'] == 'False', values
+    assert values['maneuvers'] == '1' and values['phase'] == 'running', values
+    assert float(values['gamma0']) == pytest.approx(g.design.gamma0, rel=1e-12)
+    assert float(values['T']) == g.design.T
+    assert g.peer.designs[-1]['gamma0'] == pytest.approx(g.design.gamma0, rel=1e-12)
+    print(f'\nrun time: {len(RUNTIME_CASES)} bad parameter changes refused, '
+          f'{g.k + 1} states answered with the unchanged law; start-up: '
+          f'{len(STARTUP_CASES)} bad parameter sets exit 2 with one line')
+
+
+# ------------------------------------------------------------------ 2. bad messages
+@pytest.fixture
+def paper_controller(node_env, ros) -> Iterator[tuple[NodeProcess, Peer]]:
+    with NodeProcess('controller', ros_args(PAPER_EXAMPLE), node_env) as proc:
+        peer = Peer(ros)
+        peer.wait_ready(proc)
+        yield proc, peer
+        assert proc.returncode is None, proc.output()
+        no_traceback(proc)
+
+
+def test_bad_states_are_dropped_counted_and_never_give_nonfinite_input(paper_controller,
+                                                                     paper_design):
+    proc, peer = paper_controller
+    x = np.array([0.1, -0.2, 0.3, -0.4])
+    assert np.isfinite(peer.exchange(1 * NS, x)).all()
+    bad_length = [[], [0.1], [0.1, 0.2, 0.3], [0.1, 0.2, 0.3, 0.4, 0.5], [0.0] * 100]
+    nonfinite = [[math.nan, 0.0, 0.0, 0.0], [0.0, math.inf, 0.0, 0.0],
+                 [0.0, 0.0, -math.inf, 0.0], [math.nan] * 4, [math.inf, -math.inf, 0.0, 0.0]]
+    stamp = 2 * NS
+    for state in bad_length + nonfinite:
+        peer.send(stamp, state)
+        stamp += NS
+    u = peer.exchange(stamp, x)                   # the stamps of dropped states are free again
+    np.testing.assert_allclose(u, expected_input(paper_design, (stamp - NS) / NS, x),
+                               rtol=0, atol=1e-12)
+    last = stamp
+    backwards = [(last - NS, x), (NS, x), (0, x), (last, 2 * x), (last, -x)]
+    for s, state in backwards:
+        peer.send(s, state)
+    # Overflowing states are finite: answered, but never with a non-finite input.
+    huge = [[1e308, -1e308, 1e308, -1e308], [1e308] * 4, [-1e300, 1e300, 0.0, 0.0]]
+    for state in huge:
+        last += NS
+        u = peer.exchange(last, state)
+        assert np.isfinite(u).all() and np.all(np.abs(u) <= 1.0), (state, u)
+    last += NS
+    u = peer.exchange(last, x)
+    np.testing.assert_allclose(u, expected_input(paper_design, (last - NS) / NS, x),
+                               rtol=0, atol=1e-12)
+    peer.spin(0.3)
+    for s in range(2 * NS, 2 * NS + len(bad_length + nonfinite) * NS, NS):
+        assert not peer.answers(s), f'a dropped state stamped {s} was answered'
+    assert len(peer.answers(last - len(huge) * NS - NS)) == 1, 'backward/repeated answered'
+    assert all(np.isfinite(m.effort).all() for _, m in peer.inputs)
+    states = 1 + 1 + len(huge) + 1
+    _, values = peer.wait_diagnostics(lambda v: v['states'] == str(states), timeout=5.0)
+    assert values['dropped_length'] == str(len(bad_length)), values
+    assert values['dropped_nonfinite'] == str(len(nonfinite)), values
+    # Two of the backwards stamps repeat the last one with another state: dropped too.
+    assert values['dropped_stamp'] == str(len(backwards)), values
+    assert values['reanswered'] == '0', values
+    assert values['inputs'] == str(states), values
+    tried = len(bad_length) + len(nonfinite) + len(backwards) + len(huge)
+    print(f'\nbad messages: {tried} tried ({len(bad_length)} wrong length, {len(nonfinite)} '
+          f'non-finite, {len(backwards)} backward/repeated stamps, {len(huge)} overflowing); '
+          f'non-finite law outputs replaced by 0: {values["nonfinite_inputs"]}')
