@@ -418,3 +418,111 @@ def test_bad_states_are_dropped_counted_and_never_give_nonfinite_input(paper_con
     print(f'\nbad messages: {tried} tried ({len(bad_length)} wrong length, {len(nonfinite)} '
           f'non-finite, {len(backwards)} backward/repeated stamps, {len(huge)} overflowing); '
           f'non-finite law outputs replaced by 0: {values["nonfinite_inputs"]}')
+
+
+# ------------------------------------------------------------------ 3. stale state (realtime)
+def publish_paced(peer: Peer, rate: float, seconds: float, x: Sequence[float]) -> list[tuple]:
+    """States stamped with the wall clock at `rate` Hz for `seconds`; [(send time, stamp)]."""
+    period = 1.0 / rate
+    sent = []
+    start = time.monotonic()
+    k = 0
+    while (now := time.monotonic()) < start + seconds:
+        if now >= start + k * period:
+            stamp = wall_stamp_ns()
+            peer.send(stamp, x)
+            sent.append((time.monotonic(), stamp))
+            k += 1
+        peer.ros.executor.spin_once(timeout_sec=max(0.0, start + k * period - time.monotonic()))
+    return sent
+
+
+def test_stale_states_give_zero_input_and_stale_diagnostics_then_recover(paper_controller,
+                                                                          paper_design):
+    proc, peer = paper_controller
+    stale_timeout = 0.5                                  # the default
+    x = [0.2, -0.2, 0.2, -0.2]
+    first = publish_paced(peer, 100.0, 1.0, x)
+    pause_start = first[-1][0]
+    _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'stale', timeout=5.0)
+    assert values['_level'] == 1 and values['_message'] == 'stale', values
+    assert values['stale_events'] == '1', values
+    peer.spin(max(0.0, pause_start + 2.0 - time.monotonic()))
+    pause = time.monotonic() - pause_start
+    second = publish_paced(peer, 100.0, 1.0, x)
+    # Reports during the second burst say running again (after it, the next episode starts).
+    _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'running', timeout=5.0,
+                                      since=second[0][0])
+    assert values['stale_events'] == '1' and values['_level'] == 0, values
+
+    stamps = {s for _, s in first + second}
+    answered = [(t, m) for t, m in peer.inputs if stamp_of(m) in stamps]
+    others = [(t, m) for t, m in peer.inputs if stamp_of(m) not in stamps]
+    assert len(answered) == len(stamps), (len(answered), len(stamps))
+    assert all(abs(m.effort[0]) > 0 for _, m in answered), 'running inputs must be nonzero'
+    assert all(list(m.effort) == [0.0] for _, m in others)
+    zeros = [(t, m) for t, m in others if t < second[0][0] + 0.05]
+    assert zeros and all(t > pause_start for t, _ in zeros), 'zero inputs only without states'
+    assert not [t for t, _ in others if second[0][0] + 0.05 < t < second[-1][0]], \
+        'zero inputs while states come'
+    latency = zeros[0][0] - pause_start
+    diag_latency = next(t for t, v in peer.diagnostics
+                        if t > pause_start and v['phase'] == 'stale') - pause_start
+    # The stale check runs every stale_timeout / 4 on the wall clock.
+    assert stale_timeout <= latency <= stale_timeout * 1.25 + 0.25, latency
+    resumed = next(t for t, m in answered if stamp_of(m) == second[0][1]) - second[0][0]
+    print(f'\nstale: first zero input {latency * 1e3:.0f} ms after the last state '
+          f'(stale_timeout {stale_timeout * 1e3:.0f} ms), STALE in /diagnostics after '
+          f'{diag_latency * 1e3:.0f} ms (1 Hz reports); {len(zeros)} zero inputs in a '
+          f'{pause:.1f} s pause; first state after the pause answered in '
+          f'{resumed * 1e3:.1f} ms')
+
+
+# ------------------------------------------------------------------ 4. process faults (realtime)
+def realtime_params(tmp_path: Path, **changes: Any) -> Path:
+    return write_params(tmp_path / 'double_integrator.yaml',
+                        **{**DOUBLE_INTEGRATOR, 'dt': 0.002, 'mode': 'realtime',
+                           'stop_time': 0.0, **changes})
+
+
+def phases(peer: Peer, since: float) -> list[str]:
+    """The controller's phases reported since `since`, without repeats."""
+    out: list[str] = []
+    for t, v in peer.diagnostics:
+        if t >= since and (not out or out[-1] != v['phase']):
+            out.append(v['phase'])
+    return out
+
+
+def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, ros, tmp_path):
+    params = realtime_params(tmp_path)
+    with NodeProcess('controller', ros_args(params), node_env) as controller:
+        peer = Peer(ros, status=False)
+        peer.wait_ready(controller, services=False)
+        with NodeProcess('plant', ros_args(params), node_env) as plant:
+            peer.wait_diagnostics(lambda v: v['phase'] == 'running', timeout=STARTUP_TIMEOUT)
+            peer.spin(1.0)
+            plant.proc.kill()
+            assert plant.wait(10.0) == -signal.SIGKILL
+            killed = time.monotonic()
+        _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'stale', timeout=5.0)
+        assert values['stale_events'] == '1', values
+        gone = [(t, m) for t, m in peer.inputs if t > killed + 0.1]
+        assert gone and all(list(m.effort) == [0.0] for _, m in gone)
+        latency = next(t for t, m in peer.inputs if t > killed and list(m.effort) == [0.0]) \
+            - killed
+        restart = time.monotonic()
+        with NodeProcess('plant', ros_args(params), node_env) as plant:
+            _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'running',
+                                              timeout=STARTUP_TIMEOUT)
+            peer.spin(0.5)
+            back = [m for t, m in peer.inputs if t > restart and m.effort[0] != 0.0]
+            assert len(back) > 100, 'the loop did not resume'
+            assert plant.returncode is None, plant.output()
+        assert controller.returncode is None, controller.output()
+        no_traceback(controller)
+        seen = phases(peer, 0.0)
+        assert seen[-2:] == ['stale', 'running'] and 'running' in seen[:-2], seen
+        print(f'\nplant SIGKILL + restart: controller phases {" -> ".join(seen)}; first zero '
+              f'input {latency * 1e3:.0f} ms after the kill; {len(back)} nonzero inputs '
+              f'within 0.5 s of the restarted loop')
