@@ -526,3 +526,64 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
         print(f'\nplant SIGKILL + restart: controller phases {" -> ".join(seen)}; first zero '
               f'input {latency * 1e3:.0f} ms after the kill; {len(back)} nonzero inputs '
               f'within 0.5 s of the restarted loop')
+
+
+def state_at(peer: Peer, stamp_ns: int):
+    """The received state whose stamp is nearest `stamp_ns`."""
+    return min(peer.states, key=lambda m: abs(stamp_of(m) - stamp_ns))
+
+
+def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node_env, ros,
+                                                                            tmp_path):
+    params = realtime_params(tmp_path)
+    design = make_design(DOUBLE_INTEGRATOR)
+    peer = Peer(ros, status=False)
+    peer.subscribe_states()
+    first = NodeProcess('controller', ros_args(params), node_env)
+    with first:
+        peer.wait_ready(first, services=False)
+        # A realtime plant integrates from its first tick on, before the controller is
+        # matched; the maneuver starts at the first state the controller gets. The test
+        # stops the plant once T has passed on the maneuver clock.
+        plant = NodeProcess('plant', ros_args(params), node_env)
+        with plant:
+            ok = peer.ros.spin_until(lambda: peer.designs[-1]['maneuver_start'] > 0,
+                                     STARTUP_TIMEOUT, until_exit=plant)
+            assert ok, plant.output()
+            start_s = peer.designs[-1]['maneuver_start']
+            start_ns = round(start_s * NS)
+            kill_at = 2.0
+            assert peer.ros.spin_until(
+                lambda: stamp_of(peer.states[-1]) - start_ns >= kill_at * NS, 10.0)
+            first.proc.kill()
+            assert first.wait(10.0) == -signal.SIGKILL
+            killed = time.monotonic()
+            x_kill = np.array(peer.states[-1].position)
+            designs = len(peer.designs)
+            with NodeProcess('controller', ros_args(params, f'maneuver_start:={start_s!r}'),
+                             node_env) as second:
+                assert peer.ros.spin_until(lambda: len(peer.designs) > designs,
+                                           STARTUP_TIMEOUT, until_exit=second), second.output()
+                assert peer.designs[-1]['maneuver_start'] == pytest.approx(start_s, abs=1e-6)
+                assert peer.ros.spin_until(
+                    lambda: any(t > killed and m.effort[0] != 0.0 for t, m in peer.inputs),
+                    STARTUP_TIMEOUT, until_exit=second), second.output()
+                resumed = next(t for t, m in peer.inputs if t > killed and m.effort[0] != 0.0)
+                t_resumed = (stamp_of(peer.states[-1]) - start_ns) / NS
+                x_resumed = np.array(peer.states[-1].position)
+                end_ns = start_ns + round((design.T + 0.3) * NS)
+                assert peer.ros.spin_until(lambda: stamp_of(peer.states[-1]) >= end_ns,
+                                           design.T + 30.0, until_exit=plant), plant.output()
+                assert plant.stop() == 0, plant.output()
+                assert second.returncode is None, second.output()
+                no_traceback(second)
+    x0 = np.array(state_at(peer, start_ns).position)
+    x_T = np.array(state_at(peer, start_ns + round(design.T * NS)).position)
+    x_Tc = np.array(state_at(peer, start_ns + round(design.T_c * NS)).position)
+    ratio = np.linalg.norm(x_T) / np.linalg.norm(x0)
+    print(f'\ncontroller SIGKILL at t = {kill_at} s (x = {x_kill.round(4).tolist()}), '
+          f'restarted with maneuver_start: loop resumed {resumed - killed:.2f} s later at '
+          f't = {t_resumed:.2f} s (x = {x_resumed.round(4).tolist()}); '
+          f'||x(T_c)|| = {np.linalg.norm(x_Tc):.2e}, ||x(T)|| = {np.linalg.norm(x_T):.2e} '
+          f'= {ratio:.1e} ||x0|| (x0 = x(0) = {x0.round(4).tolist()}, T = {design.T:g} s)')
+    assert ratio <= 1e-3, ratio
