@@ -587,3 +587,135 @@ def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node
           f'||x(T_c)|| = {np.linalg.norm(x_Tc):.2e}, ||x(T)|| = {np.linalg.norm(x_T):.2e} '
           f'= {ratio:.1e} ||x0|| (x0 = x(0) = {x0.round(4).tolist()}, T = {design.T:g} s)')
     assert ratio <= 1e-3, ratio
+
+
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig):
+    from rosbags.highlevel import AnyReader
+
+    from ptstab_ros.mcap_io import read_run
+    params = realtime_params(tmp_path)
+    output = tmp_path / 'run.mcap'
+    peer = Peer(ros, status=False)
+    with NodeProcess('recorder', ros_args(params, f'output:={output}',
+                                          'stop_on_plant_exit:=false'), node_env) as recorder, \
+            NodeProcess('controller', ros_args(params), node_env) as controller, \
+            NodeProcess('plant', ros_args(params), node_env) as plant:
+        nodes = {'recorder': recorder, 'controller': controller, 'plant': plant}
+        peer.wait_diagnostics(lambda v: v['phase'] == 'running', timeout=STARTUP_TIMEOUT)
+        peer.spin(2.0)
+        for proc in nodes.values():
+            assert proc.returncode is None, proc.output()
+        for proc in nodes.values():
+            proc.proc.send_signal(sig)
+        codes = {}
+        for name, proc in nodes.items():
+            try:
+                codes[name] = proc.wait(15.0)
+            except subprocess.TimeoutExpired:
+                codes[name] = 'hung'
+        # Every node's outcome in one message, so a failure names all that misbehaved.
+        bad = [f'{name}: exit {codes[name]}\n{proc.output()}' for name, proc in nodes.items()
+               if codes[name] != 0 or 'Traceback' in proc.stdout() + proc.stderr()]
+        assert not bad, '\n'.join(bad)
+        assert 'wrote' in recorder.stderr(), recorder.output()
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')             # a truncation warning fails the test
+        with AnyReader([output]) as reader:
+            counts: dict[str, int] = {}
+            for connection, _, raw in reader.messages():
+                reader.deserialize(raw, connection.msgtype)
+                counts[connection.topic] = counts.get(connection.topic, 0) + 1
+        log = read_run(output)
+    assert not log.truncated
+    # The recorder may match the plant's writer later than the controller's: no exact counts.
+    assert counts['/state'] > 100 and counts['/input'] > 100, counts
+    assert counts['/design'] >= 1 and log.design is not None, counts
+    print(f'\n{signal.Signals(sig).name} to plant, controller, recorder: exit codes {codes}; '
+          f'MCAP complete ({output.stat().st_size} bytes, {counts["/state"]} states, '
+          f'{counts["/input"]} inputs)')
+
+
+# ------------------------------------------------------------------ 5. at and after T
+def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros, tmp_path):
+    design = make_design(DOUBLE_INTEGRATOR)
+    T = design.T
+    dt = 0.002
+    params = write_params(tmp_path / 'lockstep.yaml', **{
+        **DOUBLE_INTEGRATOR, 'dt': dt, 'mode': 'lockstep', 'stop_time': 3 * T})
+    from ptstab_ros.controller_node import QOS
+    from sensor_msgs.msg import JointState
+    node = ros.node('after_T')
+    # Raw messages: the test keeps up with the loop without deserializing in Python.
+    raw: dict[str, list[bytes]] = {'state': [], 'input': [], 'status': []}
+    for topic, store in raw.items():
+        node.create_subscription(JointState, topic, store.append, QOS, raw=True)
+    with NodeProcess('controller', ros_args(params), node_env) as controller, \
+            NodeProcess('plant', ros_args(params), node_env) as plant:
+        assert ros.spin_until(lambda: plant.returncode is not None, 120.0), 'plant still runs'
+        assert plant.returncode == 0, plant.output()
+        ros.spin_until(lambda: False, 0.5)
+        assert controller.returncode is None, controller.output()
+        no_traceback(controller)
+        no_traceback(plant)
+        summary = re.search(r'plant summary: .*', plant.stderr() + plant.stdout())
+        assert summary, plant.output()
+    steps = round(3 * T / dt)
+    assert f'steps={steps} ' in summary.group(0), summary.group(0)
+    assert 'nonfinite=0 ' in summary.group(0) and 'malformed=0 ' in summary.group(0)
+
+    from rclpy.serialization import deserialize_message
+    msgs = {k: [deserialize_message(b, JointState) for b in v] for k, v in raw.items()}
+    t_state = np.array([stamp_of(m) / NS for m in msgs['state']])
+    x = np.array([m.position for m in msgs['state']])
+    u = np.array([m.effort for m in msgs['input']])
+    status = np.array([m.position for m in msgs['status']])
+    # Everything the test saw is finite, from t = 0 to 3 T.
+    assert np.isfinite(x).all() and np.isfinite(u).all() and np.isfinite(status).all()
+    assert t_state[-1] == pytest.approx(3 * T)
+    after = status[:, 0] >= T
+    assert after.sum() > 0.5 * (2 * T / dt), 'too few status messages after T'
+    frozen = status[:, 0] >= design.T_c
+    assert np.all(status[frozen, 1] == design.gamma_c), 'gamma_bar != gamma_c after T_c'
+    assert np.all(status[~frozen, 1] < design.gamma_c)
+    # The state decays after T: its norm over each T/2 window is below the previous one's
+    # (or has reached exactly 0 after underflow).
+    norms = np.linalg.norm(x, axis=1)
+    windows = [norms[(t_state >= a) & (t_state < a + T / 2)].max()
+               for a in np.arange(T, 3 * T, T / 2)]
+    assert all(b < a or b == 0.0 for a, b in zip(windows, windows[1:])), windows
+    x_T = norms[np.argmin(abs(t_state - T))]
+    assert x_T <= 1e-3 * np.linalg.norm(DOUBLE_INTEGRATOR['x0']), x_T
+    print(f'\nlockstep to 3T = {3 * T:g} s: {steps} steps, all finite; gamma_bar = gamma_c = '
+          f'{design.gamma_c:.4g} on {frozen.sum()} statuses after T_c; ||x|| at T, 1.5T, ..: '
+          + ', '.join(f'{w:.1e}' for w in [x_T] + windows))
+
+
+def test_maneuver_clock_past_T_answers_with_the_frozen_gain(node_env, ros, tmp_path):
+    """Documented behaviour: a maneuver_start far in the past is accepted; every state is
+    answered with u = sat(-(1/2 + eta) B^T P(gamma_c) x), the gain frozen at T_c, phase
+    'frozen', without a warning (the guarantee of the design no longer applies)."""
+    design = make_design(DOUBLE_INTEGRATOR)
+    params = write_params(tmp_path / 'di.yaml', **DOUBLE_INTEGRATOR)
+    eta = DOUBLE_INTEGRATOR['eta']
+    with NodeProcess('controller', ros_args(params, 'maneuver_start:=1.0',
+                                                   'stale_timeout:=60.0'), node_env) as proc:
+        peer = Peer(ros)
+        peer.wait_ready(proc, services=False)
+        assert peer.designs[-1]['maneuver_start'] == 1.0
+        for k, x in enumerate([[1e-4, -2e-4], [3e-5, 1e-5], [0.5, -0.3], [-2.0, 1.0]]):
+            stamp = (1000 + k) * NS
+            u = peer.exchange(stamp, x)
+            assert peer.ros.spin_until(lambda: any(stamp_of(s) == stamp for s in peer.statuses),
+                                       5.0)
+            s = next(s for s in peer.statuses if stamp_of(s) == stamp).position
+            frozen = np.clip(-(0.5 + eta) * design.K_c @ np.array(x), -1.0, 1.0)
+            np.testing.assert_allclose(u, frozen, rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(u, expected_input(design, 999.0 + k, x),
+                                       rtol=0, atol=1e-15)
+            assert s[0] == pytest.approx(999.0 + k) and s[1] == design.gamma_c
+            assert np.isfinite(s).all()
+        _, values = peer.wait_diagnostics(lambda v: v['states'] == '4', timeout=5.0)
+        assert values['phase'] == 'frozen' and values['maneuvers'] == '0', values
+        assert proc.returncode is None
+        no_traceback(proc)
