@@ -89,23 +89,16 @@ class Collector:
     def __init__(self, ros) -> None:
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-
-        from ptstab_ros.controller_node import DESIGN_QOS
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_LAST, depth=10000)
         self.JointState = JointState
         self.raw: dict[str, list[bytes]] = {'state': [], 'input': [], 'status': []}
         self.first_state = self.last_state = 0.0
-        self.designs: list[str] = []
         self.node = ros.node('closed_loop_collector')
-        # The executor is not spun while samples flow: run_until() takes them, the callbacks
-        # never see any.
+        # The executor is never spun: run_until() takes the samples, the callbacks see none.
         self.subs = {topic: self.node.create_subscription(JointState, topic, lambda _m: None,
                                                           qos, raw=True)
                      for topic in self.raw}
-        self.node.create_subscription(String, 'design', lambda m: self.designs.append(m.data),
-                                      DESIGN_QOS)
 
     def drain(self) -> None:
         for topic, sub in self.subs.items():
@@ -160,19 +153,23 @@ def test_paper_example_lockstep_closed_loop(node_env, ros, design_and_sim, capsy
 
     collector = Collector(ros)
     common = ['--ros-args', '--params-file', str(PAPER_EXAMPLE)]
-    with NodeProcess('controller', common + ['-p', 'use_sim_time:=true'], node_env) as ctl:
-        assert ros.spin_until(lambda: collector.designs, 60.0, until_exit=ctl), ctl.output()
-        started = time.monotonic()
-        with NodeProcess('plant', common + ['-p', f'stop_time:={STOP_TIME}', '-p',
-                                            f'dt:={DT}'], node_env) as plant:
+    steps = round(STOP_TIME / DT)
+    # The plant first: it waits for the controller, and the collector is matched to it by
+    # then, so the first state is not lost to discovery.
+    started = time.monotonic()
+    with NodeProcess('plant', common + ['-p', f'stop_time:={STOP_TIME}', '-p', f'dt:={DT}'],
+                     node_env) as plant:
+        assert collector.run_until(lambda: collector.subs['state'].get_publisher_count() > 0,
+                                   60.0), plant.output()
+        with NodeProcess('controller', common + ['-p', 'use_sim_time:=true'],
+                         node_env) as ctl:
             assert collector.run_until(lambda: plant.returncode is not None, RUN_TIMEOUT), \
                 'plant did not reach stop_time\n' + plant.output() + ctl.output()
             wall = time.monotonic() - started
             assert plant.returncode == 0, plant.output()
-        steps = round(STOP_TIME / DT)
-        collector.run_until(lambda: len(collector.raw['input']) >= steps
-                       and len(collector.raw['status']) >= steps, 10.0)
-        assert ctl.returncode is None, ctl.output()
+            collector.run_until(lambda: len(collector.raw['input']) >= steps
+                                and len(collector.raw['status']) >= steps, 10.0)
+            assert ctl.returncode is None, ctl.output()
     loop_rate = (len(collector.raw['state']) - 1) / (collector.last_state
                                                      - collector.first_state)
 
@@ -211,9 +208,10 @@ def test_paper_example_lockstep_closed_loop(node_env, ros, design_and_sim, capsy
     for key in ('E_u', 'u_max'):
         assert ros_metrics[key] == pytest.approx(sim.metrics[key], rel=0.01), key
 
+    run = collector.last_state - collector.first_state
     with capsys.disabled():
-        print(f'\nclosed loop: {steps} steps, wall {wall:.1f} s (plant start to exit), '
-              f'loop {loop_rate:.0f} steps/s = {loop_rate / baseline:.0%} of a bare rclpy '
-              f'ping-pong ({baseline:.0f} round trips/s); E_u = {ros_metrics["E_u"]:.6g}, '
-              f'u_max = {ros_metrics["u_max"]:.6g}, ||x(T)||/||x0|| = '
-              f'{np.linalg.norm(x[kT]) / np.linalg.norm(x0):.3g}')
+        print(f'\nclosed loop: {steps} steps, wall {wall:.1f} s (processes started to plant '
+              f'exit; loop {run:.1f} s), loop {loop_rate:.0f} steps/s = '
+              f'{loop_rate / baseline:.0%} of a bare rclpy ping-pong ({baseline:.0f} round '
+              f'trips/s); E_u = {ros_metrics["E_u"]:.6g}, u_max = {ros_metrics["u_max"]:.6g}, '
+              f'||x(T)||/||x0|| = {np.linalg.norm(x[kT]) / np.linalg.norm(x0):.3g}')
