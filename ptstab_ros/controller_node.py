@@ -26,7 +26,6 @@ import json
 import math
 import sys
 import time
-from bisect import bisect_right
 from typing import Any, Iterable
 
 import numpy as np
@@ -45,11 +44,11 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ptstab_ros.core.design import Design
-from ptstab_ros.core.laws import make_law
+from ptstab_ros.core.laws import StatusEvaluator, make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
 from ptstab_ros.core.system import DesignError
 
-__all__ = ['ControllerNode', 'StatusTable', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
+__all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
            'DESIGN_CHANGE_PARAMETERS']
 
 # Reliable, keep-last 10 on state/input/status. In lockstep one state is in flight at a time,
@@ -80,56 +79,6 @@ _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
 _NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta')
 
 
-class StatusTable:
-    """(gamma_bar(t), V(t, x)) of Design.gamma_bar and Design.V from one table evaluation.
-
-    Design keeps gamma and the upper triangle of P along the schedule as piecewise Chebyshev
-    series in s = ln(T - t) on common breaks (Design._build_run_table, the same table the laws
-    read). Merged here into one coefficient matrix per piece, with the off-diagonal P columns
-    doubled so that x^T P x is a dot product with the upper triangle of x x^T, the status
-    costs one basis evaluation instead of three table look-ups and a matrix assembly.
-    test/test_controller.py holds it against Design.gamma_bar and Design.V.
-    """
-
-    def __init__(self, design: Design) -> None:
-        n = design.n
-        self.T, self.T_c = design.T, design.T_c
-        self.gamma0, self.gamma_c = design.gamma0, design.gamma_c
-        self._iu = np.triu_indices(n)
-        weight = np.where(self._iu[0] == self._iu[1], 1.0, 2.0)
-        merged = np.concatenate([design.run_table.coefs[:, :, :1],
-                                 design.P_table.coefs * weight], axis=2)
-        self._coefs = [np.ascontiguousarray(c) for c in merged]
-        self._breaks = list(design.run_table.breaks)
-        self._deg = design.run_table.degree
-        self._Pc = design.P_c[self._iu] * weight
-        self._P0 = design.P_bar(0.0)[self._iu] * weight
-        # V = factor gamma x^T P x; the law-dependent factor (2n, or n for zhou2020) is Design's.
-        e1 = np.zeros(n)
-        e1[0] = 1.0
-        self._factor = design.V(self.T_c, e1) / (self.gamma_c * design.P_c[0, 0])
-
-    def __call__(self, t: float, x: np.ndarray) -> tuple[float, float]:
-        if t >= self.T_c:
-            gamma, Pw = self.gamma_c, self._Pc
-        elif t <= 0.0:
-            gamma, Pw = self.gamma0, self._P0
-        else:
-            s = math.log(self.T - t)
-            b = self._breaks
-            i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
-            lo, hi = b[i], b[i + 1]
-            z = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
-            basis = [1.0, z]
-            z2 = z + z
-            for _ in range(self._deg - 1):
-                basis.append(z2 * basis[-1] - basis[-2])
-            row = np.dot(basis, self._coefs[i])
-            gamma, Pw = float(row[0]), row[1:]
-        xx = np.multiply.outer(x, x)[self._iu]
-        return gamma, self._factor * gamma * float(np.dot(Pw, xx))
-
-
 class _Maneuver:
     """The frozen snapshot one state callback reads: design, law, status table, eta."""
 
@@ -138,7 +87,7 @@ class _Maneuver:
     def __init__(self, design: Design, law: Any, eta: float) -> None:
         self.design = design
         self.law = law
-        self.status = StatusTable(design)
+        self.status = StatusEvaluator(design)
         self.eta = eta
         self.record = json.loads(design.to_json())
 

@@ -468,19 +468,8 @@ class Design:
 
     # --- Zhou 2020 (single PLE) -------------------------------------------------------------
     def zhou_P0(self, g: float) -> NDArray:
-        """P0 = W^-1, (A + g/2 I) W + W (A + g/2 I)^T = B B^T (paper eq. PLE, Lemma 2)."""
-        A, B = self.normalized.A, self.normalized.B
-        W = sla.solve_continuous_lyapunov(A + 0.5 * g * np.eye(self.n), B @ B.T)
-        P0 = np.linalg.inv(0.5 * (W + W.T))
-        return 0.5 * (P0 + P0.T)
-
-    def _zhou_dP0(self, g: float) -> tuple[NDArray, NDArray]:
-        A, B = self.normalized.A, self.normalized.B
-        F = A + 0.5 * g * np.eye(self.n)
-        W = sla.solve_continuous_lyapunov(F, B @ B.T)
-        dW = sla.solve_continuous_lyapunov(F, -W)  # d/dg of the PLE: F W' + W' F^T = -W
-        P0 = np.linalg.inv(0.5 * (W + W.T))
-        return P0, -P0 @ dW @ P0
+        """P0(g) of Zhou 2020: (A + g/2 I) W + W (A + g/2 I)^T = B B^T, P0 = W^-1 (Lemma 2)."""
+        return self.ple.single_ple(g)[0]
 
     def _zhou_design(self) -> None:
         if not self.system.critical_only():
@@ -491,10 +480,7 @@ class Design:
         n = self.n
 
         def delta0(g):
-            P0, dP0 = self._zhou_dP0(g)
-            return float(np.max(np.real(sla.eigvals(g * dP0, P0))))
-        r = self.ple.rho_ref
-        self.zhou_delta0 = _sup_on_log_grid(delta0, 1e-3 * r, 1e4 * r, 61)
+            return self.ple.single_ple(g)[1]
         self.gamma0_max = _largest_admissible(
             lambda g: n * g * self.spec.omega.level(self.zhou_P0(g)), 1.0, "E0(gamma)")
         if self.spec.gamma0 is None or self.spec.gamma0 == 0:
@@ -507,6 +493,15 @@ class Design:
             if v > 1.0:
                 raise DesignError(f"gamma0 = {self.gamma0:.6g} is not admissible for zhou2020:"
                                   f" max n gamma0 x^T P0 x = {v:.6g} > 1")
+        # The bound uses dP0/dgamma along the schedule only: gamma >= gamma0.
+        top = 1e4 * max(self.ple.rho_ref, self.gamma0)
+        with np.errstate(all="ignore"):
+            self.zhou_delta0 = _sup_on_log_grid(delta0, self.gamma0, top, 61)
+        if not np.isfinite(self.zhou_delta0):
+            raise DesignError(
+                "law zhou2020: the single PLE of Zhou 2020 cannot be solved accurately for this"
+                f" system on gamma in [{self.gamma0:.3g}, {top:.3g}] (P0 = W^-1 is numerically"
+                " singular there): use law xie_zhou")
         self.zhou_T_bound = (1.0 + self.zhou_delta0) / self.gamma0
 
     # --- output -----------------------------------------------------------------------------

@@ -130,15 +130,28 @@ class NestedPLE:
         dP = _sym(sla.solve_continuous_lyapunov(Ac.T, -(PiP + 2.0 * PiX) - 2.0 * dX))
         return PiX, PiP, dX, dP
 
+    def _scaled_frame(self, gamma: float) -> tuple[NDArray, NDArray]:
+        """A~ at gamma and the diagonal D that maps scaled solutions back."""
+        if gamma >= self.rho_ref:
+            return self._scaled_A(1.0 / gamma, True, gamma), np.power(gamma, self.s)
+        return self._scaled_A(1.0 / gamma, False, self.rho_ref), np.power(self.rho_ref, self.s)
+
     def _frame(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
         """Scaled solutions at gamma and the diagonal D that maps them back."""
-        if gamma >= self.rho_ref:
-            At = self._scaled_A(1.0 / gamma, True, gamma)
-            D = np.power(gamma, self.s)
-        else:
-            At = self._scaled_A(1.0 / gamma, False, self.rho_ref)
-            D = np.power(self.rho_ref, self.s)
+        At, D = self._scaled_frame(gamma)
         return (*self._solve_scaled(At), D)
+
+    def single_ple(self, gamma: float) -> tuple[NDArray, float]:
+        """Zhou 2020's single PLE A^T P0 + P0 A - P0 B B^T P0 = -g P0 (paper eq. PLE) in the
+        same scaled frame: P0 = W^-1 with (A + g/2) W + W (A + g/2)^T = B B^T, and
+        delta_0(g) = lambda_max(g dP0/dg P0^-1), which is lambda_max(W^-1 W2) with
+        (A~ + I/2) W2 + W2 (A~ + I/2)^T = W. Needs Assumption 2 (A + g/2 anti-stable)."""
+        At, D = self._scaled_frame(float(gamma))
+        F = At + 0.5 * np.eye(self.n)
+        W = _sym(sla.solve_continuous_lyapunov(F, self.Bh @ self.Bh.T))
+        W2 = _sym(sla.solve_continuous_lyapunov(F, W))
+        P0 = self._to_system(gamma * np.outer(D, D) * _sym(np.linalg.inv(W)))
+        return P0, float(sla.eigh(W2, W, eigvals_only=True)[-1])
 
     def _to_system(self, M_h: NDArray) -> NDArray:
         return _sym(self.Q @ M_h @ self.Q.T)
