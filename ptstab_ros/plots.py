@@ -80,7 +80,8 @@ def plot_responses(path: str, runs: Sequence, labels: Sequence[str], ylabel_u: s
         ax[0].semilogy(run.t, _floor(np.linalg.norm(run.x, axis=1)), lw=1.1, label=label)
         sig = run.u if key == "u" else run.U
         ax[1].semilogy(run.t, _floor(np.max(np.abs(sig), axis=1)), lw=1.0, label=label)
-    ax[0].set_ylim(bottom=1e-30)
+    top = max(float(np.max(np.linalg.norm(run.x, axis=1))) for run in runs)
+    ax[0].set_ylim(1e-30, 10.0 * top)
     ax[1].set_ylim(1e-30, 10.0)
     ax[1].axhline(1.0, color="k", lw=0.7, ls=":")
     ax[0].set_ylabel("||x(t)||")
