@@ -1,0 +1,252 @@
+"""Two hosts: controller and realtime plant in two network namespaces joined by a veth pair.
+
+Topology (created and removed by the test, root only): namespace A holds the controller and
+a small diagnostics/state reader, namespace B the plant; veth A 10.213.0.1/24 <-> veth B
+10.213.0.2/24; no other interface and no route out, so DDS traffic stays between the two.
+
+Discovery: ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET works with Fast DDS in Jazzy over the veth
+(multicast discovery on the veth, no multicast route needed; found by trying). LOCALHOST
+would not cross it. The veth byte counters show the user data goes over UDP between the
+namespaces, not through shared memory: cutting the link stops the loop.
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+import pytest
+
+import rosproc
+from rosproc import NodeProcess
+from test_robustness import DOUBLE_INTEGRATOR, NS, make_design, ros_args, write_params
+
+STARTUP_TIMEOUT = 60.0
+ADDRESSES = ('10.213.0.1/24', '10.213.0.2/24')
+
+# Runs inside namespace A: prints one JSON line per diagnostics status, design record and
+# every 10th state, so the test (in the root namespace) can read them.
+READER = r'''
+import json, sys, time
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from diagnostic_msgs.msg import DiagnosticArray
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+
+def out(**kv):
+    print(json.dumps(kv), flush=True)
+
+def on_diag(msg):
+    for s in msg.status:
+        v = {kv.key: kv.value for kv in s.values}
+        level = int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else s.level
+        out(kind='diag', time=time.time(), level=int(level), message=s.message, **v)
+
+count = [0]
+def on_state(msg):
+    count[0] += 1
+    if count[0] % 10 == 0:
+        out(kind='state', time=time.time(),
+            stamp=msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, x=list(msg.position))
+
+rclpy.init()
+node = Node('ns_reader')
+reliable = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=10)
+latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
+node.create_subscription(JointState, 'state', on_state, reliable)
+node.create_subscription(String, 'design', lambda m: out(kind='design', **json.loads(m.data)),
+                         latched)
+try:
+    rclpy.spin(node)
+except (KeyboardInterrupt, ExternalShutdownException):
+    pass
+'''
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(['ip', *args], check=True, capture_output=True, text=True, timeout=10)
+
+
+class Namespaces:
+    """Two network namespaces joined by a veth pair; removed again by close()."""
+
+    def __init__(self) -> None:
+        tag = str(os.getpid() % 100000)
+        self.names = (f'pts_a{tag}', f'pts_b{tag}')
+        self.veths = (f'ptsva{tag}', f'ptsvb{tag}')
+        self.created: list[str] = []
+
+    def create(self) -> None:
+        for ns in self.names:
+            _ip('netns', 'add', ns)
+            self.created.append(ns)
+        _ip('link', 'add', self.veths[0], 'netns', self.names[0], 'type', 'veth',
+            'peer', 'name', self.veths[1], 'netns', self.names[1])
+        for ns, veth, address in zip(self.names, self.veths, ADDRESSES):
+            _ip('-n', ns, 'addr', 'add', address, 'dev', veth)
+            _ip('-n', ns, 'link', 'set', 'lo', 'up')
+            _ip('-n', ns, 'link', 'set', veth, 'up')
+        # DDS picks its interfaces when a participant is created: wait for the veth to carry.
+        deadline = time.monotonic() + 10.0
+        while not all(self._operstate(i) == 'UP' for i in (0, 1)):
+            assert time.monotonic() < deadline, 'the veth pair did not come up'
+            time.sleep(0.05)
+
+    def _operstate(self, which: int) -> str:
+        path = f'/sys/class/net/{self.veths[which]}/operstate'
+        return subprocess.run(self.exec_prefix(which) + ['cat', path], capture_output=True,
+                              text=True, timeout=10).stdout.strip().upper()
+
+    def exec_prefix(self, which: int) -> list[str]:
+        return ['ip', 'netns', 'exec', self.names[which]]
+
+    def link(self, up: bool) -> None:
+        _ip('-n', self.names[1], 'link', 'set', self.veths[1], 'up' if up else 'down')
+
+    def rx_bytes(self) -> int:
+        text = subprocess.run(['ip', '-n', self.names[0], '-s', 'link', 'show', self.veths[0]],
+                              capture_output=True, text=True, timeout=10).stdout.splitlines()
+        rx = next(i for i, line in enumerate(text) if line.strip().startswith('RX:'))
+        return int(text[rx + 1].split()[0])
+
+    def close(self) -> None:
+        # Deleting a namespace removes its end of the veth and with it the pair.
+        for ns in self.created:
+            subprocess.run(['ip', 'netns', 'del', ns], capture_output=True, timeout=10)
+        self.created = []
+
+
+@pytest.fixture
+def namespaces() -> Iterator[Namespaces]:
+    if os.geteuid() != 0:
+        pytest.skip('network namespaces need root')
+    if shutil.which('ip') is None:
+        pytest.skip('no ip (iproute2) command')
+    probe = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True)
+    if probe.returncode != 0:
+        pytest.skip(f'ip netns unavailable: {probe.stderr.strip()}')
+    ns = Namespaces()
+    try:
+        try:
+            ns.create()
+        except subprocess.CalledProcessError as exc:
+            pytest.skip(f'cannot create namespaces/veth: {exc.stderr.strip()}')
+        yield ns
+    finally:
+        ns.close()
+
+
+class Lines:
+    """The JSON lines a process printed so far, parsed incrementally."""
+
+    def __init__(self, proc: NodeProcess) -> None:
+        self.proc = proc
+        self.items: list[dict] = []
+        self._seen = 0
+
+    def update(self) -> list[dict]:
+        text = self.proc.stdout()
+        complete = text[:text.rfind('\n') + 1].splitlines()
+        for line in complete[self._seen:]:
+            if line.startswith('{'):
+                self.items.append(json.loads(line))
+        self._seen = len(complete)
+        return self.items
+
+    def wait(self, predicate, timeout: float, what: str) -> dict:
+        deadline = time.monotonic() + timeout
+        while True:
+            found = next((d for d in self.update() if predicate(d)), None)
+            if found is not None:
+                return found
+            if time.monotonic() > deadline:
+                raise AssertionError(f'{what}: not seen within {timeout} s\n'
+                                     + self.proc.output()[-3000:])
+            time.sleep(0.1)
+
+    def of(self, kind: str) -> list[dict]:
+        return [d for d in self.update() if d['kind'] == kind]
+
+
+def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(namespaces,
+                                                                          domain_id, tmp_path):
+    design = make_design(DOUBLE_INTEGRATOR)
+    params = write_params(tmp_path / 'di.yaml', **{**DOUBLE_INTEGRATOR, 'dt': 0.002,
+                                                   'mode': 'realtime', 'stop_time': 0.0})
+    env = rosproc.child_env(domain_id, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+                                        'ROS_LOG_DIR': str(tmp_path / 'log')})
+    ns = namespaces
+    controller_cmd = ns.exec_prefix(0) + rosproc.resolve_executable('controller', env)
+    plant_cmd = ns.exec_prefix(1) + rosproc.resolve_executable('plant', env)
+    reader_cmd = ns.exec_prefix(0) + [sys.executable, '-c', READER]
+    with NodeProcess(reader_cmd, [], env) as reader_proc, \
+            NodeProcess(controller_cmd, ros_args(params), env) as controller, \
+            NodeProcess(plant_cmd, ros_args(params), env) as plant:
+        reader = Lines(reader_proc)
+        rx_start = ns.rx_bytes()
+        try:
+            started = reader.wait(lambda d: d['kind'] == 'design' and d['maneuver_start'] > 0,
+                                  STARTUP_TIMEOUT, 'maneuver start')
+        except AssertionError as exc:
+            raise AssertionError(f'{exc}\nplant:\n{plant.output()}\ncontroller:\n'
+                                 f'{controller.output()}') from None
+        start_ns = round(started['maneuver_start'] * NS)
+        # Converged by T on the maneuver clock, as on one host.
+        reader.wait(lambda d: d['kind'] == 'state' and d['stamp'] >= start_ns + design.T * NS,
+                    design.T + 30.0, 'a state after T')
+        states = reader.of('state')
+        x0 = np.array(min(states, key=lambda d: abs(d['stamp'] - start_ns))['x'])
+        x_T = np.array(min(states, key=lambda d: abs(d['stamp'] - start_ns - design.T * NS))
+                       ['x'])
+        ratio = np.linalg.norm(x_T) / np.linalg.norm(x0)
+        rx = ns.rx_bytes() - rx_start
+
+        # Cut the link for 1 s: the controller goes stale, the loop comes back.
+        stale_before = max(int(d['stale_events']) for d in reader.of('diag'))
+        cut = time.time()
+        ns.link(up=False)
+        time.sleep(1.0)
+        ns.link(up=True)
+        restored = time.time()
+        stale = reader.wait(lambda d: d['kind'] == 'diag'
+                            and int(d['stale_events']) > stale_before, 10.0, 'stale event')
+        back = reader.wait(lambda d: d['kind'] == 'diag' and d['time'] > restored + 0.5
+                           and d['phase'] in ('running', 'frozen')
+                           and int(d['states']) > int(stale['states']) + 100,
+                           20.0, 'the loop back after the cut')
+        states_after = [d for d in reader.of('state') if d['time'] > restored]
+        stale_reports = [d for d in reader.of('diag') if cut < d['time'] < back['time']
+                         and d['phase'] == 'stale']
+        for proc in (plant, controller, reader_proc):
+            assert proc.returncode is None, proc.output()
+        print(f'\ntwo hosts (SUBNET discovery over veth, {rx / 1e6:.1f} MB received by '
+              f'namespace A until T): ||x(T)|| = {np.linalg.norm(x_T):.2e} = {ratio:.1e} '
+              f'||x(0)||; link cut 1 s: stale_events {stale_before} -> '
+              f'{stale["stale_events"]}, {len(stale_reports)} STALE reports, loop back '
+              f'{back["time"] - restored:.1f} s after the link ({back["phase"]}), '
+              f'{len(states_after)} reader samples after it')
+        assert rx > 100_000, 'no user data crossed the veth'
+        assert ratio <= 1e-3, ratio
+        assert stale['time'] - cut < 1.0 + 1.5, 'stale reported too late'
+        assert states_after, 'no states after the link came back'
+
+
+def test_namespaces_are_removed(namespaces):
+    """The fixture's own clean-up, checked from a second instance."""
+    names = namespaces.names
+    namespaces.close()
+    listed = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
+    assert not any(n in listed for n in names), listed
+    assert not Path(f'/run/netns/{names[0]}').exists()
