@@ -461,17 +461,51 @@ def _one_line(exc: BaseException) -> str:
     return ' '.join(str(exc).split())
 
 
+class CommandLineParameterError(ValueError):
+    """A `-p name:=value` whose type does not fit the declared parameter."""
+
+
+_CLI_TYPES = {'double': (float,), 'integer': (int,), 'string': (str,), 'double_array': (list,)}
+
+
+def _check_command_line_types(args: Iterable[str] | None) -> None:
+    """`-p name:=value` of the wrong type for a parameter the file also sets is dropped by rcl
+    without a word (the file's value stays); refuse it the way rclpy refuses it alone."""
+    import yaml
+    argv = list(sys.argv if args is None else args)
+    kinds = {name: kind for name, (kind, _, _) in DESIGN_PARAMETERS.items()}
+    kinds.update(stale_timeout='double', maneuver_start='double')
+    for flag, item in zip(argv, argv[1:]):
+        if flag not in ('-p', '--param') or ':=' not in item:
+            continue
+        name, text = item.split(':=', 1)
+        if name not in kinds:
+            continue
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+        expected = _CLI_TYPES[kinds[name]]
+        if isinstance(value, bool) or not isinstance(value, expected):
+            found = {bool: 'BOOL', int: 'INTEGER', float: 'DOUBLE', str: 'STRING',
+                     list: 'ARRAY'}.get(type(value), type(value).__name__)
+            raise CommandLineParameterError(
+                f"Trying to set parameter '{name}' to '{text}' of type '{found}', expecting"
+                f" type '{kinds[name].upper()}'")
+
+
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
     rclpy.init(args=args)
     node = None
     try:
         try:
+            _check_command_line_types(args)
             node = ControllerNode()
         except DesignError as exc:
             print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
             return 2
-        except ParameterException as exc:
+        except (ParameterException, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
             return 2
         rclpy.spin(node)
