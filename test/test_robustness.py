@@ -258,10 +258,12 @@ def startup_results(tmp_path_factory) -> Iterator[dict[str, subprocess.Completed
     env = rosproc.child_env(domain, {'ROS_LOG_DIR': str(tmp_path_factory.mktemp('log'))})
     cmd = rosproc.resolve_executable('controller', env)
     results: dict[str, subprocess.CompletedProcess] = {}
+    durations: dict[str, float] = {}
     try:
         pending = list(STARTUP_CASES)
         while pending:
             batch, pending = pending[:4], pending[4:]
+            began = time.monotonic()
             procs = {k: subprocess.Popen(cmd + ros_args(PAPER_EXAMPLE, *BAD_DESIGNS[k][0]),
                                          env=env, stdin=subprocess.DEVNULL, text=True,
                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -273,6 +275,10 @@ def startup_results(tmp_path_factory) -> Iterator[dict[str, subprocess.Completed
                     p.kill()
                     out, err = p.communicate()
                 results[k] = subprocess.CompletedProcess(p.args, p.returncode, out, err)
+                durations[k] = time.monotonic() - began
+        slowest = max(durations, key=durations.get)
+        print(f'\nstart-up: {len(results)} bad parameter sets, slowest {slowest} '
+              f'{durations[slowest]:.1f} s')
         yield results
     finally:
         rosproc.release_domain_id(domain)
@@ -281,7 +287,8 @@ def startup_results(tmp_path_factory) -> Iterator[dict[str, subprocess.Completed
 @pytest.mark.parametrize('case', STARTUP_CASES)
 def test_bad_parameter_at_startup_exits_with_one_line(startup_results, case):
     result = startup_results[case]
-    assert result.returncode not in (0, None, -signal.SIGKILL), result
+    assert result.returncode != -signal.SIGKILL, \
+        f'no exit within {STARTUP_TIMEOUT} s (killed); stderr so far: {result.stderr!r}'
     assert result.returncode == 2, result.stderr
     assert 'Traceback' not in result.stderr + result.stdout, result.stderr
     lines = [line for line in result.stderr.splitlines() if line.strip()]
