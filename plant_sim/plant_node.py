@@ -29,7 +29,6 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import (ParameterException, ParameterUninitializedException,
                               ROSInterruptException)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -420,9 +419,10 @@ def main(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException, ROSInterruptException):
         return 0
-    except RCLError:
-        # SIGTERM shuts the context down under a running callback, whose publish then fails:
-        # an orderly end. With the context still valid it is a real error.
+    except RuntimeError:
+        # SIGINT/SIGTERM shut the context down under a running callback or wait set, which
+        # then fails (RCLError, a RuntimeError): an orderly end. With the context still valid
+        # it is a real error.
         if rclpy.ok():
             raise
         return 0

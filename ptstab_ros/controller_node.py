@@ -36,7 +36,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.executors import ExternalShutdownException
-from rclpy._rclpy_pybind11 import RCLError
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -52,12 +51,16 @@ from ptstab_ros.core.system import DesignError
 __all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
            'DESIGN_CHANGE_PARAMETERS']
 
-# Reliable, keep-last 10 on state/input/status. In lockstep one state is in flight at a time,
-# so nothing is ever dropped; in realtime 10 samples absorb a scheduling hiccup of up to 10 dt
-# while a deeper queue would only make the controller answer states that are already stale.
+# Reliable, keep-last 10 on input/status. In lockstep one state is in flight at a time, so
+# nothing is ever dropped. The state subscription keeps 100: at 1 kHz in realtime a scheduling
+# stall of more than 10 ms on a loaded 2-core machine overflowed 10 and lost states (measured,
+# test/test_load.py); answering a 100 ms backlog is harmless, the plant holds the newest input.
 QOS_DEPTH = 10
+STATE_QOS_DEPTH = 100
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                       depth=STATE_QOS_DEPTH)
 # The design record is latched: a recorder or checker started later still gets it.
 DESIGN_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                         depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -179,7 +182,7 @@ class ControllerNode(Node):
         self._status_pub = self.create_publisher(JointState, 'status', QOS)
         self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'state', self._on_state, QOS)
+        self.create_subscription(JointState, 'state', self._on_state, STATE_QOS)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         # Wall-clock timers: the node clock stands still in lockstep when the plant does.
@@ -511,9 +514,10 @@ def main(args: Iterable[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # SIGTERM shuts the context down under a running callback, whose publish then fails:
-        # an orderly end. With the context still valid it is a real error.
+    except RuntimeError:
+        # SIGINT/SIGTERM shut the context down under a running callback or wait set, which
+        # then fails (RCLError, a RuntimeError): an orderly end. With the context still valid
+        # it is a real error.
         if rclpy.ok():
             raise
     finally:

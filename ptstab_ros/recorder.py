@@ -290,6 +290,11 @@ def main(args: list[str] | None = None) -> int:
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RuntimeError:
+        # A signal that shuts the context down between spin iterations makes the wait set
+        # fail (RCLError, a RuntimeError): an orderly end, the file is finished below.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             # Late signals must not interrupt the summary being written.
