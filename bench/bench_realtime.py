@@ -1,0 +1,101 @@
+"""Realtime mode at 500 Hz for 30 s: control-period jitter (p50/p99) and missed deadlines.
+
+Plant (realtime, dt = 2 ms, wall-clock timer), controller and recorder as three processes on
+the paper example; the recorded MCAP gives, per sample k,
+- the period: stamp(x_k) - stamp(x_(k-1)) (the plant's clock at each tick) minus dt;
+- the controller's answer time: receive time of u_k - receive time of x_k at the recorder;
+- a missed deadline: u_k not received before x_(k+1) was published (the plant then holds the
+  previous input for that sample).
+Run: .venv/bin/python bench/bench_realtime.py [--seconds 30] [--dt 0.002]
+"""
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
+import numpy as np
+
+from ptstab_ros.check import stamps_ns
+from ptstab_ros.cli import default_params_file
+from ptstab_ros.mcap_io import read_run
+from ptstab_ros.processes import allocate_domain, executable_command, node_env, stop
+
+
+def run(seconds: float, dt: float) -> dict:
+    params = default_params_file()
+    domain, lock = allocate_domain(range(140, 160))
+    with tempfile.TemporaryDirectory() as tmp:
+        mcap = Path(tmp) / "rt.mcap"
+        env = node_env(domain, {"ROS_LOG_DIR": str(Path(tmp) / "log")})
+        base = ["--ros-args", "--params-file", params]
+        procs = {}
+        try:
+            procs["recorder"] = subprocess.Popen(
+                executable_command("recorder", env) + base + ["-p", f"output:={mcap}"],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            procs["controller"] = subprocess.Popen(
+                executable_command("controller", env) + base, env=env,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            time.sleep(4.0)   # controller design + discovery before the clock starts
+            procs["plant"] = subprocess.Popen(
+                executable_command("plant", env) + base + [
+                    "-p", "mode:=realtime", "-p", f"dt:={dt}", "-p", f"stop_time:={seconds}"],
+                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            _, plant_log = procs["plant"].communicate(timeout=seconds + 60)
+            procs["recorder"].wait(30)
+        finally:
+            for p in procs.values():
+                stop(p)
+        log = read_run(mcap)
+        state_ns = stamps_ns(log.raw[log.topic("state")])
+        state_log = np.array([t for t, _ in log.raw[log.topic("state")]], dtype=np.int64)
+        input_ns = stamps_ns(log.raw[log.topic("input")])
+        input_log = np.array([t for t, _ in log.raw[log.topic("input")]], dtype=np.int64)
+    import os
+    os.close(lock)
+    # skip the first second (discovery of the recorder, first answers)
+    keep = state_ns >= state_ns[0] + 1_000_000_000
+    period = np.diff(state_ns)[keep[1:]] * 1e-9
+    jitter = np.abs(period - dt) * 1e6
+    answer = dict(zip(input_ns.tolist(), input_log.tolist()))
+    latency, missed = [], 0
+    ks = np.nonzero(keep)[0]
+    for k in ks[:-1]:
+        got = answer.get(int(state_ns[k]))
+        if got is None or got > state_log[k + 1]:
+            missed += 1
+        if got is not None:
+            latency.append((got - state_log[k]) * 1e-3)
+    latency = np.array(latency)
+    stale = int(plant_log.split("stale=")[1].split()[0]) if "stale=" in plant_log else -1
+    return {"samples": int(ks.size), "period_p50_us": float(np.median(period) * 1e6),
+            "jitter_p50_us": float(np.median(jitter)), "jitter_p99_us": float(np.percentile(jitter, 99)),
+            "jitter_max_us": float(np.max(jitter)),
+            "answer_p50_us": float(np.median(latency)), "answer_p99_us": float(np.percentile(latency, 99)),
+            "missed": missed, "plant_stale_ticks": stale}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--dt", type=float, default=0.002)
+    args = parser.parse_args()
+    r = run(args.seconds, args.dt)
+    print(f"realtime, dt = {args.dt * 1e3:g} ms ({1 / args.dt:g} Hz), {args.seconds:g} s, "
+          f"{r['samples']} samples after the first second")
+    print()
+    print("| period p50 [us] | jitter p50 [us] | jitter p99 [us] | jitter max [us] |"
+          " answer p50 [us] | answer p99 [us] | missed deadlines | plant ticks with a stale input |")
+    print("|---|---|---|---|---|---|---|---|")
+    print(f"| {r['period_p50_us']:.0f} | {r['jitter_p50_us']:.0f} | {r['jitter_p99_us']:.0f} |"
+          f" {r['jitter_max_us']:.0f} | {r['answer_p50_us']:.0f} | {r['answer_p99_us']:.0f} |"
+          f" {r['missed']} of {r['samples'] - 1} | {r['plant_stale_ticks']} |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
