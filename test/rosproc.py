@@ -181,9 +181,11 @@ class NodeProcess:
 
     @staticmethod
     def _read(f: 'tempfile._TemporaryFileWrapper') -> str:
-        f.flush()
-        f.seek(0)
-        return f.read().decode(errors='replace')
+        # pread: the child writes through the same open file description, so moving its
+        # offset with seek/read while the child runs would make it overwrite its own output.
+        fd = f.fileno()
+        size = os.fstat(fd).st_size
+        return os.pread(fd, size, 0).decode(errors='replace')
 
     def stdout(self) -> str:
         return self._read(self._out)

@@ -24,6 +24,7 @@ DATA = Path(__file__).resolve().parent / "data"
 # between the bounds. The paper's claim is for continuous time; dt = 2 ms converges.
 FIXTURES = {
     "paper_dt0.05": (0.05, 65.0, 4, 1, False),
+    "paper_eta0_dt0.01": (0.01, 65.0, 4, 1, True),
     "two_di_dt0.02": (0.02, 14.0, 4, 2, False),
     "two_di_dt0.002": (0.002, 14.0, 4, 2, True),
 }

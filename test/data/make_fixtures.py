@@ -42,6 +42,10 @@ SCENARIOS = {
     # The paper's example (config/paper_example.yaml) with a coarse sample time.
     "paper_dt0.05": dict(A=PAPER_A, B=[0.0, 0.0, 0.0, 1.0], u_max=1.0, omega="ball", D=1.0,
                          eta=5.0, x0=[0.5, -0.5, 0.5, -0.5], dt=0.05, stop_time=65.0),
+    # The paper's example at a coarse sample time the sampled loop tolerates: eta = 0 keeps
+    # the spectral radius after T_c below 1 up to dt = 12.9 ms (Design.max_sample_time).
+    "paper_eta0_dt0.01": dict(A=PAPER_A, B=[0.0, 0.0, 0.0, 1.0], u_max=1.0, omega="ball", D=1.0,
+                              eta=0.0, x0=[0.5, -0.5, 0.5, -0.5], dt=0.01, stop_time=65.0),
     # Two decoupled double integrators, two inputs.
     "two_di_dt0.02": dict(A=TWO_DI_A, B=TWO_DI_B, u_max=1.0, omega="ball", D=1.0, eta=5.0,
                           x0=[0.5, 0.3, -0.4, 0.2], dt=0.02, stop_time=14.0),
