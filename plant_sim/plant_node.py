@@ -101,11 +101,12 @@ class PlantNode(Node):
 
         self._state_pub = self.create_publisher(
             JointState, 'state', QOS,
-            event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start()))
+            event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start(),
+                                                    use_default_callbacks=False))
         self._input_sub = self.create_subscription(
             JointState, 'input', self._on_input_lockstep if self.lockstep else self._on_input_rt,
             QOS, event_callbacks=SubscriptionEventCallbacks(
-                matched=lambda _info: self._try_start()))
+                matched=lambda _info: self._try_start(), use_default_callbacks=False))
         self.create_service(Trigger, '~/reset', self._on_reset)
 
         self._started = False
@@ -113,7 +114,9 @@ class PlantNode(Node):
         self._first_publish: float | None = None   # when x_1 went out
         self._last_publish = time.monotonic()
         if self.lockstep:
-            self._clock_pub = self.create_publisher(Clock, '/clock', QOS)
+            self._clock_pub = self.create_publisher(
+                Clock, '/clock', QOS,
+                event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
             self.create_timer(min(RESEND_TIMEOUT / 2, 0.1), self._watchdog)
         else:
             self._latest_u = np.zeros(self.m)
