@@ -47,6 +47,13 @@ __all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
 QOS_DEPTH = 10
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
+# Published topics keep 1000 samples for their readers: a reliable keep-last writer drops
+# the oldest unacknowledged sample when its history is full, so a recorder that stalled
+# 100 ms writing a chunk (measured: 19 states lost at 1 kHz with depth 10) loses nothing
+# up to 1 s at 1 kHz. The controller is never behind in lockstep, so it costs nothing there.
+PUB_QOS_DEPTH = 1000
+PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=PUB_QOS_DEPTH)
 
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.
@@ -100,7 +107,7 @@ class PlantNode(Node):
         self._clock_msg.clock = self._state_msg.header.stamp   # shared: one update per step
 
         self._state_pub = self.create_publisher(
-            JointState, 'state', QOS,
+            JointState, 'state', PUB_QOS,
             event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start(),
                                                     use_default_callbacks=False))
         self._input_sub = self.create_subscription(
@@ -115,7 +122,7 @@ class PlantNode(Node):
         self._last_publish = time.monotonic()
         if self.lockstep:
             self._clock_pub = self.create_publisher(
-                Clock, '/clock', QOS,
+                Clock, '/clock', PUB_QOS,
                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
             self.create_timer(min(RESEND_TIMEOUT / 2, 0.1), self._watchdog)
         else:

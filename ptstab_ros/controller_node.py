@@ -60,6 +60,10 @@ QOS_DEPTH = 10
 STATE_QOS_DEPTH = 100
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
+# input/status keep 1000 for their readers (see plant_sim.plant_node.PUB_QOS_DEPTH: a
+# stalled recorder must not lose samples the reliable writer would otherwise overwrite).
+PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=1000)
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        depth=STATE_QOS_DEPTH)
 # The design record is latched: a recorder or checker started later still gets it.
@@ -183,8 +187,9 @@ class ControllerNode(Node):
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
         # (measured). The state subscription keeps the one that matters, incompatible QoS.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._input_pub = self.create_publisher(JointState, 'input', QOS, event_callbacks=quiet)
-        self._status_pub = self.create_publisher(JointState, 'status', QOS, event_callbacks=quiet)
+        self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS, event_callbacks=quiet)
+        self._status_pub = self.create_publisher(JointState, 'status', PUB_QOS,
+                                                event_callbacks=quiet)
         self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS, event_callbacks=quiet)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                event_callbacks=quiet)

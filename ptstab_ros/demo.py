@@ -20,6 +20,8 @@ from .processes import allocate_domain, executable_command, node_env, stop
 __all__ = ["main", "run_demo"]
 
 DEMO_DOMAINS = range(140, 160)
+# discovery between plant and recorder endpoints after both appear on the graph
+SETTLE_S = 1.5
 
 
 def _progress_node(domain: int, total: float):
@@ -66,23 +68,27 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
     procs = {}
     try:
         procs["recorder"] = start("recorder", ["-p", f"output:={mcap}"])
-        procs["controller"] = start("controller", ["-p", "use_sim_time:=true"])
+        procs["plant"] = start("plant", ["-p", "mode:=lockstep", "-p", f"stop_time:={stop_time}"])
         ctx, node, executor, latest = _progress_node(domain, stop_time)
         last_print = 0.0
         try:
-            # The plant starts the loop as soon as anything subscribes to `state`: start it
-            # only when the recorder and the controller both listen, so the file holds x(0).
+            # The plant steps once a controller answers, so the recorder must be matched with
+            # the plant before the controller starts, or the file misses the first states.
             deadline = time.monotonic() + 60.0
-            while not (node.count_subscribers("/state") >= 2 and node.count_subscribers("/input") >= 1
-                       and node.count_publishers("/input") >= 1):
+            while not (node.count_subscribers("/state") >= 1 and node.count_publishers("/state") >= 1):
                 executor.spin_once(timeout_sec=0.1)
-                for exe in ("controller", "recorder"):
+                for exe in ("plant", "recorder"):
                     if procs[exe].poll() is not None:
                         raise RuntimeError(f"{exe} exited early with code {procs[exe].returncode};"
                                            f" see {run_dir / (exe + '.log')}")
                 if time.monotonic() > deadline:
-                    raise RuntimeError("controller and recorder did not come up within 60 s")
-            procs["plant"] = start("plant", ["-p", "mode:=lockstep", "-p", f"stop_time:={stop_time}"])
+                    raise RuntimeError("plant and recorder did not come up within 60 s")
+            settle = time.monotonic() + SETTLE_S
+            while time.monotonic() < settle:
+                executor.spin_once(timeout_sec=0.1)
+            # no use_sim_time: the maneuver clock is the state stamps, and a /clock subscription
+            # would cost the controller one more callback per step
+            procs["controller"] = start("controller", [])
             while procs["plant"].poll() is None:
                 executor.spin_once(timeout_sec=0.2)
                 for exe in ("controller", "recorder"):

@@ -34,8 +34,9 @@ TOPIC_TYPES = {
 }
 DEFAULT_TOPICS = list(TOPIC_TYPES)
 
-# Deep subscription queues: a burst while the executor is busy flushing is kept, not dropped.
-_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# Deep subscription queues: a burst while the executor is busy flushing is kept, not dropped
+# (1 s at 1 kHz; the publishers keep as many, see plant_sim.plant_node.PUB_QOS_DEPTH).
+_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 _DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
