@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import signal
 import sys
 import time
@@ -305,6 +306,12 @@ def main(args: list[str] | None = None) -> int:
             exit_code = node.exit_code
             node.destroy_node()
         rclpy.try_shutdown()
+    if node is not None:
+        # The file is finished and closed. Tearing down the DDS participant at interpreter
+        # exit hung once after SIGTERM on a loaded machine (test_robustness): end here.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(exit_code)
     return exit_code
 
 

@@ -19,6 +19,7 @@ from test_robustness import NS, Peer, ros_args, wall_stamp_ns
 RATE = 1000.0
 DURATION = 60.0
 RSS_GROWTH_LIMIT_KB = 20 * 1024
+STALE_TIMEOUT = 5.0
 DEEP = 10_000
 
 
@@ -45,7 +46,10 @@ def cdr_stamp_ns(data: bytes) -> int:
 def test_controller_answers_every_state_at_1khz_for_60s(node_env, ros):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
-    with NodeProcess('controller', ros_args(PAPER_EXAMPLE), node_env) as proc:
+    # stale_timeout well above any pause of this (shared, 2-core) machine: the test is about
+    # answering every state, a stale episode would only add u = 0 commands.
+    args = ros_args(PAPER_EXAMPLE) + ['-p', f'stale_timeout:={STALE_TIMEOUT}']
+    with NodeProcess('controller', args, node_env) as proc:
         peer = Peer(ros, status=False)
         peer.wait_ready(proc, services=False)
         pid = proc.proc.pid
@@ -139,7 +143,7 @@ def test_controller_answers_every_state_at_1khz_for_60s(node_env, ros):
           f'VmRSS ready {rss_ready / 1024:.1f} MB, after 1 s {rss_warm / 1024:.1f} MB, '
           f'end {rss_end / 1024:.1f} MB')
     assert len(sent) / elapsed >= 0.9 * RATE, 'the test could not publish at 1 kHz'
-    assert max_gap < 0.4, 'the test paused for longer than stale_timeout'
+    assert max_gap < 0.8 * STALE_TIMEOUT, 'the test paused for longer than stale_timeout'
     assert not missing, f'{len(missing)} states unanswered, first {missing[:5]}'
     assert not extra and not duplicates
     assert diag['states'] == diag['inputs'] == str(len(sent)), diag
