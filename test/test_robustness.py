@@ -318,7 +318,10 @@ def runtime_group(tmp_path_factory, paper_design) -> Iterator[RuntimeGroup]:
     domain = rosproc.allocate_domain_id()
     env = rosproc.child_env(domain, {'ROS_LOG_DIR': str(tmp_path_factory.mktemp('log'))})
     try:
-        with NodeProcess('controller', ros_args(PAPER_EXAMPLE), env) as proc, \
+        # States come only between parameter calls: a long stale_timeout keeps the phase
+        # 'running' however slowly a loaded machine serves the calls (staleness is tested
+        # on its own below).
+        with NodeProcess('controller', ros_args(PAPER_EXAMPLE, 'stale_timeout:=60.0'), env) as proc, \
                 rosproc.RosContext(domain) as ros:
             peer = Peer(ros)
             peer.wait_ready(proc)
