@@ -187,22 +187,13 @@ class ControllerNode(Node):
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
         # (measured). The state subscription keeps the one that matters, incompatible QoS.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        # The per-state path lives on a second node of this process with nothing else on it
-        # (no parameter or Trigger services, no timers): its executor wakes up for states only.
-        # main() spins it in the main thread and this node in a background thread. The local
-        # __node remap keeps its name distinct even under a global `-r __node:=...`.
-        self.loop_node = rclpy.create_node(
-            f'{self.get_name()}_loop', namespace=self.get_namespace(), context=self.context,
-            cli_args=['--ros-args', '-r', f'__node:={self.get_name()}_loop'],
-            start_parameter_services=False, enable_rosout=False)
-        self._input_pub = self.loop_node.create_publisher(JointState, 'input', PUB_QOS,
-                                                          event_callbacks=quiet)
-        self._status_pub = self.loop_node.create_publisher(JointState, 'status', PUB_QOS,
-                                                           event_callbacks=quiet)
+        self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS, event_callbacks=quiet)
+        self._status_pub = self.create_publisher(JointState, 'status', PUB_QOS,
+                                                event_callbacks=quiet)
         self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS, event_callbacks=quiet)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
                                                event_callbacks=quiet)
-        self.loop_node.create_subscription(
+        self.create_subscription(
             JointState, 'state', self._on_state, STATE_QOS,
             event_callbacks=SubscriptionEventCallbacks(
                 incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
@@ -525,37 +516,6 @@ def _check_command_line_types(args: Iterable[str] | None) -> None:
                 f" type '{kinds[name].upper()}'")
 
 
-def spin_both(node: 'ControllerNode') -> None:
-    """The per-state node in this thread, the rest (parameters, services, timers) in another."""
-    from rclpy.executors import SingleThreadedExecutor
-    import threading
-    side = SingleThreadedExecutor(context=node.context)
-    side.add_node(node)
-    errors: list[BaseException] = []
-
-    def run_side() -> None:
-        try:
-            side.spin()
-        except ExternalShutdownException:
-            pass
-        except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
-            if rclpy.ok(context=node.context):
-                errors.append(exc)
-    thread = threading.Thread(target=run_side, name='controller-services', daemon=True)
-    thread.start()
-    loop = SingleThreadedExecutor(context=node.context)
-    loop.add_node(node.loop_node)
-    try:
-        while rclpy.ok(context=node.context) and not errors:
-            loop.spin_once(timeout_sec=0.5)
-    finally:
-        loop.shutdown()
-        side.shutdown()
-        thread.join(5.0)
-    if errors:
-        raise errors[0]
-
-
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
     rclpy.init(args=args)
@@ -570,7 +530,7 @@ def main(args: Iterable[str] | None = None) -> int:
         except (ParameterException, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
             return 2
-        spin_both(node)
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except RuntimeError:
@@ -582,7 +542,6 @@ def main(args: Iterable[str] | None = None) -> int:
     finally:
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name
-            node.loop_node.destroy_node()
             node.destroy_node()
             # After destroy_node, so that it does not go to /rosout, whose publisher is
             # invalid once Ctrl-C has shut the context down.
