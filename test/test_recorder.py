@@ -1,13 +1,11 @@
 """Tests of the recorder node as a real process over DDS, read back with rosbags and read_run."""
 
-import fcntl
 import json
 import os
 import resource
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,26 +24,6 @@ from ptstab_ros.mcap_io import TruncatedRunWarning, read_run
 
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = {"T": 64.0, "u_max": 1.0, "eta": 0.5, "law": "bounded_pt"}
-# Same lock files as the shared test helpers use, so parallel test runs never share a domain.
-_LOCK_DIR = Path(tempfile.gettempdir()) / "ptstab_ros_domain_locks"
-
-
-@pytest.fixture
-def domain_id():
-    _LOCK_DIR.mkdir(exist_ok=True)
-    for domain in range(61, 101):
-        fd = os.open(_LOCK_DIR / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        yield domain
-        os.close(fd)
-        return
-    pytest.skip("no free ROS domain id in 61..100")
-
-
 class Recorder:
     """The recorder as a child process, its output in files under tmp_path."""
 
