@@ -61,26 +61,25 @@ def dP_central(g: float, h: float = 1e-5) -> np.ndarray:
 S = np.array([3, 2, 1, 0])
 
 
-def Pi_of_u(u: float) -> np.ndarray:
+def _scaled_of_u(u: float, derivative: bool) -> np.ndarray:
+    """P_ij(g)/g^top (or g P_ij'(g)/g^top), top = 1 + s_i + s_j: a polynomial in u = 1/g,
+    since P_ij(g)/g^top = sum_k c_k g^(k - top) = sum_k c_k u^(top - k)."""
     out = np.empty((4, 4))
     for i in range(4):
         for j in range(4):
-            c = ENTRIES[(i, j)]
             top = 1 + S[i] + S[j]
-            # P_ij(g)/g^top = sum_k c_k g^(k - top) = sum_k c_k u^(top - k)
-            out[i, j] = sum(ck * u ** (top - k) for k, ck in enumerate(c) if ck)
+            out[i, j] = sum((k if derivative else 1) * ck * u ** (top - k)
+                            for k, ck in enumerate(ENTRIES[(i, j)]) if ck)
     return out
+
+
+def Pi_of_u(u: float) -> np.ndarray:
+    return _scaled_of_u(u, derivative=False)
 
 
 def gdP_scaled_of_u(u: float) -> np.ndarray:
     """g dP/dg / g^(1 + s_i + s_j): also a polynomial in u."""
-    out = np.empty((4, 4))
-    for i in range(4):
-        for j in range(4):
-            c = ENTRIES[(i, j)]
-            top = 1 + S[i] + S[j]
-            out[i, j] = sum(k * ck * u ** (top - k) for k, ck in enumerate(c) if ck)
-    return out
+    return _scaled_of_u(u, derivative=True)
 
 
 def H_eigenvalues(u: float) -> np.ndarray:

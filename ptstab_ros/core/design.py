@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
-from .ple import NestedPLE
+from .ple import NestedPLE, delta_bar
 from .system import DesignError, LinearSystem, as_matrix, check_names
 
 __all__ = [
@@ -314,10 +314,7 @@ class Design:
 
     def f_of_u(self, stats: NDArray) -> NDArray:
         """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""
-        n = self.n
-        tr, tr2 = stats[..., 1], stats[..., 2]
-        dbar = tr / n + np.sqrt((n - 1) / n * np.maximum(0.0, tr2 - tr ** 2 / n))
-        return np.minimum(self.delta_c, dbar)
+        return np.minimum(self.delta_c, self._dbar(stats))
 
     def _build_psi(self) -> None:
         """psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0]; K(u) = integral_0^u psi_f(1/w) dw.
@@ -352,9 +349,8 @@ class Design:
         return np.array([h.delta, h.trace, h.trace_sq])
 
     def _dbar(self, stats: NDArray) -> NDArray:
-        n = self.n
-        tr, tr2 = stats[..., 1], stats[..., 2]
-        return tr / n + np.sqrt((n - 1) / n * np.maximum(0.0, tr2 - tr ** 2 / n))
+        """delta-bar_c of Theorem 1 item 6 from columns (delta, tr H, tr H^2)."""
+        return delta_bar(stats[..., 1], stats[..., 2], self.n)
 
     def _K(self, u: float) -> float:
         return float(self._K_table(u)[0])

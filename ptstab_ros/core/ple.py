@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from .system import LinearSystem
 
-__all__ = ["PLESolution", "HStats", "NestedPLE", "naive_P"]
+__all__ = ["PLESolution", "HStats", "NestedPLE", "naive_P", "delta_bar"]
 
 
 @dataclass(frozen=True)
@@ -34,8 +34,14 @@ class HStats:
 
     def delta_bar(self, n: int) -> float:
         """The eigenvalue bound of Theorem 1 item 6 (delta-bar_c)."""
-        spread = max(0.0, self.trace_sq - self.trace ** 2 / n)
-        return self.trace / n + np.sqrt((n - 1) / n * spread)
+        return float(delta_bar(self.trace, self.trace_sq, n))
+
+
+def delta_bar(trace, trace_sq, n: int):
+    """delta-bar_c = tr H/n + sqrt((n-1)/n (tr H^2 - (tr H)^2/n)) (Theorem 1 item 6),
+    elementwise on arrays of traces."""
+    spread = np.maximum(0.0, trace_sq - trace ** 2 / n)
+    return trace / n + np.sqrt((n - 1) / n * spread)
 
 
 def _sym(M: NDArray) -> NDArray:
