@@ -112,8 +112,7 @@ def cmd_simulate(args) -> int:
         out.update(U_max=res.metrics["U_max"], E_U=res.metrics["E_U"])
     if args.plot:
         from .plots import plot_run
-        gt = res.t[:: max(1, res.t.size // res.gamma_bar.size)][: res.gamma_bar.size]
-        plot_run(args.plot, res.t, res.x, res.u, gt, res.gamma_bar, T=d.T, T_c=d.T_c, U=res.U,
+        plot_run(args.plot, res.t, res.x, res.u, res.gamma_t, res.gamma_bar, T=d.T, T_c=d.T_c, U=res.U,
                  u_max=d.system.u_max, title=f"{res.law}: n = {d.n}, T = {d.T:g}")
     if args.json:
         print(json.dumps(out))

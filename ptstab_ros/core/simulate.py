@@ -33,10 +33,19 @@ class SimResult:
     x: NDArray
     u: NDArray
     U: NDArray
+    gamma_t: NDArray      # the times of gamma_bar (about 2000 of the samples)
     gamma_bar: NDArray
     T: float
     law: str
     metrics: dict = field(default_factory=dict)
+
+
+def _result(design: Design, law: str, ts, xs, us, Us, sampled: bool, x_T) -> SimResult:
+    gamma_t = ts[:: max(1, ts.size // 2000)]
+    gamma = np.array([design.gamma_bar(t) for t in gamma_t])
+    res = SimResult(ts, xs, us, Us, gamma_t, gamma, design.T, law)
+    res.metrics = metrics(ts, xs, us, Us, design.T, design.system.u_max, sampled, x_T)
+    return res
 
 
 def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: float,
@@ -113,10 +122,7 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
                 progress(ts[k])
         if x_T is None:
             x_T = xs[-1]
-        gb = np.array([design.gamma_bar(t) for t in ts[:: max(1, steps // 2000)]])
-        res = SimResult(ts, xs, us, Us, gb, T, law_obj.name)
-        res.metrics = metrics(ts, xs, us, Us, T, design.system.u_max, True, x_T)
-        return res
+        return _result(design, law_obj.name, ts, xs, us, Us, True, x_T)
 
     def rhs(t, x):
         return A @ x + B @ law_obj(t, x)[0]
@@ -150,7 +156,4 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     us = np.array([p[0] for p in uU])
     Us = np.array([p[1] for p in uU])
     x_T = xs[np.argmin(np.abs(ts - T))] if ts[-1] >= T else xs[-1]
-    gb = np.array([design.gamma_bar(t) for t in ts[:: max(1, ts.size // 2000)]])
-    res = SimResult(ts, xs, us, Us, gb, T, law_obj.name)
-    res.metrics = metrics(ts, xs, us, Us, T, design.system.u_max, False, x_T)
-    return res
+    return _result(design, law_obj.name, ts, xs, us, Us, False, x_T)
