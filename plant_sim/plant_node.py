@@ -26,9 +26,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import (ParameterException, ParameterUninitializedException,
-                              ROSInterruptException)
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -37,6 +35,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from ptstab_ros import spinning
 from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
 
 __all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
@@ -413,35 +412,23 @@ class PlantNode(Node):
 def main(args: list[str] | None = None) -> int:
     """Entry point of the `plant` executable; exit 0 at stop_time or Ctrl-C, 2 on bad input."""
     try:
-        rclpy.init(args=args)
+        spinning.init(args)
     except Exception as exc:  # rcl reports malformed --ros-args as a generic RCLError
         print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
         return 2
     node = None
     try:
         node = PlantNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        executor.spin_until_future_complete(node.finished)
+        spinning.spin(node, node.finished.done)
         return 0
     except (PlantConfigError, ParameterException) as exc:
         print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException, ROSInterruptException):
-        return 0
-    except RuntimeError:
-        # SIGINT/SIGTERM shut the context down under a running callback or wait set, which
-        # then fails (RCLError, a RuntimeError): an orderly end. With the context still valid
-        # it is a real error.
-        if rclpy.ok():
-            raise
-        return 0
     finally:
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name
             node.destroy_node()
-            # Logged after destroy_node so that it does not go to /rosout, whose publisher
-            # is already invalid when Ctrl-C has shut the context down.
+            # After destroy_node: the summary goes to the console only, not to /rosout.
             rclpy.logging.get_logger(logger_name).info(summary)
         rclpy.try_shutdown()
 

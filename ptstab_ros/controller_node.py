@@ -36,7 +36,6 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -44,6 +43,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
+from ptstab_ros import spinning
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
@@ -518,7 +518,7 @@ def _check_command_line_types(args: Iterable[str] | None) -> None:
 
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
-    rclpy.init(args=args)
+    spinning.init(args)
     node = None
     try:
         try:
@@ -530,21 +530,12 @@ def main(args: Iterable[str] | None = None) -> int:
         except (ParameterException, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
             return 2
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # SIGINT/SIGTERM shut the context down under a running callback or wait set, which
-        # then fails (RCLError, a RuntimeError): an orderly end. With the context still valid
-        # it is a real error.
-        if rclpy.ok():
-            raise
+        spinning.spin(node)
     finally:
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name
             node.destroy_node()
-            # After destroy_node, so that it does not go to /rosout, whose publisher is
-            # invalid once Ctrl-C has shut the context down.
+            # After destroy_node: the summary goes to the console only, not to /rosout.
             rclpy.logging.get_logger(logger_name).info(summary)
         rclpy.try_shutdown()
     return 0

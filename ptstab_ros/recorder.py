@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib
 import json
 import os
-import signal
 import sys
 import time
 from pathlib import Path
@@ -13,12 +12,11 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.signals import SignalHandlerOptions
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
+from ptstab_ros import spinning
 from ptstab_ros.mcap_io import McapRunWriter, decode_string, qos_profiles_yaml
 
 __all__ = ["DEFAULT_TOPICS", "TOPIC_TYPES", "RecorderNode", "main"]
@@ -278,30 +276,17 @@ def _os_error_text(path: Path, exc: OSError) -> str:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: record until SIGINT/SIGTERM or until the plant stops; finish the file."""
-    # rclpy's handlers for SIGINT and SIGTERM shut the context down and wake the executor, so
-    # both signals leave the spin below (KeyboardInterrupt / ExternalShutdownException) and
-    # reach the finally that finishes the file.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.ALL)
+    spinning.init(args)
     node = None
     exit_code = 0
     try:
         node = RecorderNode()
-        rclpy.spin_until_future_complete(node, node.finished)
+        spinning.spin(node, node.finished.done)
     except RecorderError as exc:
         print(f"recorder: {exc}", file=sys.stderr, flush=True)
         return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # A signal that shuts the context down between spin iterations makes the wait set
-        # fail (RCLError, a RuntimeError): an orderly end, the file is finished below.
-        if rclpy.ok():
-            raise
     finally:
         if node is not None:
-            # Late signals must not interrupt the summary being written.
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             node.finish()
             exit_code = node.exit_code
             node.destroy_node()

@@ -599,8 +599,15 @@ def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node
     assert ratio <= 1e-3, ratio
 
 
-@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig):
+@pytest.mark.parametrize('sig, repeats', [(signal.SIGINT, 1), (signal.SIGTERM, 1),
+                                          (signal.SIGINT, 20)],
+                         ids=['SIGINT', 'SIGTERM', 'SIGINT-burst'])
+def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig, repeats):
+    """One signal, or a burst of 20 (Ctrl-C held down): a clean exit 0, no traceback.
+
+    The burst is what broke rclpy's own handling: a KeyboardInterrupt raised inside the
+    shutdown work, or inside rclpy's Task constructor (a traceback from Task.__del__).
+    """
     from rosbags.highlevel import AnyReader
 
     from ptstab_ros.mcap_io import read_run
@@ -616,8 +623,10 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig)
         peer.spin(2.0)
         for proc in nodes.values():
             assert proc.returncode is None, proc.output()
-        for proc in nodes.values():
-            proc.proc.send_signal(sig)
+        for _ in range(repeats):
+            for proc in nodes.values():
+                proc.proc.send_signal(sig)     # a no-op once the process has been reaped
+            time.sleep(0.002)
         codes = {}
         for name, proc in nodes.items():
             try:
@@ -641,7 +650,8 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig)
     # The recorder may match the plant's writer later than the controller's: no exact counts.
     assert counts['/state'] > 100 and counts['/input'] > 100, counts
     assert counts['/design'] >= 1 and log.design is not None, counts
-    print(f'\n{signal.Signals(sig).name} to plant, controller, recorder: exit codes {codes}; '
+    print(f'\n{signal.Signals(sig).name} x{repeats} to plant, controller, recorder: '
+          f'exit codes {codes}; '
           f'MCAP complete ({output.stat().st_size} bytes, {counts["/state"]} states, '
           f'{counts["/input"]} inputs)')
 
