@@ -114,6 +114,7 @@ class PlantNode(Node):
             QOS, event_callbacks=SubscriptionEventCallbacks(
                 matched=lambda _info: self._try_start(), use_default_callbacks=False))
         self.create_service(Trigger, '~/reset', self._on_reset)
+        spinning.drop_publisher_event_handlers(self)  # fewer entities per executor wake-up
 
         self._started = False
         self._final_deadline: float | None = None
@@ -268,9 +269,11 @@ class PlantNode(Node):
         stamp.nanosec = nanosec
 
     def _publish_state(self) -> None:
+        # The state first: it is the loop's critical path (the controller answers it), and
+        # /clock, at the same stamp, follows at once while the controller computes.
+        self._state_pub.publish(self._state_msg)
         if self.lockstep:
             self._clock_pub.publish(self._clock_msg)
-        self._state_pub.publish(self._state_msg)
         self._last_publish = time.monotonic()
         if self.steps == 1:
             self._first_publish = self._last_publish

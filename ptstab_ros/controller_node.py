@@ -199,6 +199,7 @@ class ControllerNode(Node):
                 incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
+        spinning.drop_publisher_event_handlers(self)  # fewer entities per executor wake-up
         # Wall-clock timers: the node clock stands still in lockstep when the plant does.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
@@ -354,16 +355,14 @@ class ControllerNode(Node):
                 f'{last * 1e-9:.9f} s; dropped', throttle_duration_sec=WARN_THROTTLE)
             return
         self._last_stamp_ns = stamp_ns
-        self._last_x = x.copy()
-        self._last_state_wall = time.monotonic()
-        c['states'] += 1
         if self._start_ns is None:
             self._start_maneuver(stamp_ns)
         t = (stamp_ns - self._start_ns) * 1e-9
-        status = self._status
-        if self.phase == 'stopped':
+        # The critical path of the loop: the input goes out first; the plant integrates while
+        # this node does the bookkeeping and the status below (measured in bench_pingpong).
+        stopped = self.phase == 'stopped'
+        if stopped:
             self._effort[:] = 0.0
-            status[3:] = 0.0
         else:
             u, U = snap.law(t, x)
             if not math.isfinite(u.sum()):
@@ -372,6 +371,16 @@ class ControllerNode(Node):
                                         'publishing u = 0', throttle_duration_sec=WARN_THROTTLE)
                 u = U = np.zeros(self._m)
             self._effort[:] = u
+        self._input_msg.header.stamp = stamp
+        self._input_pub.publish(self._input_msg)
+        self._last_x = x.copy()
+        self._last_state_wall = time.monotonic()
+        c['states'] += 1
+        c['inputs'] += 1
+        status = self._status
+        if stopped:
+            status[3:] = 0.0
+        else:
             saturated = bool(np.any(np.abs(U) > self._u_max))
             c['saturated_steps'] += saturated
             status[3] = saturated
@@ -379,11 +388,8 @@ class ControllerNode(Node):
             self.phase = 'running' if t < snap.design.T_c else 'frozen'
         status[0] = t
         status[1], status[2] = snap.status(t, x)
-        self._input_msg.header.stamp = stamp
         self._status_msg.header.stamp = stamp
-        self._input_pub.publish(self._input_msg)
         self._status_pub.publish(self._status_msg)
-        c['inputs'] += 1
         if self._stale_episode:
             self._stale_episode = False
             self.get_logger().info('states resumed')

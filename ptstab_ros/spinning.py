@@ -4,14 +4,19 @@ rclpy's own signal handling (``rclpy.init()`` with the default handler options) 
 down under whatever is running and lets Python raise KeyboardInterrupt at an arbitrary bytecode of
 the main thread. An interrupt that lands inside rclpy's ``Task.__init__`` leaves a half-built Task
 whose ``__del__`` prints a traceback (seen once in CI, in the recorder); one that lands in a
-callback has to be told apart from a real error. Here rclpy installs no handler: ours only record
-the signal, the spin loop sees it within ``POLL_S`` and the node ends through its normal path
-(summary, file finished) with the context still valid.
+callback has to be told apart from a real error. Here rclpy installs no handler. Ours only record
+the signal; Python's C-level handler also writes it to a wakeup pipe, and a watcher thread that
+blocks on that pipe wakes the executor's wait (C code, where no Python handler can run). The
+spin loop then ends and the node finishes through its normal path (summary, file finished) with
+the context still valid. The executor waits without a timeout, as ``rclpy.spin`` does: a timeout
+would create an rcl timer at every wait, a cost on the lockstep hot path.
 """
 
 from __future__ import annotations
 
+import os
 import signal
+import threading
 from typing import Callable, Iterable
 
 import rclpy
@@ -19,11 +24,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["POLL_S", "StopSignals", "init", "spin"]
+__all__ = ["StopSignals", "drop_publisher_event_handlers", "init", "spin"]
 
-# Longest time between a signal and the end of the spin: the executor's wait (in C, where Python
-# signal handlers cannot run) returns at least this often.
-POLL_S = 0.1
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def init(args: Iterable[str] | None = None) -> None:
@@ -32,35 +35,88 @@ def init(args: Iterable[str] | None = None) -> None:
 
 
 class StopSignals:
-    """SIGINT and SIGTERM set ``received`` (the first signal number) and nothing else."""
+    """SIGINT and SIGTERM set ``received`` (the first signal number) and call ``wake``.
 
-    def __init__(self) -> None:
+    Must be created in the main thread (Python delivers signals there). ``close()`` sets both
+    signals to SIG_IGN: the process is ending, and a late signal may interrupt neither the
+    shutdown work (finishing a file, logging the summary) nor interpreter finalization, where
+    Python restores the default action for its own handlers and a late signal (Ctrl-C held down)
+    would kill the process with -2 instead of its exit code.
+    """
+
+    def __init__(self, wake: Callable[[], None]) -> None:
         self.received: int | None = None
-        for signum in (signal.SIGINT, signal.SIGTERM):
+        self._wake = wake
+        self._read_fd, write_fd = os.pipe()
+        os.set_blocking(write_fd, False)       # required by signal.set_wakeup_fd
+        self._write_fd = write_fd
+        self._previous_wakeup_fd = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+        for signum in STOP_SIGNALS:
             signal.signal(signum, self._handler)
+        self._watcher = threading.Thread(target=self._watch, name="stop-signals", daemon=True)
+        self._watcher.start()
 
     def _handler(self, signum: int, _frame: object) -> None:
-        if self.received is None:
+        self._record(signum)
+
+    def _record(self, signum: int) -> None:
+        if self.received is None and signum in STOP_SIGNALS:
             self.received = signum
+        if self.received is not None:
+            self._wake()
+
+    def _watch(self) -> None:
+        while True:
+            try:
+                data = os.read(self._read_fd, 64)
+            except OSError:
+                return
+            if not data:                       # close(): write end closed
+                return
+            for signum in data:
+                self._record(signum)
+
+    def close(self) -> None:
+        for signum in STOP_SIGNALS:
+            signal.signal(signum, signal.SIG_IGN)
+        signal.set_wakeup_fd(self._previous_wakeup_fd)
+        os.close(self._write_fd)
+        self._watcher.join(timeout=1.0)
+        os.close(self._read_fd)
+
+
+def drop_publisher_event_handlers(node: Node) -> int:
+    """Take the QoS-event handlers of the node's publishers out of the executor's wait set.
+
+    rclpy gives every publisher made without ``event_callbacks`` two default handlers (they log
+    an incompatible QoS or type) that each executor wake-up walks in Python. The nodes create
+    theirs without; this drops the two of rclpy's own /parameter_events publisher, whose peers
+    are rclpy and ros2cli with its fixed QoS. Returns how many were dropped.
+    """
+    dropped = 0
+    for publisher in node.publishers:
+        handlers, publisher.event_handlers = publisher.event_handlers, []
+        for handler in handlers:
+            node.remove_waitable(handler)
+            handler.destroy()
+            dropped += 1
+    return dropped
 
 
 def spin(node: Node, done: Callable[[], bool] = lambda: False) -> int | None:
     """Run the node's callbacks until ``done()`` or a stop signal; return that signal or None.
 
-    Afterwards the process is ending, and further SIGINT/SIGTERM are ignored (SIG_IGN): they can
-    interrupt neither the shutdown work (finishing a file, logging the summary) nor interpreter
-    finalization, where Python restores the default action for its own handlers and a late
-    signal (Ctrl-C held down) would kill the process with -2 instead of its exit code.
+    ``done`` is checked after every callback. Afterwards SIGINT and SIGTERM are ignored (see
+    :class:`StopSignals`).
     """
-    stop = StopSignals()
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    stop = StopSignals(executor.wake)
     try:
         while stop.received is None and not done():
-            executor.spin_once(timeout_sec=POLL_S)
+            executor.spin_once()
     finally:
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(signum, signal.SIG_IGN)
+        stop.close()
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
     return stop.received
