@@ -36,6 +36,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
+from ptstab_ros.wire import SerializedJointState
 from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
 
 __all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
@@ -97,13 +98,13 @@ class PlantNode(Node):
         self._x = np.empty(self.n + self.m)        # [x; u], so one mat-vec does a step
         self._x[:self.n] = self._x0
         self._u = self._x[self.n:]
-        self._state_msg = JointState()
-        self._state_msg.name = [f'x{i + 1}' for i in range(self.n)]
-        self._state_msg.position = array.array('d', self._x[:self.n].tobytes())
-        # A view on the message's own buffer: each step writes x_{k+1} into the prebuilt message.
-        self._position = np.frombuffer(self._state_msg.position, dtype=np.float64)
+        # The state message is serialized once (ptstab_ros.wire); _position is a view on its
+        # values, so each step writes x_{k+1} straight into the bytes that are published.
+        self._state = SerializedJointState([f'x{i + 1}' for i in range(self.n)], 'position')
+        self._position = self._state.values
+        self._position[:] = self._x0
+        self._stamp = (0, 0)          # (sec, nanosec) of the state last published
         self._clock_msg = Clock()
-        self._clock_msg.clock = self._state_msg.header.stamp   # shared: one update per step
 
         self._state_pub = self.create_publisher(
             JointState, 'state', PUB_QOS,
@@ -263,15 +264,18 @@ class PlantNode(Node):
 
     # ---------------------------------------------------------------- stepping
     def _set_stamp(self) -> None:
-        sec, nanosec = divmod(self._k * self.dt_ns, NS_PER_S)
-        stamp = self._state_msg.header.stamp
-        stamp.sec = sec
-        stamp.nanosec = nanosec
+        self._put_stamp(*divmod(self._k * self.dt_ns, NS_PER_S))
+
+    def _put_stamp(self, sec: int, nanosec: int) -> None:
+        self._stamp = (sec, nanosec)
+        self._state.set_stamp(sec, nanosec)
+        clock = self._clock_msg.clock
+        clock.sec, clock.nanosec = sec, nanosec
 
     def _publish_state(self) -> None:
         # The state first: it is the loop's critical path (the controller answers it), and
         # /clock, at the same stamp, follows at once while the controller computes.
-        self._state_pub.publish(self._state_msg)
+        self._state_pub.publish(self._state.data())
         if self.lockstep:
             self._clock_pub.publish(self._clock_msg)
         self._last_publish = time.monotonic()
@@ -314,8 +318,7 @@ class PlantNode(Node):
 
     def _on_input_lockstep(self, msg: JointState) -> None:
         stamp = msg.header.stamp
-        mine = self._state_msg.header.stamp
-        if not self._started or stamp.nanosec != mine.nanosec or stamp.sec != mine.sec:
+        if not self._started or (stamp.sec, stamp.nanosec) != self._stamp:
             self.dropped += 1
             return
         if self._final_deadline is not None:
@@ -381,7 +384,7 @@ class PlantNode(Node):
                 self._u[:] = self._latest_u
             self._step()
         self._started = True
-        self._state_msg.header.stamp = self.get_clock().now().to_msg()
+        self._put_stamp(*self.get_clock().now().seconds_nanoseconds())
         self._publish_state()
         if self._stop_reached():
             self._finish()

@@ -44,6 +44,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
+from ptstab_ros.wire import SerializedJointState
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
@@ -168,20 +169,7 @@ class ControllerNode(Node):
         self._last_state_wall = time.monotonic()
         self._last_x = np.empty(0)
 
-        m = self._active.design.m
-        self._m = m
-        self._n = self._active.design.n
-        self._u_max = self._active.design.system.u_max
-        self._input_msg = JointState()
-        self._input_msg.name = [f'u{i + 1}' for i in range(m)]
-        self._input_msg.effort = array.array('d', bytes(8 * m))
-        # Views on the prebuilt messages' own buffers: a step writes into them, no new arrays.
-        self._effort = np.frombuffer(self._input_msg.effort, dtype=np.float64)
-        self._status_msg = JointState()
-        self._status_msg.name = ['t', 'gamma_bar', 'V', 'saturated'] + [f'U{i + 1}'
-                                                                         for i in range(m)]
-        self._status_msg.position = array.array('d', bytes(8 * (4 + m)))
-        self._status = np.frombuffer(self._status_msg.position, dtype=np.float64)
+        self._bind_design_io()
 
         # rclpy's default QoS-event handlers are one waitable each that every executor wake-up
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
@@ -229,6 +217,23 @@ class ControllerNode(Node):
             description='start of the maneuver on the node clock in s (t = stamp - '
                         'maneuver_start); -1: the stamp of the first state after start-up '
                         'or ~/start. Lets a restarted controller resume a maneuver.'))
+
+    def _bind_design_io(self) -> None:
+        """Sizes and input bound of the active design, and the prebuilt messages that carry them.
+
+        The input and status messages are serialized once (ptstab_ros.wire); a step writes the
+        stamp and values into their buffers. ``_effort`` and ``_status`` are views on those
+        values. Called at start-up and when ~/start brings in a changed design (B may change m).
+        """
+        design = self._active.design
+        self._n, self._m = design.n, design.m
+        self._u_max = design.system.u_max
+        self._input = SerializedJointState([f'u{i + 1}' for i in range(self._m)], 'effort')
+        self._effort = self._input.values
+        self._status_out = SerializedJointState(
+            ['t', 'gamma_bar', 'V', 'saturated'] + [f'U{i + 1}' for i in range(self._m)],
+            'position')
+        self._status = self._status_out.values
 
     def _design_values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
         values = {}
@@ -348,7 +353,7 @@ class ControllerNode(Node):
             if stamp_ns == last and np.array_equal(x, self._last_x):
                 # A lockstep plant re-sends a state whose answer it has not seen: answer again.
                 c['reanswered'] += 1
-                self._input_pub.publish(self._input_msg)
+                self._input_pub.publish(self._input.data())
                 return
             self.get_logger().warning(
                 f'state: stamp {stamp_ns * 1e-9:.9f} s not after the last accepted '
@@ -371,8 +376,8 @@ class ControllerNode(Node):
                                         'publishing u = 0', throttle_duration_sec=WARN_THROTTLE)
                 u = U = np.zeros(self._m)
             self._effort[:] = u
-        self._input_msg.header.stamp = stamp
-        self._input_pub.publish(self._input_msg)
+        self._input.set_stamp(stamp.sec, stamp.nanosec)
+        self._input_pub.publish(self._input.data())
         self._last_x = x.copy()
         self._last_state_wall = time.monotonic()
         c['states'] += 1
@@ -388,8 +393,8 @@ class ControllerNode(Node):
             self.phase = 'running' if t < snap.design.T_c else 'frozen'
         status[0] = t
         status[1], status[2] = snap.status(t, x)
-        self._status_msg.header.stamp = stamp
-        self._status_pub.publish(self._status_msg)
+        self._status_out.set_stamp(stamp.sec, stamp.nanosec)
+        self._status_pub.publish(self._status_out.data())
         if self._stale_episode:
             self._stale_episode = False
             self.get_logger().info('states resumed')
@@ -412,8 +417,8 @@ class ControllerNode(Node):
             self.get_logger().warning(f'no state for {self.stale_timeout:g} s: publishing u = 0')
         self.phase = 'stale'
         self._effort[:] = 0.0
-        self._input_msg.header.stamp = self.get_clock().now().to_msg()
-        self._input_pub.publish(self._input_msg)
+        self._input.set_stamp(*self.get_clock().now().seconds_nanoseconds())
+        self._input_pub.publish(self._input.data())
 
     # ---------------------------------------------------------------- services
     def _on_start(self, _request: Trigger.Request, response: Trigger.Response
@@ -424,6 +429,7 @@ class ControllerNode(Node):
             self._pending = None
             applied = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
             self._pending_changes = {}
+            self._bind_design_io()
         self._start_ns = None
         self._last_stamp_ns = None   # a reset plant starts its stamps again
         self.phase = 'waiting'

@@ -329,3 +329,32 @@ def test_parameters_and_services(controller, paper_params, paper_design):
         assert list(u) == [0.0]
     values = peer.diagnostic_values(lambda v: v['phase'] == 'stopped')
     assert values['maneuvers'] == '2' and values['eta'] == '2.0'
+
+
+def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_params):
+    """B of another width (m = 1 -> 2) and a new u_max, applied at ~/start.
+
+    Reference: the input computed offline by the law of the same design (make_design).
+    """
+    proc, peer = controller
+    x = np.array([0.3, -0.1, 0.2, -0.3])
+    u, status = peer.exchange(10 * NS, x)
+    assert len(u) == 1 and len(status.position) == 5
+    B2 = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]           # u1 drives x3, u2 drives x4
+    for name, value in [('B', B2), ('u_max', 2.0)]:
+        result = peer.set_parameter(name, value)
+        assert result.successful, result.reason
+    response = peer.trigger('start')
+    assert response.success, response.message
+    new = make_design(paper_params, B=B2, u_max=2.0)
+    assert new.m == 2
+    for t in [0.0, 1.0, 5.0]:                              # the new maneuver starts at 20 s
+        u, status = peer.exchange(20 * NS + round(t * NS), 4 * x)
+        u_ref, U_ref = expected(new, t, 4 * x)
+        assert len(u) == 2, u
+        np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
+        assert list(peer.answers(stamp_of(status))[-1].name) == ['u1', 'u2']
+        assert list(status.name) == ['t', 'gamma_bar', 'V', 'saturated', 'U1', 'U2']
+        np.testing.assert_allclose(status.position[4:], U_ref, rtol=1e-12)
+        assert status.position[3] == float(np.any(np.abs(U_ref) > 2.0))
+    assert proc.returncode is None, proc.output()
