@@ -72,12 +72,14 @@ def run(seconds: float, dt: float) -> dict:
         if got is not None:
             latency.append((got - state_log[k]) * 1e-3)
     latency = np.array(latency)
-    stale = int(plant_log.split("stale=")[1].split()[0]) if "stale=" in plant_log else -1
+    def count(name: str) -> int:
+        return int(plant_log.split(f" {name}=")[1].split()[0]) if f" {name}=" in plant_log else -1
+    waiting, stale = count("waiting"), count("stale")
     return {"samples": int(ks.size), "period_p50_us": float(np.median(period) * 1e6),
             "jitter_p50_us": float(np.median(jitter)), "jitter_p99_us": float(np.percentile(jitter, 99)),
             "jitter_max_us": float(np.max(jitter)),
             "answer_p50_us": float(np.median(latency)), "answer_p99_us": float(np.percentile(latency, 99)),
-            "missed": missed, "plant_stale_ticks": stale}
+            "missed": missed, "plant_waiting_ticks": waiting, "plant_stale_ticks": stale}
 
 
 def main() -> None:
@@ -90,11 +92,13 @@ def main() -> None:
           f"{r['samples']} samples after the first second")
     print()
     print("| period p50 [us] | jitter p50 [us] | jitter p99 [us] | jitter max [us] |"
-          " answer p50 [us] | answer p99 [us] | missed deadlines | plant ticks with a stale input |")
-    print("|---|---|---|---|---|---|---|---|")
+          " answer p50 [us] | answer p99 [us] | missed deadlines |"
+          " plant ticks before the first input | plant ticks with a stale input |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(f"| {r['period_p50_us']:.0f} | {r['jitter_p50_us']:.0f} | {r['jitter_p99_us']:.0f} |"
           f" {r['jitter_max_us']:.0f} | {r['answer_p50_us']:.0f} | {r['answer_p99_us']:.0f} |"
-          f" {r['missed']} of {r['samples'] - 1} | {r['plant_stale_ticks']} |")
+          f" {r['missed']} of {r['samples'] - 1} | {r['plant_waiting_ticks']} |"
+          f" {r['plant_stale_ticks']} |")
 
 
 if __name__ == "__main__":

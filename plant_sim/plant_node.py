@@ -91,7 +91,8 @@ class PlantNode(Node):
         self.nonfinite = 0        # inputs with NaN/inf, never integrated
         self.malformed = 0        # inputs with the wrong number of efforts
         self.clipped = 0          # inputs with some |u_i| > u_max
-        self.stale = 0            # realtime ticks integrated with zero input
+        self.waiting = 0          # realtime ticks before the first input (u = 0)
+        self.stale = 0            # realtime ticks after it whose input was too old (u = 0)
         self.resends = 0          # lockstep re-publications of an unanswered state
 
         self._k = 0
@@ -374,7 +375,10 @@ class PlantNode(Node):
             self._poll_final()
             return
         if self._started:
-            if time.monotonic() - self._latest_u_time > self.input_timeout:
+            if self._latest_u_time == -math.inf:
+                self.waiting += 1          # no controller yet: the open loop, u = 0
+                self._u[:] = 0.0
+            elif time.monotonic() - self._latest_u_time > self.input_timeout:
                 self.stale += 1
                 self.get_logger().warning(
                     'input: none within input_timeout; integrating u = 0',
@@ -411,7 +415,8 @@ class PlantNode(Node):
         rate = f'{(self.steps - 1) / wall:.0f}' if wall > 0 else '-'
         return (f'plant summary: steps={self.steps} t={self._k * self.dt_ns / NS_PER_S:g} '
                 f'dropped={self.dropped} nonfinite={self.nonfinite} '
-                f'malformed={self.malformed} clipped={self.clipped} stale={self.stale} '
+                f'malformed={self.malformed} clipped={self.clipped} waiting={self.waiting} '
+                f'stale={self.stale} '
                 f'resends={self.resends} wall={wall:.3f}s steps_per_s={rate}')
 
 

@@ -207,11 +207,14 @@ def test_bad_parameters_exit_2_with_one_line(node_env, override, message):
     assert 'Traceback' not in result.stderr
 
 
-def test_realtime_runs_to_stop_time_and_counts_stale_ticks(node_env):
+def test_realtime_runs_to_stop_time_and_counts_ticks_without_input(node_env):
+    # No controller: every tick integrates u = 0 before any input arrived ('waiting'), none
+    # after an input went stale (test_robustness covers stale inputs with a controller).
     result = run_node('plant', plant_args('mode:=realtime', 'stop_time:=0.2'), node_env)
     assert result.returncode == 0, result
     assert summary_count(result.stderr + result.stdout, 'steps') == 20
-    assert summary_count(result.stderr + result.stdout, 'stale') == 20
+    assert summary_count(result.stderr + result.stdout, 'waiting') == 20
+    assert summary_count(result.stderr + result.stdout, 'stale') == 0
 
 
 def test_topics_are_relative_and_clock_absolute(ros, node_env):
