@@ -116,7 +116,7 @@ class PlantNode(Node):
             QOS, event_callbacks=SubscriptionEventCallbacks(
                 matched=lambda _info: self._try_start(), use_default_callbacks=False))
         self.create_service(Trigger, '~/reset', self._on_reset)
-        spinning.drop_publisher_event_handlers(self)  # fewer entities per executor wake-up
+        spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
 
         self._started = False
         self._final_deadline: float | None = None

@@ -187,7 +187,7 @@ class ControllerNode(Node):
                 incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
-        spinning.drop_publisher_event_handlers(self)  # fewer entities per executor wake-up
+        spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
         # Wall-clock timers: the node clock stands still in lockstep when the plant does.
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)

@@ -145,7 +145,7 @@ class RecorderNode(Node):
         self._plant_last_seen = 0.0
         self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
         self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
-        spinning.drop_publisher_event_handlers(self)  # fewer entities per executor wake-up
+        spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
         self.get_logger().info(
             f"recording {sorted(self._recorded)} to {self.output}"
             + (f"; waiting for the types of {sorted(self._pending)}" if self._pending else ""))

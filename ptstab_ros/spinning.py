@@ -24,7 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["StopSignals", "drop_publisher_event_handlers", "init", "spin"]
+__all__ = ["StopSignals", "drop_parameter_events_handlers", "init", "spin"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -85,16 +85,18 @@ class StopSignals:
         os.close(self._read_fd)
 
 
-def drop_publisher_event_handlers(node: Node) -> int:
-    """Take the QoS-event handlers of the node's publishers out of the executor's wait set.
+def drop_parameter_events_handlers(node: Node) -> int:
+    """Take the QoS-event handlers of rclpy's /parameter_events publisher out of the wait set.
 
-    rclpy gives every publisher made without ``event_callbacks`` two default handlers (they log
-    an incompatible QoS or type) that each executor wake-up walks in Python. The nodes create
-    theirs without; this drops the two of rclpy's own /parameter_events publisher, whose peers
-    are rclpy and ros2cli with its fixed QoS. Returns how many were dropped.
+    rclpy gives that publisher its two default handlers (they log an incompatible QoS or type),
+    and every executor wake-up walks each in Python. Its peers are rclpy and ros2cli with
+    their fixed QoS. The nodes' own publishers are made with only the handlers they use.
+    Returns how many were dropped.
     """
     dropped = 0
     for publisher in node.publishers:
+        if publisher.topic_name != "/parameter_events":
+            continue
         handlers, publisher.event_handlers = publisher.event_handlers, []
         for handler in handlers:
             node.remove_waitable(handler)
