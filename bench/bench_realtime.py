@@ -6,14 +6,17 @@ the paper example; the recorded MCAP gives, per sample k,
 - the controller's answer time: receive time of u_k - receive time of x_k at the recorder;
 - a missed deadline: u_k not received before x_(k+1) was published (the plant then holds the
   previous input for that sample).
-Run: .venv/bin/python bench/bench_realtime.py [--seconds 30] [--dt 0.002]
+The run is kept in runs/<name>/ (default bench_realtime-<date>-<time>): run.mcap, summary.md
+and summary.json (this table), run.png (||x(t)||, u(t), gamma_bar(t) from the recording).
+Run: .venv/bin/python bench/bench_realtime.py [--seconds 30] [--dt 0.002] [--out runs]
 """
 from __future__ import annotations
 
 import argparse
 import subprocess
 import sys
-import tempfile
+import json
+from datetime import datetime
 import time
 from pathlib import Path
 
@@ -26,36 +29,35 @@ from ptstab_ros.mcap_io import read_run
 from ptstab_ros.processes import allocate_domain, executable_command, node_env, stop
 
 
-def run(seconds: float, dt: float) -> dict:
+def run(seconds: float, dt: float, run_dir: Path) -> dict:
     params = default_params_file()
     domain, lock = allocate_domain(range(140, 160))
-    with tempfile.TemporaryDirectory() as tmp:
-        mcap = Path(tmp) / "rt.mcap"
-        env = node_env(domain, {"ROS_LOG_DIR": str(Path(tmp) / "log")})
-        base = ["--ros-args", "--params-file", params]
-        procs = {}
-        try:
-            procs["recorder"] = subprocess.Popen(
-                executable_command("recorder", env) + base + ["-p", f"output:={mcap}"],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            procs["controller"] = subprocess.Popen(
-                executable_command("controller", env) + base, env=env,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            time.sleep(4.0)   # controller design + discovery before the clock starts
-            procs["plant"] = subprocess.Popen(
-                executable_command("plant", env) + base + [
-                    "-p", "mode:=realtime", "-p", f"dt:={dt}", "-p", f"stop_time:={seconds}"],
-                env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-            _, plant_log = procs["plant"].communicate(timeout=seconds + 60)
-            procs["recorder"].wait(30)
-        finally:
-            for p in procs.values():
-                stop(p)
-        log = read_run(mcap)
-        state_ns = stamps_ns(log.raw[log.topic("state")])
-        state_log = np.array([t for t, _ in log.raw[log.topic("state")]], dtype=np.int64)
-        input_ns = stamps_ns(log.raw[log.topic("input")])
-        input_log = np.array([t for t, _ in log.raw[log.topic("input")]], dtype=np.int64)
+    mcap = run_dir / "run.mcap"
+    env = node_env(domain, {"ROS_LOG_DIR": str(run_dir / "ros_log")})
+    base = ["--ros-args", "--params-file", params]
+    procs = {}
+    try:
+        procs["recorder"] = subprocess.Popen(
+            executable_command("recorder", env) + base + ["-p", f"output:={mcap}"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs["controller"] = subprocess.Popen(
+            executable_command("controller", env) + base, env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(4.0)   # controller design + discovery before the clock starts
+        procs["plant"] = subprocess.Popen(
+            executable_command("plant", env) + base + [
+                "-p", "mode:=realtime", "-p", f"dt:={dt}", "-p", f"stop_time:={seconds}"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        _, plant_log = procs["plant"].communicate(timeout=seconds + 60)
+        procs["recorder"].wait(30)
+    finally:
+        for p in procs.values():
+            stop(p)
+    log = read_run(mcap)
+    state_ns = stamps_ns(log.raw[log.topic("state")])
+    state_log = np.array([t for t, _ in log.raw[log.topic("state")]], dtype=np.int64)
+    input_ns = stamps_ns(log.raw[log.topic("input")])
+    input_log = np.array([t for t, _ in log.raw[log.topic("input")]], dtype=np.int64)
     import os
     os.close(lock)
     # skip the first second (discovery of the recorder, first answers)
@@ -82,23 +84,42 @@ def run(seconds: float, dt: float) -> dict:
             "missed": missed, "plant_waiting_ticks": waiting, "plant_stale_ticks": stale}
 
 
+def table(r: dict, seconds: float, dt: float) -> str:
+    return "\n".join([
+        f"realtime, dt = {dt * 1e3:g} ms ({1 / dt:g} Hz), {seconds:g} s, "
+        f"{r['samples']} samples after the first second", "",
+        "| period p50 [us] | jitter p50 [us] | jitter p99 [us] | jitter max [us] |"
+        " answer p50 [us] | answer p99 [us] | missed deadlines |"
+        " plant ticks before the first input | plant ticks with a stale input |",
+        "|---|---|---|---|---|---|---|---|---|",
+        f"| {r['period_p50_us']:.0f} | {r['jitter_p50_us']:.0f} | {r['jitter_p99_us']:.0f} |"
+        f" {r['jitter_max_us']:.0f} | {r['answer_p50_us']:.0f} | {r['answer_p99_us']:.0f} |"
+        f" {r['missed']} of {r['samples'] - 1} | {r['plant_waiting_ticks']} |"
+        f" {r['plant_stale_ticks']} |"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--dt", type=float, default=0.002)
+    parser.add_argument("--out", type=Path, default=Path("runs"),
+                        help="directory for the run directory (default: runs)")
     args = parser.parse_args()
-    r = run(args.seconds, args.dt)
-    print(f"realtime, dt = {args.dt * 1e3:g} ms ({1 / args.dt:g} Hz), {args.seconds:g} s, "
-          f"{r['samples']} samples after the first second")
-    print()
-    print("| period p50 [us] | jitter p50 [us] | jitter p99 [us] | jitter max [us] |"
-          " answer p50 [us] | answer p99 [us] | missed deadlines |"
-          " plant ticks before the first input | plant ticks with a stale input |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    print(f"| {r['period_p50_us']:.0f} | {r['jitter_p50_us']:.0f} | {r['jitter_p99_us']:.0f} |"
-          f" {r['jitter_max_us']:.0f} | {r['answer_p50_us']:.0f} | {r['answer_p99_us']:.0f} |"
-          f" {r['missed']} of {r['samples'] - 1} | {r['plant_waiting_ticks']} |"
-          f" {r['plant_stale_ticks']} |")
+    run_dir = args.out / f"bench_realtime-{datetime.now():%Y%m%d-%H%M%S}"
+    run_dir.mkdir(parents=True)
+    r = run(args.seconds, args.dt, run_dir)
+    text = table(r, args.seconds, args.dt)
+    print(text)
+    from ptstab_ros.check import analyze_run, plot_checked_run
+    _, log, t, u = analyze_run(run_dir / "run.mcap")
+    plot_checked_run(str(run_dir / "run.png"), log, t, u)
+    (run_dir / "summary.json").write_text(json.dumps(
+        {"seconds": args.seconds, "dt": args.dt, **r,
+         "files": {"mcap": "run.mcap", "figure": "run.png"}}, indent=1))
+    (run_dir / "summary.md").write_text(
+        f"# Realtime benchmark {run_dir.name}\n\n`bench/bench_realtime.py --seconds "
+        f"{args.seconds:g} --dt {args.dt:g}`\n\n{text}\n\n![run](run.png)\n")
+    print(f"\nbench_realtime: results in {run_dir}/ (run.mcap, summary.md, summary.json, run.png)")
 
 
 if __name__ == "__main__":

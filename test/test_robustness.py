@@ -564,7 +564,9 @@ def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node
             start_ns = round(start_s * NS)
             kill_at = 2.0
             assert peer.ros.spin_until(
-                lambda: stamp_of(peer.states[-1]) - start_ns >= kill_at * NS, 10.0)
+                # The peer's own state subscription may match the plant after the controller.
+                lambda: peer.states and stamp_of(peer.states[-1]) - start_ns >= kill_at * NS,
+                10.0)
             first.proc.kill()
             assert first.wait(10.0) == -signal.SIGKILL
             killed = time.monotonic()
