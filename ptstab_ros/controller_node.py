@@ -61,10 +61,11 @@ QOS_DEPTH = 10
 STATE_QOS_DEPTH = 100
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
-# input/status keep 1000 for their readers (see plant_sim.plant_node.PUB_QOS_DEPTH: a
-# stalled recorder must not lose samples the reliable writer would otherwise overwrite).
+# input/status keep 1000 for their readers, transient local (see plant_sim.plant_node.PUB_QOS:
+# a stalled recorder must not lose samples the reliable writer would otherwise overwrite, and
+# one that matched late gets them).
 PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=1000)
+                     depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        depth=STATE_QOS_DEPTH)
 # The design record is latched: a recorder or checker started later still gets it.

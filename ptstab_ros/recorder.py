@@ -37,11 +37,14 @@ DEFAULT_TOPICS = list(TOPIC_TYPES)
 # (1 s at 1 kHz; the publishers keep as many, see plant_sim.plant_node.PUB_QOS_DEPTH).
 _RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+_RUN_QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _PLANT_GONE_S = 1.0
-_GRAPH_PERIOD_S = 0.2
+_GRAPH_PERIOD_S = 0.1   # rosbag2's default topic polling interval
 
 
 class RecorderError(RuntimeError):
@@ -67,8 +70,11 @@ def _qos_dict(qos: QoSProfile) -> dict[str, Any]:
     }
 
 
-def _subscription_qos(topic: str, type_name: str) -> QoSProfile:
-    """Reliable for every topic, /clock included, as the run's interfaces fix it.
+def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | None = None
+                      ) -> QoSProfile:
+    """Reliable for every topic, /clock included, as the run's interfaces fix it; transient
+    local when every publisher known offers it (as rosbag2 adapts its durability), so that
+    the publishers' history reaches the file even if the recorder matched them late.
 
     A best-effort subscription would also match best-effort publishers, but it drops
     the first samples sent before it has matched the writer (seen with /clock here);
@@ -76,6 +82,8 @@ def _subscription_qos(topic: str, type_name: str) -> QoSProfile:
     """
     if topic.rsplit("/", 1)[-1] == "design" and type_name == TOPIC_TYPES["design"]:
         return _DESIGN_QOS
+    if offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
+        return _RUN_QOS_LATCHED
     return _RUN_QOS
 
 
@@ -128,6 +136,7 @@ class RecorderNode(Node):
         self._failed = False
         self._size = 0
         self._pending: dict[str, str] = {}  # resolved topic -> requested name, type unknown yet
+        self._unmatched: dict[str, str] = {}  # resolved topic -> type, no publisher seen yet
         self._recorded: dict[str, Any] = {}
 
         self._writer = _open_writer(self.output)
@@ -136,7 +145,7 @@ class RecorderNode(Node):
             resolved = self.resolve_topic_name(name)
             type_name = TOPIC_TYPES.get(name) or _fixed_type_for(resolved, self)
             if type_name:
-                self._subscribe(resolved, type_name)
+                self._unmatched[resolved] = type_name
             else:
                 self._pending[resolved] = name
 
@@ -147,18 +156,32 @@ class RecorderNode(Node):
         self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
         self.get_logger().info(
-            f"recording {sorted(self._recorded)} to {self.output}"
+            f"recording {sorted(self._unmatched)} to {self.output}"
             + (f"; waiting for the types of {sorted(self._pending)}" if self._pending else ""))
+        self._subscribe_published()
 
     # ----------------------------------------------------------------- subscriptions
 
-    def _subscribe(self, topic: str, type_name: str) -> None:
+    def _subscribe_published(self) -> None:
+        """Subscribe to each topic once it has a publisher, with QoS adapted to the offers.
+
+        Like rosbag2's recorder. A publisher that keeps its history (transient local, as the
+        plant's and the controller's do) delivers what it sent before the match, so a
+        recorder discovered late by the loop loses nothing of it (up to the history depth).
+        """
+        for topic, type_name in list(self._unmatched.items()):
+            offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+            if offered:
+                del self._unmatched[topic]
+                self._subscribe(topic, type_name, offered)
+
+    def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
         def on_message(data: bytes, topic: str = topic, type_name: str = type_name) -> None:
             self._record(topic, type_name, data)
 
         self._recorded[topic] = self.create_subscription(
             _message_class(type_name), topic, on_message,
-            _subscription_qos(topic, type_name), raw=True)
+            _subscription_qos(topic, type_name, offered), raw=True)
 
     def _register(self, topic: str, type_name: str) -> None:
         """Channel at the first message, with the offered QoS of the publishers then known."""
@@ -206,9 +229,11 @@ class RecorderNode(Node):
             known = dict(self.get_topic_names_and_types())
             for topic in [t for t in self._pending if t in known]:
                 type_name = known[topic][0]
-                self._subscribe(topic, type_name)
+                self._unmatched[topic] = type_name
                 del self._pending[topic]
                 self.get_logger().info(f"recording {topic} ({type_name})")
+        if self._unmatched:
+            self._subscribe_published()
         if not self.stop_on_plant_exit or self.finished.done():
             return
         now = time.monotonic()

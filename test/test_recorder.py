@@ -282,3 +282,37 @@ def test_namespace_and_extra_topic_from_graph(run):
     assert log.types["/robot1/extra"] == "std_msgs/msg/String"
     assert log.counts() == {"/robot1/state": 10, "/robot1/design": 1, "/robot1/extra": 10}
     assert len(log.state) == 10 and log.design == DESIGN
+
+
+def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domain_id):
+    """A recorder that matches after the loop began still records it from the first sample.
+
+    The state and status writers use the nodes' QoS (transient local, keep 1000); input and
+    /clock stay volatile depth 10 here, so the recorder must adapt its durability per topic:
+    a transient-local reader would not match them at all.
+    """
+    from ptstab_ros.controller_node import PUB_QOS as CONTROLLER_PUB_QOS
+    from plant_sim.plant_node import PUB_QOS as PLANT_PUB_QOS
+    pub = Publisher(domain_id)
+    try:
+        for topic, qos in [("state", PLANT_PUB_QOS), ("status", CONTROLLER_PUB_QOS)]:
+            pub.node.destroy_publisher(pub.pubs[topic])
+            pub.pubs[topic] = pub.node.create_publisher(JointState, topic, qos)
+        pub.publish_design()                     # latched (depth 1) like the controller's
+        for k in range(200):                     # before any recorder exists
+            pub.publish_step(k)
+        rec, _ = run("stop_on_plant_exit:=false", publisher=False)
+        pub.wait_matched()
+        pub.spin(1.0)                            # the history arrives after the match
+        for k in range(200, 210):
+            pub.publish_step(k)
+        pub.spin(1.0)
+        assert rec.stop(signal.SIGINT) == 0, rec.stderr()
+    finally:
+        pub.close()
+    log = read_run(rec.output)
+    states = log.state.values[:, 0].tolist()
+    assert states == [float(k) for k in range(210)], states[:5]
+    assert log.status.column("U1").tolist() == pytest.approx([0.1 * k for k in range(210)])
+    counts = rosbags_counts(rec.output)
+    assert counts["/input"] == 10 and counts["/clock"] == 10, counts   # volatile: after match
