@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
@@ -43,6 +44,12 @@ def cdr_stamp_ns(data: bytes) -> int:
     return sec * NS + nanosec
 
 
+# Wall-clock timing on a shared 2-core host: in one CI run of this project, with the host in a
+# slow phase (a bare ping-pong at half its usual rate, load average above 3), the controller
+# was starved for 0.7 s and its 100-deep state queue dropped 8 of 60,000 states. One rerun, as
+# ROS 2's own CI retests its timing tests (colcon test --retest-until-pass); a failure of
+# both runs fails the suite.
+@pytest.mark.flaky(reruns=1, reruns_delay=5)
 def test_controller_answers_every_state_at_1khz_for_60s(node_env, ros):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState

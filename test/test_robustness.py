@@ -543,6 +543,11 @@ def state_at(peer: Peer, stamp_ns: int):
     return min(peer.states, key=lambda m: abs(stamp_of(m) - stamp_ns))
 
 
+# Realtime: the loop's convergence after the restart depends on how long the host takes to
+# start the second controller (its design and discovery); in one CI run in a slow phase of the
+# host it reached 4.1e-3 instead of the usual ~1e-5. One rerun (see test_load.py); a failure
+# of both runs fails the suite.
+@pytest.mark.flaky(reruns=1, reruns_delay=5)
 def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node_env, ros,
                                                                             tmp_path):
     params = realtime_params(tmp_path)
