@@ -88,9 +88,15 @@ def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
             def call(srv, name, request):
                 client = client_node.create_client(srv, f"/{node}/{name}")
                 assert ros.spin_until(lambda: client.service_is_ready(), 60.0, proc), proc.output()
-                future = client.call_async(request)
-                assert ros.spin_until(future.done, 30.0), f"{node}/{name} did not answer"
-                return future.result()
+                # A request sent as soon as the service is ready can lose its response: the
+                # server's response writer may not have matched this client yet (a DDS
+                # discovery race, once in 8 CI runs here). The services read only: ask again.
+                for _ in range(3):
+                    future = client.call_async(request)
+                    if ros.spin_until(future.done, 10.0):
+                        return future.result()
+                    client.remove_pending_request(future)
+                raise AssertionError(f"{node}/{name} did not answer 3 requests in 30 s")
             listed = call(ListParameters, "list_parameters", ListParameters.Request()).result.names
             names = sorted(name for name in listed if name not in STANDARD)
 
