@@ -29,14 +29,14 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
-from ptstab_ros.wire import SerializedJointState
+from ptstab_ros.wire import PUB_QOS, SerializedJointState
 from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
 
 __all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
@@ -47,16 +47,6 @@ __all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
 QOS_DEPTH = 10
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
-# Published topics keep 1000 samples for their readers: a reliable keep-last writer drops
-# the oldest unacknowledged sample when its history is full, so a recorder that stalled
-# 100 ms writing a chunk (measured: 19 states lost at 1 kHz with depth 10) loses nothing
-# up to 1 s at 1 kHz. The controller is never behind in lockstep, so it costs nothing there.
-# Transient local: a reader that matches late (the recorder discovering a participant after
-# the loop has started, 0.7 s once in the demo) and asks for it gets those 1000 samples;
-# volatile readers (the controller, the plant) get none of the past and are compatible.
-PUB_QOS_DEPTH = 1000
-PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=PUB_QOS_DEPTH, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.

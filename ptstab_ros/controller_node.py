@@ -44,7 +44,7 @@ from std_msgs.msg import String
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
-from ptstab_ros.wire import SerializedJointState
+from ptstab_ros.wire import PUB_QOS, SerializedJointState
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
@@ -53,19 +53,16 @@ from ptstab_ros.core.system import DesignError
 __all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
            'DESIGN_CHANGE_PARAMETERS']
 
-# Reliable, keep-last 10 on input/status. In lockstep one state is in flight at a time, so
-# nothing is ever dropped. The state subscription keeps 100: at 1 kHz in realtime a scheduling
-# stall of more than 10 ms on a loaded 2-core machine overflowed 10 and lost states (measured,
-# test/test_load.py); answering a 100 ms backlog is harmless, the plant holds the newest input.
+# QOS (reliable, keep-last 10) is the profile for the controller's peers on state and input;
+# its own input/status writers use the run topics' PUB_QOS (ptstab_ros.wire). In lockstep one
+# state is in flight at a time, so nothing is ever dropped. The state subscription keeps 100:
+# at 1 kHz in realtime a scheduling stall of more than 10 ms on a loaded 2-core machine
+# overflowed 10 and lost states (measured, test/test_load.py); answering a 100 ms backlog is
+# harmless, the plant holds the newest input.
 QOS_DEPTH = 10
 STATE_QOS_DEPTH = 100
 QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                  depth=QOS_DEPTH)
-# input/status keep 1000 for their readers, transient local (see plant_sim.plant_node.PUB_QOS:
-# a stalled recorder must not lose samples the reliable writer would otherwise overwrite, and
-# one that matched late gets them).
-PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                     depth=1000, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        depth=STATE_QOS_DEPTH)
 # The design record is latched: a recorder or checker started later still gets it.

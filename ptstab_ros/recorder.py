@@ -34,7 +34,7 @@ TOPIC_TYPES = {
 DEFAULT_TOPICS = list(TOPIC_TYPES)
 
 # Deep subscription queues: a burst while the executor is busy flushing is kept, not dropped
-# (1 s at 1 kHz; the publishers keep as many, see plant_sim.plant_node.PUB_QOS_DEPTH).
+# (1 s at 1 kHz; the publishers keep as many, see ptstab_ros.wire.PUB_QOS).
 _RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 _RUN_QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,

@@ -1,4 +1,5 @@
-"""Prebuilt serialized JointState messages for the lockstep hot path.
+"""The run topics on the wire: their writers' QoS, and prebuilt serialized JointState messages
+for the lockstep hot path.
 
 ``publisher.publish(msg)`` converts the Python message to its C struct and serializes it at every
 call (7 us for a JointState with five names on this machine); ``publish(bytes)`` hands CDR bytes
@@ -15,10 +16,22 @@ from typing import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
 
-__all__ = ["SerializedJointState"]
+__all__ = ["PUB_QOS", "PUB_QOS_DEPTH", "SerializedJointState"]
+
+# QoS of every writer of the run's topics (state and /clock of the plant, input and status of
+# the controller). They keep 1000 samples for their readers: a reliable keep-last writer drops
+# the oldest unacknowledged sample when its history is full, so a recorder that stalled 100 ms
+# writing a chunk (measured: 19 states lost at 1 kHz with depth 10) loses nothing up to 1 s at
+# 1 kHz. Transient local: a reader that matches late (the recorder discovering a participant
+# after the loop has started, 0.7 s once in the demo) and asks for it gets those 1000 samples;
+# volatile readers (the controller, the plant) get none of the past and are compatible.
+PUB_QOS_DEPTH = 1000
+PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=PUB_QOS_DEPTH, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 _CDR_LE = b"\x00\x01"     # encapsulation header: plain CDR, little endian
 _STAMP = struct.Struct("<iI")   # builtin_interfaces/Time: int32 sec, uint32 nanosec

@@ -291,13 +291,12 @@ def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domai
     /clock stay volatile depth 10 here, so the recorder must adapt its durability per topic:
     a transient-local reader would not match them at all.
     """
-    from ptstab_ros.controller_node import PUB_QOS as CONTROLLER_PUB_QOS
-    from plant_sim.plant_node import PUB_QOS as PLANT_PUB_QOS
+    from ptstab_ros.wire import PUB_QOS
     pub = Publisher(domain_id)
     try:
-        for topic, qos in [("state", PLANT_PUB_QOS), ("status", CONTROLLER_PUB_QOS)]:
+        for topic in ("state", "status"):             # the plant's and the controller's QoS
             pub.node.destroy_publisher(pub.pubs[topic])
-            pub.pubs[topic] = pub.node.create_publisher(JointState, topic, qos)
+            pub.pubs[topic] = pub.node.create_publisher(JointState, topic, PUB_QOS)
         pub.publish_design()                     # latched (depth 1) like the controller's
         for k in range(200):                     # before any recorder exists
             pub.publish_step(k)
