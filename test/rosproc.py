@@ -9,6 +9,8 @@
 - :class:`NodeProcess` starts a node with its output in temporary files and stops it with
   SIGINT (then SIGKILL) on exit.
 - :class:`RosContext` is a fresh rclpy Context on a given domain for the test's own nodes.
+- :func:`require_ros2_tools` skips a test module when the ROS 2 command line and launch tools
+  are neither installed nor at hand in ``../shared/ros2-tools``.
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ REPO = Path(__file__).resolve().parent.parent
 # Domain 0 is everyone's default and 40..60 are kept for manual experiments.
 DOMAIN_IDS = [d for d in range(1, 102) if not 40 <= d <= 60]
 _LOCK_DIR = Path(tempfile.gettempdir()) / 'ptstab_ros_domain_locks'
+# The official Jazzy ros2cli/launch wheels; `make venv` installs them when the folder exists.
+ROS2_TOOLS = REPO.parent / 'shared' / 'ros2-tools'
 _held_locks: dict[int, int] = {}
 
 
@@ -49,6 +53,33 @@ def allocate_domain_id() -> int:
         _held_locks[domain] = fd
         return domain
     raise RuntimeError(f'all {len(DOMAIN_IDS)} test ROS domain ids are in use')
+
+
+def require_ros2_tools() -> None:
+    """Skip the calling test module unless ros2cli and launch are importable.
+
+    Where ``../shared/ros2-tools`` exists they must be installed (``make venv`` does it), so a
+    missing install fails instead of skipping.
+    """
+    import importlib.util
+
+    import pytest
+    missing = [m for m in ('ros2cli', 'launch', 'launch_ros', 'launch_pytest')
+               if importlib.util.find_spec(m) is None]
+    if not missing:
+        return
+    if ROS2_TOOLS.is_dir():
+        pytest.fail(f"{', '.join(missing)} not installed although {ROS2_TOOLS} exists: "
+                    'run `make venv`', pytrace=False)
+    pytest.skip(f'needs the ROS 2 command line and launch tools ({", ".join(missing)}): '
+                f'not installed and no {ROS2_TOOLS}', allow_module_level=True)
+
+
+def ros2_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str, str]:
+    """:func:`child_env` for the ``ros2`` command: the venv's bin first on PATH."""
+    env = child_env(domain_id, extra)
+    env['PATH'] = os.pathsep.join([str(Path(sys.prefix) / 'bin'), env.get('PATH', '')])
+    return env
 
 
 def release_domain_id(domain: int) -> None:
