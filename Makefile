@@ -1,5 +1,6 @@
 # Local development: a venv with pinned dependencies and the package installed editable.
-#   make venv    create/refresh .venv (fast no-op when nothing changed)
+#   make venv    create/refresh .venv (fast no-op when nothing changed); with the ROS 2
+#                command line and launch tools where ../shared/ros2-tools exists
 #   make test    run the test suite (real node processes, localhost-only DDS)
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
 #   make demo    run the demo
@@ -10,9 +11,15 @@ PACKAGE := ptstab_ros
 ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_AUTOMATIC_DISCOVERY_RANGE
 
+# The official Jazzy ros2cli/launch wheels (not on any registry): for the tests that run
+# `ros2 ...` and launch tests. Not a dependency of the package: a user's ROS 2 installation
+# has its own. Absent folder: those tests skip and say why.
+ROS2_TOOLS ?= ../shared/ros2-tools
+ROS2_TOOLS_WHEELS := $(sort $(wildcard $(ROS2_TOOLS)/*.whl))
+
 .PHONY: venv test bench demo
 
-venv: $(VENV)/.stamp-package
+venv: $(VENV)/.stamp-package $(if $(ROS2_TOOLS_WHEELS),$(VENV)/.stamp-ros2-tools)
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +52,14 @@ $(VENV)/.stamp-package: $(VENV)/.stamp-requirements setup.py setup.cfg package.x
 		print(*(e.name for e in distribution('$(PACKAGE)').entry_points \
 		if e.group == 'console_scripts'))"); do \
 		ln -sfn ../../bin/$$exe $(VENV)/lib/$(PACKAGE)/$$exe; done
+	touch $@
+
+# --no-deps: launch_ros asks for the distribution "ament-index-python", which the ROS 2 wheels
+# provide as ros-jazzy-ament-index-python; the folder's requirements.txt lists the real ones.
+$(VENV)/.stamp-ros2-tools: $(VENV)/.stamp-requirements $(ROS2_TOOLS_WHEELS) \
+		$(wildcard $(ROS2_TOOLS)/requirements.txt)
+	$(PY) -m pip install --no-deps $(ROS2_TOOLS_WHEELS)
+	$(PY) -m pip install -r $(ROS2_TOOLS)/requirements.txt
 	touch $@
 
 test: venv
