@@ -232,6 +232,55 @@ def _write_figures(out_dir: Path, cases) -> None:
     plot_song(str(out_dir / FIGURES[2]), [c[2] for c in cases], labels)
 
 
+def cmd_margin(args) -> int:
+    from .core.margin import EPSILON, margin, stretched_run
+    p = _params(args)
+    d = Design(spec_from_params(p))
+    x0 = x0_from_params(p, d.n) if "x0" in p else None
+    epsilon = args.epsilon if args.epsilon is not None else float(p.get("epsilon", EPSILON))
+    if args.points < 1 or args.steps < 1:
+        raise UsageError(f"--points and --steps must be >= 1, got {args.points} and {args.steps}")
+    res = margin(d, x0, epsilon=epsilon, points=args.points, steps=args.steps)
+    out = res.to_dict()
+    o = res.observed
+    if args.plot:
+        from .plots import plot_margin
+        runs = []
+        for name, T in (("T_certified", res.T_certified), ("T_observed", o.T_observed)):
+            t, x, _ = stretched_run(d, T, o.worst_point)
+            runs.append((f"worst point, schedule for {name} = {T:.4g} s", t, x, T))
+        optimal = [("worst point", res.optimal)]
+        if res.optimal_x0 is not None:
+            optimal.append(("x0", res.optimal_x0))
+        plot_margin(args.plot, runs, optimal, epsilon=o.epsilon, u_max=d.system.u_max,
+                    title=f"{d.law}, n = {d.n}: certified {res.T_certified:.4g} s, observed"
+                          f" {o.T_observed:.4g} s, time-optimal >= {res.optimal.lower:.4g} s")
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    r = out["ratios"]
+    print(f"margin of the certificate for n = {d.n}, m = {d.m} ({d.law}, {d.schedule} schedule,"
+          f" eta = {d.eta:g}), epsilon = {o.epsilon:g}")
+    what = "T_f, refined schedule" if d.schedule == "refined" and d.law == "xie_zhou" else "the law's bound"
+    print(f"  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = {d.T:g}")
+    print(f"  T_theorem2    {res.T_theorem2:<10.6g} Theorem 2 (reciprocal schedule)")
+    print(f"  T_observed    {o.T_observed:<10.6g} smallest stretched T' with ||x(T')|| <= epsilon ||x(0)||"
+          f" on {o.points} boundary points ({o.T_fail:.6g} fails)")
+    print(f"  T_optimal     {res.optimal.lower:<10.6g} time-optimal lower bound, worst point (achieved"
+          f" {res.optimal.upper:.6g} with {res.optimal.steps} ZOH steps)")
+    if res.optimal_x0 is not None:
+        print(f"  T_optimal_x0  {res.optimal_x0.lower:<10.6g} the same for x0 = {x0.tolist()} (achieved"
+              f" {res.optimal_x0.upper:.6g})")
+    print(f"  worst point   [{', '.join(f'{v:.4f}' for v in o.worst_point)}]"
+          f" (||x(T_observed)|| / ||x(0)|| = {o.worst_ratio:.3g})")
+    print(f"  ratios        T_certified/T_observed = {r['certified_observed']:.3g},"
+          f" T_observed/T_optimal = {r['observed_optimal']:.3g},"
+          f" T_certified/T_optimal = {r['certified_optimal']:.3g}")
+    if args.plot:
+        print(f"  figure: {args.plot}")
+    return 0
+
+
 def cmd_check(args) -> int:
     from .check import check_run
     return check_run(args.run, as_json=args.json, plot=args.plot)
@@ -276,6 +325,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_reproduce)
+    p = sub.add_parser("margin", help="certified T vs the T the law needs vs the time-optimal limit")
+    _design_options(p)
+    p.add_argument("--epsilon", type=float,
+                   help="target ||x(T')|| <= epsilon ||x(0)|| (default: the file's epsilon, else 1e-6)")
+    p.add_argument("--points", type=int, default=200, help="boundary points of Omega to test (default 200)")
+    p.add_argument("--steps", type=int, default=1000,
+                   help="piecewise-constant input intervals of the time-optimal LP (default 1000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="figure: ||x|| of the worst point for T_certified and T_observed, time-optimal inputs")
+    p.set_defaults(func=cmd_margin)
     p = sub.add_parser("check", help="verify the paper's claims on a recorded run (MCAP)")
     p.add_argument("run", help="RUN.mcap")
     p.add_argument("--json", action="store_true")

@@ -5,7 +5,7 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["plot_run", "plot_delta", "plot_responses", "plot_song"]
+__all__ = ["plot_run", "plot_delta", "plot_responses", "plot_song", "plot_margin"]
 
 
 def _plt():
@@ -101,3 +101,40 @@ def plot_responses(path: str, runs: Sequence, labels: Sequence[str], ylabel_u: s
 def plot_song(path: str, runs: Sequence, labels: Sequence[str]) -> str:
     return plot_responses(path, runs, labels, ylabel_u="|U2(t)| (unconstrained)",
                           title="Song et al. 2017 (Appendix C)", key="U")
+
+
+def plot_margin(path: str, runs: Sequence, optimal: Sequence, *, epsilon: float, u_max: float,
+                title: str = "") -> str:
+    """`ptstab margin`: ||x(t)||/||x(0)|| of runs (label, t, x, T') and time-optimal inputs.
+
+    optimal: (label, TimeOptimal) pairs, drawn as the piecewise-constant input of the LP.
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(2, 1, figsize=(8, 6.5))
+    for (label, t, x, T), color in zip(runs, ("C0", "C1", "C2", "C3")):
+        ax[0].semilogy(t, _floor(np.linalg.norm(x, axis=1) / np.linalg.norm(x[0])), lw=1.1,
+                       color=color, label=label)
+        ax[0].axvline(T, color=color, lw=0.7, ls="--")
+    ax[0].axhline(epsilon, color="k", lw=0.7, ls=":", label=f"epsilon = {epsilon:g}")
+    ax[0].set_ylim(max(1e-30, epsilon * 1e-6), 10.0)
+    ax[0].set_ylabel("||x(t)|| / ||x(0)||")
+    ax[0].set_xlabel("t [s]")
+    for (label, opt), color in zip(optimal, ("C2", "C3")):
+        edges = np.arange(opt.steps + 1) * opt.h
+        for i in range(opt.u.shape[1]):
+            ax[1].stairs(opt.u[:, i], edges, lw=1.0, color=color,
+                         label=f"{label}: T in [{opt.lower:.4g}, {opt.upper:.4g}]" if i == 0 else None)
+    for s in (-1, 1):
+        ax[1].axhline(s * u_max, color="k", lw=0.6, ls=":")
+    ax[1].set_ylim(-1.3 * u_max, 1.3 * u_max)
+    ax[1].set_ylabel("time-optimal u(t)")
+    ax[1].set_xlabel("t [s]")
+    for a in ax:
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=8, loc="upper right")
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -167,13 +167,14 @@ def final_ratios(design: Design, T_prime: float, X0: ArrayLike, *, epsilon: floa
     """||x(T')|| / ||x(0)|| of the law stretched to T' for each row of X0 (one batched run).
 
     The integrator (DOP853, relative tolerance rtol) keeps an absolute tolerance of
-    1e-3 epsilon min ||x(0)||, so the decision ratio <= epsilon is not blurred by it.
+    1e-5 epsilon min ||x(0)||: ratios near epsilon come out to about 1e-5 relative (1e-3 gave
+    errors of 4e-3 relative on the paper example), so the decision ratio <= epsilon is sharp.
     """
     X0 = np.atleast_2d(np.asarray(X0, float))
     ref = _reference(design, T_prime, {} if cache is None else cache)
     law = StretchedLaw(ref, T_prime)
     norms = np.linalg.norm(X0, axis=1)
-    atol = 1e-3 * epsilon * float(norms.min())
+    atol = 1e-5 * epsilon * float(norms.min())
     XT, _ = _integrate(law, X0, T_prime, rtol=rtol, atol=atol)
     return np.linalg.norm(XT, axis=1) / norms
 
@@ -204,9 +205,9 @@ class ObservedTime:
 
     T_observed passes (every tested point has ||x(T')|| <= epsilon ||x(0)||), T_fail < T_observed
     does not (T_observed - T_fail <= rtol T_observed); worst_point is the tested point with the
-    largest ratio at T_observed, worst_ratio that ratio; points counts the tested boundary
-    points (the initial directions and the local-search results), runs the simulated
-    (point, T') pairs.
+    largest ratio at T_observed, worst_ratio that ratio; tested holds the tested boundary
+    points (rows: the initial directions and the local-search results, as states), runs counts
+    the simulated (point, T') pairs.
     """
 
     T_observed: float
@@ -214,9 +215,13 @@ class ObservedTime:
     worst_point: NDArray
     worst_ratio: float
     epsilon: float
-    points: int
+    tested: NDArray
     runs: int
     rounds: int
+
+    @property
+    def points(self) -> int:
+        return len(self.tested)
 
 
 def _local_search(f: Callable[[NDArray], NDArray], Z: NDArray, F: NDArray, *,
@@ -307,7 +312,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
     rho_lo = ratios(lo, S)
     if rho_lo.max() <= epsilon:
         k = int(np.argmax(rho_lo))
-        return ObservedTime(lo, lo, S[k] @ L.T, float(rho_lo[k]), epsilon, len(S), runs, 0)
+        return ObservedTime(lo, lo, S[k] @ L.T, float(rho_lo[k]), epsilon, S @ L.T, runs, 0)
     active = S        # the points that decide the bracket (the others pass at >= lo, see Notes)
     log_eps = math.log(epsilon)
     for done in range(1, rounds + 1):
@@ -341,7 +346,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
         raise DesignError(f"T_observed did not settle in {rounds} rounds of bisection and local"
                           f" search (last bracket [{lo:g}, {hi:g}])")
     k = int(np.argmax(rho_all))
-    return ObservedTime(float(hi), float(lo), S[k] @ L.T, float(rho_all[k]), epsilon, len(S),
+    return ObservedTime(float(hi), float(lo), S[k] @ L.T, float(rho_all[k]), epsilon, S @ L.T,
                         runs, done)
 
 
@@ -420,7 +425,7 @@ def _reach_bound(A: NDArray, Bs: NDArray, c: NDArray, T: float, cells: int) -> f
 
 
 def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
-                 epsilon: float = EPSILON, steps: int = 1000, rtol: float = 1e-4,
+                 epsilon: float = EPSILON, steps: int = 1000, rtol: float = 1e-6,
                  quadrature: int = 8, T_max: float = 1e4) -> TimeOptimal:
     """The minimum time to ||x(T)|| <= epsilon ||x0|| with |u_i| <= u_max, bracketed.
 
