@@ -32,7 +32,8 @@ class PiecewiseChebyshev:
     """f(s) ~ sum_j c_j^(i) T_j(x), x in [-1, 1] mapped onto segment i of [a, b].
 
     Built adaptively: a segment is accepted when the tail of its Chebyshev coefficients is
-    below `tol` relative to the size of each column group (so the coefficients certify the
+    below `tol` relative to the size of each column group (or to per-entry scales from
+    `column_scale(values)`, for columns graded over many decades) (so the coefficients certify the
     interpolation error up to the next terms), otherwise it is halved. Evaluation costs one
     bisection, a recurrence for the basis and one small dot product: cheap enough for every
     control step.
@@ -51,7 +52,8 @@ class PiecewiseChebyshev:
     def fit(cls, func: Callable[[float], NDArray], a: float, b: float, *, degree: int = 16,
             tol: float = 1e-13, groups: Sequence[slice] | None = None, max_segments: int = 4096,
             min_width: float = 0.0, initial: Sequence[float] | None = None,
-            noise_floor: float = 1e-9) -> "PiecewiseChebyshev":
+            noise_floor: float = 1e-9,
+            column_scale: Callable[[NDArray], NDArray] | None = None) -> "PiecewiseChebyshev":
         x = _cheb_points(degree)
         pending = [(lo, hi, np.inf) for lo, hi in
                    (zip(initial[:-1], initial[1:]) if initial else [(a, b)])]
@@ -62,12 +64,17 @@ class PiecewiseChebyshev:
             pts = 0.5 * (lo + hi) + 0.5 * (hi - lo) * x
             vals = np.array([np.atleast_1d(func(float(p))) for p in pts], dtype=float)
             c = _coefficients(vals)
-            cols = [slice(None)] if groups is None else groups
             tail = 0.0
-            for g in cols:
-                scale = np.max(np.abs(vals[:, g]))
-                if scale > 0 and c.shape[0] > 3:
-                    tail = max(tail, np.max(np.abs(c[-3:, g])) / scale)
+            if column_scale is not None:
+                scale = np.max(column_scale(vals), axis=0)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    rel = np.where(scale > 0, np.max(np.abs(c[-3:]), axis=0) / scale, 0.0)
+                tail = float(np.max(rel))
+            else:
+                for g in ([slice(None)] if groups is None else groups):
+                    scale = np.max(np.abs(vals[:, g]))
+                    if scale > 0 and c.shape[0] > 3:
+                        tail = max(tail, np.max(np.abs(c[-3:, g])) / scale)
             # A resolved smooth function's tail falls by orders of magnitude when the segment
             # is halved; a small tail that does not fall is the noise floor of `func`.
             at_noise_floor = noise_floor > tail > 0.25 * parent_tail

@@ -192,7 +192,25 @@ def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count
     return best
 
 
-_DELTA_C_CACHE: dict = {}
+# Relative accuracy of the delta/trace tables (coefficient tail of each piece).
+STATS_TOL = 1e-12
+# Below LOW_GAMMA_FLOOR * rho_ref the supremum search for delta_c uses the limit gamma -> 0.
+LOW_GAMMA_FLOOR = 1e-6
+
+
+def _refined_max(table: PiecewiseChebyshev, func: Callable[[float], float]) -> float:
+    """max of func located on its interpolant `table` (column 0), refined on func itself."""
+    per = 8 * (table.degree + 1)
+    pts = np.concatenate([np.linspace(a, b, per) for a, b in zip(table.breaks[:-1], table.breaks[1:])])
+    vals = table.many(pts)[:, 0]
+    k = int(np.argmax(vals))
+    lo, hi = pts[max(k - 1, 0)], pts[min(k + 1, pts.size - 1)]
+    best = func(float(pts[k]))
+    if hi > lo:
+        res = minimize_scalar(lambda v: -func(v), bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-12 * max(1.0, abs(hi))})
+        best = max(best, -float(res.fun))
+    return float(best)
 
 
 # --- the design ------------------------------------------------------------------------------
@@ -291,6 +309,9 @@ class Design:
 
         self.timings["gamma0"] = time.perf_counter() - mark
         mark = time.perf_counter()
+        self.stats_table = PiecewiseChebyshev.fit(
+            self._stats_row, 0.0, 1.0 / self.gamma0, degree=16, tol=STATS_TOL,
+            groups=[slice(0, 1), slice(1, 2), slice(2, 3)])
         self.delta_c = self._delta_c()
         self.timings["delta_c"] = time.perf_counter() - mark
         mark = time.perf_counter()
@@ -301,16 +322,27 @@ class Design:
 
     # --- delta_c, f, T_f ------------------------------------------------------------------
     def _delta_c(self) -> float:
-        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), limit included.
+        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits
+        included.
 
-        A property of (A, B u_max) alone: cached, so designs for several initial sets share it.
+        On [gamma0, inf) delta(gamma) is the first column of the stats table in u = 1/gamma
+        (which the refined schedule needs anyway), on [gamma_floor, gamma0] a table in
+        ln(gamma), gamma_floor = LOW_GAMMA_FLOOR rho_ref (below it delta is flat to the
+        accuracy of the critical frame and the limit gamma -> 0 takes over): both are piecewise Chebyshev interpolants whose coefficient tails bound their error,
+        so the largest value of an interpolant locates the supremum; it is then refined on
+        delta itself, and compared with the exact limits at gamma -> inf (block shift) and
+        gamma -> 0 (critical frame).
         """
-        key = (self.normalized.A.tobytes(), self.normalized.B.tobytes(), self.normalized.B.shape)
-        if key not in _DELTA_C_CACHE:
-            r = self.ple.rho_ref
-            inner = _sup_on_log_grid(lambda g: self.ple.h_stats(1.0 / g).delta, 1e-4 * r, 1e6 * r, 101)
-            _DELTA_C_CACHE[key] = max(inner, self.ple.h_stats(0.0).delta)
-        return _DELTA_C_CACHE[key]
+        ple = self.ple
+        def low_delta(v: float) -> float:
+            return ple.h_stats_at(math.exp(v)).delta
+        floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, 0.1 * self.gamma0))
+        low = PiecewiseChebyshev.fit(low_delta, floor, math.log(self.gamma0), degree=16,
+                                     tol=STATS_TOL)
+        candidates = [ple.h_stats_at(np.inf).delta, ple.h_stats_at(0.0).delta,
+                      _refined_max(self.stats_table, lambda u: ple.h_stats(u).delta),
+                      _refined_max(low, low_delta)]
+        return float(max(candidates))
 
     def f_of_u(self, stats: NDArray) -> NDArray:
         """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""
@@ -324,15 +356,15 @@ class Design:
         delta_c/2n) on a finite interval, including the limit gamma -> infinity at u = 0.
         """
         u0 = 1.0 / self.gamma0
-        stats = PiecewiseChebyshev.fit(
-            self._stats_row,
-            0.0, u0, degree=16, tol=1e-12, groups=[slice(0, 1), slice(1, 2), slice(2, 3)])
-        self.stats_table = stats
+        stats = self.stats_table
         # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
+        # A crossing counts when the gap changes sign by more than the tables' accuracy (for
+        # a homogeneous pair delta-bar_c and delta_c can agree to rounding everywhere).
         grid = np.linspace(0.0, u0, 40 * stats.segments + 1)
         gap = self._dbar(stats.many(grid)) - self.delta_c
+        gap[np.abs(gap) <= 1e-9 * self.delta_c] = 0.0
         kinks = []
-        for i in np.nonzero(np.sign(gap[:-1]) * np.sign(gap[1:]) < 0)[0]:
+        for i in np.nonzero(gap[:-1] * gap[1:] < 0)[0]:
             kinks.append(brentq(lambda u: self._dbar(stats(u)[None, :])[0] - self.delta_c,
                                 grid[i], grid[i + 1], xtol=1e-14))
         breaks = sorted(set([0.0, u0] + kinks))
@@ -412,10 +444,24 @@ class Design:
         nk = m * n
         lo, hi = math.log(self.T - self.T_c), math.log(self.T)
         count = max(2, int(math.ceil((hi - lo) / 0.5)))
+        iu = np.triu_indices(n)
+        diag = np.nonzero(iu[0] == iu[1])[0]
+        Bn = self.normalized.B
+
+        def natural_scale(vals: NDArray) -> NDArray:
+            # |P_ij| <= sqrt(P_ii P_jj) and |(B^T P)_ij| <= sqrt((B^T P B)_ii P_jj): entries
+            # of a graded P (an integrator chain's spans gamma^1 .. gamma^(2n-1)) are each
+            # interpolated to GAIN_TOL of their own size, not of the largest entry's.
+            Pd = np.abs(vals[:, 1 + nk + diag])
+            K = vals[:, 1:1 + nk].reshape(-1, m, n)
+            bpb = np.abs(np.einsum("pij,ji->pi", K, Bn))
+            Ks = np.sqrt(bpb[:, :, None] * Pd[:, None, :]).reshape(-1, nk)
+            Ps = np.sqrt(Pd[:, iu[0]] * Pd[:, iu[1]])
+            return np.hstack([np.abs(vals[:, :1]), Ks, Ps])
         full = PiecewiseChebyshev.fit(
             lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=16, tol=self.GAIN_TOL,
-            groups=[slice(0, 1), slice(1, 1 + nk), slice(1 + nk, None)],
-            min_width=1e-9, initial=list(np.linspace(lo, hi, count + 1)))
+            column_scale=natural_scale, min_width=1e-9,
+            initial=list(np.linspace(lo, hi, count + 1)))
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
         self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
         self.run_table.tail = self.P_table.tail = full.tail

@@ -7,9 +7,29 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-from .system import LinearSystem
+from .system import DesignError, LinearSystem
 
 __all__ = ["PLESolution", "HStats", "NestedPLE", "naive_P", "delta_bar"]
+
+# Entries of the staircase form outside the block subdiagonal below this (relative to
+# max(||A||, ||B||)) are rounding noise of a homogeneous pair (integrator chains in any
+# orthonormal basis): they are set to zero, since the scaled frame multiplies them by
+# gamma^-(k+1) at small gamma.
+HOMOGENEOUS_TOL = 1e-11
+# Eigenvalues this close to the imaginary axis (relative) are candidates for the critical
+# part; a Jordan block of size k splits by about eps^(1/k) under rounding, so the candidate
+# test is loose and a rank test on (A^2 + w^2 I)^j decides.
+AXIS_TOL = 1e-3
+# Singular values below this (relative to the largest of the same matrix) count as zero in
+# the rank decisions that build the critical frame.
+RANK_TOL = 1e-9
+# The small-gamma limit of delta(gamma) is extrapolated from these multiples of the
+# frequency scale (quadratic in gamma: H is rational in gamma, analytic at 0).
+ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
+# Newton refinement of a homogeneous pair's unit solution: residual precision and steps
+# (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
+REFINE_DIGITS = 40
+REFINE_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -62,221 +82,368 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
     return P, B.T @ P
 
 
+def _solve_unit(At: NDArray, Bt: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """X, P, dX/dgamma, dP/dgamma of the nested PLEs at gamma = 1 for the pair (At, Bt).
+
+    X from eq. lyap0 (W = X^-1); P as the stabilizing solution of
+    (At + I/2)^T P + P (At + I/2) - P Bt Bt^T P + 2 X = 0 (paper eq. ARE with Y = P + X, no
+    subtraction); the derivatives from the differentiated equations (proof of Item 6).
+    """
+    n, m = Bt.shape
+    I = np.eye(n)
+    BB = Bt @ Bt.T
+    W = _sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB))
+    C = np.linalg.cholesky(W)
+    Ci = sla.solve_triangular(C, I, lower=True)
+    X = _sym(Ci.T @ Ci)
+    P = _sym(sla.solve_continuous_are(At + 0.5 * I, Bt, 2.0 * X, np.eye(m)))
+    F = At + BB @ X - 0.5 * I
+    dX = _sym(sla.solve_continuous_lyapunov(F.T, X))
+    Ac = At - BB @ P + 0.5 * I
+    dP = _sym(sla.solve_continuous_lyapunov(Ac.T, -(P + 2.0 * X) - 2.0 * dX))
+    return X, P, dX, dP
+
+
+def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDArray, NDArray]:
+    """Newton steps on the residuals of eq. ple0 (Riccati form) and eq. ARE at gamma = 1,
+    with the residuals in REFINE_DIGITS-digit arithmetic and the corrections from the
+    double-precision Lyapunov solves: X and P come out correctly rounded (for a chain of 12
+    integrators the plain solve is 5e-11 off in the metric of P, refined 0).
+
+    Used once per homogeneous pair, whose unit-gamma solution serves every gamma.
+    """
+    import mpmath as mp
+
+    n = At.shape[0]
+    I = np.eye(n)
+    BB = Bt @ Bt.T
+
+    def to_mp(M):
+        return mp.matrix(M.tolist())
+
+    def to_np(M):
+        return np.array(M.tolist(), dtype=float)
+
+    with mp.workdps(REFINE_DIGITS):
+        A_, BB_, half = to_mp(At), to_mp(BB), mp.eye(n) * mp.mpf(0.5)
+        for _ in range(REFINE_STEPS):
+            X_ = to_mp(X)
+            R = to_np(A_.T * X_ + X_ * A_ + X_ * BB_ * X_ - X_)
+            X = X + _sym(sla.solve_continuous_lyapunov((At + BB @ X - 0.5 * I).T, -R))
+        X_ = to_mp(X)
+        for _ in range(REFINE_STEPS):
+            P_ = to_mp(P)
+            R = to_np((A_ + half).T * P_ + P_ * (A_ + half) - P_ * BB_ * P_ + 2 * X_)
+            P = P + _sym(sla.solve_continuous_lyapunov((At + 0.5 * I - BB @ P).T, -R))
+    return X, P
+
+
+def _orth_complement(V: NDArray, n: int) -> NDArray:
+    """Orthonormal basis of the orthogonal complement of range(V) in R^n."""
+    if V.shape[1] == 0:
+        return np.eye(n)
+    U, _, _ = np.linalg.svd(V, full_matrices=True)
+    return U[:, V.shape[1]:]
+
+
+def _range_basis(M: NDArray) -> NDArray:
+    U, s, _ = np.linalg.svd(M)
+    if s.size == 0 or s[0] == 0:
+        return np.zeros((M.shape[0], 0))
+    return U[:, : int(np.sum(s > RANK_TOL * s[0]))]
+
+
+def _null_basis(M: NDArray) -> NDArray:
+    _, s, Vt = np.linalg.svd(M)
+    top = s[0] if s.size else 0.0
+    rank = int(np.sum(s > RANK_TOL * top)) if top > 0 else 0
+    return Vt[rank:].T
+
+
+@dataclass(frozen=True)
+class _CriticalFrame:
+    """Coordinates for small gamma: x = Z L^-1 w with L = diag(gamma^level).
+
+    Z = [Z_c, Z_s]: for each critical frequency w (eigenvalues +-i w, w >= 0) an orthonormal
+    basis of its generalized eigenspace E_w adapted to the flag range(q^j) of q = A (w = 0) or
+    A^2 + w^2 I, a vector of range(q^j) outside range(q^(j+1)) at level j; the orthogonal
+    complement of the critical subspace at level 0. In these coordinates A is block upper
+    triangular in the levels (A maps range(q^j) into itself), so L A Z^-1... has entries
+    gamma^(l_i - l_k) A_ik with l_i >= l_k: the Jordan chains of the imaginary-axis
+    eigenvalues are graded the way P(gamma) is as gamma -> 0 (for an integrator chain
+    exactly: P = gamma L P(1) L).
+    """
+
+    Zi: NDArray          # Z^-1
+    Ahat: NDArray        # Z^-1 A Z, structural zeros exact
+    Bhat: NDArray        # Z^-1 B
+    levels: NDArray      # float levels l_i >= 0
+    nilpotent: bool      # every eigenvalue 0 and no stable part: the limit gamma -> 0 exists
+
+    @classmethod
+    def build(cls, A: NDArray, B: NDArray, scale: float) -> "_CriticalFrame":
+        n = A.shape[0]
+        radius = AXIS_TOL * scale
+        ev = np.linalg.eigvals(A)
+        near = np.sort(np.abs(ev[np.abs(ev.real) <= radius].imag))
+        clusters: list[list[float]] = []
+        for f in near:
+            if clusters and f - clusters[-1][-1] <= radius:
+                clusters[-1].append(float(f))
+            else:
+                clusters.append([float(f)])
+        blocks, levels, zero_freq = [], [], []
+        for cluster in clusters:
+            w = float(np.mean(cluster))
+            w = 0.0 if w <= radius else w
+            q = A if w == 0.0 else A @ A + w * w * np.eye(n)
+            power, depth, dim = np.eye(n), 0, 0
+            while depth < n:
+                power = q @ power
+                grown = _null_basis(power).shape[1]
+                if grown == dim:
+                    break
+                depth, dim = depth + 1, grown
+            if dim == 0:
+                continue  # near the axis but not on it: part of the stable complement
+            Zw = _null_basis(np.linalg.matrix_power(q, depth))
+            qM = Zw.T @ q @ Zw
+            V = np.zeros((dim, 0))
+            lev: list[float] = []
+            for j in range(depth - 1, -1, -1):
+                R = _range_basis(np.linalg.matrix_power(qM, j)) if j else np.eye(dim)
+                R = R - V @ (V.T @ R)
+                new = _range_basis(R)[:, : dim - V.shape[1]] if R.size else R
+                V = np.hstack([V, new])
+                lev += [float(j)] * new.shape[1]
+            blocks.append(Zw @ V)
+            levels += lev
+            zero_freq += [w == 0.0] * dim
+        Zc = np.hstack(blocks) if blocks else np.zeros((n, 0))
+        Zs = _orth_complement(Zc, n)
+        Z = np.hstack([Zc, Zs])
+        lv = np.array(levels + [0.0] * Zs.shape[1])
+        Zi = np.linalg.inv(Z)
+        Ahat = Zi @ A @ Z
+        # Structural zeros, which the gamma-scaling would amplify: A leaves the critical
+        # subspace and each E_w invariant, maps range(q^j) into itself, and for w = 0 maps
+        # range(A^j) into range(A^(j+1)).
+        owner = np.concatenate([np.full(b.shape[1], k) for k, b in enumerate(blocks)]
+                               + [np.full(Zs.shape[1], -1)]).astype(int)
+        zf = np.array(zero_freq + [False] * Zs.shape[1])
+        same = owner[:, None] == owner[None, :]
+        crit_col = (owner >= 0)[None, :]
+        below = lv[:, None] < lv[None, :]
+        level_eq = (lv[:, None] == lv[None, :]) & zf[:, None] & zf[None, :]
+        structural = crit_col & (~same | below | (same & level_eq))
+        noise = float(np.max(np.abs(Ahat[structural]))) if structural.any() else 0.0
+        if noise > 1e-6 * scale:
+            raise DesignError(
+                "the frame of the imaginary-axis modes of A could not be built (an invariant"
+                f" subspace is off by {noise:.2g} relative to ||A|| = {scale:.3g}): A is too"
+                " close to a matrix with another Jordan structure")
+        Ahat = np.where(structural, 0.0, Ahat)
+        nilpotent = bool(zf.all())
+        return cls(Zi, Ahat, Zi @ B, lv, nilpotent)
+
+    def scaled(self, gamma: float) -> tuple[NDArray, NDArray, NDArray]:
+        """(A~, B~, D): the unit-gamma problem (L A^ L^-1 / gamma, L B^) and D = gamma^level."""
+        D = np.power(gamma, self.levels)
+        At = self.Ahat * np.power(gamma, self.levels[:, None] - self.levels[None, :] - 1.0)
+        return At, D[:, None] * self.Bhat, D
+
+    def limit(self) -> tuple[NDArray, NDArray]:
+        """(A~, B~) at gamma -> 0 (only when `nilpotent`): the level-adjacent couplings."""
+        E = self.levels[:, None] - self.levels[None, :]
+        return np.where(E == 1.0, self.Ahat, 0.0), np.where(self.levels[:, None] == 0.0, self.Bhat, 0.0)
+
+
 class NestedPLE:
     """P(gamma) of Theorem 1 for every gamma > 0, accurate at both ends of the range.
 
     Notes
     -----
-    Two facts make this accurate where two plain Lyapunov solves and Y - X are not:
+    Both nested equations are covariant under x = S w (X_w = S^T X S) and homogeneous in
+    time: X(gamma; A, B) = gamma X(1; A/gamma, B). So P is computed as gamma S^-T Pi S^-1,
+    Pi the unit-gamma solution for (S^-1 A S / gamma, S^-1 B), in a frame S = S(gamma)
+    chosen so that Pi stays O(1):
 
-    * P is the stabilizing solution of (A + g/2 I)^T P + P (A + g/2 I) - P B B^T P + 2 g X = 0
-      (paper eq. ARE with Y = P + X): no subtraction of nearly equal matrices.
-    * Both equations are covariant under x = S w and homogeneous under time scaling:
-      X(g; A, B) = g X(1; A/g, B). In the orthogonal controllability staircase form
-      (A_h = Q^T A Q) the state scaling w_k = rho^(k-1) x_k of block k with rho = max(g, rho_ref)
-      turns them into equations with O(1) coefficients for all large g (the limit is the
-      block-shift matrix of the paper's proof of Item 4), so the scaled solutions Pi are
-      computed to full relative accuracy and P_h = g D Pi D with D = diag(rho^(k-1)).
+    * large gamma (gamma >= rho_ref, the frequency scale of (A, B)): the orthogonal
+      controllability staircase A_h = Q^T A Q with w_k = gamma^(k-1) x_k on block k. The
+      scaled pair tends to the block-shift of the paper's proof of Item 4, so the limit
+      gamma -> infinity is evaluated exactly;
+    * small gamma: the critical frame (_CriticalFrame), which grades the Jordan chains of
+      the imaginary-axis eigenvalues of A like P(gamma) is graded as gamma -> 0;
+    * homogeneous pairs, whose staircase form has only block-subdiagonal entries (chains of
+      integrators of any lengths, in any orthonormal basis): the staircase frame at every
+      gamma, where the scaled pair does not depend on gamma at all. This is the exact law
+      P(gamma) = gamma L P(1) L, L = diag(gamma^(k-1)); P(1) is solved once.
 
-    For small g the solutions are graded by the Jordan structure of the imaginary-axis
-    eigenvalues in a way no fixed coordinates capture. There P is evaluated from its Taylor
-    series at g = 0: P is rational in g and P(0) = 0 (Theorem 1 item 5), so it is analytic at 0
-    with zero constant term. The coefficients come from the analytic continuation of the nested
-    equations to a circle |g| = r (well conditioned there) by FFT; the radius is validated
-    against the direct solve before it is used.
-
+    P itself is the stabilizing solution of (A + g/2 I)^T P + P (A + g/2 I) - P B B^T P +
+    2 g X = 0 (paper eq. ARE with Y = P + X): no subtraction of nearly equal matrices.
     dP/dgamma comes from the differentiated equations (proof of Item 6):
     (A + B B^T X - g/2)^T X' + X' (...) = X and A_c^T P' + P' A_c = -(P + 2 X) - 2 g X',
-    A_c = A - B B^T P + g/2 I, solved in the same scaled frame.
+    A_c = A - B B^T P + g/2 I, solved in the same frame. Accuracy is measured in the
+    congruence-invariant metric ||P^-1/2 (P_computed - P) P^-1/2||, which the frames keep
+    near machine precision; in system coordinates entries of P smaller than eps ||P|| are
+    lost to rounding whatever the method.
     """
-
-    TAYLOR_POINTS = 64
-    TAYLOR_TOL = 1e-10
 
     def __init__(self, system: LinearSystem):
         self.system = system
         self.n, self.m = system.n, system.m
+        scale = system.scale()
         Q, Ah, Bh, blocks = system.staircase()
         if sum(blocks) != self.n:
             raise ValueError("NestedPLE needs a controllable pair; check the LinearSystem first")
-        self.Q, self.Ah, self.Bh, self.blocks = Q, Ah, Bh, blocks
+        self.Q, self.blocks = Q, blocks
         self.s = np.concatenate([np.full(r, k, float) for k, r in enumerate(blocks)])
         self.E = self.s[:, None] - self.s[None, :]
-        self._nonzero_pattern = (self.E <= 1.0)
+        off = self.E <= 0.0
+        self.homogeneous = bool(np.max(np.abs(Ah[off]), initial=0.0) <= HOMOGENEOUS_TOL * scale)
+        if self.homogeneous:
+            Ah = np.where(off, 0.0, Ah)
+        self.Ah, self.Bh = Ah, Bh
         eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
         edges = np.cumsum([0] + blocks)
         sub = [np.linalg.norm(Ah[edges[k + 1]:edges[k + 2], edges[k]:edges[k + 1]], 2)
                for k in range(len(blocks) - 1)]
         # The frequency scale of (A, B); the problem is homogeneous, so any positive floor works.
         self.rho_ref = max(eig_scale, float(np.mean(sub)) if sub else 0.0) or 1.0
-        self.taylor_radius: float | None = None
-        self._taylor: NDArray | None = None
-        self._build_taylor()
+        self._unit = None
+        self.critical = None
+        if self.homogeneous:
+            # P_h(gamma)_ij = gamma^(1 + s_i + s_j) Pi_ij exactly, so dP/dgamma in the frame is
+            # (1 + s_i + s_j) Pi_ij: no derivative equations to lose digits in.
+            At = np.where(self.E == 1.0, Ah, 0.0)
+            X, Pi = _refine_unit(At, Bh, *_solve_unit(At, Bh)[:2])
+            grade = 1.0 + self.s[:, None] + self.s[None, :]
+            self._unit = (X, Pi, grade * X, grade * Pi)
+        else:
+            self.critical = _CriticalFrame.build(system.A, system.B, scale)
 
-    # --- scaled frame ---------------------------------------------------------------------
-    def _scaled_A(self, u: float, rho_is_gamma: bool, rho: float) -> NDArray:
-        """A~ = (1/g) D A_h D^-1 with D = diag(rho^s); u = 1/g (u = 0 is the limit g -> inf)."""
-        if rho_is_gamma:
-            with np.errstate(divide="ignore", invalid="ignore"):
-                factor = np.where(self._nonzero_pattern, np.power(u, 1.0 - self.E), 0.0)
+    # --- frames -----------------------------------------------------------------------------
+    def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
+        """A~ = (1/g) D A_h D^-1 with D = diag(rho^s); gamma = inf gives the limit block shift."""
+        if np.isinf(gamma):
+            return np.where(self.E == 1.0, self.Ah, 0.0)
+        if rho == gamma:
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                factor = np.where(self.E <= 1.0, np.power(gamma, self.E - 1.0), 0.0)
             return self.Ah * factor
-        return self.Ah * np.power(rho, self.E) * u
+        return self.Ah * np.power(rho, self.E) / gamma
 
-    def _solve_scaled(self, At: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """Pi_X, Pi_P, X'_w, P'_w of the nested PLEs at gamma = 1 for (A~, B_h)."""
-        n, Bh = self.n, self.Bh
-        I = np.eye(n)
-        BB = Bh @ Bh.T
-        W = sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)
-        PiX = _sym(np.linalg.inv(_sym(W)))
-        PiP = _sym(sla.solve_continuous_are(At + 0.5 * I, Bh, 2.0 * PiX, np.eye(self.m)))
-        F = At + BB @ PiX - 0.5 * I
-        dX = _sym(sla.solve_continuous_lyapunov(F.T, PiX))
-        Ac = At - BB @ PiP + 0.5 * I
-        dP = _sym(sla.solve_continuous_lyapunov(Ac.T, -(PiP + 2.0 * PiX) - 2.0 * dX))
-        return PiX, PiP, dX, dP
-
-    def _scaled_frame(self, gamma: float) -> tuple[NDArray, NDArray]:
-        """A~ at gamma and the diagonal D that maps scaled solutions back."""
+    def _frame(self, gamma: float):
+        """(X~, P~, X~', P~', Bw, D, M): P = gamma M^T (D D^T * P~) M, dP = M^T (D D^T * P~') M,
+        Bw = D * (M B) the input matrix in the frame (for the gain)."""
+        if self.homogeneous:
+            D = np.power(gamma, self.s) if np.isfinite(gamma) else None
+            return (*self._unit, self.Bh, D, self.Q.T)
         if gamma >= self.rho_ref:
-            return self._scaled_A(1.0 / gamma, True, gamma), np.power(gamma, self.s)
-        return self._scaled_A(1.0 / gamma, False, self.rho_ref), np.power(self.rho_ref, self.s)
+            D = np.power(gamma, self.s) if np.isfinite(gamma) else None
+            return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh), self.Bh, D, self.Q.T)
+        At, Bt, D = self.critical.scaled(gamma)
+        return (*_solve_unit(At, Bt), Bt, D, self.critical.Zi)
 
-    def _frame(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
-        """Scaled solutions at gamma and the diagonal D that maps them back."""
-        At, D = self._scaled_frame(gamma)
-        return (*self._solve_scaled(At), D)
-
-    def single_ple(self, gamma: float) -> tuple[NDArray, float]:
-        """Zhou 2020's single PLE A^T P0 + P0 A - P0 B B^T P0 = -g P0 (paper eq. PLE) in the
-        same scaled frame: P0 = W^-1 with (A + g/2) W + W (A + g/2)^T = B B^T, and
-        delta_0(g) = lambda_max(g dP0/dg P0^-1), which is lambda_max(W^-1 W2) with
-        (A~ + I/2) W2 + W2 (A~ + I/2)^T = W. Needs Assumption 2 (A + g/2 anti-stable)."""
-        At, D = self._scaled_frame(float(gamma))
-        F = At + 0.5 * np.eye(self.n)
-        W = _sym(sla.solve_continuous_lyapunov(F, self.Bh @ self.Bh.T))
-        W2 = _sym(sla.solve_continuous_lyapunov(F, W))
-        P0 = self._to_system(gamma * np.outer(D, D) * _sym(np.linalg.inv(W)))
-        return P0, float(sla.eigh(W2, W, eigvals_only=True)[-1])
-
-    def _to_system(self, M_h: NDArray) -> NDArray:
-        return _sym(self.Q @ M_h @ self.Q.T)
-
-    # --- direct solve ---------------------------------------------------------------------
-    def solve(self, gamma: float) -> PLESolution:
-        """X, Y, P, dX/dgamma, dP/dgamma by the scaled direct solve (any gamma > 0)."""
+    def _check_gamma(self, gamma) -> float:
         gamma = float(gamma)
         if not gamma > 0 or not np.isfinite(gamma):
             raise ValueError(f"gamma must be a finite number > 0, got {gamma}")
-        PiX, PiP, dX, dP, D = self._frame(gamma)
-        DD = np.outer(D, D)
-        X = self._to_system(gamma * DD * PiX)
-        P = self._to_system(gamma * DD * PiP)
-        return PLESolution(gamma, X, _sym(X + P), P,
-                           self._to_system(DD * dX), self._to_system(DD * dP))
-
-    # --- Taylor series at gamma = 0 -------------------------------------------------------
-    def _P_complex(self, g: complex, D: NDArray) -> NDArray:
-        """Analytic continuation of P_w(g) (frame D fixed) through the nested equations."""
-        n = self.n
-        I = np.eye(n)
-        Aw = self.Ah * np.outer(D, 1.0 / D)
-        Bw = self.Bh
-        BB = Bw @ Bw.T
-        F = Aw - 0.5 * g * I
-        X = np.linalg.inv(sla.solve_sylvester(F, F.T, -BB))
-        FY = Aw + BB @ X + 0.5 * g * I
-        Y = np.linalg.inv(sla.solve_sylvester(FY, FY.T, BB))
-        return Y - X
-
-    def _taylor_coefficients(self, r: float, D: NDArray) -> NDArray:
-        N = self.TAYLOR_POINTS
-        k = np.arange(N // 2 + 1)
-        half = np.array([self._P_complex(r * np.exp(2j * np.pi * j / N), D) for j in k])
-        # P(conj g) = conj P(g): the other half of the circle for free.
-        full = np.concatenate([half, np.conj(half[1:N // 2][::-1])])
-        C = np.real(np.fft.fft(full, axis=0)) / N / np.power(r, np.arange(N))[:, None, None]
-        C[0] = 0.0  # P(0) = 0 exactly (Theorem 1 item 5)
-        return C
-
-    def _build_taylor(self) -> None:
-        D = np.power(self.rho_ref, self.s)
-        r = self.rho_ref
-        for _ in range(8):
-            try:
-                C = self._taylor_coefficients(r, D)
-            except (np.linalg.LinAlgError, ValueError):
-                r *= 0.5
-                continue
-            ok = True
-            for g in (0.5 * r, 0.25 * r):
-                direct = self.solve(g).P
-                approx = self._to_system(np.outer(D, D) * self._horner(C, g))
-                err = np.linalg.norm(approx - direct) / np.linalg.norm(direct)
-                if not np.isfinite(err) or err > self.TAYLOR_TOL:
-                    ok = False
-            if ok:
-                self.taylor_radius = r
-                self._taylor = C
-                self._taylor_D = D
-                return
-            r *= 0.5
+        return gamma
 
     @staticmethod
-    def _horner(C: NDArray, g: float) -> NDArray:
-        out = np.zeros_like(C[0])
-        for c in C[::-1]:
-            out = out * g + c
-        return out
+    def _back(M: NDArray, D: NDArray, W: NDArray) -> NDArray:
+        DM = D[:, None] * M
+        return _sym(DM.T @ W @ DM)
 
-    @staticmethod
-    def _horner_derivative(C: NDArray, g: float) -> NDArray:
-        out = np.zeros_like(C[0])
-        for k in range(len(C) - 1, 0, -1):
-            out = out * g + k * C[k]
-        return out
+    # --- evaluation -------------------------------------------------------------------------
+    def solve(self, gamma: float) -> PLESolution:
+        """X, Y, P, dX/dgamma, dP/dgamma in system coordinates (any gamma > 0)."""
+        gamma = self._check_gamma(gamma)
+        PiX, PiP, dX, dP, _, D, M = self._frame(gamma)
+        X = gamma * self._back(M, D, PiX)
+        P = gamma * self._back(M, D, PiP)
+        return PLESolution(gamma, X, _sym(X + P), P, self._back(M, D, dX), self._back(M, D, dP))
 
-    def taylor_limit(self) -> float:
-        """Below this gamma, P and dP/dgamma come from the Taylor series."""
-        return 0.25 * self.taylor_radius if self.taylor_radius else 0.0
-
-    def _P_dP_h(self, gamma: float) -> tuple[NDArray, NDArray, NDArray]:
-        """(P_w/gamma, dP_w, D) in the staircase frame: the accurate evaluation path."""
-        if gamma < self.taylor_limit():
-            D = self._taylor_D
-            return (self._horner(self._taylor, gamma) / gamma,
-                    self._horner_derivative(self._taylor, gamma), D)
-        _, PiP, _, dP, D = self._frame(gamma)
-        return PiP, dP, D
-
-    # --- public evaluation ----------------------------------------------------------------
     def P(self, gamma: float) -> NDArray:
-        """P(gamma), accurate to about 1e-12 relative for gamma in [1e-6, 1e6] (scaled units)."""
-        PiP, _, D = self._P_dP_h(float(gamma))
-        return self._to_system(gamma * np.outer(D, D) * PiP)
+        """P(gamma) in system coordinates."""
+        gamma = self._check_gamma(gamma)
+        _, PiP, _, _, _, D, M = self._frame(gamma)
+        return gamma * self._back(M, D, PiP)
 
     def P_and_dP(self, gamma: float) -> tuple[NDArray, NDArray]:
-        PiP, dP, D = self._P_dP_h(float(gamma))
-        DD = np.outer(D, D)
-        return self._to_system(gamma * DD * PiP), self._to_system(DD * dP)
+        gamma = self._check_gamma(gamma)
+        _, PiP, _, dP, _, D, M = self._frame(gamma)
+        return gamma * self._back(M, D, PiP), self._back(M, D, dP)
 
     def gain(self, gamma: float) -> NDArray:
-        """B^T P(gamma), the m x n gain of the control law (before the factor 1/2 + eta)."""
-        return self.system.B.T @ self.P(gamma)
+        """B^T P(gamma), the m x n gain of the control law (before the factor 1/2 + eta).
+
+        Formed in the frame, B^T P = gamma Bw^T P~ (D * M), so it keeps the relative accuracy
+        of P~ instead of that of the system-coordinate P.
+        """
+        gamma = self._check_gamma(gamma)
+        _, PiP, _, _, Bw, D, M = self._frame(gamma)
+        return gamma * (Bw.T @ PiP) @ (D[:, None] * M)
+
+    def h_stats_at(self, gamma: float) -> HStats:
+        """delta, tr H, tr H^2 at gamma in [0, inf], both limits included.
+
+        Similarity invariant, so computed in the frame: H is similar to 2 n P~' P~^-1, which
+        stays O(1) for every gamma. gamma = inf is the exact limit (block shift); gamma = 0
+        is exact for a nilpotent A (its critical-frame limit), otherwise extrapolated from
+        gamma = ZERO_LIMIT_POINTS * rho_ref.
+        """
+        gamma = float(gamma)
+        if self.homogeneous:
+            _, PiP, _, dP = self._unit
+        elif np.isinf(gamma):
+            _, PiP, _, dP = _solve_unit(self._staircase_scaled(np.inf, np.inf), self.Bh)
+        elif gamma == 0.0:
+            if self.critical.nilpotent:
+                _, PiP, _, dP = _solve_unit(*self.critical.limit())
+            else:
+                return self._extrapolated_zero_limit()
+        else:
+            frame = self._frame(gamma)
+            PiP, dP = frame[1], frame[3]
+        return self._stats(PiP, dP)
+
+    def _stats(self, PiP: NDArray, dP: NDArray) -> HStats:
+        try:
+            C = np.linalg.cholesky(PiP)
+        except np.linalg.LinAlgError as exc:
+            raise DesignError("P(gamma) is numerically singular in its scaled frame; the pair"
+                              " (A, B) is too close to an uncontrollable one") from exc
+        Ci = sla.solve_triangular(C, np.eye(self.n), lower=True)
+        ev = np.linalg.eigvalsh(_sym(2.0 * self.n * (Ci @ dP @ Ci.T)))
+        return HStats(float(ev[-1]), float(ev.sum()), float(np.sum(ev ** 2)))
+
+    def _extrapolated_zero_limit(self) -> HStats:
+        g = np.array(ZERO_LIMIT_POINTS) * self.rho_ref
+        rows = np.array([[h.delta, h.trace, h.trace_sq] for h in map(self.h_stats_at, g)])
+        # Quadratic through the three points, evaluated at 0 (Lagrange weights).
+        w = np.array([np.prod([g[j] / (g[j] - g[i]) for j in range(3) if j != i]) for i in range(3)])
+        d, t, t2 = w @ rows
+        return HStats(float(d), float(t), float(t2))
 
     def h_stats(self, u: float) -> HStats:
-        """delta, tr H, tr H^2 at gamma = 1/u; u = 0 is the limit gamma -> infinity.
-
-        Similarity invariant, so computed in the scaled frame: 2 n g P' P^-1 is similar to
-        2 n P'_w Pi_P^-1, which stays O(1) for every gamma including the limit.
-        """
+        """h_stats_at(1/u); u = 0 is the limit gamma -> infinity."""
         u = float(u)
-        if u == 0.0:
-            _, PiP, _, dP = self._solve_scaled(self._scaled_A(0.0, True, np.inf))
-        else:
-            PiP, dP, _ = self._P_dP_h(1.0 / u)
-        C = np.linalg.cholesky(PiP)
-        Ci = sla.solve_triangular(C, np.eye(self.n), lower=True)
-        H = _sym(2.0 * self.n * (Ci @ dP @ Ci.T))
-        ev = np.linalg.eigvalsh(H)
-        return HStats(float(ev[-1]), float(ev.sum()), float(np.sum(ev ** 2)))
+        return self.h_stats_at(np.inf if u == 0.0 else 1.0 / u)
+
+    # --- Zhou 2020's single PLE ---------------------------------------------------------------
+    def single_ple(self, gamma: float) -> tuple[NDArray, float]:
+        """Zhou 2020's single PLE A^T P0 + P0 A - P0 B B^T P0 = -g P0 (paper eq. PLE) in the
+        staircase frame: P0 = W^-1 with (A + g/2) W + W (A + g/2)^T = B B^T, and
+        delta_0(g) = lambda_max(g dP0/dg P0^-1), which is lambda_max(W^-1 W2) with
+        (A~ + I/2) W2 + W2 (A~ + I/2)^T = W. Needs Assumption 2 (A + g/2 anti-stable)."""
+        gamma = float(gamma)
+        rho = max(gamma, self.rho_ref)
+        At = self._staircase_scaled(gamma, rho)
+        D = np.power(rho, self.s)
+        F = At + 0.5 * np.eye(self.n)
+        W = _sym(sla.solve_continuous_lyapunov(F, self.Bh @ self.Bh.T))
+        W2 = _sym(sla.solve_continuous_lyapunov(F, W))
+        P0 = self._back(self.Q.T, D, gamma * _sym(np.linalg.inv(W)))
+        return P0, float(sla.eigh(W2, W, eigvals_only=True)[-1])

@@ -14,6 +14,12 @@ from .system import DesignError, as_vector
 
 __all__ = ["SimResult", "simulate", "zoh", "metrics"]
 
+# Continuous-time integration pieces (see simulate) and the absolute tolerance of each, as a
+# fraction of rtol * ||x|| at the start of the piece.
+PIECES_TO_TC = 200
+PIECES_AFTER_TC = 20
+NORM_ATOL = 1e-3
+
 
 def zoh(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
     """Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt."""
@@ -127,19 +133,27 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     def rhs(t, x):
         return A @ x + B @ law_obj(t, x)[0]
 
-    pieces = [(0.0, min(design.T_c, t_end))]
+    # Error control relative to ||x||, not to each component: the state of a graded plant
+    # (an integrator chain) spans many decades, and a component passing through zero would
+    # otherwise demand an absolute accuracy far below the rounding of the input. The state
+    # also falls by many decades before T, so the tolerance is reset on short pieces
+    # (geometric in T - t up to T_c, then PIECES_AFTER_TC pieces).
+    cuts = [0.0]
+    if design.T_c > 0:
+        rest = design.T - np.geomspace(design.T, design.T - design.T_c, PIECES_TO_TC + 1)[1:]
+        cuts.extend(float(c) for c in rest if c < t_end)
     if t_end > design.T_c:
-        pieces.append((design.T_c, t_end))
+        cuts.extend(np.linspace(design.T_c, t_end, PIECES_AFTER_TC + 1)[1:].tolist())
+    cuts = sorted(set(c for c in cuts if c <= t_end) | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
-    # The state falls by many decades before T: a relative-only error control follows it down.
-    atol = 1e-40 * max(1.0, float(np.linalg.norm(x0)))
-    for a, b in pieces:
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
         sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
-                        max_step=max((b - a) / 200.0, 1e-3))
+                        max_step=max((b - a) / 4.0, 1e-3))
         if not sol.success:
-            raise RuntimeError(f"integration failed on [{a}, {b}]: {sol.message}")
-        share = max(50, int(samples * (b - a) / t_end))
+            raise DesignError(f"the offline integration failed on [{a:.6g}, {b:.6g}] s: {sol.message}")
+        share = max(4, int(samples * (b - a) / t_end))
         grid = np.union1d(np.linspace(a, b, share), sol.t)
         if a <= T <= b:
             grid = np.union1d(grid, [T])
