@@ -259,9 +259,10 @@ def cmd_margin(args) -> int:
         print(json.dumps(out))
         return 0
     r = out["ratios"]
-    print(f"margin of the certificate for n = {d.n}, m = {d.m} ({d.law}, {d.schedule} schedule,"
-          f" eta = {d.eta:g}), epsilon = {o.epsilon:g}")
-    what = "T_f, refined schedule" if d.schedule == "refined" and d.law == "xie_zhou" else "the law's bound"
+    law = "zhou2020" if d.law == "zhou2020" else f"{d.law}, {d.schedule} schedule, eta = {d.eta:g}"
+    print(f"margin of the certificate for n = {d.n}, m = {d.m} ({law}), epsilon = {o.epsilon:g}")
+    what = ("(1 + delta_0)/gamma0 of Zhou 2020" if d.law == "zhou2020" else
+            {"refined": "T_f, refined schedule", "reciprocal": "Theorem 2, reciprocal schedule"}[d.schedule])
     print(f"  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = {d.T:g}")
     print(f"  T_theorem2    {res.T_theorem2:<10.6g} Theorem 2 (reciprocal schedule)")
     print(f"  T_observed    {o.T_observed:<10.6g} smallest stretched T' with ||x(T')|| <= epsilon ||x(0)||"

@@ -89,6 +89,15 @@ def test_stretched_law_at_T_is_the_design_law(paper):
         assert np.allclose(law(t, x[None, :])[0], own(t, x)[0], rtol=1e-12, atol=1e-15)
 
 
+def test_stretched_beyond_T_uses_a_longer_design(di):
+    """T' > T runs on a design with T = ceil(T') compressed to T': the same law as a design made
+    for T' itself (same gamma0, T_c = T' - margin)."""
+    Tp = di.T + 2.5
+    direct = design(A=A2, B=B2, omega=Ball(1.0), gamma0=di.gamma0, T=Tp, T_c=Tp - 0.2)
+    x0 = [[0.6, 0.8], [1.0, 0.0]]
+    assert np.allclose(final_ratios(di, Tp, x0), final_ratios(direct, Tp, x0), rtol=1e-5)
+
+
 def test_stretched_law_range_and_laws(paper):
     with pytest.raises(ValueError, match="T' must satisfy"):
         StretchedLaw(paper, paper.T + 1.0)

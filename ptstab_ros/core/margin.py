@@ -49,14 +49,14 @@ class StretchedLaw:
         if design.law not in SATURATED_LAWS:
             raise DesignError(f"the margin of the certificate is defined for the saturated laws"
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
-        margin = design.T - design.T_c
+        lead = design.T - design.T_c      # the design's margin, kept for every T'
         T_prime = float(T_prime)
-        if not (np.isfinite(T_prime) and margin <= T_prime <= design.T):
-            raise ValueError(f"T' must satisfy T - T_c = {margin:g} <= T' <= T = {design.T:g},"
+        if not (np.isfinite(T_prime) and lead <= T_prime <= design.T):
+            raise ValueError(f"T' must satisfy T - T_c = {lead:g} <= T' <= T = {design.T:g},"
                              f" got {T_prime:g}")
         self.design = design
         self.T = T_prime
-        self.T_c = T_prime - margin
+        self.T_c = T_prime - lead
         self.scale = design.T / T_prime
         self._law = make_law(design)
         self._c = self._law.factor * design.system.u_max
@@ -77,8 +77,8 @@ class StretchedLaw:
 
 def stretched_design(design: Design, T_prime: float) -> Design:
     """The design's spec with T = T' (same gamma0, T_c = T' - margin): a reference for T' > T."""
-    margin = design.T - design.T_c
-    spec = replace(design.spec, gamma0=design.gamma0, T=float(T_prime), T_c=float(T_prime) - margin)
+    lead = design.T - design.T_c
+    spec = replace(design.spec, gamma0=design.gamma0, T=float(T_prime), T_c=float(T_prime) - lead)
     return Design(spec)
 
 
@@ -204,7 +204,8 @@ class ObservedTime:
     """The smallest T' for which the stretched law brings every tested point to epsilon.
 
     T_observed passes (every tested point has ||x(T')|| <= epsilon ||x(0)||), T_fail < T_observed
-    does not (T_observed - T_fail <= rtol T_observed); worst_point is the tested point with the
+    does not (T_observed - T_fail <= rtol T_observed; both are T - T_c when even the gain frozen
+    at gamma0 over that time passes); worst_point is the tested point with the
     largest ratio at T_observed, worst_ratio that ratio; tested holds the tested boundary
     points (rows: the initial directions and the local-search results, as states), runs counts
     the simulated (point, T') pairs.
@@ -241,8 +242,8 @@ def _local_search(f: Callable[[NDArray], NDArray], Z: NDArray, F: NDArray, *,
             break
         cands = []
         for i in active:
-            T = np.linalg.qr(np.column_stack([Z[i], np.eye(n)]))[0][:, 1:n]
-            C = np.vstack([Z[i] + step[i] * T.T, Z[i] - step[i] * T.T])
+            tangent = np.linalg.qr(np.column_stack([Z[i], np.eye(n)]))[0][:, 1:n].T
+            C = np.vstack([Z[i] + step[i] * tangent, Z[i] - step[i] * tangent])
             cands.append(C / np.linalg.norm(C, axis=1)[:, None])
         values = f(np.vstack(cands)).reshape(active.size, -1)
         for row, i in enumerate(active):
@@ -298,7 +299,6 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
         return final_ratios(design, T_prime, Z @ L.T, epsilon=epsilon, rtol=ode_rtol, cache=cache)
 
     S = boundary_directions(design, points, seed)
-    margin = design.T - design.T_c
     hi = design.T
     rho = ratios(hi, S)
     while rho.max() > epsilon:
@@ -308,7 +308,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
         hi *= 1.5
         rho = ratios(hi, S)
     upper = hi
-    lo = margin
+    lo = design.T - design.T_c      # T_c' = 0: the gain frozen at gamma0 from the start
     rho_lo = ratios(lo, S)
     if rho_lo.max() <= epsilon:
         k = int(np.argmax(rho_lo))
