@@ -28,19 +28,7 @@ from launch.launch_description_sources import PythonLaunchDescriptionSource  # n
 
 LAUNCH_FILE = rosproc.REPO / 'launch' / 'closed_loop.launch.py'
 # Two decoupled double integrators (T = 13 s), lockstep at 2 ms: 7000 steps, a few seconds.
-DOUBLE_INTEGRATORS = """\
-/**:
-  ros__parameters:
-    A: [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]
-    B: [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-    u_max: 1.0
-    D: 1.0
-    eta: 5.0
-    x0: [0.5, 0.3, -0.4, 0.2]
-    dt: 0.002
-    mode: lockstep
-    stop_time: 14.0
-"""
+DOUBLE_INTEGRATORS = rosproc.REPO / 'config' / 'double_integrators.yaml'
 RUN_TIMEOUT = 180.0
 NODES = ('plant', 'controller', 'recorder')
 
@@ -48,7 +36,7 @@ NODES = ('plant', 'controller', 'recorder')
 @pytest.fixture
 def params_file(tmp_path: Path) -> Path:
     path = tmp_path / 'double_integrators.yaml'
-    path.write_text(DOUBLE_INTEGRATORS)
+    path.write_text(DOUBLE_INTEGRATORS.read_text())
     return path
 
 
@@ -159,7 +147,7 @@ def test_ros2_launch_ends_on_ctrl_c_with_every_process_exiting_0(cli_env, params
 
 def test_ros2_launch_ends_at_once_when_the_controller_refuses_its_design(cli_env, params_file,
                                                                          tmp_path):
-    params_file.write_text(DOUBLE_INTEGRATORS + '    T: 1.0\n')
+    params_file.write_text(DOUBLE_INTEGRATORS.read_text() + '    T: 1.0\n')
     started = time.monotonic()
     with ros2_launch([f'params_file:={params_file}', f'output:={tmp_path / "run.mcap"}'],
                      cli_env, tmp_path) as proc:

@@ -1,0 +1,189 @@
+"""Every ``ros2 ...`` command in README, run with the real ros2cli against real nodes.
+
+The commands are read from README's code blocks. A command's comment may quote what it prints
+("..."): each quoted text must be in its output. The commands run as a user types them, with
+the ros2cli daemon: with ``--no-daemon`` a verb's fresh node looks up the target before
+discovery has matched it and answers "Node not found" (seen here with ``ros2 param get``).
+Each test's daemon (one per ROS_DOMAIN_ID) is stopped at its end.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+import rosproc
+
+rosproc.require_ros2_tools()
+
+README = rosproc.REPO / 'README.md'
+# The paper example's run takes 65 s; the README's commands run with the 14-s scenario.
+SHORT_SCENARIO = 'double_integrators.yaml'
+COMMAND_TIMEOUT = 60.0
+
+
+def readme_commands() -> list[tuple[str, str]]:
+    """(command, comment) of every line of a README code block that starts with ``ros2 ``."""
+    out = []
+    for block in re.findall(r'^```\n(.*?)^```', README.read_text(), re.S | re.M):
+        for line in block.splitlines():
+            if line.startswith('ros2 '):
+                command, _, comment = line.partition('  #')
+                out.append((command.strip(), comment.strip()))
+    return out
+
+
+def quoted(comment: str) -> list[str]:
+    return re.findall(r'"([^"]*)"', comment)
+
+
+def argv(command: str, cfg: str) -> list[str]:
+    words = shlex.split(command.replace('$CFG', cfg))
+    return [str(Path(sys.prefix) / 'bin' / 'ros2')] + words[1:]
+
+
+@pytest.fixture
+def env(domain_id: int, tmp_path: Path):
+    env = rosproc.ros2_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
+    yield env
+    subprocess.run([str(Path(sys.prefix) / 'bin' / 'ros2'), 'daemon', 'stop'], env=env,
+                   capture_output=True, timeout=60)
+
+
+class Session:
+    """A long-running command in its own process group (Ctrl-C signals the whole group)."""
+
+    def __init__(self, cmd: list[str], env: dict[str, str], cwd: Path) -> None:
+        self.log = cwd / f'{Path(cmd[0]).name}-{len(list(cwd.glob("*.log")))}.log'
+        self._file = self.log.open('w')
+        self.proc = subprocess.Popen(cmd, env=env, cwd=cwd, stdin=subprocess.DEVNULL,
+                                     stdout=self._file, stderr=subprocess.STDOUT,
+                                     start_new_session=True)
+
+    def output(self) -> str:
+        return self.log.read_text()
+
+    def ctrl_c(self, timeout: float = 30.0) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            self.proc.wait()
+        self._file.close()
+
+
+def run(command: str, cfg: str, env: dict[str, str], cwd: Path) -> str:
+    result = subprocess.run(argv(command, cfg), env=env, cwd=cwd, capture_output=True,
+                            text=True, timeout=COMMAND_TIMEOUT)
+    output = result.stdout + result.stderr
+    assert 'Traceback' not in output, f'{command}\n{output}'
+    return output
+
+
+def commands_starting(prefixes: tuple[str, ...]) -> list[tuple[str, str]]:
+    return [(c, m) for c, m in readme_commands() if c.startswith(prefixes)]
+
+
+RUN_PREFIX = ('ros2 run ',)
+LAUNCH_PREFIX = ('ros2 launch ',)
+CONTROLLER_PREFIX = ('ros2 param ', 'ros2 service call /controller/', 'ros2 topic echo ')
+COVERED = RUN_PREFIX + LAUNCH_PREFIX + CONTROLLER_PREFIX
+
+
+def cfg_path(env: dict[str, str], scenario: str = SHORT_SCENARIO) -> str:
+    """README's CFG line, evaluated by bash, with `scenario` for the paper example."""
+    line = next(line for line in README.read_text().splitlines() if line.startswith('CFG=$('))
+    script = line.replace('paper_example.yaml', scenario) + '\necho "$CFG"'
+    result = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
+                            timeout=COMMAND_TIMEOUT)
+    assert result.returncode == 0, result.stderr
+    path = result.stdout.strip()
+    assert Path(path).is_file(), path
+    return path
+
+
+def test_every_readme_ros2_command_is_run_by_a_test():
+    commands = [c for c, _ in readme_commands()]
+    assert commands, 'README has no ros2 commands in code blocks'
+    untested = [c for c in commands if not c.startswith(COVERED)]
+    assert not untested, f'README commands no test runs: {untested}'
+    for prefixes in (RUN_PREFIX, LAUNCH_PREFIX, CONTROLLER_PREFIX):
+        assert any(c.startswith(prefixes) for c in commands), prefixes
+
+
+def test_cfg_line_finds_the_installed_parameter_files(env):
+    assert cfg_path(env, 'paper_example.yaml').startswith(sys.prefix)
+    assert Path(cfg_path(env)).read_text() == (rosproc.REPO / 'config' / SHORT_SCENARIO
+                                               ).read_text(), 'run `make venv`'
+
+
+def test_readme_ros2_run_commands_make_a_run_that_ptstab_check_accepts(env, tmp_path):
+    cfg = cfg_path(env)
+    runs = commands_starting(RUN_PREFIX)
+    assert [c.split()[3] for c, _ in runs] == ['recorder', 'controller', 'plant']
+    sessions = {c.split()[3]: Session(argv(c, cfg), env, tmp_path) for c, _ in runs}
+    try:
+        assert sessions['plant'].proc.wait(120) == 0, sessions['plant'].output()
+        recorder = sessions['recorder']
+        assert recorder.proc.wait(30) == 0, recorder.output()
+        assert sessions['controller'].ctrl_c() == 0, sessions['controller'].output()
+    finally:
+        for session in sessions.values():
+            session.close()
+    check = subprocess.run(rosproc.resolve_executable('ptstab', env) + ['check', 'run.mcap'],
+                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr
+    assert 'all claims hold: yes' in check.stdout
+
+
+def test_readme_ros2_launch_command_ends_with_a_run_that_ptstab_check_accepts(env, tmp_path):
+    (command, _), = commands_starting(LAUNCH_PREFIX)
+    result = subprocess.run(argv(command, cfg_path(env)), env=env, cwd=tmp_path,
+                            capture_output=True, text=True, timeout=180)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert result.stdout.count('process has finished cleanly') == 3, result.stdout
+    check = subprocess.run(rosproc.resolve_executable('ptstab', env) + ['check', 'run.mcap'],
+                           env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr
+
+
+def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session) -> None:
+    deadline = time.monotonic() + COMMAND_TIMEOUT
+    while time.monotonic() < deadline:
+        assert session.proc.poll() is None, session.output()
+        if name in run('ros2 node list', '', env, cwd).split():
+            return
+        time.sleep(0.5)
+    raise AssertionError(f'{name} not in `ros2 node list`\n{session.output()}')
+
+
+def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(env, tmp_path):
+    (run_controller, _), = [(c, m) for c, m in commands_starting(RUN_PREFIX) if 'controller' in c]
+    controller = Session(argv(run_controller, str(rosproc.REPO / 'config' / 'paper_example.yaml')),
+                         env, tmp_path)
+    try:
+        wait_for_node('/controller', env, tmp_path, controller)
+        for command, comment in commands_starting(CONTROLLER_PREFIX):
+            output = run(command, '', env, tmp_path)
+            for text in quoted(comment):
+                assert text in output, f'{command}: README quotes {text!r}, it printed\n{output}'
+            assert quoted(comment) or 'refused' not in comment, command
+        # The commands acted on the node: the refused T kept the old value.
+        assert 'Double value is: 0.0' in run('ros2 param get /controller T', '', env, tmp_path)
+        assert 'Double value is: 2.0' in run('ros2 param get /controller D', '', env, tmp_path)
+        assert controller.ctrl_c() == 0, controller.output()
+    finally:
+        controller.close()
