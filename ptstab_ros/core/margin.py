@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -367,16 +367,17 @@ class TimeOptimal:
     u: NDArray
     x0: NDArray
     epsilon: float
-    lps: int = field(default=0)
+    lps: int = 0
 
     @property
     def h(self) -> float:
         return self.upper / self.steps
 
 
-def _ball_steps_lp(A: NDArray, Bs: NDArray, a_of: Callable[[float], NDArray], T: float,
-                   steps: int) -> tuple[float, NDArray, NDArray, NDArray]:
-    """min ||x(T)||_inf over piecewise-constant v in [-1, 1] (x scaled by ||x0||).
+def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
+            steps: int) -> tuple[float, NDArray, NDArray, NDArray]:
+    """min ||x(T)||_inf over piecewise-constant v in [-1, 1], x(T) = a + G v, a = e^(AT) x0
+    (x scaled by ||x0||).
 
     Returns (s*, v, x(T) from v, c): c from the LP duals, so that
     c^T x(T) >= c^T a - ||G^T c||_1 for every admissible v.
@@ -389,7 +390,6 @@ def _ball_steps_lp(A: NDArray, Bs: NDArray, a_of: Callable[[float], NDArray], T:
         G[j] = M
         M = Phi @ M
     G = G.transpose(1, 0, 2).reshape(n, steps * m)
-    a = a_of(T)
     ones = np.ones((n, 1))
     res = linprog(np.r_[np.zeros(steps * m), 1.0],
                   A_ub=np.block([[G, -ones], [-G, -ones]]), b_ub=np.r_[-a, a],
@@ -466,7 +466,16 @@ def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
     since ||x||_2 >= ||x||_inf (lower). The integral is bounded from above by quadrature with an
     error bound (_reach_bound). Each bound is found by bisection on T; a horizon is recorded
     as achievable or certified only where that was computed, so both ends are facts
-    whether or not feasibility is monotone in T on the grid.
+    whether or not feasibility is monotone in T on the grid. The bracket narrows like h^2
+    (double integrator: 8e-4 s at 50 steps, 2e-6 s at 1000).
+
+    Examples
+    --------
+    The double integrator from (1, 0) needs T* = 2 (u = -1 for 1 s, then +1):
+
+    >>> opt = time_optimal([[0, 1], [0, 0]], [[0], [1]], 1.0, [1.0, 0.0], epsilon=1e-12)
+    >>> bool(opt.lower <= 2.0 <= opt.upper + 1e-5 and opt.upper - opt.lower < 1e-5)
+    True
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
@@ -480,12 +489,13 @@ def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
 
     def evaluate(T: float) -> tuple[bool, bool, NDArray]:
         if T not in evals:
-            s, v, xT, c = _ball_steps_lp(A, Bs, lambda t: sla.expm(A * t) @ xs, T, steps)
+            a = sla.expm(A * T) @ xs
+            _, v, xT, c = _zoh_lp(A, Bs, a, T, steps)
             reached = bool(np.linalg.norm(xT) <= epsilon)
             certified = False
             norm_c = float(np.sum(np.abs(c)))
             if not reached and norm_c > 0:
-                bound = float(c @ (sla.expm(A * T) @ xs)) - _reach_bound(A, Bs, c, T, steps * quadrature)
+                bound = float(c @ a) - _reach_bound(A, Bs, c, T, steps * quadrature)
                 certified = bound > epsilon * norm_c
             evals[T] = (reached, certified, v)
         return evals[T]
