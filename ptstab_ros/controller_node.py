@@ -1,5 +1,13 @@
 """Controller node: u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x) answering every plant state.
 
+A managed (lifecycle) node. configure builds and validates the design from the parameters (a
+failure leaves the node unconfigured, the reason in the log and in /diagnostics) and creates the
+topics; activate answers states with the law; deactivate answers them with u = 0 (phase
+``inactive``, so a lockstep plant keeps advancing); cleanup drops the design and the topics;
+shutdown ends the process (exit 0). With ``autostart`` (default) the node configures and
+activates itself at start-up and exits 2 with one line if the design is invalid; with
+``autostart:=false`` it waits, unconfigured, for the lifecycle services (``ros2 lifecycle set``).
+
 Topics (relative, so namespaces and remaps apply):
   state        sensor_msgs/JointState in: x in ``position``, ``header.stamp`` = sample time
   input        sensor_msgs/JointState out: u in ``effort`` (u1..um), stamp = the answered state's
@@ -10,13 +18,15 @@ Topics (relative, so namespaces and remaps apply):
                ``maneuver_start`` and ``eta`` in force
   /diagnostics diagnostic_msgs/DiagnosticArray out, 1 Hz of wall time
 
-Services (std_srvs/Trigger): ``~/start`` restarts the maneuver at the next state and applies an
-accepted design change; ``~/stop`` answers every state with u = 0 until the next ``~/start``.
+Services (std_srvs/Trigger, while active): ``~/start`` restarts the maneuver at the next state
+and applies an accepted design change; ``~/stop`` answers every state with u = 0 until the next
+``~/start``. Plus the lifecycle services (``~/change_state``, ``~/get_state``, ...).
 
 Parameters: every entry of ``ptstab_ros.core.params.DESIGN_PARAMETERS`` plus ``stale_timeout``
 and ``maneuver_start``. ``eta``, ``stale_timeout`` and ``maneuver_start`` change live; a change
 of any other design parameter is checked by building the new Design in the parameter callback
-(refused with the DesignError message) and takes effect at the next ``~/start``.
+(refused with the DesignError message) and takes effect at the next ``~/start`` or activate.
+While unconfigured there is no design to compare with: configure checks the values.
 """
 from __future__ import annotations
 
@@ -36,7 +46,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -75,6 +85,8 @@ DIAGNOSTIC_NAME = 'ptstab_ros/controller'
 NS_PER_S = 1_000_000_000
 LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start')
 DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
+# Phases with u = 0 for every state: ~/stop, and the lifecycle's inactive state.
+ZERO_INPUT_PHASES = ('stopped', 'inactive')
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
             'reanswered', 'nonfinite_inputs', 'saturated_steps', 'stale_events', 'maneuvers')
 
@@ -140,49 +152,41 @@ def _descriptor(name: str, kind: str, description: str, read_only: bool = False
     return desc
 
 
-class ControllerNode(Node):
+class ControllerNode(LifecycleNode):
     """Bounded prescribed-time controller of Xie & Zhou (see the module docstring)."""
 
     def __init__(self, node_name: str = 'controller', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         self._declare_parameters()
-        self._eta = float(self.get_parameter('eta').value)
+        self.autostart = bool(self.get_parameter('autostart').value)
+        self._eta = self._check_eta(self.get_parameter('eta').value)
         self.stale_timeout = self._check_stale_timeout(self.get_parameter('stale_timeout').value)
         self._start_param = self._check_maneuver_start(self.get_parameter('maneuver_start').value)
-        # DesignError propagates to main(), which prints it as one line.
-        self._active = _Maneuver.build(Design(spec_from_params(self._design_values())),
-                                       self._eta)
+        self._active: _Maneuver | None = None
         self._pending: _Maneuver | None = None
         self._pending_changes: dict[str, Any] = {}
         self._candidate: tuple[dict[str, Any], Design] | None = None
+        self.configure_error = ''
+        self._report_configure_errors = True
+        self.finalized = False
 
         self.counters = dict.fromkeys(COUNTERS, 0)
         self._reported = dict(self.counters)
-        self.phase = 'waiting'
+        self.phase = 'unconfigured'
         self._stale_episode = False
         self._start_ns: int | None = None
-        if self._start_param >= 0:
-            self._start_ns = round(self._start_param * NS_PER_S)
         self._last_stamp_ns: int | None = None
         self._last_state_wall = time.monotonic()
         self._last_x = np.empty(0)
-
-        self._bind_design_io()
+        self._publishers_io: list[Any] = []   # the configured node's topics
+        self._state_sub: Any = None
 
         # rclpy's default QoS-event handlers are one waitable each that every executor wake-up
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
         # (measured). The state subscription keeps the one that matters, incompatible QoS.
-        quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS, event_callbacks=quiet)
-        self._status_pub = self.create_publisher(JointState, 'status', PUB_QOS,
-                                                event_callbacks=quiet)
-        self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS, event_callbacks=quiet)
+        self._quiet = PublisherEventCallbacks(use_default_callbacks=False)
         self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
-                                               event_callbacks=quiet)
-        self.create_subscription(
-            JointState, 'state', self._on_state, STATE_QOS,
-            event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
+                                               event_callbacks=self._quiet)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
@@ -193,8 +197,94 @@ class ControllerNode(Node):
                                               clock=self._steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
+
+    # ---------------------------------------------------------------- lifecycle
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Build and validate the design, create the topics; a bad design stays unconfigured."""
+        try:
+            design = Design(spec_from_params(self._design_values()))
+        except (DesignError, ValueError, TypeError) as exc:
+            # rclpy turns an exception out of a transition callback into a silent error.
+            self.configure_error = _one_line(exc)
+            if self._report_configure_errors:
+                self.get_logger().error(
+                    f'configure failed, invalid design: {self.configure_error}')
+            return TransitionCallbackReturn.FAILURE
+        self.configure_error = ''
+        self._active = _Maneuver.build(design, self._eta)
+        self._bind_design_io()
+        quiet = self._quiet
+        self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS,
+                                                event_callbacks=quiet)
+        self._status_pub = self.create_publisher(JointState, 'status', PUB_QOS,
+                                                 event_callbacks=quiet)
+        self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS,
+                                                 event_callbacks=quiet)
+        self._publishers_io = [self._input_pub, self._status_pub, self._design_pub]
+        self._state_sub = self.create_subscription(
+            JointState, 'state', self._on_state, STATE_QOS,
+            event_callbacks=SubscriptionEventCallbacks(
+                incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
+        self._set_start_from_parameter()
+        self._last_stamp_ns = None
+        self.phase = 'inactive'
         self._publish_design()
-        self.get_logger().info(f'design: {self._active.describe()}')
+        self.get_logger().info(f'configured, design: {self._active.describe()}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def start_up(self) -> bool:
+        """autostart: configure and activate; False, logging nothing, if the design is invalid
+        (main prints ``configure_error`` as its one line)."""
+        self._report_configure_errors = False
+        try:
+            configured = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        finally:
+            self._report_configure_errors = True
+        if configured:
+            self.trigger_activate()
+        return configured
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Answer states with the law; a pending design change applies now, as at ~/start."""
+        self._restart(activating=True)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.phase = 'inactive'
+        self._stale_episode = False
+        self.get_logger().info('deactivated: answering states with u = 0 until activate')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.get_logger().info('cleaned up: unconfigured, no design')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._release()
+        self.phase = 'finalized'
+        self.finalized = True
+        self.get_logger().info(f'shut down from {state.label}')
+        return TransitionCallbackReturn.SUCCESS
+
+    def _release(self) -> None:
+        if self._state_sub is not None:
+            self.destroy_subscription(self._state_sub)
+            self._state_sub = None
+        for publisher in self._publishers_io:
+            self.destroy_publisher(publisher)
+        self._publishers_io = []
+        self._active = self._pending = self._candidate = None
+        self._pending_changes = {}
+        self.phase = 'unconfigured'
+
+    def _set_start_from_parameter(self) -> None:
+        self._start_ns = None
+        if self._start_param >= 0:
+            self._start_ns = round(self._start_param * NS_PER_S)
+
+    def configured(self) -> bool:
+        return self._active is not None
 
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> None:
@@ -210,6 +300,10 @@ class ControllerNode(Node):
             description='s of wall time without a state after which a running controller '
                         'publishes u = 0 (phase stale) until states resume; > 0',
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=math.inf)]))
+        self.declare_parameter('autostart', True, ParameterDescriptor(
+            name='autostart', type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description='configure and activate at start-up (exit 2 if the design is invalid); '
+                        'false: wait unconfigured for the lifecycle transitions'))
         self.declare_parameter('maneuver_start', -1.0, ParameterDescriptor(
             name='maneuver_start', type=ParameterType.PARAMETER_DOUBLE,
             description='start of the maneuver on the node clock in s (t = stamp - '
@@ -279,7 +373,7 @@ class ControllerNode(Node):
                     self._check_maneuver_start(p.value)
                 if p.name in DESIGN_CHANGE_PARAMETERS:
                     changes[p.name] = _parameter_value(p)
-            if changes:
+            if changes and self.configured():
                 eta = {p.name: _parameter_value(p) for p in params if p.name == 'eta'}
                 values = self._design_values({**self._pending_changes, **changes, **eta})
                 started = time.monotonic()
@@ -295,6 +389,8 @@ class ControllerNode(Node):
         for p in params:
             if p.name == 'eta':
                 self._eta = float(p.value)
+                if not self.configured():
+                    continue
                 self._active = self._active.with_eta(self._eta)
                 if self._pending is not None:
                     self._pending = self._pending.with_eta(self._eta)
@@ -307,7 +403,7 @@ class ControllerNode(Node):
                                                       clock=self._steady)
             elif p.name == 'maneuver_start':
                 self._start_param = float(p.value)
-                if self._start_param >= 0:
+                if self._start_param >= 0 and self.configured():
                     self._start_ns = round(self._start_param * NS_PER_S)
                     self._publish_design()
         if self._candidate is not None:
@@ -363,7 +459,7 @@ class ControllerNode(Node):
         t = (stamp_ns - self._start_ns) * 1e-9
         # The critical path of the loop: the input goes out first; the plant integrates while
         # this node does the bookkeeping and the status below (measured in bench_pingpong).
-        stopped = self.phase == 'stopped'
+        stopped = self.phase in ZERO_INPUT_PHASES
         if stopped:
             self._effort[:] = 0.0
         else:
@@ -419,8 +515,13 @@ class ControllerNode(Node):
         self._input_pub.publish(self._input.data())
 
     # ---------------------------------------------------------------- services
-    def _on_start(self, _request: Trigger.Request, response: Trigger.Response
-                  ) -> Trigger.Response:
+    def _restart(self, activating: bool) -> str:
+        """The maneuver restarts at the next state, with a pending design change if any.
+
+        ~/start restarts the maneuver clock at the next state; activate keeps a maneuver_start
+        parameter >= 0 (a resumed maneuver).
+        """
+        assert self._active is not None
         changed = self._pending is not None
         if changed:
             self._active = self._pending
@@ -428,19 +529,40 @@ class ControllerNode(Node):
             applied = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
             self._pending_changes = {}
             self._bind_design_io()
-        self._start_ns = None
+        if activating:
+            self._set_start_from_parameter()
+        else:
+            self._start_ns = None
         self._last_stamp_ns = None   # a reset plant starts its stamps again
         self.phase = 'waiting'
         self._stale_episode = False
         what = f'new design ({applied})' if changed else 'unchanged design'
+        if self._start_ns is not None:
+            self._publish_design()   # the first state will not publish it (_start_maneuver)
+        message = (f'maneuver restarts at the next state with the {what}: '
+                   f'{self._active.describe()}')
+        self.get_logger().info(f'activated: {message}' if activating else message)
+        return message
+
+    def _refused_unless_active(self, response: Trigger.Response) -> bool:
+        if self.phase in ('unconfigured', 'inactive', 'finalized'):
+            response.success = False
+            response.message = f'not active ({self.phase}): activate the node first'
+            return True
+        return False
+
+    def _on_start(self, _request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        if self._refused_unless_active(response):
+            return response
         response.success = True
-        response.message = (f'maneuver restarts at the next state with the {what}: '
-                            f'{self._active.describe()}')
-        self.get_logger().info(response.message)
+        response.message = self._restart(activating=False)
         return response
 
     def _on_stop(self, _request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
+        if self._refused_unless_active(response):
+            return response
         self.phase = 'stopped'
         response.success = True
         response.message = 'stopped: answering states with u = 0 until ~/start'
@@ -449,6 +571,7 @@ class ControllerNode(Node):
 
     # ---------------------------------------------------------------- outputs
     def _publish_design(self) -> None:
+        assert self._active is not None
         record = dict(self._active.record)
         record['eta'] = self._eta
         record['maneuver_start'] = (-1.0 if self._start_ns is None
@@ -466,15 +589,21 @@ class ControllerNode(Node):
             level = DiagnosticStatus.WARN
         if since['nonfinite_inputs']:
             level = DiagnosticStatus.ERROR
-        d = self._active.design
-        values: list[tuple[str, Any]] = [
-            ('phase', self.phase), ('gamma0', d.gamma0), ('T', d.T), ('T_c', d.T_c),
-            ('gamma_c', d.gamma_c), ('delta_c', d.delta_c), ('T_f', d.T_f),
-            ('eta', self._active.eta), ('law', d.law), ('schedule', d.schedule),
-            ('design_pending', self._pending is not None)]
+        message = self.phase
+        values: list[tuple[str, Any]] = [('phase', self.phase)]
+        if self._active is not None:
+            d = self._active.design
+            values += [('gamma0', d.gamma0), ('T', d.T), ('T_c', d.T_c),
+                       ('gamma_c', d.gamma_c), ('delta_c', d.delta_c), ('T_f', d.T_f),
+                       ('eta', self._active.eta), ('law', d.law), ('schedule', d.schedule),
+                       ('design_pending', self._pending is not None)]
+        elif self.configure_error:
+            level = DiagnosticStatus.ERROR
+            message = f'{self.phase}: configure failed: {self.configure_error}'
+            values.append(('configure_error', self.configure_error))
         values += list(c.items())
         return DiagnosticStatus(level=level, name=DIAGNOSTIC_NAME,
-                                hardware_id=self.get_name(), message=self.phase,
+                                hardware_id=self.get_name(), message=message,
                                 values=[KeyValue(key=k, value=str(v)) for k, v in values])
 
     def _publish_diagnostics(self) -> None:
@@ -540,7 +669,15 @@ def main(args: Iterable[str] | None = None) -> int:
         except (ParameterException, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
             return 2
-        spinning.spin(node)
+        if node.autostart:
+            if not node.start_up():
+                print(f'controller: invalid design: {node.configure_error}', file=sys.stderr)
+                node.destroy_node()
+                node = None
+                return 2
+        else:
+            node.get_logger().info('unconfigured (autostart false): waiting for configure')
+        spinning.spin(node, lambda: node.finalized)
     finally:
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name

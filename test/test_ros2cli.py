@@ -29,15 +29,32 @@ SHORT_SCENARIO = 'double_integrators.yaml'
 COMMAND_TIMEOUT = 60.0
 
 
-def readme_commands() -> list[tuple[str, str]]:
-    """(command, comment) of every line of a README code block that starts with ``ros2 ``."""
-    out = []
+def readme_blocks() -> list[list[tuple[str, str]]]:
+    """Per README code block with ``ros2`` commands: (command, comment) of each such line."""
+    blocks = []
     for block in re.findall(r'^```\n(.*?)^```', README.read_text(), re.S | re.M):
+        commands = []
         for line in block.splitlines():
             if line.startswith('ros2 '):
                 command, _, comment = line.partition('  #')
-                out.append((command.strip(), comment.strip()))
-    return out
+                commands.append((command.strip(), comment.strip()))
+        if commands:
+            blocks.append(commands)
+    return blocks
+
+
+def block(first: str) -> list[tuple[str, str]]:
+    """The README code block with a command that starts with `first`."""
+    found = [b for b in readme_blocks() if any(c.startswith(first) for c, _ in b)]
+    assert len(found) == 1, f'README should have one code block with {first!r}'
+    return found[0]
+
+
+# The code blocks, each by a command in it, that the tests below run.
+WORKSPACE = 'ros2 run ptstab_ros recorder'
+LAUNCH = 'ros2 launch '
+PARAMETERS = 'ros2 param set '
+LIFECYCLE = 'ros2 lifecycle '
 
 
 def quoted(comment: str) -> list[str]:
@@ -93,14 +110,9 @@ def run(command: str, cfg: str, env: dict[str, str], cwd: Path) -> str:
     return output
 
 
-def commands_starting(prefixes: tuple[str, ...]) -> list[tuple[str, str]]:
-    return [(c, m) for c, m in readme_commands() if c.startswith(prefixes)]
-
-
-RUN_PREFIX = ('ros2 run ',)
-LAUNCH_PREFIX = ('ros2 launch ',)
-CONTROLLER_PREFIX = ('ros2 param ', 'ros2 service call /controller/', 'ros2 topic echo ')
-COVERED = RUN_PREFIX + LAUNCH_PREFIX + CONTROLLER_PREFIX
+def check_quoted(command: str, comment: str, output: str) -> None:
+    for text in quoted(comment):
+        assert text in output, f'{command}: README quotes {text!r}, it printed\n{output}'
 
 
 def cfg_path(env: dict[str, str], scenario: str = SHORT_SCENARIO) -> str:
@@ -116,12 +128,9 @@ def cfg_path(env: dict[str, str], scenario: str = SHORT_SCENARIO) -> str:
 
 
 def test_every_readme_ros2_command_is_run_by_a_test():
-    commands = [c for c, _ in readme_commands()]
-    assert commands, 'README has no ros2 commands in code blocks'
-    untested = [c for c in commands if not c.startswith(COVERED)]
-    assert not untested, f'README commands no test runs: {untested}'
-    for prefixes in (RUN_PREFIX, LAUNCH_PREFIX, CONTROLLER_PREFIX):
-        assert any(c.startswith(prefixes) for c in commands), prefixes
+    tested = [block(first) for first in (WORKSPACE, LAUNCH, PARAMETERS, LIFECYCLE)]
+    untested = [b for b in readme_blocks() if b not in tested]
+    assert not untested, f'README code blocks no test runs: {untested}'
 
 
 def test_cfg_line_finds_the_installed_parameter_files(env):
@@ -132,7 +141,7 @@ def test_cfg_line_finds_the_installed_parameter_files(env):
 
 def test_readme_ros2_run_commands_make_a_run_that_ptstab_check_accepts(env, tmp_path):
     cfg = cfg_path(env)
-    runs = commands_starting(RUN_PREFIX)
+    runs = block(WORKSPACE)
     assert [c.split()[3] for c, _ in runs] == ['recorder', 'controller', 'plant']
     sessions = {c.split()[3]: Session(argv(c, cfg), env, tmp_path) for c, _ in runs}
     try:
@@ -150,7 +159,7 @@ def test_readme_ros2_run_commands_make_a_run_that_ptstab_check_accepts(env, tmp_
 
 
 def test_readme_ros2_launch_command_ends_with_a_run_that_ptstab_check_accepts(env, tmp_path):
-    (command, _), = commands_starting(LAUNCH_PREFIX)
+    (command, _), = block(LAUNCH)
     result = subprocess.run(argv(command, cfg_path(env)), env=env, cwd=tmp_path,
                             capture_output=True, text=True, timeout=180)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -171,19 +180,32 @@ def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session) -
 
 
 def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(env, tmp_path):
-    (run_controller, _), = [(c, m) for c, m in commands_starting(RUN_PREFIX) if 'controller' in c]
+    (run_controller, _), = [(c, m) for c, m in block(WORKSPACE) if 'controller' in c]
     controller = Session(argv(run_controller, str(rosproc.REPO / 'config' / 'paper_example.yaml')),
                          env, tmp_path)
     try:
         wait_for_node('/controller', env, tmp_path, controller)
-        for command, comment in commands_starting(CONTROLLER_PREFIX):
-            output = run(command, '', env, tmp_path)
-            for text in quoted(comment):
-                assert text in output, f'{command}: README quotes {text!r}, it printed\n{output}'
-            assert quoted(comment) or 'refused' not in comment, command
+        for command, comment in block(PARAMETERS):
+            check_quoted(command, comment, run(command, '', env, tmp_path))
         # The commands acted on the node: the refused T kept the old value.
         assert 'Double value is: 0.0' in run('ros2 param get /controller T', '', env, tmp_path)
         assert 'Double value is: 2.0' in run('ros2 param get /controller D', '', env, tmp_path)
         assert controller.ctrl_c() == 0, controller.output()
+    finally:
+        controller.close()
+
+
+def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
+    (run_controller, _), *commands = block(LIFECYCLE)
+    assert run_controller.startswith('ros2 run ptstab_ros controller')
+    assert 'autostart:=false' in run_controller
+    assert commands[-1][0] == 'ros2 lifecycle set /controller shutdown'
+    controller = Session(argv(run_controller, cfg_path(env)), env, tmp_path)
+    try:
+        wait_for_node('/controller', env, tmp_path, controller)
+        for command, comment in commands:
+            check_quoted(command, comment, run(command, '', env, tmp_path))
+        assert controller.proc.wait(30) == 0, controller.output()
+        assert 'shut down from unconfigured' in controller.output()
     finally:
         controller.close()
