@@ -176,7 +176,11 @@ def load_run(path: str | Path) -> LoadedRun:
         eta = float(rec.design.get("eta", rec.design["spec"].get("eta", design.eta)))
         log_time = rec.log_time_ns if rec.log_time_ns is not None else 0
         start = float(rec.design.get("maneuver_start", -1.0))
-        if start >= 0:
+        exact = rec.design.get("maneuver_start_ns")
+        if isinstance(exact, int) and exact >= 0:
+            # Wall-clock stamps (realtime, a robot): seconds as a double resolve only ~0.2 us.
+            start_ns = exact
+        elif start >= 0:
             start_ns = round(start * NS_PER_S)
         else:
             # -1: the stamp of the first state the controller receives after publishing it.

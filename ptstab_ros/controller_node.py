@@ -50,10 +50,11 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
+from ptstab_ros.robot_interface import RobotInterface
 from ptstab_ros.wire import PUB_QOS, SerializedJointState
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
@@ -88,7 +89,7 @@ DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not 
 # Phases with u = 0 for every state: ~/stop, and the lifecycle's inactive state.
 ZERO_INPUT_PHASES = ('stopped', 'inactive')
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
-            'reanswered', 'nonfinite_inputs', 'saturated_steps', 'stale_events', 'maneuvers')
+            'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps', 'stale_events', 'maneuvers')
 
 _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
           'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
@@ -180,6 +181,8 @@ class ControllerNode(LifecycleNode):
         self._last_x = np.empty(0)
         self._publishers_io: list[Any] = []   # the configured node's topics
         self._state_sub: Any = None
+        self._command_pub: Any = None
+        self._interface = RobotInterface()
 
         # rclpy's default QoS-event handlers are one waitable each that every executor wake-up
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
@@ -201,16 +204,19 @@ class ControllerNode(LifecycleNode):
     # ---------------------------------------------------------------- lifecycle
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Build and validate the design, create the topics; a bad design stays unconfigured."""
+        # rclpy turns an exception out of a transition callback into a silent error.
         try:
             design = Design(spec_from_params(self._design_values()))
         except (DesignError, ValueError, TypeError) as exc:
-            # rclpy turns an exception out of a transition callback into a silent error.
-            self.configure_error = _one_line(exc)
-            if self._report_configure_errors:
-                self.get_logger().error(
-                    f'configure failed, invalid design: {self.configure_error}')
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(f'invalid design: {_one_line(exc)}')
+        try:
+            interface = RobotInterface.from_parameters(
+                self._string_array('state_joints'), self._string_array('state_fields'),
+                self.get_parameter('command_topic').value, design.n)
+        except ValueError as exc:
+            return self._configure_failed(f'invalid parameter: {_one_line(exc)}')
         self.configure_error = ''
+        self._interface = interface
         self._active = _Maneuver.build(design, self._eta)
         self._bind_design_io()
         quiet = self._quiet
@@ -221,16 +227,46 @@ class ControllerNode(LifecycleNode):
         self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS,
                                                  event_callbacks=quiet)
         self._publishers_io = [self._input_pub, self._status_pub, self._design_pub]
-        self._state_sub = self.create_subscription(
-            JointState, 'state', self._on_state, STATE_QOS,
-            event_callbacks=SubscriptionEventCallbacks(
-                incompatible_qos=self._on_incompatible_qos, use_default_callbacks=False))
+        events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos,
+                                            use_default_callbacks=False)
+        if interface.joints:
+            # The x in use goes out on `state` (stamped as the joint state) for the recording.
+            self._state_record = SerializedJointState(
+                [f'x{i + 1}' for i in range(self._n)], 'position')
+            self._state_record_pub = self.create_publisher(JointState, 'state', PUB_QOS,
+                                                           event_callbacks=quiet)
+            self._publishers_io.append(self._state_record_pub)
+            self._joint_names: list[str] | None = None
+            self._joint_x = np.empty(self._n)
+            self._state_sub = self.create_subscription(
+                JointState, 'joint_states', self._on_joint_state, STATE_QOS,
+                event_callbacks=events)
+        else:
+            self._state_sub = self.create_subscription(
+                JointState, 'state', self._on_state, STATE_QOS, event_callbacks=events)
+        if interface.command_topic:
+            self._command = Float64MultiArray()
+            self._command_pub = self.create_publisher(
+                Float64MultiArray, interface.command_topic, QOS, event_callbacks=quiet)
+            self._publishers_io.append(self._command_pub)
         self._set_start_from_parameter()
         self._last_stamp_ns = None
         self.phase = 'inactive'
         self._publish_design()
         self.get_logger().info(f'configured, design: {self._active.describe()}')
         return TransitionCallbackReturn.SUCCESS
+
+    def _configure_failed(self, reason: str) -> TransitionCallbackReturn:
+        self.configure_error = reason
+        if self._report_configure_errors:
+            self.get_logger().error(f'configure failed: {reason}')
+        return TransitionCallbackReturn.FAILURE
+
+    def _string_array(self, name: str) -> list[str]:
+        try:
+            return list(self.get_parameter(name).value)
+        except ParameterUninitializedException:
+            return []
 
     def start_up(self) -> bool:
         """autostart: configure and activate; False, logging nothing, if the design is invalid
@@ -274,6 +310,7 @@ class ControllerNode(LifecycleNode):
         for publisher in self._publishers_io:
             self.destroy_publisher(publisher)
         self._publishers_io = []
+        self._command_pub = None
         self._active = self._pending = self._candidate = None
         self._pending_changes = {}
         self.phase = 'unconfigured'
@@ -304,6 +341,20 @@ class ControllerNode(LifecycleNode):
             name='autostart', type=ParameterType.PARAMETER_BOOL, read_only=True,
             description='configure and activate at start-up (exit 2 if the design is invalid); '
                         'false: wait unconfigured for the lifecycle transitions'))
+        self.declare_parameter('state_joints', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            name='state_joints', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description='robot interface: the joint of each state component x1..xn in the '
+                        "'joint_states' topic (sensor_msgs/JointState, joints in any order, "
+                        "others ignored); unset: x = position of 'state'"))
+        self.declare_parameter('state_fields', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
+            name='state_fields', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description='with state_joints: position, velocity or effort for each state '
+                        'component; unset: position'))
+        self.declare_parameter('command_topic', '', ParameterDescriptor(
+            name='command_topic', type=ParameterType.PARAMETER_STRING, read_only=True,
+            description='robot interface: also publish u as std_msgs/Float64MultiArray here '
+                        '(a ros2_control forward command controller, e.g. '
+                        '/effort_controller/commands); empty: none'))
         self.declare_parameter('maneuver_start', -1.0, ParameterDescriptor(
             name='maneuver_start', type=ParameterType.PARAMETER_DOUBLE,
             description='start of the maneuver on the node clock in s (t = stamp - '
@@ -422,24 +473,66 @@ class ControllerNode(LifecycleNode):
             ' reach this controller; it needs reliable delivery', throttle_duration_sec=WARN_THROTTLE)
 
     def _on_state(self, msg: JointState) -> None:
-        snap = self._active
-        c = self.counters
         position = msg.position
         if len(position) != self._n:
-            c['dropped_length'] += 1
+            self.counters['dropped_length'] += 1
             self.get_logger().warning(
                 f'state: expected {self._n} positions, got {len(position)}; dropped',
                 throttle_duration_sec=WARN_THROTTLE)
             return
         x = np.frombuffer(position, dtype=np.float64) if isinstance(position, array.array) \
             else np.asarray(position, dtype=np.float64)
+        self._answer(x, msg.header.stamp)
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        """A robot's JointState: x_i = msg.<state_fields[i]>[index of state_joints[i]]."""
+        names = msg.name
+        if names != self._joint_names:
+            index = {name: k for k, name in enumerate(names)}
+            missing = [j for j in self._interface.joints if j not in index]
+            if missing:
+                self.counters['dropped_joints'] += 1
+                self.get_logger().warning(
+                    f'joint_states: no joint {", ".join(missing)} in {list(names)}; dropped',
+                    throttle_duration_sec=WARN_THROTTLE)
+                return
+            self._joint_names = list(names)
+            self._joint_index = [index[j] for j in self._interface.joints]
+        x = self._joint_x
+        for i, (field, k) in enumerate(zip(self._interface.fields, self._joint_index)):
+            values = getattr(msg, field)
+            if k >= len(values):
+                self.counters['dropped_joints'] += 1
+                self.get_logger().warning(
+                    f'joint_states: {len(values)} {field} values for {len(names)} joints, '
+                    f'none for {self._interface.joints[i]}; dropped',
+                    throttle_duration_sec=WARN_THROTTLE)
+                return
+            x[i] = values[k]
+        stamp = msg.header.stamp
+        if self._answer(x, stamp):
+            # The x in use, for the recording: state, input and status pair by this stamp.
+            self._state_record.values[:] = x
+            self._state_record.set_stamp(stamp.sec, stamp.nanosec)
+            self._state_record_pub.publish(self._state_record.data())
+
+    def _send_input(self) -> None:
+        """The robot's command (if any) first, then the stamped input."""
+        if self._command_pub is not None:
+            self._command.data = self._effort.tolist()
+            self._command_pub.publish(self._command)
+        self._input_pub.publish(self._input.data())
+
+    def _answer(self, x: np.ndarray, stamp: Any) -> bool:
+        """Answer the state x stamped `stamp`; False if it is dropped (counted)."""
+        snap = self._active
+        c = self.counters
         # A finite sum implies finite entries; only a non-finite sum needs the full check.
         if not math.isfinite(x.sum()) and not np.isfinite(x).all():
             c['dropped_nonfinite'] += 1
             self.get_logger().warning(f'state: non-finite position {x.tolist()}; dropped',
                                       throttle_duration_sec=WARN_THROTTLE)
-            return
-        stamp = msg.header.stamp
+            return False
         stamp_ns = stamp.sec * NS_PER_S + stamp.nanosec
         last = self._last_stamp_ns
         if last is not None and stamp_ns <= last:
@@ -447,12 +540,12 @@ class ControllerNode(LifecycleNode):
             if stamp_ns == last and np.array_equal(x, self._last_x):
                 # A lockstep plant re-sends a state whose answer it has not seen: answer again.
                 c['reanswered'] += 1
-                self._input_pub.publish(self._input.data())
-                return
+                self._send_input()
+                return False
             self.get_logger().warning(
                 f'state: stamp {stamp_ns * 1e-9:.9f} s not after the last accepted '
                 f'{last * 1e-9:.9f} s; dropped', throttle_duration_sec=WARN_THROTTLE)
-            return
+            return False
         self._last_stamp_ns = stamp_ns
         if self._start_ns is None:
             self._start_maneuver(stamp_ns)
@@ -471,7 +564,7 @@ class ControllerNode(LifecycleNode):
                 u = U = np.zeros(self._m)
             self._effort[:] = u
         self._input.set_stamp(stamp.sec, stamp.nanosec)
-        self._input_pub.publish(self._input.data())
+        self._send_input()
         self._last_x = x.copy()
         self._last_state_wall = time.monotonic()
         c['states'] += 1
@@ -492,6 +585,7 @@ class ControllerNode(LifecycleNode):
         if self._stale_episode:
             self._stale_episode = False
             self.get_logger().info('states resumed')
+        return True
 
     def _start_maneuver(self, stamp_ns: int) -> None:
         self._start_ns = stamp_ns
@@ -512,7 +606,7 @@ class ControllerNode(LifecycleNode):
         self.phase = 'stale'
         self._effort[:] = 0.0
         self._input.set_stamp(*self.get_clock().now().seconds_nanoseconds())
-        self._input_pub.publish(self._input.data())
+        self._send_input()
 
     # ---------------------------------------------------------------- services
     def _restart(self, activating: bool) -> str:
@@ -576,6 +670,7 @@ class ControllerNode(LifecycleNode):
         record['eta'] = self._eta
         record['maneuver_start'] = (-1.0 if self._start_ns is None
                                     else self._start_ns / NS_PER_S)
+        record['maneuver_start_ns'] = -1 if self._start_ns is None else self._start_ns
         self._design_pub.publish(String(data=json.dumps(record, sort_keys=True)))
 
     def diagnostic_status(self) -> DiagnosticStatus:
@@ -585,7 +680,7 @@ class ControllerNode(LifecycleNode):
         self._reported = dict(c)
         level = DiagnosticStatus.OK
         if self.phase == 'stale' or any(since[k] for k in ('dropped_length', 'dropped_nonfinite',
-                                                           'dropped_stamp')):
+                                                           'dropped_stamp', 'dropped_joints')):
             level = DiagnosticStatus.WARN
         if since['nonfinite_inputs']:
             level = DiagnosticStatus.ERROR
@@ -671,7 +766,7 @@ def main(args: Iterable[str] | None = None) -> int:
             return 2
         if node.autostart:
             if not node.start_up():
-                print(f'controller: invalid design: {node.configure_error}', file=sys.stderr)
+                print(f'controller: {node.configure_error}', file=sys.stderr)
                 node.destroy_node()
                 node = None
                 return 2

@@ -32,7 +32,7 @@ COMMAND_TIMEOUT = 60.0
 def readme_blocks() -> list[list[tuple[str, str]]]:
     """Per README code block with ``ros2`` commands: (command, comment) of each such line."""
     blocks = []
-    for block in re.findall(r'^```\n(.*?)^```', README.read_text(), re.S | re.M):
+    for block in re.findall(r'^```[a-z]*\n(.*?)^```', README.read_text(), re.S | re.M):
         commands = []
         for line in block.splitlines():
             if line.startswith('ros2 '):
@@ -51,7 +51,8 @@ def block(first: str) -> list[tuple[str, str]]:
 
 
 # The code blocks, each by a command in it, that the tests below run.
-WORKSPACE = 'ros2 run ptstab_ros recorder'
+WORKSPACE = 'ros2 run ptstab_ros recorder --ros-args --params-file $CFG'
+ROBOT = 'ros2 run ptstab_ros recorder --ros-args --params-file robot.yaml'
 LAUNCH = 'ros2 launch '
 PARAMETERS = 'ros2 param set '
 LIFECYCLE = 'ros2 lifecycle '
@@ -128,7 +129,7 @@ def cfg_path(env: dict[str, str], scenario: str = SHORT_SCENARIO) -> str:
 
 
 def test_every_readme_ros2_command_is_run_by_a_test():
-    tested = [block(first) for first in (WORKSPACE, LAUNCH, PARAMETERS, LIFECYCLE)]
+    tested = [block(first) for first in (WORKSPACE, LAUNCH, PARAMETERS, LIFECYCLE, ROBOT)]
     untested = [b for b in readme_blocks() if b not in tested]
     assert not untested, f'README code blocks no test runs: {untested}'
 
@@ -209,3 +210,19 @@ def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
         assert 'shut down from unconfigured' in controller.output()
     finally:
         controller.close()
+
+
+def test_readme_robot_commands_against_a_stand_in_robot(env, tmp_path):
+    from test_robot import check_robot_run, readme_robot_yaml, run_robot
+    (tmp_path / 'robot.yaml').write_text(readme_robot_yaml())
+    commands = block(ROBOT)
+    assert [c.split()[3] for c, _ in commands] == ['recorder', 'controller']
+    sessions = [Session(argv(c, ''), env, tmp_path) for c, _ in commands]
+    try:
+        run_robot(env)
+        for session in reversed(sessions):
+            assert session.ctrl_c() == 0, session.output()
+    finally:
+        for session in sessions:
+            session.close()
+    check_robot_run(tmp_path / 'robot.mcap', env)
