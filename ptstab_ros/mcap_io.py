@@ -2,8 +2,9 @@
 
 A run file holds the CDR bytes of every recorded message exactly as they came off
 the wire (profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``,
-channel metadata ``offered_qos_profiles``), so rosbag2, Foxglove and the
-``rosbags`` library open it, plus one MCAP metadata record named
+channel metadata ``offered_qos_profiles`` and ``topic_type_hash``, an MCAP metadata
+record ``rosbag2`` with ``ROS_DISTRO`` and ``serialized_metadata``), so rosbag2, Foxglove
+and the ``rosbags`` library open it, plus one MCAP metadata record named
 ``ptstab_design`` per design the controller put in force.
 
 Reading needs neither rclpy nor a ROS environment: the three JointState topics
@@ -28,6 +29,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 
 from mcap import __version__ as _MCAP_VERSION
@@ -38,6 +40,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 __all__ = [
     "DESIGN_METADATA_NAME",
+    "ROSBAG2_METADATA_NAME",
     "DesignRecord",
     "JointSeries",
     "McapRunWriter",
@@ -52,6 +55,12 @@ __all__ = [
 ]
 
 DESIGN_METADATA_NAME = "ptstab_design"
+# rosbag2's own metadata record: its MCAP storage plugin reads ROS_DISTRO from it (and logs an
+# error for a record without it); serialized_metadata is the bag's metadata.yaml document.
+ROSBAG2_METADATA_NAME = "rosbag2"
+ROS_DISTRO = "jazzy"
+# The metadata.yaml format of rosbag2 in Jazzy (rosbag2_storage::MetadataIo).
+ROSBAG2_METADATA_VERSION = 9
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 # Which JointState array carries the values of each run topic (see the run interfaces).
@@ -281,6 +290,9 @@ class McapRunWriter:
             use_summary_offsets=True,
         )
         self._channels: dict[str, tuple[int, str]] = {}
+        self._channel_metadata: dict[str, dict[str, str]] = {}
+        self._first_ns: int | None = None
+        self._last_ns: int | None = None
         self._schemas: dict[str, int] = {}
         self._sequence: Counter[str] = Counter()
         self.counts: Counter[str] = Counter()
@@ -297,8 +309,13 @@ class McapRunWriter:
             self._stream.close()
             raise
 
-    def add_channel(self, topic: str, type_name: str, qos_profiles_yaml: str = "") -> int:
-        """Register ``topic`` with its schema; idempotent for the same type. Returns the id."""
+    def add_channel(self, topic: str, type_name: str, qos_profiles_yaml: str = "",
+                    type_hash: str = "") -> int:
+        """Register ``topic`` with its schema; idempotent for the same type. Returns the id.
+
+        ``type_hash`` is the type description hash the publishers announce (``RIHS01_<hex>``),
+        stored as rosbag2 does in channel metadata ``topic_type_hash`` (empty: unknown).
+        """
         if topic in self._channels:
             channel_id, known_type = self._channels[topic]
             if known_type != type_name:
@@ -312,12 +329,14 @@ class McapRunWriter:
                 encoding="ros2msg",
                 data=ros2_schema_text(type_name).encode("utf-8"),
             )
+        metadata = {"offered_qos_profiles": qos_profiles_yaml, "topic_type_hash": type_hash}
         channel_id = self._writer.register_channel(
             topic=topic,
             message_encoding="cdr",
             schema_id=self._schemas[type_name],
-            metadata={"offered_qos_profiles": qos_profiles_yaml},
+            metadata=metadata,
         )
+        self._channel_metadata[topic] = metadata
         self._channels[topic] = (channel_id, type_name)
         return channel_id
 
@@ -339,6 +358,10 @@ class McapRunWriter:
         )
         self._sequence[topic] += 1
         self.counts[topic] += 1
+        if self._first_ns is None or log_time_ns < self._first_ns:
+            self._first_ns = int(log_time_ns)
+        if self._last_ns is None or log_time_ns > self._last_ns:
+            self._last_ns = int(log_time_ns)
 
     def add_design(self, design: Mapping[str, Any], log_time_ns: int | None = None) -> None:
         """Write a ``ptstab_design`` metadata record: ``json`` plus the flat scalar keys.
@@ -355,11 +378,49 @@ class McapRunWriter:
         """Close the open chunk and push everything to the OS (no fsync: survives SIGKILL)."""
         self._writer.flush()
 
+    def bag_metadata(self) -> dict[str, Any]:
+        """The run as rosbag2's metadata.yaml describes a bag of this one file (version 9)."""
+        start = self._first_ns or 0
+        duration = (self._last_ns or 0) - start
+        topics = [{"topic_metadata": {"name": topic, "type": type_name,
+                                      "serialization_format": "cdr",
+                                      "offered_qos_profiles":
+                                          self._channel_metadata[topic]["offered_qos_profiles"],
+                                      "type_description_hash":
+                                          self._channel_metadata[topic]["topic_type_hash"]},
+                   "message_count": self.counts[topic]}
+                  for topic, (_, type_name) in self._channels.items()]
+        total = sum(self.counts.values())
+        return {"rosbag2_bagfile_information": {
+            "version": ROSBAG2_METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": total,
+            "topics_with_message_count": topics,
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [self.path.name],
+            "files": [{"path": self.path.name,
+                       "starting_time": {"nanoseconds_since_epoch": start},
+                       "duration": {"nanoseconds": duration},
+                       "message_count": total}],
+            "custom_data": None,
+            "ros_distro": ROS_DISTRO,
+        }}
+
     def finish(self) -> int:
-        """Write the summary section and close the file; idempotent. Returns the file size."""
+        """Write the rosbag2 metadata record and the summary, close the file; idempotent.
+
+        Returns the file size.
+        """
         if not self.finished:
             self.finished = True
             try:
+                self._writer.add_metadata(ROSBAG2_METADATA_NAME, {
+                    "ROS_DISTRO": ROS_DISTRO,
+                    "serialized_metadata": yaml.safe_dump(self.bag_metadata(), sort_keys=False),
+                })
                 self._writer.finish()
             finally:
                 self._stream.close()

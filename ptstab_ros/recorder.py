@@ -184,11 +184,15 @@ class RecorderNode(Node):
             _subscription_qos(topic, type_name, offered), raw=True)
 
     def _register(self, topic: str, type_name: str) -> None:
-        """Channel at the first message, with the offered QoS of the publishers then known."""
+        """Channel at the first message, with the publishers' offered QoS and type hash."""
         infos = self.get_publishers_info_by_topic(topic)
         profiles = [_qos_dict(info.qos_profile) for info in infos] or [
             _qos_dict(_subscription_qos(topic, type_name))]
-        self._writer.add_channel(topic, type_name, qos_profiles_yaml(profiles))
+        # The type description hash the publishers announce (Jazzy), as rosbag2 records it.
+        hashes = sorted({str(info.topic_type_hash) for info in infos
+                         if info.topic_type_hash.version > 0})
+        self._writer.add_channel(topic, type_name, qos_profiles_yaml(profiles),
+                                 hashes[0] if len(hashes) == 1 else "")
 
     def _record(self, topic: str, type_name: str, data: bytes) -> None:
         if self._failed or self._writer.finished:

@@ -162,12 +162,12 @@ def test_mcap_reader_sees_profile_statistics_indexes_metadata(run_file):
         metadata = list(reader.iter_metadata())
     assert header.profile == "ros2" and header.library.startswith("ptstab_ros")
     assert summary.statistics.message_count == 4 * N + 1
-    assert summary.statistics.metadata_count == 1
+    assert summary.statistics.metadata_count == 2    # the design and rosbag2's record
     assert summary.chunk_indexes and all(ci.message_index_offsets for ci in summary.chunk_indexes)
     assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
     assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
     assert all("offered_qos_profiles" in c.metadata for c in summary.channels.values())
-    assert [m.name for m in metadata] == [DESIGN_METADATA_NAME]
+    assert [m.name for m in metadata] == [DESIGN_METADATA_NAME, "rosbag2"]
     assert json.loads(metadata[0].metadata["json"]) == DESIGN
     assert metadata[0].metadata["law"] == "bounded_pt"
     assert float(metadata[0].metadata["T"]) == 64.0
