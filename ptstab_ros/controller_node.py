@@ -89,7 +89,8 @@ DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not 
 # Phases with u = 0 for every state: ~/stop, and the lifecycle's inactive state.
 ZERO_INPUT_PHASES = ('stopped', 'inactive')
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
-            'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps', 'stale_events', 'maneuvers')
+            'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps',
+            'stale_events', 'maneuvers')
 
 _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
           'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,

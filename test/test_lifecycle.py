@@ -61,7 +61,8 @@ def test_transitions_through_the_lifecycle_services(node_env, ros, paper_design)
         assert lifecycle.state() == 'unconfigured'
         values = peer.diagnostic_values(lambda v: 'configure_error' in v)
         assert values['_level'] == 2
-        assert 'configure failed: invalid design: T = 10 is below the certified bound' in values['_message']
+        assert ('configure failed: invalid design: T = 10 is below the certified bound'
+                in values['_message'])
 
         assert peer.set_parameter('T', 0.0).successful
         assert lifecycle.transition('configure') is True

@@ -144,8 +144,16 @@ def test_readme_ros2_run_commands_make_a_run_that_ptstab_check_accepts(env, tmp_
     cfg = cfg_path(env)
     runs = block(WORKSPACE)
     assert [c.split()[3] for c, _ in runs] == ['recorder', 'controller', 'plant']
-    sessions = {c.split()[3]: Session(argv(c, cfg), env, tmp_path) for c, _ in runs}
+    sessions = {}
     try:
+        # One terminal after the other, as a user does: the plant last, once the recorder has
+        # matched the controller. Started together, the fast lockstep run (7000 steps in 4 s)
+        # can outrun a late DDS match of the recorder (once in CI: 82 states missing).
+        for command, _ in runs:
+            name = command.split()[3]
+            if name == 'plant':
+                wait_for_recorder(env, sessions['recorder'])
+            sessions[name] = Session(argv(command, cfg), env, tmp_path)
         assert sessions['plant'].proc.wait(120) == 0, sessions['plant'].output()
         recorder = sessions['recorder']
         assert recorder.proc.wait(30) == 0, recorder.output()
@@ -168,6 +176,16 @@ def test_readme_ros2_launch_command_ends_with_a_run_that_ptstab_check_accepts(en
     check = subprocess.run(rosproc.resolve_executable('ptstab', env) + ['check', 'run.mcap'],
                            env=env, cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert check.returncode == 0, check.stdout + check.stderr
+
+
+def wait_for_recorder(env: dict[str, str], recorder: Session) -> None:
+    """Until the recorder subscribes to the controller's topics (it does once it sees them)."""
+    with rosproc.RosContext(int(env['ROS_DOMAIN_ID'])) as ros:
+        watcher = ros.node('watcher')
+        ok = ros.spin_until(lambda: all(watcher.count_subscribers(t) >= 1
+                                        for t in ('/input', '/status', '/design')),
+                            COMMAND_TIMEOUT)
+        assert ok and recorder.proc.poll() is None, recorder.output()
 
 
 def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session) -> None:
