@@ -36,8 +36,11 @@ def _nodes(context: LaunchContext) -> list:
     mode = LaunchConfiguration('mode').perform(context)
     output = LaunchConfiguration('output').perform(context)
     # An empty argument keeps what the parameter file (or the node's default) says.
+    # Lockstep: the first state waits for the recorder too (it subscribes to `state` once it
+    # has seen the plant), so a recorder matched late by DDS misses none of a fast run.
     plant = Node(package='ptstab_ros', executable='plant', name='plant', output='screen',
-                 parameters=[params_file] + ([{'mode': mode}] if mode else []))
+                 parameters=[params_file, {'min_subscribers': 2}]
+                 + ([{'mode': mode}] if mode else []))
     controller = Node(package='ptstab_ros', executable='controller', name='controller',
                       output='screen', parameters=[params_file])
     recorder = Node(package='ptstab_ros', executable='recorder', name='recorder',

@@ -153,6 +153,10 @@ class PlantNode(Node):
         self.declare_parameter('mode', 'lockstep', _descriptor(
             'lockstep (simulated time, waits for the input of each sample, publishes '
             '/clock) or realtime (wall-clock timer, latest input held).', read_only=True))
+        self.declare_parameter('min_subscribers', 1, _descriptor(
+            "Lockstep: subscribers of 'state' to wait for before the first state (2: the "
+            'controller and a recorder, so that a recorder matched late misses nothing).',
+            read_only=True, integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
         self.declare_parameter('stop_time', 0.0, _descriptor(
             'Simulated (lockstep) or elapsed (realtime) time in s at which the plant '
             'publishes its last state and exits 0; <= 0 runs forever.'))
@@ -190,6 +194,7 @@ class PlantNode(Node):
             if self.mode not in MODES:
                 raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
             self.lockstep = self.mode == 'lockstep'
+            self.min_subscribers = int(self._get('min_subscribers'))
             self.stop_time = self._check_stop_time(self._get('stop_time'))
             self.input_timeout = check_positive('input_timeout', self._get('input_timeout'))
         except PlantConfigError:
@@ -342,7 +347,8 @@ class PlantNode(Node):
     def _try_start(self) -> None:
         if self._started or not self.lockstep:
             return
-        if self._state_pub.get_subscription_count() and self._input_sub.get_publisher_count():
+        if (self._state_pub.get_subscription_count() >= self.min_subscribers
+                and self._input_sub.get_publisher_count()):
             self._started = True
             self._set_stamp()
             self._publish_state()

@@ -132,7 +132,12 @@ def test_ros2_launch_ends_on_ctrl_c_with_every_process_exiting_0(cli_env, params
             lines.append(line)
             if 'maneuver 1 starts' in line or time.monotonic() > deadline:
                 break
-        time.sleep(2.0)
+        # The file must hold a design: wait until the recorder has subscribed to it (it does
+        # once DDS has matched it with the controller, 2 s and more here under load).
+        with rosproc.RosContext(int(cli_env['ROS_DOMAIN_ID'])) as ros:
+            watcher = ros.node('watcher')
+            assert ros.spin_until(lambda: watcher.count_subscribers('/design') >= 1, 60.0)
+        time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)
         rest, _ = proc.communicate(timeout=60)
     output = ''.join(lines) + rest

@@ -170,6 +170,21 @@ def test_lockstep_matches_exact_trajectory_and_rejects_nonfinite(ros, node_env):
     assert summary_count(log, 'clipped') == 0
 
 
+def test_lockstep_waits_for_min_subscribers_of_state(ros, node_env):
+    from sensor_msgs.msg import JointState
+    peer = LockstepPeer(ros, constant(0.0))
+    with NodeProcess('plant', plant_args('min_subscribers:=2'), node_env) as plant:
+        assert ros.spin_until(lambda: peer.node.count_subscribers('/input') == 1, 60), \
+            plant.output()
+        ros.spin_until(lambda: bool(peer.states), timeout=2.0)
+        assert not peer.states, 'the plant started with one subscriber of state'
+        recorder = ros.node('second_subscriber')
+        recorder.create_subscription(JointState, 'state', lambda _m: None, 10)
+        ros.spin_until(lambda: plant.returncode is not None, timeout=60)
+        assert plant.returncode == 0, plant.output()
+    assert min(peer.states) == 0 and len(peer.states) >= 100
+
+
 def test_lockstep_clips_input_to_u_max(ros, node_env):
     peer, log = run_lockstep(ros, node_env, constant(5.0), 'u_max:=1.0')
     stamps = sorted(peer.states)
