@@ -36,8 +36,9 @@ class Omega:
     def to_dict(self) -> dict:
         raise NotImplementedError
 
-    def corner(self) -> NDArray:
-        """A point of the set used as default initial state for demos."""
+    def touching_point(self, M: NDArray) -> NDArray:
+        """A point of the set where x^T M x is largest (where Omega touches E(gamma0) for
+        M = P(gamma0)): the hardest initial state the certificate covers."""
         raise NotImplementedError
 
 
@@ -54,6 +55,10 @@ class Ball(Omega):
 
     def level(self, M):
         return float(self.D ** 2 * np.linalg.eigvalsh(M)[-1])
+
+    def touching_point(self, M):
+        v = np.linalg.eigh(M)[1][:, -1]
+        return self.D * v * (1.0 if v[np.argmax(np.abs(v))] > 0 else -1.0)
 
     def to_dict(self):
         return {"kind": "ball", "D": float(self.D)}
@@ -81,6 +86,13 @@ class Ellipsoid(Omega):
         Ci = sla.solve_triangular(C, np.eye(len(C)), lower=True)
         return float(np.linalg.eigvalsh(Ci @ M @ Ci.T)[-1])
 
+    def touching_point(self, M):
+        C = np.linalg.cholesky(self.Q)
+        Ci = sla.solve_triangular(C, np.eye(len(C)), lower=True)
+        v = np.linalg.eigh(Ci @ M @ Ci.T)[1][:, -1]
+        x = Ci.T @ v  # x^T Q x = v^T v = 1
+        return x * (1.0 if x[np.argmax(np.abs(x))] > 0 else -1.0)
+
     def to_dict(self):
         return {"kind": "ellipsoid", "Q": self.Q.tolist()}
 
@@ -105,6 +117,9 @@ class PointSet(Omega):
 
     def level(self, M):
         return float(np.max(np.einsum("ij,jk,ik->i", self.points, M, self.points)))
+
+    def touching_point(self, M):
+        return self.points[int(np.argmax(np.einsum("ij,jk,ik->i", self.points, M, self.points)))].copy()
 
     def to_dict(self):
         return {"kind": "points", "points": self.points.tolist()}
@@ -192,25 +207,21 @@ def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count
     return best
 
 
+# Rounding of an entry of P in system coordinates is about eps * its bound; the run table
+# asks for GAIN_TOL * max(own size, BOUND_SHARE * bound), i.e. to about 1e-14 of the bound.
+BOUND_SHARE = 1e-2
 # Relative accuracy of the delta/trace tables (coefficient tail of each piece).
 STATS_TOL = 1e-12
-# Below LOW_GAMMA_FLOOR * rho_ref the supremum search for delta_c uses the limit gamma -> 0.
-LOW_GAMMA_FLOOR = 1e-6
-
-
-def _refined_max(table: PiecewiseChebyshev, func: Callable[[float], float]) -> float:
-    """max of func located on its interpolant `table` (column 0), refined on func itself."""
-    per = 8 * (table.degree + 1)
-    pts = np.concatenate([np.linspace(a, b, per) for a, b in zip(table.breaks[:-1], table.breaks[1:])])
-    vals = table.many(pts)[:, 0]
-    k = int(np.argmax(vals))
-    lo, hi = pts[max(k - 1, 0)], pts[min(k + 1, pts.size - 1)]
-    best = func(float(pts[k]))
-    if hi > lo:
-        res = minimize_scalar(lambda v: -func(v), bounds=(lo, hi), method="bounded",
-                              options={"xatol": 1e-12 * max(1.0, abs(hi))})
-        best = max(best, -float(res.fun))
-    return float(best)
+# Below LOW_GAMMA_FLOOR * rho_ref the supremum search for delta_c uses the limit gamma -> 0
+# (extrapolated from that range when A has stable or oscillatory modes, whose frame loses
+# about eps/gamma there).
+LOW_GAMMA_FLOOR = 1e-4
+# Guards of the adaptive tables: a piece narrower than this fraction of the interval, or
+# more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
+TABLE_MIN_WIDTH = 1e-6
+TABLE_MAX_SEGMENTS = 256
+# Nodes of the trace tables around which the supremum of delta is refined.
+SUP_CANDIDATES = 3
 
 
 # --- the design ------------------------------------------------------------------------------
@@ -224,7 +235,19 @@ class Design:
 
     GAIN_TOL = 1e-12
 
-    def __init__(self, spec: DesignSpec, *, fast: bool = False):
+    def __init__(self, spec: DesignSpec):
+        self._step = "the inputs"
+        try:
+            self._build(spec)
+        except DesignError:
+            raise
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
+            # Numerical failures of the solvers, named by the design step they stopped.
+            raise DesignError(f"the design failed computing {self._step}: {exc}"
+                              " (the pair (A, B) may be too close to an uncontrollable one, or"
+                              " too badly scaled; see README, 'What the package handles')") from exc
+
+    def _build(self, spec: DesignSpec) -> None:
         check_names(spec.schedule, SCHEDULES, "schedule")
         check_names(spec.law, LAWS, "law")
         if not (np.isfinite(spec.eta) and spec.eta >= 0):
@@ -244,6 +267,7 @@ class Design:
             raise DesignError(f"omega points must have {self.n} coordinates, got {spec.omega.points.shape[1]}")
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
         self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
+        self._step = "the frames of the nested PLEs (staircase and critical modes)"
         self.ple = NestedPLE(self.normalized)
         self.timings["ple"] = clock() - start
         self.eta = float(spec.eta)
@@ -282,6 +306,7 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f"T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}")
         self.gamma_c = self.gamma_of_t(self.T_c)
+        self._step = "the run-stage table of B^T P(gamma_bar(t))"
         mark = clock()
         self._build_run_table()
         self.timings["run_table"] = clock() - mark
@@ -291,6 +316,7 @@ class Design:
         import time
         spec, n = self.spec, self.n
         mark = time.perf_counter()
+        self._step = "gamma0 (the largest gamma with Omega inside E(gamma))"
         self.gamma0_max = _largest_admissible(
             lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
         if spec.gamma0 is None or spec.gamma0 == 0:
@@ -309,13 +335,18 @@ class Design:
 
         self.timings["gamma0"] = time.perf_counter() - mark
         mark = time.perf_counter()
+        self._step = "delta_c (the supremum of delta(gamma) over gamma > 0)"
+        self._delta_samples: dict[float, float] = {}
+        # Only the traces set the accuracy: delta (column 0) has kinks, see _delta_c.
         self.stats_table = PiecewiseChebyshev.fit(
             self._stats_row, 0.0, 1.0 / self.gamma0, degree=16, tol=STATS_TOL,
-            groups=[slice(0, 1), slice(1, 2), slice(2, 3)])
+            groups=[slice(1, 2), slice(2, 3)],
+            min_width=TABLE_MIN_WIDTH / self.gamma0, max_segments=TABLE_MAX_SEGMENTS)
         self.delta_c = self._delta_c()
         self.timings["delta_c"] = time.perf_counter() - mark
         mark = time.perf_counter()
         self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
+        self._step = "T_f (Remark 1)"
         self._build_psi()
         self.T_f = float(self._K(1.0 / self.gamma0))
         self.timings["T_f"] = time.perf_counter() - mark
@@ -325,24 +356,33 @@ class Design:
         """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits
         included.
 
-        On [gamma0, inf) delta(gamma) is the first column of the stats table in u = 1/gamma
-        (which the refined schedule needs anyway), on [gamma_floor, gamma0] a table in
-        ln(gamma), gamma_floor = LOW_GAMMA_FLOOR rho_ref (below it delta is flat to the
-        accuracy of the critical frame and the limit gamma -> 0 takes over): both are piecewise Chebyshev interpolants whose coefficient tails bound their error,
-        so the largest value of an interpolant locates the supremum; it is then refined on
-        delta itself, and compared with the exact limits at gamma -> inf (block shift) and
-        gamma -> 0 (critical frame).
+        delta(gamma) = lambda_max(H) has kinks where eigenvalues of H cross, so it is not
+        interpolated; the smooth traces are: on [gamma0, inf) by the stats table in u = 1/gamma
+        (which the refined schedule needs anyway), on [gamma_floor, gamma0] by a table in
+        ln(gamma), gamma_floor = LOW_GAMMA_FLOOR rho_ref. Their adaptive nodes resolve H to
+        STATS_TOL, and delta is recorded at every node; the supremum is then refined on delta
+        itself around the SUP_CANDIDATES best nodes (between their neighbours) and compared with
+        the exact limits at gamma -> inf (block shift) and gamma -> 0 (critical frame).
         """
         ple = self.ple
-        def low_delta(v: float) -> float:
-            return ple.h_stats_at(math.exp(v)).delta
         floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, 0.1 * self.gamma0))
-        low = PiecewiseChebyshev.fit(low_delta, floor, math.log(self.gamma0), degree=16,
-                                     tol=STATS_TOL)
-        candidates = [ple.h_stats_at(np.inf).delta, ple.h_stats_at(0.0).delta,
-                      _refined_max(self.stats_table, lambda u: ple.h_stats(u).delta),
-                      _refined_max(low, low_delta)]
-        return float(max(candidates))
+        top = math.log(self.gamma0)
+        PiecewiseChebyshev.fit(lambda v: self._stats_at(math.exp(v)), floor, top, degree=16,
+                               tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
+                               min_width=TABLE_MIN_WIDTH * (top - floor),
+                               max_segments=TABLE_MAX_SEGMENTS)
+        limits = [ple.h_stats_at(np.inf).delta, ple.h_stats_at(0.0).delta]
+        logs = np.log(np.array(sorted(self._delta_samples)))
+        vals = np.array([self._delta_samples[g] for g in sorted(self._delta_samples)])
+        best = float(np.max(vals))
+        for k in np.argsort(-vals)[:SUP_CANDIDATES]:
+            lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, logs.size - 1)]
+            if hi > lo:
+                res = minimize_scalar(lambda v: -ple.h_stats_at(math.exp(v)).delta,
+                                      bounds=(lo, hi), method="bounded",
+                                      options={"xatol": 1e-10})
+                best = max(best, -float(res.fun))
+        return float(max([best] + limits))
 
     def f_of_u(self, stats: NDArray) -> NDArray:
         """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""
@@ -377,7 +417,13 @@ class Design:
         self._K_table = psi.integral()
 
     def _stats_row(self, u: float) -> NDArray:
-        h = self.ple.h_stats(u)
+        return self._stats_at(np.inf if u == 0.0 else 1.0 / u)
+
+    def _stats_at(self, gamma: float) -> NDArray:
+        """(delta, tr H, tr H^2) at gamma; delta is kept for the supremum search of _delta_c."""
+        h = self.ple.h_stats_at(gamma)
+        if np.isfinite(gamma):
+            self._delta_samples[float(gamma)] = h.delta
         return np.array([h.delta, h.trace, h.trace_sq])
 
     def _dbar(self, stats: NDArray) -> NDArray:
@@ -422,16 +468,31 @@ class Design:
 
     # --- the run-stage table ---------------------------------------------------------------
     def _gain_row(self, t: float) -> NDArray:
+        """gamma, B^T P, upper P, then the rounding bounds of the same entries (see
+        NestedPLE.gain_table_row), which only set the table's per-entry accuracy."""
         g = self.gamma_of_t(min(max(t, 0.0), self.T_c))
-        P = self._P_law(g)
-        K = self.normalized.B.T @ P
+        if self.law == "zhou2020":
+            P = self.zhou_P0(g)
+            K = self.normalized.B.T @ P
+            Pb, Kb = np.abs(P), np.abs(K)
+        else:
+            P, K, Pb, Kb = self.ple.gain_table_row(g)
         iu = np.triu_indices(self.n)
-        return np.concatenate([[g], K.ravel(), P[iu]])
+        return np.concatenate([[g], K.ravel(), P[iu], Kb.ravel(), Pb[iu]])
 
     def _P_law(self, g: float) -> NDArray:
         if self.law == "zhou2020":
             return self.zhou_P0(g)
         return self.ple.P(g)
+
+    def _table_breaks(self, lo: float, hi: float, count: int) -> list[float]:
+        """Equal pieces in s, plus a break where NestedPLE changes frame (gamma = rho_ref): the
+        two frames agree only to their rounding, which would stall the refinement there."""
+        breaks = set(np.linspace(lo, hi, count + 1).tolist())
+        switch = self.ple.gamma_switch
+        if self.law != "zhou2020" and not self.ple.homogeneous and self.gamma0 < switch < self.gamma_c:
+            breaks.add(math.log(self.T - self.t_of_gamma(switch)))
+        return sorted(b for b in breaks if lo <= b <= hi)
 
     def _build_run_table(self) -> None:
         """gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
@@ -446,28 +507,37 @@ class Design:
         count = max(2, int(math.ceil((hi - lo) / 0.5)))
         iu = np.triu_indices(n)
         diag = np.nonzero(iu[0] == iu[1])[0]
+        nv = 1 + nk + iu[0].size
         Bn = self.normalized.B
 
         def natural_scale(vals: NDArray) -> NDArray:
             # |P_ij| <= sqrt(P_ii P_jj) and |(B^T P)_ij| <= sqrt((B^T P B)_ii P_jj): entries
             # of a graded P (an integrator chain's spans gamma^1 .. gamma^(2n-1)) are each
-            # interpolated to GAIN_TOL of their own size, not of the largest entry's.
+            # interpolated to GAIN_TOL of their own size, not of the largest entry's; but
+            # never below what rounding leaves of them (the bound columns, BOUND_SHARE).
             Pd = np.abs(vals[:, 1 + nk + diag])
             K = vals[:, 1:1 + nk].reshape(-1, m, n)
             bpb = np.abs(np.einsum("pij,ji->pi", K, Bn))
             Ks = np.sqrt(bpb[:, :, None] * Pd[:, None, :]).reshape(-1, nk)
             Ps = np.sqrt(Pd[:, iu[0]] * Pd[:, iu[1]])
-            return np.hstack([np.abs(vals[:, :1]), Ks, Ps])
+            own = np.hstack([np.abs(vals[:, :1]), Ks, Ps])
+            floor = np.hstack([np.zeros((vals.shape[0], 1)), BOUND_SHARE * vals[:, nv:]])
+            scale = np.maximum(own, floor)
+            # The bounds jump where the frame changes; they are not interpolated (scale 0).
+            return np.hstack([scale, np.zeros_like(vals[:, nv:])])
         full = PiecewiseChebyshev.fit(
             lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=16, tol=self.GAIN_TOL,
             column_scale=natural_scale, min_width=1e-9,
-            initial=list(np.linspace(lo, hi, count + 1)))
+            initial=self._table_breaks(lo, hi, count))
+        full = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :nv])
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
         self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
         self.run_table.tail = self.P_table.tail = full.tail
-        Pc = self._P_law(self.gamma_c)
-        self.P_c = Pc
-        self.K_c = self.normalized.B.T @ Pc
+        row = self._gain_row(self.T_c)
+        self.K_c = row[1:1 + nk].reshape(m, n)
+        Pc = np.zeros((n, n))
+        Pc[iu] = row[1 + nk:nv]
+        self.P_c = Pc + np.triu(Pc, 1).T
 
     def P_bar(self, t: float) -> NDArray:
         """P(gamma_bar(t)) from the table (for V and the status)."""
@@ -547,6 +617,11 @@ class Design:
         self.zhou_T_bound = (1.0 + self.zhou_delta0) / self.gamma0
 
     # --- output -----------------------------------------------------------------------------
+    def touching_point(self) -> NDArray:
+        """The point of Omega on the boundary of E(gamma0) (Omega.touching_point of P(gamma0))."""
+        P0 = self.zhou_P0(self.gamma0) if self.law == "zhou2020" else self.ple.P(self.gamma0)
+        return self.spec.omega.touching_point(P0)
+
     def summary(self) -> dict:
         """The JSON keys of `ptstab design --json`."""
         return {"n": self.n, "m": self.m, "gamma0": self.gamma0, "T_f": self.T_f,

@@ -1,6 +1,7 @@
 """Nested parametric Lyapunov equations (paper eqs. ple0/ple1): X, Y, P = Y - X and dP/dgamma."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,21 +83,34 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
     return P, B.T @ P
 
 
-def _solve_unit(At: NDArray, Bt: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def _inverse_spd(W: NDArray) -> NDArray:
+    C = np.linalg.cholesky(W)
+    Ci = sla.solve_triangular(C, np.eye(W.shape[0]), lower=True)
+    return _sym(Ci.T @ Ci)
+
+
+def _solve_unit(At: NDArray, Bt: NDArray, subtract: bool = False, derivatives: bool = True
+                ) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]:
     """X, P, dX/dgamma, dP/dgamma of the nested PLEs at gamma = 1 for the pair (At, Bt).
 
     X from eq. lyap0 (W = X^-1); P as the stabilizing solution of
     (At + I/2)^T P + P (At + I/2) - P Bt Bt^T P + 2 X = 0 (paper eq. ARE with Y = P + X, no
-    subtraction); the derivatives from the differentiated equations (proof of Item 6).
+    subtraction), or with `subtract` as Y - X, Y^-1 from eq. lyap00: four times cheaper at
+    n = 64 and as accurate where Y and X are not close, which holds in the staircase frame
+    for gamma >= rho_ref (lambda_max((Y + X)(Y - X)^-1) stays bounded as gamma -> inf, proof
+    of Item 4); the derivatives from the differentiated equations (proof of Item 6).
     """
     n, m = Bt.shape
     I = np.eye(n)
     BB = Bt @ Bt.T
-    W = _sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB))
-    C = np.linalg.cholesky(W)
-    Ci = sla.solve_triangular(C, I, lower=True)
-    X = _sym(Ci.T @ Ci)
-    P = _sym(sla.solve_continuous_are(At + 0.5 * I, Bt, 2.0 * X, np.eye(m)))
+    X = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)))
+    if subtract:
+        Y = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At + BB @ X + 0.5 * I, BB)))
+        P = _sym(Y - X)
+    else:
+        P = _sym(sla.solve_continuous_are(At + 0.5 * I, Bt, 2.0 * X, np.eye(m)))
+    if not derivatives:
+        return X, P, None, None
     F = At + BB @ X - 0.5 * I
     dX = _sym(sla.solve_continuous_lyapunov(F.T, X))
     Ac = At - BB @ P + 0.5 * I
@@ -146,18 +160,17 @@ def _orth_complement(V: NDArray, n: int) -> NDArray:
     return U[:, V.shape[1]:]
 
 
-def _range_basis(M: NDArray) -> NDArray:
+def _range_basis(M: NDArray, ref: float) -> NDArray:
+    """Orthonormal basis of range(M); singular values <= RANK_TOL * ref count as zero (ref:
+    the norm M would have without cancellation, e.g. ||q||^j for M = q^j)."""
     U, s, _ = np.linalg.svd(M)
-    if s.size == 0 or s[0] == 0:
-        return np.zeros((M.shape[0], 0))
-    return U[:, : int(np.sum(s > RANK_TOL * s[0]))]
+    return U[:, : int(np.sum(s > RANK_TOL * ref))]
 
 
-def _null_basis(M: NDArray) -> NDArray:
+def _null_basis(M: NDArray, ref: float) -> NDArray:
+    """Orthonormal basis of the null space of M, with the rank decided as in _range_basis."""
     _, s, Vt = np.linalg.svd(M)
-    top = s[0] if s.size else 0.0
-    rank = int(np.sum(s > RANK_TOL * top)) if top > 0 else 0
-    return Vt[rank:].T
+    return Vt[int(np.sum(s > RANK_TOL * ref)):].T
 
 
 @dataclass(frozen=True)
@@ -197,23 +210,24 @@ class _CriticalFrame:
             w = float(np.mean(cluster))
             w = 0.0 if w <= radius else w
             q = A if w == 0.0 else A @ A + w * w * np.eye(n)
+            qn = max(float(np.linalg.norm(q, 2)), np.finfo(float).tiny)
             power, depth, dim = np.eye(n), 0, 0
             while depth < n:
                 power = q @ power
-                grown = _null_basis(power).shape[1]
+                grown = _null_basis(power, qn ** (depth + 1)).shape[1]
                 if grown == dim:
                     break
                 depth, dim = depth + 1, grown
             if dim == 0:
                 continue  # near the axis but not on it: part of the stable complement
-            Zw = _null_basis(np.linalg.matrix_power(q, depth))
+            Zw = _null_basis(np.linalg.matrix_power(q, depth), qn ** depth)
             qM = Zw.T @ q @ Zw
             V = np.zeros((dim, 0))
             lev: list[float] = []
             for j in range(depth - 1, -1, -1):
-                R = _range_basis(np.linalg.matrix_power(qM, j)) if j else np.eye(dim)
+                R = _range_basis(np.linalg.matrix_power(qM, j), qn ** j) if j else np.eye(dim)
                 R = R - V @ (V.T @ R)
-                new = _range_basis(R)[:, : dim - V.shape[1]] if R.size else R
+                new = _range_basis(R, 1.0)[:, : dim - V.shape[1]] if R.size else R
                 V = np.hstack([V, new])
                 lev += [float(j)] * new.shape[1]
             blocks.append(Zw @ V)
@@ -268,7 +282,8 @@ class NestedPLE:
     Pi the unit-gamma solution for (S^-1 A S / gamma, S^-1 B), in a frame S = S(gamma)
     chosen so that Pi stays O(1):
 
-    * large gamma (gamma >= rho_ref, the frequency scale of (A, B)): the orthogonal
+    * large gamma (gamma >= gamma_switch, where its scaled data become smaller than the
+      critical frame's; about the frequency scale of (A, B)): the orthogonal
       controllability staircase A_h = Q^T A Q with w_k = gamma^(k-1) x_k on block k. The
       scaled pair tends to the block-shift of the paper's proof of Item 4, so the limit
       gamma -> infinity is evaluated exactly;
@@ -321,6 +336,35 @@ class NestedPLE:
             self._unit = (X, Pi, grade * X, grade * Pi)
         else:
             self.critical = _CriticalFrame.build(system.A, system.B, scale)
+        self.gamma_switch = self._switch_point()
+
+    def _frame_size(self, gamma: float) -> tuple[float, float]:
+        """||A~|| + ||B~|| of the staircase and the critical frame at gamma: the frame with the
+        smaller scaled data is the better conditioned one (both tend to O(1) at their end)."""
+        with np.errstate(over="ignore"):
+            stair = np.linalg.norm(self._staircase_scaled(gamma, gamma)) + np.linalg.norm(self.Bh)
+            At, Bt, _ = self.critical.scaled(gamma)
+            crit = np.linalg.norm(At) + np.linalg.norm(Bt)
+        return float(stair), float(crit)
+
+    def _switch_point(self) -> float:
+        """Where the staircase frame takes over from the critical one.
+
+        For a nilpotent A (every entry of the critical frame's scaled A~ grows with gamma, every
+        entry of the staircase's falls) the gamma where the staircase's scaled data become the
+        smaller (bisection in ln gamma); otherwise the frequency scale rho_ref, since the
+        critical frame's rotation and stable blocks scale like 1/gamma whatever the size.
+        """
+        if self.homogeneous:
+            return 0.0
+        if not self.critical.nilpotent:
+            return self.rho_ref
+        lo, hi = math.log(self.rho_ref) - 40.0, math.log(self.rho_ref) + 40.0
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            stair, crit = self._frame_size(math.exp(mid))
+            lo, hi = (lo, mid) if stair <= crit else (mid, hi)
+        return math.exp(hi)
 
     # --- frames -----------------------------------------------------------------------------
     def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
@@ -333,17 +377,18 @@ class NestedPLE:
             return self.Ah * factor
         return self.Ah * np.power(rho, self.E) / gamma
 
-    def _frame(self, gamma: float):
+    def _frame(self, gamma: float, derivatives: bool = True):
         """(X~, P~, X~', P~', Bw, D, M): P = gamma M^T (D D^T * P~) M, dP = M^T (D D^T * P~') M,
         Bw = D * (M B) the input matrix in the frame (for the gain)."""
         if self.homogeneous:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*self._unit, self.Bh, D, self.Q.T)
-        if gamma >= self.rho_ref:
+        if gamma >= self.gamma_switch:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
-            return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh), self.Bh, D, self.Q.T)
+            return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh, subtract=True,
+                                 derivatives=derivatives), self.Bh, D, self.Q.T)
         At, Bt, D = self.critical.scaled(gamma)
-        return (*_solve_unit(At, Bt), Bt, D, self.critical.Zi)
+        return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self.critical.Zi)
 
     def _check_gamma(self, gamma) -> float:
         gamma = float(gamma)
@@ -368,7 +413,7 @@ class NestedPLE:
     def P(self, gamma: float) -> NDArray:
         """P(gamma) in system coordinates."""
         gamma = self._check_gamma(gamma)
-        _, PiP, _, _, _, D, M = self._frame(gamma)
+        _, PiP, _, _, _, D, M = self._frame(gamma, derivatives=False)
         return gamma * self._back(M, D, PiP)
 
     def P_and_dP(self, gamma: float) -> tuple[NDArray, NDArray]:
@@ -383,8 +428,25 @@ class NestedPLE:
         of P~ instead of that of the system-coordinate P.
         """
         gamma = self._check_gamma(gamma)
-        _, PiP, _, _, Bw, D, M = self._frame(gamma)
+        _, PiP, _, _, Bw, D, M = self._frame(gamma, derivatives=False)
         return gamma * (Bw.T @ PiP) @ (D[:, None] * M)
+
+    def gain_table_row(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(P, B^T P, |P| bound, |B^T P| bound) for the run table.
+
+        The bounds (|DM|^T |P~| |DM| gamma and the like) are what rounding in the way back
+        from the frame can reach in each entry: a graded P in its own coordinates (a chain,
+        the paper's example) keeps every entry to full relative accuracy, a rotated one only
+        to eps ||P||, and the table is built to that accuracy, not beyond.
+        """
+        gamma = self._check_gamma(gamma)
+        _, PiP, _, _, Bw, D, M = self._frame(gamma, derivatives=False)
+        DM = D[:, None] * M
+        P = gamma * _sym(DM.T @ PiP @ DM)
+        Pb = gamma * (np.abs(DM).T @ np.abs(PiP) @ np.abs(DM))
+        K = gamma * (Bw.T @ PiP) @ DM
+        Kb = gamma * (np.abs(Bw).T @ np.abs(PiP)) @ np.abs(DM)
+        return P, K, Pb, Kb
 
     def h_stats_at(self, gamma: float) -> HStats:
         """delta, tr H, tr H^2 at gamma in [0, inf], both limits included.

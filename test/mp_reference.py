@@ -1,0 +1,53 @@
+"""P(gamma) for any small (A, B) in 60-digit arithmetic, independent of ptstab_ros.core.
+
+The paper's own construction (eqs. lyap0, lyap00): W = X^-1 and W_Y = Y^-1 from two
+Lyapunov equations solved in Kronecker form, P = Y - X. In double precision this loses the
+digits the package's frames exist to keep; at 60 digits the subtraction and the inverses are
+harmless for the plants of the tests (n <= 8), so it is an oracle for every class.
+"""
+import mpmath as mp
+import numpy as np
+
+DIGITS = 60
+
+
+def _lyap(F, C):
+    """Solve F W + W F^T = C in mpmath (Kronecker form over the upper triangle)."""
+    n = F.rows
+    idx = [(i, j) for i in range(n) for j in range(i, n)]
+    pos = {ij: k for k, ij in enumerate(idx)}
+    M = mp.zeros(len(idx), len(idx))
+    rhs = mp.zeros(len(idx), 1)
+    for k, (i, j) in enumerate(idx):
+        rhs[k] = C[i, j]
+        for l in range(n):
+            M[k, pos[tuple(sorted((l, j)))]] += F[i, l]
+            M[k, pos[tuple(sorted((i, l)))]] += F[j, l]
+    w = mp.lu_solve(M, rhs)
+    W = mp.zeros(n, n)
+    for k, (i, j) in enumerate(idx):
+        W[i, j] = W[j, i] = w[k]
+    return W
+
+
+def P_mp(A: np.ndarray, B: np.ndarray, gamma: float):
+    """P(gamma) as an mpmath matrix (DIGITS digits)."""
+    with mp.workdps(DIGITS):
+        n = A.shape[0]
+        A_ = mp.matrix(A.tolist())
+        B_ = mp.matrix(B.tolist())
+        g = mp.mpf(gamma)
+        BB = B_ * B_.T
+        X = _lyap(A_ - mp.eye(n) * (g / 2), -BB) ** -1
+        Y = _lyap(A_ + BB * X + mp.eye(n) * (g / 2), BB) ** -1
+        return Y - X
+
+
+def metric(P: np.ndarray, P_exact) -> float:
+    """||P_exact^-1/2 (P - P_exact) P_exact^-1/2|| (1-norm), evaluated at DIGITS digits."""
+    with mp.workdps(DIGITS):
+        E = P_exact if isinstance(P_exact, mp.matrix) else mp.matrix(np.asarray(P_exact).tolist())
+        C = mp.cholesky(E)
+        Ci = C ** -1
+        R = Ci * (mp.matrix(P.tolist()) - E) * Ci.T
+        return float(mp.mnorm(R, 1))
