@@ -33,11 +33,15 @@ TOPIC_TYPES = {
 }
 DEFAULT_TOPICS = list(TOPIC_TYPES)
 
-# Deep subscription queues: a burst while the executor is busy flushing is kept, not dropped
-# (1 s at 1 kHz; the publishers keep as many, see ptstab_ros.wire.PUB_QOS).
-_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+# Deep subscription queues: DDS keeps receiving while this node's executor is busy (flushing a
+# chunk, or starved by the loop's processes on a loaded 2-core host), and a keep-last reader
+# overwrites what the executor has not taken yet. 1000 (0.57 s of a 1750-steps/s lockstep run)
+# lost about 100 states, inputs and statuses twice in CI; 10000 holds 5 s of such a run
+# (about 2 MB per topic).
+_RUN_DEPTH = 10000
+_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_RUN_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-_RUN_QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+_RUN_QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_RUN_DEPTH,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
