@@ -100,14 +100,21 @@ def cmd_simulate(args) -> int:
     p = _params(args)
     spec = spec_from_params(p)
     d = Design(spec)
-    x0 = x0_from_params(p, d.n)
+    x0_source = "given"
+    if "x0" in p and np.size(p["x0"]):
+        x0 = x0_from_params(p, d.n)
+    else:
+        x0, x0_source = d.touching_point(), "the point where Omega touches E(gamma0)"
+        if not args.json:
+            print(f"no x0 given: starting from {x0_source}, x0 = {x0.tolist()}", file=sys.stderr)
     from .core.simulate import simulate
     t_end = args.t_end if args.t_end is not None else d.T + 1.0
     bar, update = _progress(t_end, "simulate", not args.json and sys.stderr.isatty())
     res = simulate(d, x0, t_end=t_end, dt=args.dt, law=args.law or spec.law, progress=update)
     if bar is not None:
         bar.close()
-    out = {k: res.metrics[k] for k in ("u_max", "E_u", "x_norm_T")}
+    out = {k: res.metrics[k] for k in ("u_max", "E_u", "x_norm_T", "x_norm_T_rel")}
+    out.update(x0=x0.tolist(), x0_source=x0_source)
     if res.law == "song2017":
         out.update(U_max=res.metrics["U_max"], E_U=res.metrics["E_U"])
     if args.plot:
@@ -119,7 +126,8 @@ def cmd_simulate(args) -> int:
     else:
         print(f"{res.law}: T = {d.T:g}, T_c = {d.T_c:g}, gamma0 = {d.gamma0:.6g}, x0 = {x0.tolist()}")
         for key, value in out.items():
-            print(f"  {key:<9} {value:.6g}")
+            if isinstance(value, float):
+                print(f"  {key:<9} {value:.6g}")
         print(f"  ||x(T)||/||x0|| = {res.metrics['x_norm_T_rel']:.3e}, time saturated "
               f"{res.metrics['time_saturated']:.3g} s")
         if args.plot:

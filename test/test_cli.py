@@ -36,14 +36,16 @@ def test_simulate_json_and_plot(tmp_path):
     r = ptstab("simulate", "--params-file", str(PAPER_EXAMPLE), "--json", "--plot", str(png))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["u_max", "E_u", "x_norm_T"]
+    assert list(out) == ["u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source"]
+    assert out["x0"] == [0.5, -0.5, 0.5, -0.5] and out["x0_source"] == "given"
     assert out["u_max"] <= 1.0 and out["x_norm_T"] <= 1e-8
     assert png.stat().st_size > 10_000
     r = ptstab("simulate", "--json", "--law", "song2017", "--x0", "1.5,-1.5,1.5,-1.5",
                "--D", "3", "--gamma0", "0.032")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert set(out) == {"u_max", "E_u", "x_norm_T", "U_max", "E_U"} and out["U_max"] > 1.0
+    assert set(out) == {"u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source", "U_max",
+                        "E_U"} and out["U_max"] > 1.0
 
 
 @pytest.mark.parametrize("args,message", [

@@ -365,21 +365,41 @@ class Design:
         the exact limits at gamma -> inf (block shift) and gamma -> 0 (critical frame).
         """
         ple = self.ple
-        floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, 0.1 * self.gamma0))
         top = math.log(self.gamma0)
-        PiecewiseChebyshev.fit(lambda v: self._stats_at(math.exp(v)), floor, top, degree=16,
-                               tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
-                               min_width=TABLE_MIN_WIDTH * (top - floor),
-                               max_segments=TABLE_MAX_SEGMENTS)
-        limits = [ple.h_stats_at(np.inf).delta, ple.h_stats_at(0.0).delta]
+        floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, 0.1 * self.gamma0))
+        limits = [ple.h_stats_at(np.inf).delta]
+        numerical = (np.linalg.LinAlgError, ValueError, ArithmeticError)
+        # Below gamma0 only the reported value of delta_c depends on delta (the schedule runs
+        # on gamma >= gamma0): where the small-gamma frame cannot be solved (a badly scaled
+        # plant with oscillatory Jordan blocks), the search range is shortened and the range
+        # covered is reported as delta_c_floor.
+        self.delta_c_floor = 0.0
+        try:
+            limits.append(ple.h_stats_at(0.0).delta)
+        except numerical:
+            self.delta_c_floor = math.exp(floor)
+        while floor < top:
+            try:
+                PiecewiseChebyshev.fit(lambda v: self._stats_at(math.exp(v)), floor, top,
+                                       degree=16, tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
+                                       min_width=TABLE_MIN_WIDTH * (top - floor),
+                                       max_segments=TABLE_MAX_SEGMENTS)
+                break
+            except numerical:
+                floor = min(top, floor + 0.25 * (top - floor) + 1.0)
+                self.delta_c_floor = math.exp(floor)
         logs = np.log(np.array(sorted(self._delta_samples)))
         vals = np.array([self._delta_samples[g] for g in sorted(self._delta_samples)])
         best = float(np.max(vals))
         for k in np.argsort(-vals)[:SUP_CANDIDATES]:
             lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, logs.size - 1)]
             if hi > lo:
-                res = minimize_scalar(lambda v: -ple.h_stats_at(math.exp(v)).delta,
-                                      bounds=(lo, hi), method="bounded",
+                def neg_delta(v: float) -> float:
+                    try:
+                        return -ple.h_stats_at(math.exp(v)).delta
+                    except numerical:
+                        return math.inf
+                res = minimize_scalar(neg_delta, bounds=(lo, hi), method="bounded",
                                       options={"xatol": 1e-10})
                 best = max(best, -float(res.fun))
         return float(max([best] + limits))
@@ -633,7 +653,8 @@ class Design:
         from .. import __version__
         d = {"spec": self.spec.to_dict(), "version": __version__}
         d.update(self.summary())
-        d.update({"gamma0_max": self.gamma0_max, "bound": self.bound, "eta": self.eta,
+        d.update({"gamma0_max": self.gamma0_max,
+                  "delta_c_floor": getattr(self, "delta_c_floor", 0.0), "bound": self.bound, "eta": self.eta,
                   "schedule": self.schedule, "law": self.law, "u_max": self.system.u_max,
                   "omega": self.spec.omega.to_dict(), "A": self.system.A.tolist(),
                   "B": self.system.B.tolist()})

@@ -152,6 +152,43 @@ def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDAr
     return X, P
 
 
+def _homogenizing_similarity(Ah: NDArray, blocks: list[int], scale: float) -> NDArray | None:
+    """Block upper triangular T (identity diagonal blocks) with T^-1 A_h T block subdiagonal,
+    or None when there is none.
+
+    Such a T keeps the staircase flags and B_h, so the pair is then homogeneous in the new
+    coordinates: integrator chains after any similarity (not only an orthogonal one). Column
+    block j + 1 of T follows from column block j of A_h T = T N (N the subdiagonal blocks of
+    A_h): T_(i, j+1) N_(j+1, j) = (A_h T)_(i, j) for i <= j, solvable since N_(j+1, j) has full
+    row rank; the last column block must give A_h T_(:, last) = 0.
+    """
+    edges = np.cumsum([0] + blocks)
+    K = len(blocks)
+    n = int(edges[-1])
+    T = np.eye(n)
+
+    def blk(k: int) -> slice:
+        return slice(int(edges[k]), int(edges[k + 1]))
+    for j in range(K - 1):
+        N = Ah[blk(j + 1), blk(j)]
+        rhs = Ah[: edges[j + 1], :] @ T[:, blk(j)]
+        sol, *_ = np.linalg.lstsq(N.T, rhs.T, rcond=None)
+        T[: edges[j + 1], blk(j + 1)] = sol.T
+        if np.linalg.norm(sol.T @ N - rhs) > HOMOGENEOUS_TOL * scale * np.linalg.norm(T):
+            return None
+    if np.linalg.norm(Ah @ T[:, blk(K - 1)]) > HOMOGENEOUS_TOL * scale * np.linalg.norm(T):
+        return None
+    if np.linalg.cond(T) > 1.0 / HOMOGENEOUS_TOL:
+        return None
+    return T
+
+
+def _ordered_schur(A: NDArray, pick) -> tuple[NDArray, int]:
+    """Real Schur vectors of A with the eigenvalues selected by pick(re, im) first."""
+    _, U, sdim = sla.schur(A, output="real", sort=pick)
+    return U, int(sdim)
+
+
 def _orth_complement(V: NDArray, n: int) -> NDArray:
     """Orthonormal basis of the orthogonal complement of range(V) in R^n."""
     if V.shape[1] == 0:
@@ -194,7 +231,10 @@ class _CriticalFrame:
     nilpotent: bool      # every eigenvalue 0 and no stable part: the limit gamma -> 0 exists
 
     @classmethod
-    def build(cls, A: NDArray, B: NDArray, scale: float) -> "_CriticalFrame":
+    def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> "_CriticalFrame":
+        """The frame of A; with graded=False every level is 0 (the fallback when the Jordan
+        chains cannot be resolved in floating point, e.g. after a badly conditioned similarity:
+        correct, but without the small-gamma accuracy of the grading)."""
         n = A.shape[0]
         radius = AXIS_TOL * scale
         ev = np.linalg.eigvals(A)
@@ -209,19 +249,25 @@ class _CriticalFrame:
         for cluster in clusters:
             w = float(np.mean(cluster))
             w = 0.0 if w <= radius else w
-            q = A if w == 0.0 else A @ A + w * w * np.eye(n)
-            qn = max(float(np.linalg.norm(q, 2)), np.finfo(float).tiny)
-            power, depth, dim = np.eye(n), 0, 0
-            while depth < n:
-                power = q @ power
-                grown = _null_basis(power, qn ** (depth + 1)).shape[1]
-                if grown == dim:
-                    break
-                depth, dim = depth + 1, grown
-            if dim == 0:
-                continue  # near the axis but not on it: part of the stable complement
-            Zw = _null_basis(np.linalg.matrix_power(q, depth), qn ** depth)
-            qM = Zw.T @ q @ Zw
+
+            def pick(x, y, w=w):
+                return (np.abs(x) <= radius) & (np.abs(np.abs(y) - w) <= radius)
+            # An orthonormal basis of the invariant subspace E_w from the ordered real Schur
+            # form (backward stable), not from null spaces of q^k (which square the condition).
+            U, sdim = _ordered_schur(A, pick)
+            if sdim == 0:
+                continue
+            Zw = U[:, :sdim]
+            M = Zw.T @ A @ Zw
+            if w != 0.0:
+                w = float(np.mean(np.abs(np.linalg.eigvals(M).imag)))
+            qM = M if w == 0.0 else M @ M + w * w * np.eye(sdim)
+            qn = max(float(np.linalg.norm(qM, 2)), np.finfo(float).tiny)
+            power, depth = np.eye(sdim), 0
+            while depth < (sdim if graded else 1) and _range_basis(power, qn ** depth).shape[1] > 0:
+                power = qM @ power
+                depth += 1
+            dim = sdim
             V = np.zeros((dim, 0))
             lev: list[float] = []
             for j in range(depth - 1, -1, -1):
@@ -232,7 +278,7 @@ class _CriticalFrame:
                 lev += [float(j)] * new.shape[1]
             blocks.append(Zw @ V)
             levels += lev
-            zero_freq += [w == 0.0] * dim
+            zero_freq += [w == 0.0 and graded] * dim
         Zc = np.hstack(blocks) if blocks else np.zeros((n, 0))
         Zs = _orth_complement(Zc, n)
         Z = np.hstack([Zc, Zs])
@@ -251,6 +297,8 @@ class _CriticalFrame:
         level_eq = (lv[:, None] == lv[None, :]) & zf[:, None] & zf[None, :]
         structural = crit_col & (~same | below | (same & level_eq))
         noise = float(np.max(np.abs(Ahat[structural]))) if structural.any() else 0.0
+        if noise > 1e-6 * scale and graded:
+            return cls.build(A, B, scale, graded=False)
         if noise > 1e-6 * scale:
             raise DesignError(
                 "the frame of the imaginary-axis modes of A could not be built (an invariant"
@@ -315,9 +363,19 @@ class NestedPLE:
         self.s = np.concatenate([np.full(r, k, float) for k, r in enumerate(blocks)])
         self.E = self.s[:, None] - self.s[None, :]
         off = self.E <= 0.0
+        # M maps system coordinates to the homogeneous frame: Q^T, or T^-1 Q^T when a block
+        # upper triangular similarity T removes the staircase's diagonal and upper blocks.
+        self._M = Q.T
         self.homogeneous = bool(np.max(np.abs(Ah[off]), initial=0.0) <= HOMOGENEOUS_TOL * scale)
         if self.homogeneous:
             Ah = np.where(off, 0.0, Ah)
+        else:
+            T = _homogenizing_similarity(Ah, blocks, scale)
+            if T is not None:
+                self.homogeneous = True
+                Ti = np.linalg.inv(T)
+                Ah = np.where(off, 0.0, Ti @ Ah @ T)
+                self._M = Ti @ Q.T
         self.Ah, self.Bh = Ah, Bh
         eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
         edges = np.cumsum([0] + blocks)
@@ -382,7 +440,7 @@ class NestedPLE:
         Bw = D * (M B) the input matrix in the frame (for the gain)."""
         if self.homogeneous:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
-            return (*self._unit, self.Bh, D, self.Q.T)
+            return (*self._unit, self.Bh, D, self._M)
         if gamma >= self.gamma_switch:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh, subtract=True,
