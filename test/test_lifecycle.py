@@ -20,8 +20,26 @@ class Lifecycle:
         self.change = peer.node.create_client(ChangeState, '/controller/change_state')
         self.get = peer.node.create_client(GetState, '/controller/get_state')
 
+    def _call_read_only(self, client, request):
+        """A request that changes nothing, asked again if its response is lost: right after a
+        service is ready its response writer may not have matched this client yet (the DDS
+        race test_readme.py also meets)."""
+        assert client.wait_for_service(timeout_sec=10.0)
+        for _ in range(3):
+            future = client.call_async(request)
+            if self.peer.ros.spin_until(future.done, 10.0):
+                return future.result()
+            client.remove_pending_request(future)
+        raise AssertionError(f'{client.srv_name} did not answer 3 requests in 30 s')
+
     def state(self) -> str:
-        return self.peer.call(self.get, self.GetState.Request()).current_state.label
+        return self._call_read_only(self.get, self.GetState.Request()).current_state.label
+
+    def warm_up(self) -> None:
+        """A transition that does not exist: refused, changes nothing, matches the responses."""
+        request = self.ChangeState.Request()
+        request.transition.label = 'no_such_transition'
+        assert self._call_read_only(self.change, request).success is False
 
     def transition(self, label: str) -> bool:
         request = self.ChangeState.Request()
@@ -34,6 +52,7 @@ def wait_services(peer: Peer, lifecycle: Lifecycle, proc: NodeProcess) -> None:
                              and lifecycle.get.service_is_ready()
                              and peer.set_client.service_is_ready(), STARTUP_TIMEOUT, proc)
     assert ok, proc.output()
+    lifecycle.warm_up()
 
 
 def input_publishers(peer: Peer) -> int:
