@@ -1,5 +1,12 @@
-"""Benchmark plants meeting Assumption 1: the paper's example and n = 16, 64 relatives of it."""
+"""Plants meeting Assumption 1, one or more per class the package handles.
+
+The paper's example and its n = 16, 64 relatives (chain_blocks), integrator chains, chains
+of unequal lengths, Jordan blocks at +-i w, mixed spectra (zero, imaginary, stable),
+multi-input, and the same plants after an orthogonal change of coordinates or a similarity
+with cond(S) = 1e4 (`rotated`, `scaled`). Shared by bench/ and test/.
+"""
 import numpy as np
+import scipy.linalg as sla
 
 A_PAPER = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -2, -2.0]])
 B_PAPER = np.array([[0], [0], [0], [1.0]])
@@ -22,3 +29,78 @@ def chain_blocks(n: int, seed: int = 0):
         B[4 * i + 3, i] = 1.0
     Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
     return Q @ A @ Q.T, Q @ B
+
+
+def chain(n: int):
+    """x_1' = x_2, ..., x_n' = u: A the shift, B = e_n."""
+    A = np.eye(n, k=1)
+    B = np.zeros((n, 1))
+    B[-1, 0] = 1.0
+    return A, B
+
+
+def chains(*lengths: int):
+    """Decoupled chains of the given lengths, one input each (controllability indices)."""
+    parts = [chain(k) for k in lengths]
+    return sla.block_diag(*[a for a, _ in parts]), sla.block_diag(*[b for _, b in parts])
+
+
+def oscillator_jordan(w: float, k: int):
+    """A real Jordan block of size k at +-i w (repeated imaginary-axis modes), input on the
+    last state."""
+    R = np.array([[0.0, w], [-w, 0.0]])
+    A = np.kron(np.eye(k), R) + np.kron(np.eye(k, k=1), np.eye(2))
+    B = np.zeros((2 * k, 1))
+    B[-1, 0] = 1.0
+    return A, B
+
+
+def mixed_single():
+    """Double integrator, an oscillator at 2 rad/s and a stable pair -1 +- i, one input."""
+    A = sla.block_diag(chain(2)[0], [[0.0, 2.0], [-2.0, 0.0]], [[-1.0, 1.0], [-1.0, -1.0]])
+    B = np.zeros((6, 1))
+    B[[1, 3, 5], 0] = 1.0
+    return A, B
+
+
+def mixed_multi(n: int = 8, m: int = 2, seed: int = 3):
+    """Double integrator, oscillator, stable pair and stable reals (n = 8), random B (n x m);
+    for n > 8 more of the same blocks (up to n = 20 and beyond)."""
+    rng = np.random.default_rng(seed)
+    base = [chain(2)[0], np.array([[0.0, 1.0], [-1.0, 0.0]]),
+            np.array([[-0.5, 2.0], [-2.0, -0.5]]), np.diag([-1.0, -3.0])]
+    blocks, size = [], 0
+    while size < n:
+        blk = base[len(blocks) % len(base)] * (1.0 + 0.1 * (len(blocks) // len(base)))
+        blocks.append(blk)
+        size += blk.shape[0]
+    A = sla.block_diag(*blocks)[:n, :n]
+    return A, rng.standard_normal((n, m))
+
+
+def rotated(A, B, seed: int = 0):
+    """(Q A Q^T, Q B) for a random orthogonal Q; returns Q too."""
+    n = A.shape[0]
+    Q, _ = np.linalg.qr(np.random.default_rng(seed).standard_normal((n, n)))
+    return Q @ A @ Q.T, Q @ B, Q
+
+
+def scaled(A, B, cond: float = 1e4, seed: int = 0):
+    """(S A S^-1, S B) for a random S with cond(S) = cond; returns S too. A ball of radius D
+    in the old coordinates is the ellipsoid {x : x^T S^-T S^-1 x <= D^2} in the new ones."""
+    n = A.shape[0]
+    rng = np.random.default_rng(seed)
+    U, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    S = U @ np.diag(np.logspace(0, -np.log10(cond), n)) @ V
+    return S @ A @ np.linalg.inv(S), S @ B, S
+
+
+CLASSES = {
+    "paper example (n = 4)": lambda: (A_PAPER.copy(), B_PAPER.copy()),
+    "chain of 10 integrators": lambda: chain(10),
+    "chains 4 + 2 (m = 2)": lambda: chains(4, 2),
+    "Jordan block at +-1.5i, size 2": lambda: oscillator_jordan(1.5, 2),
+    "mixed spectrum (n = 6)": mixed_single,
+    "mixed, n = 20, m = 2": lambda: mixed_multi(20, 2),
+}

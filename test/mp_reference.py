@@ -43,6 +43,13 @@ def P_mp(A: np.ndarray, B: np.ndarray, gamma: float):
         return Y - X
 
 
+def gain_mp(A: np.ndarray, B: np.ndarray, gamma: float) -> np.ndarray:
+    """B^T P(gamma), formed at DIGITS digits and rounded to double."""
+    with mp.workdps(DIGITS):
+        K = mp.matrix(B.T.tolist()) * P_mp(A, B, gamma)
+        return np.array(K.tolist(), dtype=float)
+
+
 def metric(P: np.ndarray, P_exact) -> float:
     """||P_exact^-1/2 (P - P_exact) P_exact^-1/2|| (1-norm), evaluated at DIGITS digits."""
     with mp.workdps(DIGITS):

@@ -70,7 +70,9 @@ def write_params(path: Path, params: dict) -> None:
 
 
 def _wait_graph(domain: int, timeout: float, procs: list) -> None:
-    """Until the recorder subscribes to /state and /design and the plant publishes /state."""
+    """Until the plant publishes /state and the recorder subscribes to it (the recorder
+    subscribes to a topic once it sees a publisher, like rosbag2, so /design only follows the
+    controller)."""
     with rosproc.RosContext(domain) as ros:
         probe = ros.node("fixture_probe")
 
@@ -79,7 +81,6 @@ def _wait_graph(domain: int, timeout: float, procs: list) -> None:
                 if proc.returncode is not None:
                     raise RuntimeError(f"{proc.cmd[0]} exited early:\n{proc.output()}")
             return (probe.count_subscribers("/state") >= 1
-                    and probe.count_subscribers("/design") >= 1
                     and probe.count_publishers("/state") >= 1)
 
         if not ros.spin_until(ready, timeout):
