@@ -1,6 +1,8 @@
-"""Design time (gamma0, delta_c, T_f, run table) for n = 4, 16, 64, and `ptstab reproduce` wall time.
+"""Design time per class of plant (bench/systems.py), the n = 64 bench system, and
+`ptstab reproduce` wall time.
 
-Run: .venv/bin/python bench/bench_design.py  (medians of 3; reproduce: one run, 4 cases)
+Run: .venv/bin/python bench/bench_design.py  (medians of 3 runs per class; n = 64 and
+reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s.
 """
 import subprocess
 import sys
@@ -12,24 +14,29 @@ import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from systems import chain_blocks  # noqa: E402
+from systems import CLASSES, chain_blocks  # noqa: E402
 
-from ptstab_ros.core import design as design_mod  # noqa: E402
 from ptstab_ros.core.design import Ball, design  # noqa: E402
+
+STEPS = ("ple", "gamma0", "delta_c", "T_f", "run_table", "total")
 
 
 def main():
-    print("| n | m | NestedPLE set-up [s] | gamma0 [s] | delta_c [s] | T_f [s] | run table [s] | total [s] |")
-    print("|---|---|---|---|---|---|---|---|")
-    for n, reps in ((4, 3), (16, 3), (64, 1)):
-        A, B = chain_blocks(n)
+    print("| plant | n | m | frames | gamma0 | delta_c | T_f | "
+          + " | ".join(f"{k} [s]" for k in STEPS) + " |")
+    print("|---|---|---|---|---|---|---|" + "---|" * len(STEPS))
+    cases = [(name, make, 3) for name, make in CLASSES.items()]
+    cases.append(("bench system n = 64, m = 16", lambda: chain_blocks(64), 1))
+    for name, make, reps in cases:
+        A, B = make()
         rows = []
         for _ in range(reps):
-            design_mod._DELTA_C_CACHE.clear()   # time delta_c every time
             d = design(A=A, B=B, omega=Ball(1.0))
-            rows.append([d.timings[k] for k in ("ple", "gamma0", "delta_c", "T_f", "run_table", "total")])
+            rows.append([d.timings[k] for k in STEPS])
         med = np.median(np.array(rows), axis=0)
-        print(f"| {n} | {d.m} | " + " | ".join(f"{v:.2f}" for v in med) + " |")
+        frames = "homogeneous" if d.ple.homogeneous else "staircase + critical"
+        print(f"| {name} | {d.n} | {d.m} | {frames} | {d.gamma0:.6g} | {d.delta_c:.6g} | "
+              f"{d.T_f:.6g} | " + " | ".join(f"{v:.2f}" for v in med) + " |", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "ptstab_ros.cli", "reproduce", "--out", tmp, "--json"],

@@ -65,7 +65,8 @@ def mixed_single():
 
 def mixed_multi(n: int = 8, m: int = 2, seed: int = 3):
     """Double integrator, oscillator, stable pair and stable reals (n = 8), random B (n x m);
-    for n > 8 more of the same blocks (up to n = 20 and beyond)."""
+    for n > 8 more of the same blocks at scaled frequencies (n = 20 has three double
+    integrators, so it needs m >= 3 for controllability)."""
     rng = np.random.default_rng(seed)
     base = [chain(2)[0], np.array([[0.0, 1.0], [-1.0, 0.0]]),
             np.array([[-0.5, 2.0], [-2.0, -0.5]]), np.diag([-1.0, -3.0])]
@@ -102,5 +103,5 @@ CLASSES = {
     "chains 4 + 2 (m = 2)": lambda: chains(4, 2),
     "Jordan block at +-1.5i, size 2": lambda: oscillator_jordan(1.5, 2),
     "mixed spectrum (n = 6)": mixed_single,
-    "mixed, n = 20, m = 2": lambda: mixed_multi(20, 2),
+    "mixed, n = 20, m = 3": lambda: mixed_multi(20, 3),
 }
