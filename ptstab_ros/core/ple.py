@@ -30,6 +30,11 @@ ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 REFINE_DIGITS = 40
+# Newton steps that turn Y - X into the Riccati solution (quadratic convergence: one step
+# reaches rounding level from the subtraction's start; the second is the margin), and the
+# relative residual they must reach, else the Riccati solver is used.
+NEWTON_STEPS = 2
+NEWTON_RESIDUAL = 1e-12
 REFINE_STEPS = 3
 
 
@@ -83,32 +88,51 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
     return P, B.T @ P
 
 
+def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | None:
+    """NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P; None unless the
+    result is positive definite with a residual at rounding level."""
+    for _ in range(NEWTON_STEPS):
+        R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
+        P = _sym(P + sla.solve_continuous_lyapunov((F - BB @ P).T, -R))
+    R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
+    size = np.linalg.norm(F.T @ P) + np.linalg.norm(P @ BB @ P) + 2.0 * np.linalg.norm(X)
+    if not np.all(np.isfinite(P)) or np.linalg.norm(R) > NEWTON_RESIDUAL * size:
+        return None
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return None
+    return P
+
+
 def _inverse_spd(W: NDArray) -> NDArray:
     C = np.linalg.cholesky(W)
     Ci = sla.solve_triangular(C, np.eye(W.shape[0]), lower=True)
     return _sym(Ci.T @ Ci)
 
 
-def _solve_unit(At: NDArray, Bt: NDArray, subtract: bool = False, derivatives: bool = True
+def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
                 ) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]:
     """X, P, dX/dgamma, dP/dgamma of the nested PLEs at gamma = 1 for the pair (At, Bt).
 
-    X from eq. lyap0 (W = X^-1); P as the stabilizing solution of
-    (At + I/2)^T P + P (At + I/2) - P Bt Bt^T P + 2 X = 0 (paper eq. ARE with Y = P + X, no
-    subtraction), or with `subtract` as Y - X, Y^-1 from eq. lyap00: four times cheaper at
-    n = 64 and as accurate where Y and X are not close, which holds in the staircase frame
-    for gamma >= rho_ref (lambda_max((Y + X)(Y - X)^-1) stays bounded as gamma -> inf, proof
-    of Item 4); the derivatives from the differentiated equations (proof of Item 6).
+    X from eq. lyap0 (W = X^-1). P starts as Y - X (Y^-1 from eq. lyap00), which loses the
+    digits that Y and X share (about log10(1/gamma) in the critical frame at small gamma),
+    and is then corrected by NEWTON_STEPS Newton steps on the residual of
+    (At + I/2)^T P + P (At + I/2) - P Bt Bt^T P + 2 X = 0 (paper eq. ARE with Y = P + X),
+    each one Lyapunov solve: for the paper's example the metric error goes from 8.5e-6 to
+    1e-15 at gamma = 1e-6 in one step, at a third of the cost of a Riccati solver (n = 64).
+    Should the steps not converge, the Schur-method Riccati solver decides. The derivatives
+    come from the differentiated equations (proof of Item 6).
     """
     n, m = Bt.shape
     I = np.eye(n)
     BB = Bt @ Bt.T
     X = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)))
-    if subtract:
-        Y = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At + BB @ X + 0.5 * I, BB)))
-        P = _sym(Y - X)
-    else:
-        P = _sym(sla.solve_continuous_are(At + 0.5 * I, Bt, 2.0 * X, np.eye(m)))
+    F = At + 0.5 * I
+    P = _newton_are(F, BB, X, _sym(_inverse_spd(_sym(sla.solve_continuous_lyapunov(
+        At + BB @ X + 0.5 * I, BB))) - X))
+    if P is None:
+        P = _sym(sla.solve_continuous_are(F, Bt, 2.0 * X, np.eye(m)))
     if not derivatives:
         return X, P, None, None
     F = At + BB @ X - 0.5 * I
@@ -443,7 +467,7 @@ class NestedPLE:
             return (*self._unit, self.Bh, D, self._M)
         if gamma >= self.gamma_switch:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
-            return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh, subtract=True,
+            return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh,
                                  derivatives=derivatives), self.Bh, D, self.Q.T)
         At, Bt, D = self.critical.scaled(gamma)
         return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self.critical.Zi)
