@@ -90,10 +90,11 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
 
 def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | None:
     """NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P; None unless the
-    result is positive definite with a residual at rounding level."""
-    for _ in range(NEWTON_STEPS):
-        R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
-        P = _sym(P + sla.solve_continuous_lyapunov((F - BB @ P).T, -R))
+    result is positive definite, stabilizing, with a residual at rounding level."""
+    with np.errstate(all="ignore"):
+        for _ in range(NEWTON_STEPS):
+            R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
+            P = _sym(P + sla.solve_continuous_lyapunov((F - BB @ P).T, -R))
     R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
     size = np.linalg.norm(F.T @ P) + np.linalg.norm(P @ BB @ P) + 2.0 * np.linalg.norm(X)
     if not np.all(np.isfinite(P)) or np.linalg.norm(R) > NEWTON_RESIDUAL * size:
@@ -101,6 +102,9 @@ def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | No
     try:
         np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
+        return None
+    # The stabilizing solution, not another one: F - BB P must be Hurwitz (Item 1).
+    if np.max(np.linalg.eigvals(F - BB @ P).real) >= 0.0:
         return None
     return P
 
@@ -129,8 +133,11 @@ def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
     BB = Bt @ Bt.T
     X = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)))
     F = At + 0.5 * I
-    P = _newton_are(F, BB, X, _sym(_inverse_spd(_sym(sla.solve_continuous_lyapunov(
-        At + BB @ X + 0.5 * I, BB))) - X))
+    try:
+        Y = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At + BB @ X + 0.5 * I, BB)))
+        P = _newton_are(F, BB, X, _sym(Y - X))
+    except np.linalg.LinAlgError:
+        P = None  # Y^-1 not numerically positive definite: no start for the Newton steps
     if P is None:
         P = _sym(sla.solve_continuous_are(F, Bt, 2.0 * X, np.eye(m)))
     if not derivatives:
