@@ -15,27 +15,9 @@ from math import comb
 import mpmath as mp
 import numpy as np
 
+from mp_reference import _lyap
+
 DIGITS = 80
-
-
-def _lyap(F, C):
-    """Solve F W + W F^T = C (mpmath, Kronecker form over the upper triangle)."""
-    n = F.rows
-    idx = [(i, j) for i in range(n) for j in range(i, n)]
-    pos = {ij: k for k, ij in enumerate(idx)}
-    M = mp.zeros(len(idx), len(idx))
-    rhs = mp.zeros(len(idx), 1)
-    for k, (i, j) in enumerate(idx):
-        rhs[k] = C[i, j]
-        for l in range(n):
-            # (F W)_ij = sum_l F_il W_lj ; (W F^T)_ij = sum_l W_il F_jl
-            M[k, pos[tuple(sorted((l, j)))]] += F[i, l]
-            M[k, pos[tuple(sorted((i, l)))]] += F[j, l]
-    w = mp.lu_solve(M, rhs)
-    W = mp.zeros(n, n)
-    for k, (i, j) in enumerate(idx):
-        W[i, j] = W[j, i] = w[k]
-    return W
 
 
 @lru_cache(maxsize=None)
