@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 import numpy as np
@@ -597,6 +597,27 @@ class Design:
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if self.sampled_spectral_radius(mid, eta) < 1.0 else (lo, mid)
         return lo
+
+    def retimed(self, T: float, T_c: float, eta: float | None = None) -> "Design":
+        """This design with another T, T_c (and eta): only the schedule's run table is rebuilt.
+
+        P(gamma), gamma0, delta_c, f and T_f do not depend on T, so the result equals
+        Design(spec with T, T_c, eta) at a fraction of its cost (used by the certificate's
+        choice of T_c and T, ptstab_ros.core.certificate).
+        """
+        import copy
+        spec = replace(self.spec, T=float(T), T_c=float(T_c),
+                       eta=self.eta if eta is None else float(eta))
+        if not (np.isfinite(spec.T) and spec.T > self.bound):
+            raise DesignError(f"T = {spec.T:g} is below the certified bound {self.bound:.6g}")
+        if not (np.isfinite(spec.T_c) and 0 < spec.T_c < spec.T):
+            raise DesignError(f"T_c must satisfy 0 < T_c < T = {spec.T:g}, got T_c = {spec.T_c:g}")
+        new = copy.copy(self)
+        new.spec, new.T, new.T_c, new.eta = spec, spec.T, spec.T_c, float(spec.eta)
+        new.timings = dict(self.timings)
+        new.gamma_c = new.gamma_of_t(new.T_c)
+        new._build_run_table()
+        return new
 
     # --- Zhou 2020 (single PLE) -------------------------------------------------------------
     def zhou_P0(self, g: float) -> NDArray:
