@@ -18,8 +18,8 @@ from .core.laws import make_law
 from .core.system import DesignError
 from .mcap_io import RunLog, TruncatedRunWarning, read_run
 
-__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "LoadedRun", "RunCheck", "analyze_run",
-           "check_run", "format_report", "load_run", "stamps_ns"]
+__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "ENVELOPE_RTOL", "LoadedRun", "RunCheck",
+           "analyze_run", "check_run", "format_report", "load_run", "stamps_ns"]
 
 # ||x(T)|| / ||x(0)|| below this counts as "x -> 0 at T". The paper's continuous-time
 # claim is exact convergence; in double precision the offline continuous loop of the paper
@@ -30,6 +30,9 @@ CONVERGENCE_TOL = 1e-6
 # the same code on the same doubles, so any difference beyond rounding means another law,
 # another design or a state other than the one logged.
 RECOMPUTE_TOL = 1e-9
+# V(t_k) against the certified envelope, and x(0) against Omega and E(gamma0): relative slack
+# for the rounding of V and of the level (both are computed from the same doubles).
+ENVELOPE_RTOL = 1e-9
 NS_PER_S = 1_000_000_000
 _SPEC_KEYS = ("A", "B", "u_max", "omega")
 # Recorded results a rebuilt design must reproduce (relative), else the record is not its own.
@@ -267,7 +270,8 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
     return bound, recompute, u_on_states
 
 
-def _convergence(run: LoadedRun) -> tuple[dict[str, Any], NDArray]:
+def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
+                 ) -> tuple[dict[str, Any], NDArray]:
     """||x|| at T_c and T relative to ||x(0)|| of the last maneuver; x != 0 before T."""
     rec = run.records[-1]
     design = rec.design
@@ -298,11 +302,11 @@ def _convergence(run: LoadedRun) -> tuple[dict[str, Any], NDArray]:
     elif x_T is None:
         holds = None
     else:
-        holds = x_T <= CONVERGENCE_TOL
+        holds = x_T <= tolerance
     conv = {"x0_norm": x0, "x_Tc_rel": at(design.T_c), "x_T_rel": x_T,
             "min_rel_before_T": float(norms[before].min() / x0) if before.size else None,
             "nonzero_before_T": nonzero, "reached_T": x_T is not None,
-            "t0": float(t[k0]), "t_last": t_last, "tolerance": CONVERGENCE_TOL,
+            "t0": float(t[k0]), "t_last": t_last, "tolerance": tolerance,
             "holds": holds}
     return conv, t
 
@@ -311,9 +315,12 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
     """All claims on a run: (RunCheck, LoadedRun, maneuver times of the states, u on them)."""
     run = load_run(path)
     bound, recompute, u_states = _recompute(run)
-    conv, t = _convergence(run)
+    cert = _certificate(run)
+    conv, t = _convergence(run, CONVERGENCE_TOL if cert is None else cert.epsilon_certified)
     d = run.records[-1].design
-    claims = [bound["holds"], conv["holds"], recompute["holds"]]
+    certified = _certificate_claims(run, cert, t)
+    claims = [bound["holds"], conv["holds"], recompute["holds"]] + [
+        c["holds"] for c in certified.values() if isinstance(c, dict) and "holds" in c]
     counts = run.log.counts()
     status = [c for topic, c in counts.items() if topic.rsplit("/", 1)[-1] == "status"]
     report = {
@@ -325,9 +332,78 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
         "samples": {"states": len(run.state_ns), "states_repeated": run.state_repeated,
                     "inputs": len(run.input_ns), "status": status[0] if status else 0},
         "input_bound": bound, "convergence": conv, "recompute": recompute,
+        **certified,
         "all_hold": all(c is not False for c in claims),
     }
     return RunCheck(report), run, t, u_states
+
+
+def _certificate(run: LoadedRun):
+    """The certificate of the last design record, recomputed from its design (None: no
+    certificate recorded, or a law without one)."""
+    from .core.certificate import certify
+    rec = run.records[-1]
+    recorded = rec.record.get("certificate")
+    if not isinstance(recorded, dict) or rec.design.law != "xie_zhou":
+        return None
+    try:
+        return certify(rec.design, float(recorded.get("sample_time") or 0.0),
+                       recorded.get("epsilon"), with_eta_max=False, eta=rec.eta)
+    except DesignError as exc:
+        raise _fail(run.log, f"the recorded design is not certified at its sample time: "
+                             f"{exc}") from None
+
+
+def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
+    """x(0) in Omega and in E(gamma0); V(t_k) under the certified envelope; the sample rate."""
+    from .core.laws import StatusEvaluator
+    rec = run.records[-1]
+    design = rec.design
+    keep = np.nonzero(t >= 0)[0]
+    k0 = keep[np.argmin(t[keep])]
+    x0 = run.x[k0]
+    omega = design.spec.omega
+    level = float(omega.level(np.outer(x0, x0)) if omega.kind != "points" else 0.0)
+    inside = _in_omega(omega, x0)
+    status = StatusEvaluator(design)
+    V0 = status(0.0, x0)[1]
+    limit = 4.0 if design.law != "zhou2020" else 1.0
+    out: dict[str, Any] = {"initial_set": {
+        "omega": omega.kind, "x0": x0.tolist(), "omega_measure": level,
+        "in_omega": inside, "V0": V0, "E_level": limit,
+        "in_E_gamma0": bool(V0 <= limit * (1 + ENVELOPE_RTOL)),
+        "holds": bool(inside and V0 <= limit * (1 + ENVELOPE_RTOL))}}
+    if cert is None:
+        return out
+    tk = t[keep]
+    V = np.array([status(tv, xv)[1] for tv, xv in zip(tk, run.x[keep])])
+    bound = cert.V_bound(tk, V0)
+    ratio = np.where(bound > 0, V / np.where(bound > 0, bound, 1.0), np.where(V > 0, np.inf, 0.0))
+    worst = int(np.argmax(ratio))
+    out["certificate"] = {**cert.to_dict(), "recorded": rec.record.get("certificate")}
+    out["envelope"] = {"max_ratio": float(ratio[worst]), "at_t": float(tk[worst]),
+                       "samples": int(tk.size), "tolerance": ENVELOPE_RTOL,
+                       "holds": bool(ratio[worst] <= 1.0 + ENVELOPE_RTOL)}
+    if cert.sample_time > 0:
+        gaps = np.diff(run.state_ns[keep]) / NS_PER_S
+        top = float(gaps.max()) if gaps.size else 0.0
+        out["sample_rate"] = {"sample_time": cert.sample_time, "max_interval": top,
+                              "holds": bool(top <= cert.sample_time * (1 + 1e-3))}
+    return out
+
+
+def _in_omega(omega, x0: NDArray) -> bool:
+    """x0 in the recorded initial set (ball, ellipsoid, convex hull of points)."""
+    if omega.kind == "ball":
+        return bool(np.linalg.norm(x0) <= omega.D * (1 + ENVELOPE_RTOL))
+    if omega.kind == "ellipsoid":
+        return bool(x0 @ omega.Q @ x0 <= 1 + ENVELOPE_RTOL)
+    from scipy.optimize import linprog
+    pts = omega.points
+    A_eq = np.vstack([pts.T, np.ones((1, len(pts)))])
+    b_eq = np.append(x0, 1.0)
+    res = linprog(np.zeros(len(pts)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    return bool(res.status == 0)
 
 
 def _fmt(value: float | None) -> str:
@@ -349,13 +425,30 @@ def format_report(report: dict[str, Any]) -> str:
          _verdict(c["nonzero_before_T"])),
         (f"||x(T_c)||/||x0|| (T_c = {d['T_c']:g} s)", _fmt(c["x_Tc_rel"]),
          "" if c["x_Tc_rel"] is not None else "not reached"),
-        (f"||x(T)||/||x0|| <= {CONVERGENCE_TOL:g} (T = {d['T']:g} s)",
-         _fmt(c["x_T_rel"]) if c["reached_T"] else f"run ends at t = {c['t_last']:g} s",
+        (f"||x(T)||/||x0|| <= {c['tolerance']:.3g} (T = {d['T']:g} s, "
+         + ("certified" + (f", dt = {report['certificate']['sample_time']:g} s"
+                           if report["certificate"]["sample_time"] else ", continuous time")
+            if "certificate" in report else "no certificate recorded") + ")",
+         ("observed " + _fmt(c["x_T_rel"])) if c["reached_T"]
+         else f"run ends at t = {c['t_last']:g} s",
          _verdict(c["holds"])),
         (f"u = law(t, x), |du| <= {RECOMPUTE_TOL:g}",
          f"max |du| = {_fmt(r['max_deviation'])} ({r['recomputed']} inputs)",
          _verdict(r["holds"])),
     ]
+    if "initial_set" in report:
+        i = report["initial_set"]
+        rows.append((f"x(0) in Omega ({i['omega']}) and in E(gamma0)",
+                     f"V(0) = {i['V0']:.6g} <= {i['E_level']:g}", _verdict(i["holds"])))
+    if "envelope" in report:
+        e = report["envelope"]
+        rows.append(("V(t) <= certified envelope at every sample",
+                     f"max V/bound = {e['max_ratio']:.3g} ({e['samples']} samples)",
+                     _verdict(e["holds"])))
+    if "sample_rate" in report:
+        q = report["sample_rate"]
+        rows.append((f"state intervals <= certified dt = {q['sample_time']:g} s",
+                     f"max interval = {q['max_interval']:.6g} s", _verdict(q["holds"])))
     w0 = max(len(row[0]) for row in rows)
     w1 = max(len(row[1]) for row in rows)
     lines = [f"file: {report['file']}" + (" (truncated)" if report["truncated"] else ""),

@@ -44,7 +44,7 @@ def default_params_file() -> str:
 
 def _params(args) -> dict:
     p = load_params_file(args.params_file or default_params_file(), "controller")
-    for name in ("D", "gamma0", "eta", "T", "T_c"):
+    for name in ("D", "gamma0", "eta", "T", "T_c", "sample_time", "epsilon"):
         value = getattr(args, name, None)
         if value is not None:
             p[name] = value
@@ -83,9 +83,27 @@ def _fmt(v) -> str:
 
 
 # --- commands ----------------------------------------------------------------------------------
+def _certified(args, p: dict):
+    """(Design, Certificate) of the parameters; eta chosen for a sampled loop without --eta."""
+    from .core.params import certified_from_params
+    given = args.eta is not None or any(item.split("=", 1)[0].strip() == "eta"
+                                        for item in (getattr(args, "param", None) or []))
+    return certified_from_params(p, choose_eta=not given and float(p.get("sample_time") or 0) > 0)
+
+
+def _certificate_keys(d: Design, cert) -> dict:
+    """The JSON keys of the certificate (ptstab design and simulate)."""
+    if cert is None:
+        return {"sample_time": 0.0, "epsilon": None, "epsilon_certified": None, "eta": d.eta}
+    return {"sample_time": cert.sample_time, "epsilon": cert.epsilon,
+            "epsilon_certified": cert.epsilon_certified, "eta": d.eta, "eta_max": cert.eta_max,
+            "x_Tc_bound": cert.x_Tc_bound}
+
+
 def cmd_design(args) -> int:
-    d = Design(spec_from_params(_params(args)))
+    d, cert = _certified(args, _params(args))
     out = d.summary()
+    out.update(_certificate_keys(d, cert))
     if args.json:
         print(json.dumps(out))
     else:
@@ -93,13 +111,22 @@ def cmd_design(args) -> int:
         for key, value in out.items():
             print(f"  {key:<11} {_fmt(value)}")
         print(f"  certified bound T > {d.bound:.6g}; largest admissible gamma0 = {d.gamma0_max:.6g}")
+        if cert is not None:
+            rate = (f"sampled at dt = {cert.sample_time:g} s" if cert.sample_time
+                    else "continuous time")
+            print(f"  certified ||x(T)|| <= {cert.epsilon_certified:.3g} ||x(0)|| ({rate}; "
+                  f"||x(T_c)|| <= {cert.x_Tc_bound:.3g} ||x(0)||)"
+                  + (f"; eta <= {cert.eta_max:g} certified" if cert.eta_max is not None else ""))
     return 0
 
 
 def cmd_simulate(args) -> int:
     p = _params(args)
+    if args.dt is not None and args.sample_time is None:
+        p["sample_time"] = args.dt      # --dt alone: the design certified for that rate
+    dt = args.dt if args.dt is not None else (args.sample_time or None)
     spec = spec_from_params(p)
-    d = Design(spec)
+    d, cert = _certified(args, p)
     x0_source = "given"
     if "x0" in p and np.size(p["x0"]):
         x0 = x0_from_params(p, d.n)
@@ -110,11 +137,13 @@ def cmd_simulate(args) -> int:
     from .core.simulate import simulate
     t_end = args.t_end if args.t_end is not None else d.T + 1.0
     bar, update = _progress(t_end, "simulate", not args.json and sys.stderr.isatty())
-    res = simulate(d, x0, t_end=t_end, dt=args.dt, law=args.law or spec.law, progress=update)
+    res = simulate(d, x0, t_end=t_end, dt=dt, law=args.law or spec.law, progress=update)
     if bar is not None:
         bar.close()
     out = {k: res.metrics[k] for k in ("u_max", "E_u", "x_norm_T", "x_norm_T_rel")}
     out.update(x0=x0.tolist(), x0_source=x0_source)
+    out.update(_certificate_keys(d, cert))
+    out.update(T=d.T, T_c=d.T_c, gamma_c=d.gamma_c)
     if res.law == "song2017":
         out.update(U_max=res.metrics["U_max"], E_U=res.metrics["E_U"])
     if args.plot:
@@ -130,6 +159,9 @@ def cmd_simulate(args) -> int:
                 print(f"  {key:<9} {value:.6g}")
         print(f"  ||x(T)||/||x0|| = {res.metrics['x_norm_T_rel']:.3e}, time saturated "
               f"{res.metrics['time_saturated']:.3g} s")
+        if cert is not None:
+            print(f"  certified ||x(T)||/||x0|| <= {cert.epsilon_certified:.3e}"
+                  f" ({'dt = %g s' % cert.sample_time if cert.sample_time else 'continuous time'})")
         if args.plot:
             print(f"  figure: {args.plot}")
     return 0
@@ -245,7 +277,7 @@ def cmd_margin(args) -> int:
     p = _params(args)
     d = Design(spec_from_params(p))
     x0 = x0_from_params(p, d.n) if "x0" in p else None
-    epsilon = args.epsilon if args.epsilon is not None else float(p.get("epsilon", EPSILON))
+    epsilon = args.epsilon if args.epsilon is not None else float(p.get("epsilon") or EPSILON)
     if args.points < 1 or args.steps < 1:
         raise UsageError(f"--points and --steps must be >= 1, got {args.points} and {args.steps}")
     res = margin(d, x0, epsilon=epsilon, points=args.points, steps=args.steps)
@@ -314,18 +346,30 @@ def _design_options(p: argparse.ArgumentParser) -> None:
                    help="any parameter of the file, e.g. --param 'B=[0,0,0,1]' (repeatable)")
 
 
+def _certificate_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sample-time", type=float, metavar="DT",
+                   help="certify the zero-order-hold loop at this sample time in s (T_c, and eta"
+                        " when --eta is not given, chosen for it); 0: continuous time")
+    p.add_argument("--epsilon", type=float,
+                   help="certified target ||x(T)|| <= epsilon ||x(0)|| (T_c, and T when"
+                        " automatic, chosen for it)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="ptstab", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("design", help="the certified design (gamma0, delta_c, T_f, T, T_c, gamma_c)")
     _design_options(p)
     p.add_argument("--law", help="|".join(LAWS))
+    _certificate_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=cmd_design)
     p = sub.add_parser("simulate", help="offline closed loop and the paper's metrics")
     _design_options(p)
     p.add_argument("--law", help="|".join(LAWS))
-    p.add_argument("--dt", type=float, help="sampled loop with zero-order hold (default: continuous time)")
+    p.add_argument("--dt", type=float, help="sampled loop with zero-order hold (default: continuous"
+                   " time); alone, also the sample time the design is certified for")
+    _certificate_options(p)
     p.add_argument("--t-end", type=float, help="end time (default T + 1)")
     p.add_argument("--json", action="store_true")
     p.add_argument("--plot", metavar="FILE.png", help="figure of ||x||, u and gamma_bar")

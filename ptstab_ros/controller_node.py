@@ -58,7 +58,7 @@ from ptstab_ros.robot_interface import RobotInterface
 from ptstab_ros.wire import PUB_QOS, SerializedJointState
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
-from ptstab_ros.core.params import DESIGN_PARAMETERS, spec_from_params
+from ptstab_ros.core.params import DESIGN_PARAMETERS, certified_from_params
 from ptstab_ros.core.system import DesignError
 
 __all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
@@ -90,7 +90,11 @@ DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not 
 ZERO_INPUT_PHASES = ('stopped', 'inactive')
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
             'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps',
-            'stale_events', 'maneuvers')
+            'stale_events', 'maneuvers', 'slow_samples')
+# A state stamp interval above the certified sample time by more than this share is outside
+# the sampled-data certificate (counted as slow_samples, WARN in /diagnostics); the share
+# covers the whole-ns rounding of stamps.
+SAMPLE_TIME_TOLERANCE = 1e-3
 
 _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
           'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
@@ -104,21 +108,33 @@ _NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta')
 class _Maneuver:
     """The frozen snapshot one state callback reads: design, law, status table, eta."""
 
-    __slots__ = ('design', 'law', 'status', 'eta', 'record')
+    __slots__ = ('design', 'law', 'status', 'eta', 'record', 'certificate', 'sample_ns')
 
-    def __init__(self, design: Design, law: Any, eta: float) -> None:
+    def __init__(self, design: Design, law: Any, eta: float, certificate: Any = None) -> None:
         self.design = design
         self.law = law
         self.status = StatusEvaluator(design)
         self.eta = eta
         self.record = json.loads(design.to_json())
+        self.certificate = certificate
+        if certificate is not None:
+            self.record['certificate'] = certificate.to_dict()
+        dt = certificate.sample_time if certificate is not None else 0.0
+        self.sample_ns = round(dt * NS_PER_S * (1 + SAMPLE_TIME_TOLERANCE)) if dt else 0
 
     @classmethod
-    def build(cls, design: Design, eta: float) -> '_Maneuver':
+    def build(cls, design: Design, eta: float, certificate: Any = None) -> '_Maneuver':
         law = make_law(design)
         if hasattr(law, 'set_eta'):
             law.set_eta(eta)
-        return cls(design, law, eta)
+        return cls(design, law, eta, certificate)
+
+    def check_eta(self, eta: float) -> None:
+        """A sampled-data certificate covers 0 <= eta <= eta_max only."""
+        cert = self.certificate
+        if cert is not None and cert.eta_max is not None and eta > cert.eta_max:
+            raise DesignError(f'eta = {eta:g} is not certified at sample_time = '
+                              f'{cert.sample_time:g} s: eta <= {cert.eta_max:g} is')
 
     def with_eta(self, eta: float) -> '_Maneuver':
         """The same design and tables with a law copy at another eta."""
@@ -178,6 +194,7 @@ class ControllerNode(LifecycleNode):
         self._stale_episode = False
         self._start_ns: int | None = None
         self._last_stamp_ns: int | None = None
+        self._max_interval_ns = 0
         self._last_state_wall = time.monotonic()
         self._last_x = np.empty(0)
         self._publishers_io: list[Any] = []   # the configured node's topics
@@ -207,7 +224,7 @@ class ControllerNode(LifecycleNode):
         """Build and validate the design, create the topics; a bad design stays unconfigured."""
         # rclpy turns an exception out of a transition callback into a silent error.
         try:
-            design = Design(spec_from_params(self._design_values()))
+            design, certificate = certified_from_params(self._design_values())
         except (DesignError, ValueError, TypeError) as exc:
             return self._configure_failed(f'invalid design: {_one_line(exc)}')
         try:
@@ -218,7 +235,7 @@ class ControllerNode(LifecycleNode):
             return self._configure_failed(f'invalid parameter: {_one_line(exc)}')
         self.configure_error = ''
         self._interface = interface
-        self._active = _Maneuver.build(design, self._eta)
+        self._active = _Maneuver.build(design, self._eta, certificate)
         self._bind_design_io()
         quiet = self._quiet
         self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS,
@@ -419,6 +436,9 @@ class ControllerNode(LifecycleNode):
             for p in params:
                 if p.name == 'eta':
                     self._check_eta(p.value)
+                    if self.configured() and not any(q.name in DESIGN_CHANGE_PARAMETERS
+                                                     for q in params):
+                        self._active.check_eta(float(p.value))
                 elif p.name == 'stale_timeout':
                     self._check_stale_timeout(p.value)
                 elif p.name == 'maneuver_start':
@@ -429,7 +449,7 @@ class ControllerNode(LifecycleNode):
                 eta = {p.name: _parameter_value(p) for p in params if p.name == 'eta'}
                 values = self._design_values({**self._pending_changes, **changes, **eta})
                 started = time.monotonic()
-                candidate = Design(spec_from_params(values))
+                candidate = certified_from_params(values)
                 # Building takes a second or two on this executor: not the plant's fault.
                 self._last_state_wall += time.monotonic() - started
                 self._candidate = (changes, candidate)
@@ -462,7 +482,7 @@ class ControllerNode(LifecycleNode):
             changes, candidate = self._candidate
             self._candidate = None
             self._pending_changes.update(changes)
-            self._pending = _Maneuver.build(candidate, self._eta)
+            self._pending = _Maneuver.build(candidate[0], self._eta, candidate[1])
             text = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
             self.get_logger().info(f'design change accepted ({text}): '
                                    f'{self._pending.describe()}; applies at the next ~/start')
@@ -547,6 +567,9 @@ class ControllerNode(LifecycleNode):
                 f'state: stamp {stamp_ns * 1e-9:.9f} s not after the last accepted '
                 f'{last * 1e-9:.9f} s; dropped', throttle_duration_sec=WARN_THROTTLE)
             return False
+        if last is not None and snap.sample_ns and stamp_ns - last > snap.sample_ns:
+            c['slow_samples'] += 1
+            self._max_interval_ns = max(self._max_interval_ns, stamp_ns - last)
         self._last_stamp_ns = stamp_ns
         if self._start_ns is None:
             self._start_maneuver(stamp_ns)
@@ -683,9 +706,13 @@ class ControllerNode(LifecycleNode):
         if self.phase == 'stale' or any(since[k] for k in ('dropped_length', 'dropped_nonfinite',
                                                            'dropped_stamp', 'dropped_joints')):
             level = DiagnosticStatus.WARN
+        message = self.phase
+        if since['slow_samples'] and level == DiagnosticStatus.OK:
+            level = DiagnosticStatus.WARN
+            message = (f'{self.phase}: {since["slow_samples"]} state intervals above the '
+                       'certified sample time')
         if since['nonfinite_inputs']:
             level = DiagnosticStatus.ERROR
-        message = self.phase
         values: list[tuple[str, Any]] = [('phase', self.phase)]
         if self._active is not None:
             d = self._active.design
@@ -693,6 +720,12 @@ class ControllerNode(LifecycleNode):
                        ('gamma_c', d.gamma_c), ('delta_c', d.delta_c), ('T_f', d.T_f),
                        ('eta', self._active.eta), ('law', d.law), ('schedule', d.schedule),
                        ('design_pending', self._pending is not None)]
+            cert = self._active.certificate
+            if cert is not None:
+                values += [('sample_time', cert.sample_time),
+                           ('epsilon_certified', cert.epsilon_certified),
+                           ('eta_max', cert.eta_max),
+                           ('max_state_interval', self._max_interval_ns / NS_PER_S)]
         elif self.configure_error:
             level = DiagnosticStatus.ERROR
             message = f'{self.phase}: configure failed: {self.configure_error}'

@@ -369,8 +369,10 @@ def certify_continuous(design: Design, epsilon: float | None = None) -> Certific
 
 
 def certify(design: Design, sample_time: float, epsilon: float | None = None,
-            seq: SampledSequence | None = None, with_eta_max: bool = True) -> Certificate:
-    """The certificate of the design as it is (its T, T_c, eta), at the sample time.
+            seq: SampledSequence | None = None, with_eta_max: bool = True,
+            eta: float | None = None) -> Certificate:
+    """The certificate of the design as it is (its T, T_c; eta: the design's unless given),
+    at the sample time.
 
     sample_time 0: continuous time. Raises DesignError when the sampled loop is not
     certified: a sample before T_c without a verified decrease (rho_k > 1), or a frozen loop
@@ -379,8 +381,9 @@ def certify(design: Design, sample_time: float, epsilon: float | None = None,
     _check_law(design)
     if sample_time == 0:
         return certify_continuous(design, epsilon)
+    eta = design.eta if eta is None else float(eta)
     seq = sampled_sequence(design, sample_time) if seq is None else seq
-    res = _evaluate(design, seq, design.eta)
+    res = _evaluate(design, seq, eta)
     if isinstance(res, str):
         raise DesignError(res)
     log_env, rho_c, k_c, rho_max = res
@@ -392,10 +395,10 @@ def certify(design: Design, sample_time: float, epsilon: float | None = None,
         # T between two samples (after T_c): the held input over the remaining h, exactly.
         Phi, Gam = zoh(design.normalized.A, design.normalized.B, h)
         part = replace(seq, Phi=Phi, Gam=Gam, _cache={})
-        log_T += math.log(float(part.factors(design.eta, 'hold', np.array([k_t]))[0]))
+        log_T += math.log(float(part.factors(eta, 'hold', np.array([k_t]))[0]))
     at_t = math.sqrt(seq.gamma[0] * seq.lmax0 * math.exp(log_T)
                      / (seq.gamma[k_t] * seq.lmin[k_t]))
-    return Certificate(seq.dt, design.eta, eta_max, epsilon, at_t,
+    return Certificate(seq.dt, eta, eta_max, epsilon, at_t,
                        _bound_at(seq, log_env, min(k_c, k_t)), design.gamma_c, design.T,
                        design.T_c, _omega_level(design), rho_max, rho_c, log_env)
 

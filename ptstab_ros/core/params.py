@@ -9,8 +9,9 @@ import numpy as np
 from .design import Ball, DesignSpec, Ellipsoid, LAWS, Omega, PointSet, SCHEDULES
 from .system import DesignError, as_matrix, check_names
 
-__all__ = ["DESIGN_PARAMETERS", "load_params_file", "spec_from_params", "x0_from_params",
-           "parse_value", "params_from_spec"]
+__all__ = ["DESIGN_PARAMETERS", "CERTIFICATE_PARAMETERS", "load_params_file",
+           "spec_from_params", "certified_from_params", "x0_from_params", "parse_value",
+           "params_from_spec"]
 
 # name: (type, default, description). One table for the controller node's declarations,
 # the CLI and README's parameter reference.
@@ -30,7 +31,13 @@ DESIGN_PARAMETERS: dict[str, tuple[str, Any, str]] = {
     "eta": ("double", 5.0, "feedback factor: u = sat(-(1/2 + eta) B^T P x), eta >= 0"),
     "schedule": ("string", "refined", "gain schedule: refined (Remark 1) | reciprocal (Theorem 2)"),
     "law": ("string", "xie_zhou", "control law: xie_zhou | zhou2020 | song2017"),
+    "sample_time": ("double", 0.0, "sample time dt in s the loop is certified for (zero-order "
+                    "hold; T_c chosen for it when T_c = 0); 0: continuous time"),
+    "epsilon": ("double", 0.0, "target ||x(T)|| <= epsilon ||x(0)||, certified (T_c, and T "
+                "when automatic, chosen for it); 0: none"),
 }
+# Parameters of the certificate (ptstab_ros.core.certificate), not of the DesignSpec.
+CERTIFICATE_PARAMETERS = ("sample_time", "epsilon")
 
 
 def parse_value(text: str) -> Any:
@@ -131,6 +138,28 @@ def spec_from_params(p: Mapping) -> DesignSpec:
                       T_c=T_c or None, margin=_float(p, "margin"), eta=eta,
                       schedule=check_names(str(p.get("schedule", "refined")), SCHEDULES, "schedule"),
                       law=check_names(str(p.get("law", "xie_zhou")), LAWS, "law"))
+
+
+def certified_from_params(p: Mapping, choose_eta: bool = False):
+    """(Design, Certificate) for a parameter dict: spec_from_params, then the certificate at
+    the parameters' sample_time and epsilon (ptstab_ros.core.certificate.certified_design).
+
+    choose_eta: eta is chosen (the largest certified up to the parameters' eta) instead of
+    kept or refused.
+    """
+    from .certificate import certified_design
+    spec = spec_from_params(p)
+    sample_time = _float(p, "sample_time")
+    if sample_time < 0:
+        raise DesignError(f"sample_time must be >= 0 s (0: continuous time), got {sample_time}")
+    epsilon = _float(p, "epsilon")
+    if not 0 <= epsilon < 1:
+        raise DesignError(f"epsilon must satisfy 0 < epsilon < 1 (or 0 for none), got {epsilon}")
+    if spec.law != "xie_zhou" and not (sample_time or epsilon):
+        from .design import Design
+        return Design(spec), None
+    return certified_design(spec, sample_time, epsilon or None,
+                            None if choose_eta else spec.eta)
 
 
 def x0_from_params(p: Mapping, n: int) -> np.ndarray:
