@@ -17,7 +17,12 @@ def test_design_json_keys_exactly():
     r = ptstab("design", "--params-file", str(PAPER_EXAMPLE), "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["n", "m", "gamma0", "T_f", "T_theorem2", "T", "T_c", "gamma_c", "delta_c"]
+    assert list(out) == ["n", "m", "gamma0", "T_f", "T_theorem2", "T", "T_c", "gamma_c", "delta_c",
+                         "sample_time", "epsilon", "epsilon_certified", "eta", "eta_max",
+                         "x_Tc_bound"]
+    # continuous-time certificate of the proof (Theorem 2, Remark 2) for T_c = T - 0.2 s
+    assert out["sample_time"] == 0.0 and out["epsilon"] is None
+    assert 5e-5 < out["epsilon_certified"] < 2e-4 and out["eta_max"] is None
     # gamma0: 0 in the file = the largest admissible, 0.085693 (the paper prints 0.0856)
     assert int(out["gamma0"] * 1e4) == 856 and out["T"] == 64.0 and out["T_f"] < 63.74
 
@@ -36,7 +41,9 @@ def test_simulate_json_and_plot(tmp_path):
     r = ptstab("simulate", "--params-file", str(PAPER_EXAMPLE), "--json", "--plot", str(png))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source"]
+    assert list(out) == ["u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source",
+                         "sample_time", "epsilon", "epsilon_certified", "eta", "eta_max",
+                         "x_Tc_bound", "T", "T_c", "gamma_c"]
     assert out["x0"] == [0.5, -0.5, 0.5, -0.5] and out["x0_source"] == "given"
     assert out["u_max"] <= 1.0 and out["x_norm_T"] <= 1e-8
     assert png.stat().st_size > 10_000
@@ -45,7 +52,33 @@ def test_simulate_json_and_plot(tmp_path):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out) == {"u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source", "U_max",
-                        "E_U"} and out["U_max"] > 1.0
+                        "E_U", "sample_time", "epsilon", "epsilon_certified", "eta", "T", "T_c",
+                        "gamma_c"} and out["U_max"] > 1.0
+    assert out["epsilon_certified"] is None   # no certificate for song2017
+
+
+def test_design_sample_time_and_epsilon():
+    r = ptstab("design", "--sample-time", "0.02", "--epsilon", "1e-5", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["sample_time"] == 0.02 and out["epsilon"] == 1e-5
+    assert out["epsilon_certified"] <= 1e-5 and 0 <= out["eta"] <= out["eta_max"]
+    assert out["T"] == int(out["T"]) and out["T_c"] < out["T"]
+
+
+def test_simulate_dt_alone_designs_for_the_rate():
+    r = ptstab("simulate", "--dt", "0.02", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["sample_time"] == 0.02
+    assert out["x_norm_T_rel"] <= out["epsilon_certified"] < 1e-2
+
+
+def test_impossible_request_exit_2_names_what_would_work():
+    r = ptstab("design", "--sample-time", "0.02", "--epsilon", "1e-6", "--eta", "5", "--T", "64")
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "epsilon = 1e-06 needs T >= " in lines[0], r.stderr
 
 
 @pytest.mark.parametrize("args,message", [
@@ -56,6 +89,8 @@ def test_simulate_json_and_plot(tmp_path):
     (["design", "--params-file", "/nonexistent/file.yaml"], "cannot read parameter file"),
     (["simulate", "--x0", "1,2"], "x0 must have n = 4 entries, got 2"),
     (["design", "--eta", "-2"], "eta must be >= 0"),
+    (["design", "--epsilon", "2"], "epsilon must satisfy 0 < epsilon < 1"),
+    (["design", "--sample-time", "-1"], "sample_time must be >= 0"),
 ])
 def test_bad_input_exit_2_one_line(args, message):
     r = ptstab(*args)
