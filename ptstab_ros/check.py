@@ -379,6 +379,7 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     V = np.array([status(tv, xv)[1] for tv, xv in zip(tk, run.x[keep])])
     bound = cert.V_bound(tk, V0)
     ratio = np.where(bound > 0, V / np.where(bound > 0, bound, 1.0), np.where(V > 0, np.inf, 0.0))
+    ratio[np.argmin(tk)] = 0.0 if tk.size > 1 else ratio[0]   # V(0)/V(0): not informative
     worst = int(np.argmax(ratio))
     out["certificate"] = {**cert.to_dict(), "recorded": rec.record.get("certificate")}
     out["envelope"] = {"max_ratio": float(ratio[worst]), "at_t": float(tk[worst]),

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from .cli import default_params_file
 from .core.design import Design
-from .core.params import load_params_file, spec_from_params
+from .core.params import certified_from_params, load_params_file
 from .core.system import DesignError
 from .processes import allocate_domain, executable_command, node_env, stop
 
@@ -46,7 +46,8 @@ def _progress_node(domain: int, total: float):
 def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, bool]:
     """Run the three nodes, check the recording; (run directory, all claims hold)."""
     params = load_params_file(params_file, "controller")
-    design = Design(spec_from_params(params))   # offline first: a bad file fails here, clearly
+    # offline first: a bad file fails here, clearly; T may be chosen for a certified epsilon
+    design, _ = certified_from_params(params)
     stop_time = design.T + 1.0
     name = name or f"paper_example-{datetime.now():%Y%m%d-%H%M%S}"
     run_dir = out_root / name
