@@ -29,7 +29,7 @@ from ptstab_ros.mcap_io import read_run
 from ptstab_ros.processes import allocate_domain, executable_command, node_env, stop
 
 
-def run(seconds: float, dt: float, run_dir: Path) -> dict:
+def run(seconds: float, dt: float, run_dir: Path, sample_time: float = 0.0) -> dict:
     params = default_params_file()
     domain, lock = allocate_domain(range(140, 160))
     mcap = run_dir / "run.mcap"
@@ -40,10 +40,17 @@ def run(seconds: float, dt: float, run_dir: Path) -> dict:
         procs["recorder"] = subprocess.Popen(
             executable_command("recorder", env) + base + ["-p", f"output:={mcap}"],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        procs["controller"] = subprocess.Popen(
-            executable_command("controller", env) + base, env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(4.0)   # controller design + discovery before the clock starts
+        controller_log = run_dir / "controller.log"
+        with open(controller_log, "w") as fh:
+            procs["controller"] = subprocess.Popen(
+                executable_command("controller", env) + base
+                + ["-p", f"sample_time:={sample_time}"], env=env, stdout=fh,
+                stderr=subprocess.STDOUT)
+        # the controller's design (a certified one takes longer) before the plant's clock starts
+        deadline = time.monotonic() + 120.0
+        while "configured" not in controller_log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)   # discovery
         procs["plant"] = subprocess.Popen(
             executable_command("plant", env) + base + [
                 "-p", "mode:=realtime", "-p", f"dt:={dt}", "-p", f"stop_time:={seconds}"],
@@ -102,20 +109,24 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=30.0)
     parser.add_argument("--dt", type=float, default=0.002)
+    parser.add_argument("--certified", action="store_true",
+                        help="controller designed and certified for sample_time = dt")
     parser.add_argument("--out", type=Path, default=Path("runs"),
                         help="directory for the run directory (default: runs)")
     args = parser.parse_args()
     run_dir = args.out / f"bench_realtime-{datetime.now():%Y%m%d-%H%M%S}"
     run_dir.mkdir(parents=True)
-    r = run(args.seconds, args.dt, run_dir)
+    r = run(args.seconds, args.dt, run_dir, args.dt if args.certified else 0.0)
     text = table(r, args.seconds, args.dt)
     print(text)
-    from ptstab_ros.check import analyze_run, plot_checked_run
-    _, log, t, u = analyze_run(run_dir / "run.mcap")
+    from ptstab_ros.check import analyze_run, format_report, plot_checked_run
+    check, log, t, u = analyze_run(run_dir / "run.mcap")
     plot_checked_run(str(run_dir / "run.png"), log, t, u)
+    print(format_report(check.report))
     (run_dir / "summary.json").write_text(json.dumps(
-        {"seconds": args.seconds, "dt": args.dt, **r,
-         "files": {"mcap": "run.mcap", "figure": "run.png"}}, indent=1))
+        {"seconds": args.seconds, "dt": args.dt, "certified": args.certified, **r,
+         "checks": check.report, "files": {"mcap": "run.mcap", "figure": "run.png"}},
+        indent=1, default=float))
     (run_dir / "summary.md").write_text(
         f"# Realtime benchmark {run_dir.name}\n\n`bench/bench_realtime.py --seconds "
         f"{args.seconds:g} --dt {args.dt:g}`\n\n{text}\n\n![run](run.png)\n")

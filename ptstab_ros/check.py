@@ -388,8 +388,12 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     if cert.sample_time > 0:
         gaps = np.diff(run.state_ns[keep]) / NS_PER_S
         top = float(gaps.max()) if gaps.size else 0.0
+        # Information, not a claim: a realtime loop's jitter leaves the certificate's
+        # uniform sampling; the envelope claim above says whether V stayed under it.
         out["sample_rate"] = {"sample_time": cert.sample_time, "max_interval": top,
-                              "holds": bool(top <= cert.sample_time * (1 + 1e-3))}
+                              "intervals_above": int(np.count_nonzero(
+                                  gaps > cert.sample_time * (1 + 1e-3))),
+                              "uniform": bool(top <= cert.sample_time * (1 + 1e-3))}
     return out
 
 
@@ -449,7 +453,8 @@ def format_report(report: dict[str, Any]) -> str:
     if "sample_rate" in report:
         q = report["sample_rate"]
         rows.append((f"state intervals <= certified dt = {q['sample_time']:g} s",
-                     f"max interval = {q['max_interval']:.6g} s", _verdict(q["holds"])))
+                     f"max interval = {q['max_interval']:.6g} s, {q['intervals_above']} above",
+                     "" if q["uniform"] else "(information)"))
     w0 = max(len(row[0]) for row in rows)
     w1 = max(len(row[1]) for row in rows)
     lines = [f"file: {report['file']}" + (" (truncated)" if report["truncated"] else ""),

@@ -102,7 +102,8 @@ _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
           'string': ParameterType.PARAMETER_STRING}
 # Inclusive ranges rclpy enforces; the strict inequalities (u_max > 0, D > 0, T_c < T, ...) are
 # the Design's, which names the parameter and the bound.
-_NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta')
+_NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta', 'sample_time',
+                'epsilon')
 
 
 class _Maneuver:

@@ -35,7 +35,7 @@ def test_certified_lockstep_loop(tmp_path, dt):
     assert conv['tolerance'] == cert['epsilon_certified']
     assert conv['x_T_rel'] <= cert['epsilon_certified']
     assert checks['envelope']['holds'] and checks['envelope']['samples'] >= 64 / dt
-    assert checks['initial_set']['holds'] and checks['sample_rate']['holds']
+    assert checks['initial_set']['holds'] and checks['sample_rate']['uniform']
     assert checks['input_bound']['holds'] and checks['recompute']['holds']
     print(f"dt = {dt:g}: eta = {checks['design']['eta']:g}, T_c = {checks['design']['T_c']:g}, "
           f"gamma_c = {checks['design']['gamma_c']:.4g}, certified {cert['epsilon_certified']:.3g},"

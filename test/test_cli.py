@@ -118,3 +118,23 @@ def test_reproduce_json_and_files(tmp_path):
         assert (tmp_path / name).stat().st_size > 500
     text = (tmp_path / "tables.md").read_text()
     assert "63.74 \\| 63.735" in text
+
+
+def test_readme_certificate_block_runs():
+    """README's `ptstab design --sample-time` block: every command runs, the first as quoted."""
+    import re
+    readme = (REPO / "README.md").read_text()
+    blocks = [b for b in re.findall(r"^```[a-z]*\n(.*?)^```", readme, re.S | re.M)
+              if "ptstab design --sample-time" in b]
+    assert len(blocks) == 1
+    lines = [line.split("#", 1)[0].split() for line in blocks[0].strip().splitlines()]
+    outputs = []
+    for words in lines:
+        assert words[0] == "ptstab"
+        r = ptstab(*words[1:])
+        assert r.returncode == 0, r.stderr
+        outputs.append(json.loads(r.stdout))
+    first = outputs[0]
+    assert first["T_c"] == 61.7 and f"{first['epsilon_certified']:.2g}" == "0.00027"
+    assert outputs[1]["epsilon_certified"] <= 1e-5
+    assert outputs[2]["x_norm_T_rel"] <= outputs[2]["epsilon_certified"]

@@ -358,3 +358,39 @@ def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_
         np.testing.assert_allclose(status.position[4:], U_ref, rtol=1e-12)
         assert status.position[3] == float(np.any(np.abs(U_ref) > 2.0))
     assert proc.returncode is None, proc.output()
+
+
+# ------------------------------------------------------------------ the sampled-data certificate
+def test_certified_sample_time_warns_on_slow_states_and_bounds_eta(node_env, ros):
+    """sample_time: the design certified for the rate (T_c chosen for it), the certificate in
+    the design record, WARN when a state interval exceeds it, eta beyond eta_max refused."""
+    from ptstab_ros.core.params import certified_from_params, load_params_file
+    dt = 0.02
+    d, cert = certified_from_params({**load_params_file(str(PAPER_EXAMPLE)), 'sample_time': dt})
+    args = controller_args('stale_timeout:=100.0', f'sample_time:={dt}')
+    with NodeProcess('controller', args, node_env) as proc:
+        peer = Peer(ros)
+        peer.wait_ready(proc)
+        record = peer.designs[-1]
+        assert record['certificate']['sample_time'] == dt
+        assert record['certificate']['epsilon_certified'] == pytest.approx(
+            cert.epsilon_certified, rel=1e-9)
+        assert record['T_c'] == d.T_c and record['T_c'] < 63.8
+        x = np.array([0.5, -0.5, 0.5, -0.5])
+        stamps = [0, round(dt * NS), round(2 * dt * NS)]
+        for stamp in stamps:
+            u, _ = peer.exchange(stamp, x)
+            np.testing.assert_allclose(u, expected(d, stamp / NS, x)[0], rtol=0, atol=1e-12)
+        values = peer.diagnostic_values(lambda v: v['states'] == '3')
+        assert values['_level'] == 0 and values['slow_samples'] == '0'
+        assert float(values['sample_time']) == dt
+        peer.exchange(stamps[-1] + round(2.5 * dt * NS), x)     # 2.5 dt after the last state
+        values = peer.diagnostic_values(lambda v: v['states'] == '4')
+        assert values['_level'] == 1 and values['slow_samples'] == '1'
+        assert 'above the certified sample time' in values['_message']
+        assert float(values['max_state_interval']) == pytest.approx(2.5 * dt)
+        refused = peer.set_parameter('eta', cert.eta_max + 1.0)
+        assert not refused.successful
+        assert f'eta <= {cert.eta_max:g} is' in refused.reason
+        assert peer.set_parameter('eta', 0.5 * cert.eta_max).successful
+        assert proc.returncode is None, proc.output()
