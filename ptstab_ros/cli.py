@@ -160,8 +160,8 @@ def cmd_simulate(args) -> int:
         print(f"  ||x(T)||/||x0|| = {res.metrics['x_norm_T_rel']:.3e}, time saturated "
               f"{res.metrics['time_saturated']:.3g} s")
         if cert is not None:
-            print(f"  certified ||x(T)||/||x0|| <= {cert.epsilon_certified:.3e}"
-                  f" ({'dt = %g s' % cert.sample_time if cert.sample_time else 'continuous time'})")
+            rate = f"dt = {cert.sample_time:g} s" if cert.sample_time else "continuous time"
+            print(f"  certified ||x(T)||/||x0|| <= {cert.epsilon_certified:.3e} ({rate})")
         if args.plot:
             print(f"  figure: {args.plot}")
     return 0
@@ -367,8 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="offline closed loop and the paper's metrics")
     _design_options(p)
     p.add_argument("--law", help="|".join(LAWS))
-    p.add_argument("--dt", type=float, help="sampled loop with zero-order hold (default: continuous"
-                   " time); alone, also the sample time the design is certified for")
+    p.add_argument("--dt", type=float,
+                   help="sampled loop with zero-order hold (default: continuous time); alone,"
+                        " also the sample time the design is certified for")
     _certificate_options(p)
     p.add_argument("--t-end", type=float, help="end time (default T + 1)")
     p.add_argument("--json", action="store_true")

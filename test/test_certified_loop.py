@@ -37,6 +37,7 @@ def test_certified_lockstep_loop(tmp_path, dt):
     assert checks['envelope']['holds'] and checks['envelope']['samples'] >= 64 / dt
     assert checks['initial_set']['holds'] and checks['sample_rate']['uniform']
     assert checks['input_bound']['holds'] and checks['recompute']['holds']
-    print(f"dt = {dt:g}: eta = {checks['design']['eta']:g}, T_c = {checks['design']['T_c']:g}, "
-          f"gamma_c = {checks['design']['gamma_c']:.4g}, certified {cert['epsilon_certified']:.3g},"
-          f" observed {conv['x_T_rel']:.3g}, wall {summary['wall_time_s']:.1f} s")
+    d = checks['design']
+    print(f"dt = {dt:g}: eta = {d['eta']:g}, T_c = {d['T_c']:g}, gamma_c = {d['gamma_c']:.4g},"
+          f" certified {cert['epsilon_certified']:.3g}, observed {conv['x_T_rel']:.3g},"
+          f" wall {summary['wall_time_s']:.1f} s")
