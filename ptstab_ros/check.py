@@ -382,9 +382,14 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     ratio[np.argmin(tk)] = 0.0 if tk.size > 1 else ratio[0]   # V(0)/V(0): not informative
     worst = int(np.argmax(ratio))
     out["certificate"] = {**cert.to_dict(), "recorded": rec.record.get("certificate")}
+    below = bool(ratio[worst] <= 1.0 + ENVELOPE_RTOL)
+    # A continuous-time envelope says nothing about a sampled loop (every recording is one):
+    # it is reported, and claimed only by a certificate for the run's sample time.
     out["envelope"] = {"max_ratio": float(ratio[worst]), "at_t": float(tk[worst]),
                        "samples": int(tk.size), "tolerance": ENVELOPE_RTOL,
-                       "holds": bool(ratio[worst] <= 1.0 + ENVELOPE_RTOL)}
+                       "claimed": cert.sample_time > 0, "below": below}
+    if cert.sample_time > 0:
+        out["envelope"]["holds"] = below
     if cert.sample_time > 0:
         gaps = np.diff(run.state_ns[keep]) / NS_PER_S
         top = float(gaps.max()) if gaps.size else 0.0
@@ -447,9 +452,10 @@ def format_report(report: dict[str, Any]) -> str:
                      f"V(0) = {i['V0']:.6g} <= {i['E_level']:g}", _verdict(i["holds"])))
     if "envelope" in report:
         e = report["envelope"]
-        rows.append(("V(t) <= certified envelope at every sample",
+        rows.append(("V(t) <= certified envelope at every sample"
+                     + ("" if e["claimed"] else " (continuous-time certificate)"),
                      f"max V/bound = {e['max_ratio']:.3g} ({e['samples']} samples)",
-                     _verdict(e["holds"])))
+                     _verdict(e["holds"]) if e["claimed"] else "(information)"))
     if "sample_rate" in report:
         q = report["sample_rate"]
         rows.append((f"state intervals <= certified dt = {q['sample_time']:g} s",
