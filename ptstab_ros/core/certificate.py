@@ -46,7 +46,7 @@ SAFETY = 1e-12
 # 2^m sector vertices per sample: beyond this many inputs the vertex enumeration is refused.
 MAX_VERTICES = 256
 # The eta search resolves eta_max to this relative width (then rounds down to 3 digits).
-ETA_RTOL = 1e-3
+ETA_RTOL = 1e-2
 # Steps evaluated per schedule when T_c and T are searched (the result is certified exactly).
 PROFILE_STEPS = 4000
 # ... and the epsilon it aims at, a little below the target so that the exact one meets it.
