@@ -7,6 +7,7 @@ P(1) in 80-digit arithmetic (chain_reference.py), the paper's explicit polynomia
 (paper_reference.py), the paper's own two Lyapunov solves in 60-digit arithmetic
 (mp_reference.py), and invariances exact in exact arithmetic.
 """
+import dataclasses
 import json
 import math
 import subprocess
@@ -110,7 +111,41 @@ COPIES = {
     "chains 3+1": lambda: systems.chains(3, 1),
     "chains 4+2": lambda: systems.chains(4, 2),
     "Jordan +-1.5i, 2": lambda: systems.oscillator_jordan(1.5, 2),
+    "mixed spectrum (n = 6)": systems.mixed_single,
 }
+
+
+@pytest.mark.parametrize("name,make", [
+    ("mixed spectrum (n = 6)", systems.mixed_single),
+    ("Jordan +-1.5i, 3", lambda: systems.oscillator_jordan(1.5, 3)),
+    ("mixed, n = 20, m = 3", lambda: systems.mixed_multi(20, 3)),
+])
+def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make):
+    """The critical frame's levels (the Jordan chains of the imaginary-axis eigenvalues) are
+    a similarity invariant; after cond(S) = 1e4 the double integrator's zero splits into
+    +-5e-6 (real or imaginary) and a simple imaginary pair moves off the axis by 5e-11, and
+    the frame must still see a Jordan block at 0 and a simple pair."""
+    A, B = make()
+    want = sorted(NestedPLE(LinearSystem(A, B)).critical.levels)
+    for seed in range(4):
+        As, Bs, _ = systems.scaled(A, B, cond=1e4, seed=seed)
+        assert sorted(NestedPLE(LinearSystem(As, Bs)).critical.levels) == want, (name, seed)
+
+
+def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
+    """The safety net behind the Jordan-structure decisions: a critical frame that is not an
+    exact similarity of A (here its A^ moved by 1e-5, as zeroing entries that are not
+    structural would) makes the frames' delta at the switch disagree: DesignError, not a
+    silently wrong design."""
+    A, B = systems.mixed_single()
+    build = ple_mod._CriticalFrame.build.__func__
+
+    def moved(cls, A_, B_, scale, graded=True):
+        f = build(cls, A_, B_, scale, graded)
+        return dataclasses.replace(f, Ahat=f.Ahat + 1e-5 * np.eye(A_.shape[0]))
+    monkeypatch.setattr(ple_mod._CriticalFrame, "build", classmethod(moved))
+    with pytest.raises(DesignError, match="frame disagree"):
+        NestedPLE(LinearSystem(A, B))
 
 
 @pytest.mark.parametrize("name", COPIES)

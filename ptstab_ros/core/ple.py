@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.optimize import linear_sum_assignment
 from numpy.typing import NDArray
 
 from .system import DesignError, LinearSystem
@@ -17,16 +18,34 @@ __all__ = ["PLESolution", "HStats", "NestedPLE", "naive_P", "delta_bar"]
 # orthonormal basis): they are set to zero, since the scaled frame multiplies them by
 # gamma^-(k+1) at small gamma.
 HOMOGENEOUS_TOL = 1e-11
-# Eigenvalues this close to the imaginary axis (relative) are candidates for the critical
-# part; a Jordan block of size k splits by about eps^(1/k) under rounding, so the candidate
-# test is loose and a rank test on (A^2 + w^2 I)^j decides.
-AXIS_TOL = 1e-3
+# Eigenvalue clusters. Rounding splits a Jordan block of size k by at most about
+# eps^(1/k) ||A||, so only groups closer than CLUSTER_C eps^(1/k) ||A|| are candidates; whether
+# they are one multiple eigenvalue is decided by what PERTURB_TRIALS random perturbations of
+# norm PERTURB eps ||A|| do to them (fixed seed: a design is reproducible). Parts of one split
+# eigenvalue regroup (the difference of their means moves by SPLIT_SHIFT of itself or more);
+# a cluster is critical when the real part of its mean is within AXIS_C times what the
+# perturbations move the mean (a simple imaginary eigenvalue moves by eps ||A|| times its
+# condition number, large in a badly scaled basis). A rank test on (A^2 + w^2 I)^j then
+# decides the Jordan structure.
+CLUSTER_C = 10.0
+PERTURB = 100.0
+PERTURB_TRIALS = 3
+PERTURB_SEED = 20260101
+SPLIT_SHIFT = 0.1
+AXIS_C = 10.0
 # Singular values below this (relative to the largest of the same matrix) count as zero in
 # the rank decisions that build the critical frame.
 RANK_TOL = 1e-9
 # The small-gamma limit of delta(gamma) is extrapolated from these multiples of the
 # frequency scale (quadratic in gamma: H is rational in gamma, analytic at 0).
 ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
+# The frame switch is searched this many decades either side of the frequency scale, to
+# about 3e-5 in ln gamma (near the switch both frames are accurate; it need not be exact).
+SWITCH_DECADES = 6.0
+SWITCH_BISECTIONS = 20
+# delta from the two frames at the switch point must agree to this (relative): both are
+# accurate there to far better than this when the frames are right.
+FRAME_AGREEMENT = 1e-7
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 REFINE_DIGITS = 40
@@ -214,6 +233,90 @@ def _homogenizing_similarity(Ah: NDArray, blocks: list[int], scale: float) -> ND
     return T
 
 
+class _Perturbed:
+    """Eigenvalues of A + E for a few random E with ||E|| = PERTURB eps ||A||, matched to
+    those of A: what rounding can do to each eigenvalue (a multiple eigenvalue splits by
+    about (PERTURB eps)^(1/k), a simple one moves by its condition number times eps)."""
+
+    def __init__(self, A: NDArray, ev: NDArray, scale: float):
+        rng = np.random.default_rng(PERTURB_SEED)
+        self.ev = ev
+        self.trials = []
+        for _ in range(PERTURB_TRIALS):
+            E = rng.standard_normal(A.shape)
+            E *= PERTURB * np.finfo(float).eps * scale / np.linalg.norm(E, 2)
+            evp = np.linalg.eigvals(A + E)
+            rows, cols = linear_sum_assignment(np.abs(ev[:, None] - evp[None, :]))
+            self.trials.append(evp[cols[np.argsort(rows)]])
+
+    def joined(self, a: list[int], b: list[int]) -> bool:
+        """Whether groups a and b are parts of one split multiple eigenvalue: the perturbation
+        moves the difference of their means by SPLIT_SHIFT of itself (parts of a split
+        Jordan block rotate and regroup; distinct eigenvalues move by much less than their
+        distance)."""
+        d0 = np.mean(self.ev[a]) - np.mean(self.ev[b])
+        return any(abs(np.mean(t[a]) - np.mean(t[b]) - d0) >= SPLIT_SHIFT * abs(d0)
+                   for t in self.trials)
+
+    def on_axis(self, members: list[int]) -> bool:
+        """Whether the mean of a cluster is on the imaginary axis to what rounding moves it."""
+        c = np.mean(self.ev[members])
+        moved = max(abs(np.mean(t[members]) - c) for t in self.trials)
+        return abs(c.real) <= AXIS_C * moved
+
+    def on_real_axis(self, members: list[int]) -> bool:
+        c = np.mean(self.ev[members])
+        moved = max(abs(np.mean(t[members]) - c) for t in self.trials)
+        return abs(c.imag) <= AXIS_C * moved
+
+
+def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[int]], _Perturbed]:
+    """Group the eigenvalues ev of A (indices) into multiple eigenvalues split by rounding.
+
+    Agglomerative: the closest two groups (distance of their means relative to the largest
+    possible split, CLUSTER_C eps^(1/k) scale for k eigenvalues) merge when the perturbation
+    test says they are parts of one; two groups it keeps apart are not tried again.
+    """
+    eps = np.finfo(float).eps
+    pert = _Perturbed(A, ev, scale)
+    groups = [[i] for i in range(ev.size)]
+    apart: set[tuple[tuple[int, ...], tuple[int, ...]]] = set()
+    while True:
+        best = None
+        for ia, a in enumerate(groups):
+            for b in groups[ia + 1:]:
+                if (tuple(a), tuple(b)) in apart:
+                    continue
+                radius = CLUSTER_C * eps ** (1.0 / (len(a) + len(b))) * scale
+                ratio = abs(np.mean(ev[a]) - np.mean(ev[b])) / radius
+                if ratio <= 1.0 and (best is None or ratio < best[0]):
+                    best = (ratio, a, b)
+        if best is None:
+            return groups, pert
+        _, a, b = best
+        if pert.joined(a, b):
+            groups.remove(b)
+            a.extend(b)
+        else:
+            apart.add((tuple(a), tuple(b)))
+
+
+def _critical_groups(A: NDArray, ev: NDArray, scale: float) -> list[tuple[float, NDArray]]:
+    """(w, members) per critical frequency w >= 0: the clusters on the imaginary axis, a
+    cluster and its conjugate together, w = 0 for a cluster about the real axis."""
+    groups, pert = _eigen_clusters(A, ev, scale)
+    out: list[tuple[float, NDArray]] = []
+    for g in groups:
+        if not pert.on_axis(g):
+            continue
+        c = complex(np.mean(ev[g]))
+        if pert.on_real_axis(g):
+            out.append((0.0, ev[g]))
+        elif c.imag > 0:
+            out.append((c.imag, np.concatenate([ev[g], np.conj(ev[g])])))
+    return sorted(out, key=lambda item: item[0])
+
+
 def _ordered_schur(A: NDArray, pick) -> tuple[NDArray, int]:
     """Real Schur vectors of A with the eigenvalues selected by pick(re, im) first."""
     _, U, sdim = sla.schur(A, output="real", sort=pick)
@@ -267,22 +370,17 @@ class _CriticalFrame:
         chains cannot be resolved in floating point, e.g. after a badly conditioned similarity:
         correct, but without the small-gamma accuracy of the grading)."""
         n = A.shape[0]
-        radius = AXIS_TOL * scale
         ev = np.linalg.eigvals(A)
-        near = np.sort(np.abs(ev[np.abs(ev.real) <= radius].imag))
-        clusters: list[list[float]] = []
-        for f in near:
-            if clusters and f - clusters[-1][-1] <= radius:
-                clusters[-1].append(float(f))
-            else:
-                clusters.append([float(f)])
         blocks, levels, zero_freq = [], [], []
-        for cluster in clusters:
-            w = float(np.mean(cluster))
-            w = 0.0 if w <= radius else w
+        for w, members in _critical_groups(A, ev, scale):
+            others = np.array([z for z in ev if np.min(np.abs(members - z)) > 0.0])
+            gap = float(np.min(np.abs(others[:, None] - members[None, :]))) if others.size else np.inf
+            # Schur reordering recomputes the eigenvalues: a member moves by rounding only.
+            tol = 0.5 * gap if np.isfinite(gap) else 1.0 + scale
 
-            def pick(x, y, w=w):
-                return (np.abs(x) <= radius) & (np.abs(np.abs(y) - w) <= radius)
+            def pick(x, y, members=members, tol=tol):
+                z = np.asarray(x) + 1j * np.asarray(y)
+                return np.min(np.abs(z[..., None] - members), axis=-1) < tol
             # An orthonormal basis of the invariant subspace E_w from the ordered real Schur
             # form (backward stable), not from null spaces of q^k (which square the condition).
             U, sdim = _ordered_schur(A, pick)
@@ -293,7 +391,10 @@ class _CriticalFrame:
             if w != 0.0:
                 w = float(np.mean(np.abs(np.linalg.eigvals(M).imag)))
             qM = M if w == 0.0 else M @ M + w * w * np.eye(sdim)
-            qn = max(float(np.linalg.norm(qM, 2)), np.finfo(float).tiny)
+            # The size q would have without cancellation (for a diagonalizable cluster q is
+            # rounding noise, which its own norm would not reveal).
+            mn = float(np.linalg.norm(M, 2))
+            qn = max(mn if w == 0.0 else mn * mn + w * w, np.finfo(float).tiny)
             power, depth = np.eye(sdim), 0
             while depth < (sdim if graded else 1) and _range_basis(power, qn ** depth).shape[1] > 0:
                 power = qM @ power
@@ -407,11 +508,27 @@ class NestedPLE:
                 Ti = np.linalg.inv(T)
                 Ah = np.where(off, 0.0, Ti @ Ah @ T)
                 self._M = Ti @ Q.T
-        self.Ah, self.Bh = Ah, Bh
-        eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
         edges = np.cumsum([0] + blocks)
         sub = [np.linalg.norm(Ah[edges[k + 1]:edges[k + 2], edges[k]:edges[k + 1]], 2)
                for k in range(len(blocks) - 1)]
+        # Equal weights on the subdiagonal blocks: w_k = c_k x_k with c_(k+1) / c_k =
+        # (their geometric mean) / ||N_k||. A badly scaled plant's staircase has weights
+        # spread over decades, which the gamma-scaling alone would carry into the unit
+        # problem (P~ as ill-conditioned as the product of the weights); equal weights are
+        # left as they are.
+        if sub and min(sub) > 0.0:
+            mean = math.exp(float(np.mean(np.log(sub))))
+            c = np.cumprod([1.0] + [mean / w for w in sub])
+            C = np.concatenate([np.full(r, c[k]) for k, r in enumerate(blocks)])
+            Ah = C[:, None] * Ah / C[None, :]
+            Bh = C[:, None] * Bh
+            self._M = C[:, None] * self._M
+            self._Ms = C[:, None] * Q.T
+            sub = [mean] * len(sub)
+        else:
+            self._Ms = Q.T
+        self.Ah, self.Bh = Ah, Bh
+        eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
         # The frequency scale of (A, B); the problem is homogeneous, so any positive floor works.
         self.rho_ref = max(eig_scale, float(np.mean(sub)) if sub else 0.0) or 1.0
         self._unit = None
@@ -426,6 +543,8 @@ class NestedPLE:
         else:
             self.critical = _CriticalFrame.build(system.A, system.B, scale)
         self.gamma_switch = self._switch_point()
+        if not self.homogeneous:
+            self._check_frames_agree()
 
     def _frame_size(self, gamma: float) -> tuple[float, float]:
         """||A~|| + ||B~|| of the staircase and the critical frame at gamma: the frame with the
@@ -436,24 +555,74 @@ class NestedPLE:
             crit = np.linalg.norm(At) + np.linalg.norm(Bt)
         return float(stair), float(crit)
 
+    def _unit_condition(self, gamma: float, frame: str) -> float:
+        """cond(P~) of the unit problem at gamma in the staircase or the critical frame (inf
+        when it cannot be solved there)."""
+        if frame == "staircase":
+            At, Bt = self._staircase_scaled(gamma, gamma), self.Bh
+        else:
+            At, Bt, _ = self.critical.scaled(gamma)
+        if not (np.all(np.isfinite(At)) and np.all(np.isfinite(Bt))):
+            return math.inf
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                ev = np.linalg.eigvalsh(_solve_unit(At, Bt, derivatives=False)[1])
+        except (np.linalg.LinAlgError, ValueError):
+            return math.inf
+        return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
+
     def _switch_point(self) -> float:
         """Where the staircase frame takes over from the critical one.
 
         For a nilpotent A (every entry of the critical frame's scaled A~ grows with gamma, every
         entry of the staircase's falls) the gamma where the staircase's scaled data become the
-        smaller (bisection in ln gamma); otherwise the frequency scale rho_ref, since the
-        critical frame's rotation and stable blocks scale like 1/gamma whatever the size.
+        smaller; otherwise the gamma where the staircase's unit solution becomes the better
+        conditioned one (the critical frame's rotation and stable blocks scale like 1/gamma
+        whatever the size, so sizes do not decide). Bisection in ln gamma over
+        SWITCH_DECADES decades either side of the frequency scale rho_ref.
         """
         if self.homogeneous:
             return 0.0
-        if not self.critical.nilpotent:
-            return self.rho_ref
-        lo, hi = math.log(self.rho_ref) - 40.0, math.log(self.rho_ref) + 40.0
-        for _ in range(60):
+        if self.critical.nilpotent:
+            lo, hi = math.log(self.rho_ref) - 40.0, math.log(self.rho_ref) + 40.0
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                stair, crit = self._frame_size(math.exp(mid))
+                lo, hi = (lo, mid) if stair <= crit else (mid, hi)
+            return math.exp(hi)
+
+        def staircase_better(g):
+            return self._unit_condition(g, "staircase") <= self._unit_condition(g, "critical")
+        width = SWITCH_DECADES * math.log(10.0)
+        lo, hi = math.log(self.rho_ref) - width, math.log(self.rho_ref) + width
+        for _ in range(SWITCH_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            stair, crit = self._frame_size(math.exp(mid))
-            lo, hi = (lo, mid) if stair <= crit else (mid, hi)
+            lo, hi = (lo, mid) if staircase_better(math.exp(mid)) else (mid, hi)
         return math.exp(hi)
+
+    def _check_frames_agree(self) -> None:
+        """Both frames hold at gamma_switch: their delta must agree to FRAME_AGREEMENT. They
+        do not when the critical frame's Jordan structure (decided in floating point) is not
+        that of A; the design then stops instead of being silently wrong."""
+        g = self.gamma_switch
+        deltas = []
+        for frame in ("critical", "staircase"):
+            if frame == "staircase":
+                At, Bt = self._staircase_scaled(g, g), self.Bh
+            else:
+                At, Bt, _ = self.critical.scaled(g)
+            try:
+                _, PiP, _, dP = _solve_unit(At, Bt)
+                deltas.append(self._stats(PiP, dP).delta)
+            except (np.linalg.LinAlgError, ValueError, DesignError):
+                deltas.append(math.nan)
+        a, b = deltas
+        if not abs(a - b) <= FRAME_AGREEMENT * max(abs(a), abs(b)):
+            raise DesignError(
+                f"the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ="
+                f" {a:.10g} vs {b:.10g}): the Jordan structure of the imaginary-axis"
+                " eigenvalues of A could not be resolved in floating point; a better scaled"
+                " state basis may help")
 
     # --- frames -----------------------------------------------------------------------------
     def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
@@ -475,7 +644,7 @@ class NestedPLE:
         if gamma >= self.gamma_switch:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh,
-                                 derivatives=derivatives), self.Bh, D, self.Q.T)
+                                 derivatives=derivatives), self.Bh, D, self._Ms)
         At, Bt, D = self.critical.scaled(gamma)
         return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self.critical.Zi)
 
@@ -596,5 +765,5 @@ class NestedPLE:
         F = At + 0.5 * np.eye(self.n)
         W = _sym(sla.solve_continuous_lyapunov(F, self.Bh @ self.Bh.T))
         W2 = _sym(sla.solve_continuous_lyapunov(F, W))
-        P0 = self._back(self.Q.T, D, gamma * _sym(np.linalg.inv(W)))
+        P0 = self._back(self._Ms, D, gamma * _sym(np.linalg.inv(W)))
         return P0, float(sla.eigh(W2, W, eigvals_only=True)[-1])
