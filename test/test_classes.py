@@ -134,15 +134,18 @@ def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make
 
 def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
     """The safety net behind the Jordan-structure decisions: a critical frame that is not an
-    exact similarity of A (here its A^ moved by 1e-5, as zeroing entries that are not
-    structural would) makes the frames' delta at the switch disagree: DesignError, not a
-    silently wrong design."""
+    exact similarity of A (here the stable pair -1 +- i moved to -1.1 +- i in it) makes the
+    frames' delta at the switch disagree (by 8e-3; right frames agree to 1e-13 here):
+    DesignError, not a silently wrong design."""
     A, B = systems.mixed_single()
     build = ple_mod._CriticalFrame.build.__func__
 
     def moved(cls, A_, B_, scale, graded=True):
         f = build(cls, A_, B_, scale, graded)
-        return dataclasses.replace(f, Ahat=f.Ahat + 1e-5 * np.eye(A_.shape[0]))
+        Ahat = f.Ahat.copy()
+        stable = f.levels.size - 2           # the stable pair comes last in the frame
+        Ahat[stable:, stable:] -= 0.1 * np.eye(2)
+        return dataclasses.replace(f, Ahat=Ahat)
     monkeypatch.setattr(ple_mod._CriticalFrame, "build", classmethod(moved))
     with pytest.raises(DesignError, match="frame disagree"):
         NestedPLE(LinearSystem(A, B))

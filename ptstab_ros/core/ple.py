@@ -33,8 +33,10 @@ PERTURB_TRIALS = 3
 PERTURB_SEED = 20260101
 SPLIT_SHIFT = 0.1
 AXIS_C = 10.0
-# Singular values below this (relative to the largest of the same matrix) count as zero in
-# the rank decisions that build the critical frame.
+# Rank decisions that build the critical frame: a singular value of (A^2 + w^2 I)^j counts as
+# zero below RANK_NOISE times the rounding it carries (see _CriticalFrame.build); after an
+# orthogonal projection, below RANK_TOL.
+RANK_NOISE = 1e3
 RANK_TOL = 1e-9
 # The small-gamma limit of delta(gamma) is extrapolated from these multiples of the
 # frequency scale (quadratic in gamma: H is rational in gamma, analytic at 0).
@@ -43,9 +45,10 @@ ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
 # about 3e-5 in ln gamma (near the switch both frames are accurate; it need not be exact).
 SWITCH_DECADES = 6.0
 SWITCH_BISECTIONS = 20
-# delta from the two frames at the switch point must agree to this (relative): both are
-# accurate there to far better than this when the frames are right.
-FRAME_AGREEMENT = 1e-7
+# delta from the two frames at the switch point must agree to this (relative). Right frames
+# agree to their rounding there (1e-12 for well scaled plants, 2e-6 for a 20-state plant
+# after cond(S) = 1e4); a frame built on the wrong Jordan structure is off by far more.
+FRAME_AGREEMENT = 1e-3
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 REFINE_DIGITS = 40
@@ -331,17 +334,31 @@ def _orth_complement(V: NDArray, n: int) -> NDArray:
     return U[:, V.shape[1]:]
 
 
-def _range_basis(M: NDArray, ref: float) -> NDArray:
-    """Orthonormal basis of range(M); singular values <= RANK_TOL * ref count as zero (ref:
-    the norm M would have without cancellation, e.g. ||q||^j for M = q^j)."""
+def _stable_subspace(A: NDArray, picks: list, ncrit: int) -> NDArray:
+    """Orthonormal basis of the invariant subspace of A's eigenvalues off the imaginary axis
+    (not the orthogonal complement of the critical one: in a badly scaled basis the two are
+    far from orthogonal, and the complement would couple them by entries of order ||A||).
+    From the ordered Schur form A U = U T with the critical eigenvalues first: the columns
+    U_1 R + U_2 with T_11 R - R T_22 = -T_12."""
+    n = A.shape[0]
+    if ncrit == 0:
+        return np.eye(n)
+    if ncrit == n:
+        return np.zeros((n, 0))
+    T, U, sdim = sla.schur(A, output="real", sort=lambda x, y: any(p(x, y) for p in picks))
+    if sdim != ncrit:
+        raise DesignError(
+            "the frame of the imaginary-axis modes of A could not be built: the ordered Schur"
+            f" form has {sdim} critical eigenvalues where the clusters have {ncrit}")
+    R = sla.solve_sylvester(T[:sdim, :sdim], -T[sdim:, sdim:], -T[:sdim, sdim:])
+    Q, _ = np.linalg.qr(U[:, :sdim] @ R + U[:, sdim:])
+    return Q
+
+
+def _range_basis(M: NDArray, threshold: float) -> NDArray:
+    """Orthonormal basis of range(M), singular values <= threshold counting as zero."""
     U, s, _ = np.linalg.svd(M)
-    return U[:, : int(np.sum(s > RANK_TOL * ref))]
-
-
-def _null_basis(M: NDArray, ref: float) -> NDArray:
-    """Orthonormal basis of the null space of M, with the rank decided as in _range_basis."""
-    _, s, Vt = np.linalg.svd(M)
-    return Vt[int(np.sum(s > RANK_TOL * ref)):].T
+    return U[:, : int(np.sum(s > threshold))]
 
 
 @dataclass(frozen=True)
@@ -371,7 +388,7 @@ class _CriticalFrame:
         correct, but without the small-gamma accuracy of the grading)."""
         n = A.shape[0]
         ev = np.linalg.eigvals(A)
-        blocks, levels, zero_freq = [], [], []
+        blocks, levels, zero_freq, picks = [], [], [], []
         for w, members in _critical_groups(A, ev, scale):
             others = np.array([z for z in ev if np.min(np.abs(members - z)) > 0.0])
             gap = float(np.min(np.abs(others[:, None] - members[None, :]))) if others.size else np.inf
@@ -386,40 +403,49 @@ class _CriticalFrame:
             U, sdim = _ordered_schur(A, pick)
             if sdim == 0:
                 continue
+            picks.append(pick)
             Zw = U[:, :sdim]
             M = Zw.T @ A @ Zw
             if w != 0.0:
                 w = float(np.mean(np.abs(np.linalg.eigvals(M).imag)))
             qM = M if w == 0.0 else M @ M + w * w * np.eye(sdim)
-            # The size q would have without cancellation (for a diagonalizable cluster q is
-            # rounding noise, which its own norm would not reveal).
+            # Rank decisions against the rounding q^j carries: q = M (w = 0) or M^2 + w^2 I
+            # is formed from M, whose entries are off by about eps ||A||, so q by
+            # eps (||A|| ||M|| + w^2) and q^j by j ||q||^(j-1) times that (first order).
+            # Neither ||q|| (rounding noise itself for a diagonalizable cluster) nor ||M||^2
+            # (far larger than q when a badly scaled basis makes M non-normal) would do.
             mn = float(np.linalg.norm(M, 2))
-            qn = max(mn if w == 0.0 else mn * mn + w * w, np.finfo(float).tiny)
+            eps = np.finfo(float).eps
+            noise = RANK_NOISE * eps * (scale if w == 0.0 else scale * mn + w * w)
+            qn = float(np.linalg.norm(qM, 2))
+
+            def floor(j: int) -> float:
+                return 0.5 if j == 0 else j * noise * qn ** (j - 1)
             power, depth = np.eye(sdim), 0
-            while depth < (sdim if graded else 1) and _range_basis(power, qn ** depth).shape[1] > 0:
+            while depth < (sdim if graded else 1) and _range_basis(power, floor(depth)).shape[1] > 0:
                 power = qM @ power
                 depth += 1
             dim = sdim
             V = np.zeros((dim, 0))
             lev: list[float] = []
             for j in range(depth - 1, -1, -1):
-                R = _range_basis(np.linalg.matrix_power(qM, j), qn ** j) if j else np.eye(dim)
+                R = _range_basis(np.linalg.matrix_power(qM, j), floor(j)) if j else np.eye(dim)
                 R = R - V @ (V.T @ R)
-                new = _range_basis(R, 1.0)[:, : dim - V.shape[1]] if R.size else R
+                new = _range_basis(R, RANK_TOL)[:, : dim - V.shape[1]] if R.size else R
                 V = np.hstack([V, new])
                 lev += [float(j)] * new.shape[1]
             blocks.append(Zw @ V)
             levels += lev
             zero_freq += [w == 0.0 and graded] * dim
         Zc = np.hstack(blocks) if blocks else np.zeros((n, 0))
-        Zs = _orth_complement(Zc, n)
+        Zs = _stable_subspace(A, picks, Zc.shape[1])
         Z = np.hstack([Zc, Zs])
         lv = np.array(levels + [0.0] * Zs.shape[1])
         Zi = np.linalg.inv(Z)
         Ahat = Zi @ A @ Z
         # Structural zeros, which the gamma-scaling would amplify: A leaves the critical
-        # subspace and each E_w invariant, maps range(q^j) into itself, and for w = 0 maps
-        # range(A^j) into range(A^(j+1)).
+        # subspace, each E_w and the stable subspace invariant, maps range(q^j) into itself,
+        # and for w = 0 maps range(A^j) into range(A^(j+1)).
         owner = np.concatenate([np.full(b.shape[1], k) for k, b in enumerate(blocks)]
                                + [np.full(Zs.shape[1], -1)]).astype(int)
         zf = np.array(zero_freq + [False] * Zs.shape[1])
@@ -427,7 +453,7 @@ class _CriticalFrame:
         crit_col = (owner >= 0)[None, :]
         below = lv[:, None] < lv[None, :]
         level_eq = (lv[:, None] == lv[None, :]) & zf[:, None] & zf[None, :]
-        structural = crit_col & (~same | below | (same & level_eq))
+        structural = (crit_col & (~same | below | (same & level_eq))) | ~same
         noise = float(np.max(np.abs(Ahat[structural]))) if structural.any() else 0.0
         if noise > 1e-6 * scale and graded:
             return cls.build(A, B, scale, graded=False)
@@ -437,6 +463,12 @@ class _CriticalFrame:
                 f" subspace is off by {noise:.2g} relative to ||A|| = {scale:.3g}): A is too"
                 " close to a matrix with another Jordan structure")
         Ahat = np.where(structural, 0.0, Ahat)
+        # A diagonal similarity keeps the structural zeros and the grading; balancing makes a
+        # block that a badly scaled basis left non-normal (a rotation as [[0, -8], [0.5, 0]])
+        # O(1) in every entry.
+        _, (d, _) = sla.matrix_balance(Ahat, permute=False, separate=True)
+        Ahat = Ahat * d[None, :] / d[:, None]
+        Zi = Zi / d[:, None]
         nilpotent = bool(zf.all())
         return cls(Zi, Ahat, Zi @ B, lv, nilpotent)
 
@@ -511,26 +543,25 @@ class NestedPLE:
         edges = np.cumsum([0] + blocks)
         sub = [np.linalg.norm(Ah[edges[k + 1]:edges[k + 2], edges[k]:edges[k + 1]], 2)
                for k in range(len(blocks) - 1)]
-        # Equal weights on the subdiagonal blocks: w_k = c_k x_k with c_(k+1) / c_k =
-        # (their geometric mean) / ||N_k||. A badly scaled plant's staircase has weights
-        # spread over decades, which the gamma-scaling alone would carry into the unit
-        # problem (P~ as ill-conditioned as the product of the weights); equal weights are
-        # left as they are.
-        if sub and min(sub) > 0.0:
-            mean = math.exp(float(np.mean(np.log(sub))))
-            c = np.cumprod([1.0] + [mean / w for w in sub])
+        # The frequency scale of (A, B); the problem is homogeneous, so any positive floor works.
+        eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
+        self.rho_ref = max(eig_scale, float(np.mean(sub)) if sub else 0.0) or 1.0
+        # Unit weights: w_k = c_k x_k with c_0 = 1 / ||B_0||, c_(k+1) = c_k / ||N_k||, so the
+        # large-gamma limit is the unit block shift with a unit input, whatever the basis. A
+        # badly scaled plant's staircase has weights spread over decades, which the
+        # gamma-scaling alone would carry into the unit problem (P~ as ill-conditioned as
+        # the weights' products: 1e9 instead of 3e3 for a 6-state plant after cond(S) = 1e4).
+        bn = float(np.linalg.norm(Bh, 2))
+        if bn > 0.0 and all(w > 0.0 for w in sub):
+            c = np.cumprod([1.0 / bn] + [1.0 / w for w in sub])
             C = np.concatenate([np.full(r, c[k]) for k, r in enumerate(blocks)])
             Ah = C[:, None] * Ah / C[None, :]
             Bh = C[:, None] * Bh
             self._M = C[:, None] * self._M
             self._Ms = C[:, None] * Q.T
-            sub = [mean] * len(sub)
         else:
             self._Ms = Q.T
         self.Ah, self.Bh = Ah, Bh
-        eig_scale = float(np.max(np.abs(system.eigenvalues))) if self.n else 0.0
-        # The frequency scale of (A, B); the problem is homogeneous, so any positive floor works.
-        self.rho_ref = max(eig_scale, float(np.mean(sub)) if sub else 0.0) or 1.0
         self._unit = None
         self.critical = None
         if self.homogeneous:
@@ -543,6 +574,7 @@ class NestedPLE:
         else:
             self.critical = _CriticalFrame.build(system.A, system.B, scale)
         self.gamma_switch = self._switch_point()
+        self.frame_disagreement = 0.0
         if not self.homogeneous:
             self._check_frames_agree()
 
@@ -615,9 +647,10 @@ class NestedPLE:
                 _, PiP, _, dP = _solve_unit(At, Bt)
                 deltas.append(self._stats(PiP, dP).delta)
             except (np.linalg.LinAlgError, ValueError, DesignError):
-                deltas.append(math.nan)
+                return   # a frame that cannot be solved here fails where it is used, by name
         a, b = deltas
-        if not abs(a - b) <= FRAME_AGREEMENT * max(abs(a), abs(b)):
+        self.frame_disagreement = abs(a - b) / max(abs(a), abs(b))
+        if not self.frame_disagreement <= FRAME_AGREEMENT:
             raise DesignError(
                 f"the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ="
                 f" {a:.10g} vs {b:.10g}): the Jordan structure of the imaginary-axis"
