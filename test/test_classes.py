@@ -179,6 +179,7 @@ def test_orthogonal_change_of_coordinates_P_Q_is_Q_P_Q_T():
     ("chain 5", lambda: systems.chain(5), 5.0),
     ("chains 3+1", lambda: systems.chains(3, 1), 5.0),
     ("Jordan +-1.5i, 2", lambda: systems.oscillator_jordan(1.5, 2), 5.0),
+    ("mixed spectrum (n = 6)", systems.mixed_single, 5.0),
 ])
 def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
     """The touching point of Omega and E(gamma0) and two random points of the sphere."""

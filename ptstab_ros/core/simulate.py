@@ -19,6 +19,9 @@ __all__ = ["SimResult", "simulate", "zoh", "metrics"]
 PIECES_TO_TC = 200
 PIECES_AFTER_TC = 20
 NORM_ATOL = 1e-3
+# The absolute tolerance is at least this multiple of what the rounding of the input adds to
+# dx/dt over a piece.
+INPUT_NOISE_C = 10.0
 
 
 def zoh(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
@@ -147,8 +150,16 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     cuts = sorted(set(c for c in cuts if c <= t_end) | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
+    gain = getattr(law_obj, "gain", None)
     for a, b in zip(cuts[:-1], cuts[1:]):
         atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
+        if gain is not None:
+            # Below the rounding of the input itself there is nothing to resolve: the command
+            # c K x of a large gain with cancelling terms carries eps |c| |K| |x| of noise,
+            # which the error control would otherwise chase with ever smaller steps.
+            noise = np.finfo(float).eps * design.n * np.abs(B) @ (
+                abs(law_obj.factor * design.system.u_max) * (np.abs(gain(a)) @ np.abs(x)))
+            atol = max(atol, INPUT_NOISE_C * float(np.linalg.norm(noise)) * (b - a))
         sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
                         max_step=max((b - a) / 4.0, 1e-3))
         if not sol.success:
