@@ -53,7 +53,7 @@ def cost_table(repeat: int) -> str:
 
 def loop_table(out: Path) -> str:
     from ptstab_ros.demo import run_demo
-    from ptstab_ros.mcap_io import read_run
+    from ptstab_ros.mcap_reader import read_run
     data = yaml.safe_load(Path(default_params_file()).read_text())
     rows = []
     for dt in SAMPLE_TIMES[1:]:

@@ -32,7 +32,7 @@ PAPER = REPO / 'config' / 'paper_example.yaml'
 
 
 def qos():
-    from plant_sim.plant_node import QOS
+    from ptstab_ros.protocol import PEER_QOS as QOS
     return QOS
 
 

@@ -23,9 +23,9 @@ from pathlib import Path
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
 import numpy as np
 
-from ptstab_ros.check import stamps_ns
+from ptstab_ros.run_loader import stamps_ns
 from ptstab_ros.cli import default_params_file
-from ptstab_ros.mcap_io import read_run
+from ptstab_ros.mcap_reader import read_run
 from ptstab_ros.processes import allocate_domain, executable_command, node_env, stop
 
 

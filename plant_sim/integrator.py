@@ -6,7 +6,8 @@ from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import expm
+
+from ptstab_ros.core.system import zoh
 
 __all__ = ['ZOHPlant', 'zoh_matrices', 'as_matrix', 'as_vector', 'infer_dimensions',
            'check_positive']
@@ -73,23 +74,11 @@ def infer_dimensions(a_len: int, b_len: int, n: int = 0) -> tuple[int, int]:
 
 def zoh_matrices(A: npt.ArrayLike, B: npt.ArrayLike, dt: float
                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Exact zero-order-hold discretization (Ad, Bd) of (A, B) over a step `dt`.
+    """Exact zero-order-hold discretization (Ad, Bd) of (A, B) over a step `dt` > 0.
 
-    Notes
-    -----
-    ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` with ``Ad = e^{A dt}`` and
-    ``Bd = int_0^dt e^{A s} ds B``, so ``x(t + dt) = Ad x(t) + Bd u`` for u constant
-    on [t, t + dt]. One expm avoids inverting A (which may be singular).
+    :func:`ptstab_ros.core.system.zoh` with the step checked (a ValueError naming dt).
     """
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B, dtype=float)
-    n, m = B.shape
-    dt = check_positive('dt', dt)
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * dt
-    M[:n, n:] = B * dt
-    E = expm(M)
-    return E[:n, :n].copy(), E[:n, n:].copy()
+    return zoh(A, B, check_positive('dt', dt))
 
 
 class ZOHPlant:

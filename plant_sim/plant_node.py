@@ -29,24 +29,17 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from ptstab_ros import spinning
-from ptstab_ros.wire import PUB_QOS, SerializedJointState
+from ptstab_ros.protocol import (CLOCK, INPUT, NS_PER_S, PEER_QOS, PUB_QOS, STATE,
+                                 SerializedJointState, state_names)
 from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
 
-__all__ = ['PlantNode', 'PlantConfigError', 'main', 'QOS_DEPTH']
-
-# Reliable, keep-last 10. In lockstep at most one message per direction is in flight, so
-# the depth never drops anything there; in realtime 10 samples absorb a scheduling hiccup
-# of the peer of up to 10 dt, while a deeper queue would only hand a late reader stale data.
-QOS_DEPTH = 10
-QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                 depth=QOS_DEPTH)
+__all__ = ['PlantNode', 'PlantConfigError', 'main']
 
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.
@@ -57,7 +50,6 @@ RESEND_TIMEOUT = 0.5
 FINAL_ACK_TIMEOUT = 3.5
 WARN_THROTTLE = 1.0
 MODES = ('lockstep', 'realtime')
-NS_PER_S = 1_000_000_000
 
 
 class PlantConfigError(ValueError):
@@ -92,21 +84,21 @@ class PlantNode(Node):
         self._x = np.empty(self.n + self.m)        # [x; u], so one mat-vec does a step
         self._x[:self.n] = self._x0
         self._u = self._x[self.n:]
-        # The state message is serialized once (ptstab_ros.wire); _position is a view on its
+        # The state message is serialized once (ptstab_ros.protocol); _position is a view on its
         # values, so each step writes x_{k+1} straight into the bytes that are published.
-        self._state = SerializedJointState([f'x{i + 1}' for i in range(self.n)], 'position')
+        self._state = SerializedJointState(state_names(self.n), 'position')
         self._position = self._state.values
         self._position[:] = self._x0
         self._stamp = (0, 0)          # (sec, nanosec) of the state last published
         self._clock_msg = Clock()
 
         self._state_pub = self.create_publisher(
-            JointState, 'state', PUB_QOS,
+            JointState, STATE, PUB_QOS,
             event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start(),
                                                     use_default_callbacks=False))
         self._input_sub = self.create_subscription(
-            JointState, 'input', self._on_input_lockstep if self.lockstep else self._on_input_rt,
-            QOS, event_callbacks=SubscriptionEventCallbacks(
+            JointState, INPUT, self._on_input_lockstep if self.lockstep else self._on_input_rt,
+            PEER_QOS, event_callbacks=SubscriptionEventCallbacks(
                 matched=lambda _info: self._try_start(), use_default_callbacks=False))
         self.create_service(Trigger, '~/reset', self._on_reset)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
@@ -117,7 +109,7 @@ class PlantNode(Node):
         self._last_publish = time.monotonic()
         if self.lockstep:
             self._clock_pub = self.create_publisher(
-                Clock, '/clock', PUB_QOS,
+                Clock, CLOCK, PUB_QOS,
                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
             self.create_timer(min(RESEND_TIMEOUT / 2, 0.1), self._watchdog)
         else:

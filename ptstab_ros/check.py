@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import json
-import math
-import struct
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -13,13 +11,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .core.design import Design
-from .core.laws import make_law
 from .core.system import DesignError
-from .mcap_io import RunLog, TruncatedRunWarning, read_run
+from .mcap_reader import TruncatedRunWarning
+from .protocol import NS_PER_S, STATUS, maneuver_time
+from .run_loader import LoadedRun, load_run, run_error, stamps_ns
 
-__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "ENVELOPE_RTOL", "LoadedRun", "RunCheck",
-           "analyze_run", "check_run", "format_report", "load_run", "stamps_ns"]
+__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "ENVELOPE_RTOL", "RunCheck", "analyze_run",
+           "check_run", "format_report"]
 
 # ||x(T)|| / ||x(0)|| below this counts as "x -> 0 at T". The paper's continuous-time
 # claim is exact convergence; in double precision the offline continuous loop of the paper
@@ -33,185 +31,6 @@ RECOMPUTE_TOL = 1e-9
 # V(t_k) against the certified envelope, and x(0) against Omega and E(gamma0): relative slack
 # for the rounding of V and of the level (both are computed from the same doubles).
 ENVELOPE_RTOL = 1e-9
-NS_PER_S = 1_000_000_000
-_SPEC_KEYS = ("A", "B", "u_max", "omega")
-# Recorded results a rebuilt design must reproduce (relative), else the record is not its own.
-_SUMMARY_CHECK = ("gamma0", "T", "T_c", "gamma_c")
-_SUMMARY_RTOL = 1e-9
-
-
-def stamps_ns(records: list[tuple[int, bytes]]) -> NDArray[np.int64]:
-    """``header.stamp`` in integer ns of CDR messages that start with a std_msgs/Header.
-
-    The controller computes the maneuver time from integer nanoseconds; the float seconds of
-    :class:`~ptstab_ros.mcap_io.JointSeries` would round the stamp.
-    """
-    out = np.empty(len(records), dtype=np.int64)
-    for k, (_, data) in enumerate(records):
-        end = "<" if data[1] & 1 else ">"
-        sec, nanosec = struct.unpack_from(end + "iI", data, 4)
-        out[k] = sec * NS_PER_S + nanosec
-    return out
-
-
-@dataclass
-class _Record:
-    """A design record with its rebuilt design, law, eta and resolved maneuver start."""
-
-    index: int
-    log_time_ns: int
-    record: dict[str, Any]
-    design: Design
-    law: Any
-    eta: float
-    start_ns: int
-
-
-@dataclass
-class LoadedRun:
-    """A run file validated against its design records, samples keyed by integer stamps.
-
-    Attributes
-    ----------
-    log : RunLog
-    records : list of _Record
-        Design records in file order, each with its Design and law at the recorded eta.
-    n, m : int
-    state_ns, x : unique state stamps (first occurrence, file order) and states
-    state_repeated : int
-        States whose stamp was seen before (a lockstep plant re-sends an unanswered state).
-    input_ns, input_log, u : every logged input (file order)
-    """
-
-    log: RunLog
-    records: list[_Record]
-    n: int
-    m: int
-    state_ns: NDArray[np.int64]
-    state_log: NDArray[np.int64]
-    x: NDArray[np.float64]
-    state_repeated: int
-    input_ns: NDArray[np.int64]
-    input_log: NDArray[np.int64]
-    u: NDArray[np.float64]
-
-    def record_at(self, log_time_ns: int) -> _Record:
-        """The design record in force at a log time: the last one logged at or before it."""
-        best = self.records[0]
-        for rec in self.records:
-            if rec.log_time_ns <= log_time_ns:
-                best = rec
-        return best
-
-
-def _fail(log: RunLog, text: str) -> ValueError:
-    return ValueError(f"{log.path}: {text}")
-
-
-def _series(log: RunLog, name: str):
-    try:
-        return log.joint_series(name)
-    except KeyError as exc:
-        raise _fail(log, f"no {name!r} topic ({exc.args[0].split('; ', 1)[-1]}): "
-                         "not a closed-loop run of the ptstab_ros nodes") from None
-
-
-def _check_record(log: RunLog, k: int, record: dict[str, Any]) -> None:
-    spec = record.get("spec")
-    what = f"design record {k + 1} of {len(log.designs)}"
-    if not isinstance(spec, dict):
-        raise _fail(log, f"{what} has no 'spec' (keys: {sorted(record)}); expected the JSON "
-                         "a ptstab_ros controller publishes on 'design'")
-    missing = [key for key in _SPEC_KEYS if key not in spec]
-    if missing:
-        raise _fail(log, f"{what}: 'spec' lacks {missing}")
-
-
-def _build(log: RunLog, k: int, record: dict[str, Any], cache: dict[str, Design]) -> Design:
-    key = json.dumps(record["spec"], sort_keys=True)
-    if key not in cache:
-        try:
-            design = Design.from_dict(record)
-        except (DesignError, KeyError, TypeError, ValueError) as exc:
-            raise _fail(log, f"design record {k + 1}: cannot rebuild its design from 'spec': "
-                             f"{exc}") from None
-        for name in _SUMMARY_CHECK:
-            recorded = record.get(name)
-            if recorded is None:
-                continue
-            rebuilt = getattr(design, name)
-            if not math.isclose(float(recorded), rebuilt, rel_tol=_SUMMARY_RTOL):
-                raise _fail(log, f"design record {k + 1}: recorded {name} = {recorded!r}, its "
-                                 f"spec gives {rebuilt!r}: the record does not match its spec")
-        cache[key] = design
-    return cache[key]
-
-
-def _law(design: Design, eta: float):
-    law = make_law(design)
-    if hasattr(law, "set_eta"):
-        law.set_eta(eta)
-    return law
-
-
-def load_run(path: str | Path) -> LoadedRun:
-    """Read and validate a run: design records rebuilt, state/input sizes against n and m.
-
-    Raises
-    ------
-    ValueError
-        Not a run file, no usable design record, or samples of another system (the message
-        names the mismatch). A truncated file warns (:class:`TruncatedRunWarning`) and loads.
-    """
-    log = read_run(path)
-    cache: dict[str, Design] = {}
-    states = _series(log, "state")
-    inputs = _series(log, "input")
-    if len(states) == 0:
-        raise _fail(log, "no state samples")
-    state_topic, input_topic = log.topic("state"), log.topic("input")
-    state_ns = stamps_ns(log.raw[state_topic])
-
-    records = []
-    for k, rec in enumerate(log.designs):
-        _check_record(log, k, rec.design)
-        design = _build(log, k, rec.design, cache)
-        eta = float(rec.design.get("eta", rec.design["spec"].get("eta", design.eta)))
-        log_time = rec.log_time_ns if rec.log_time_ns is not None else 0
-        start = float(rec.design.get("maneuver_start", -1.0))
-        exact = rec.design.get("maneuver_start_ns")
-        if isinstance(exact, int) and exact >= 0:
-            # Wall-clock stamps (realtime, a robot): seconds as a double resolve only ~0.2 us.
-            start_ns = exact
-        elif start >= 0:
-            start_ns = round(start * NS_PER_S)
-        else:
-            # -1: the stamp of the first state the controller receives after publishing it.
-            later = np.nonzero(states.log_time >= log_time)[0]
-            start_ns = int(state_ns[later[0]] if later.size else state_ns[0])
-        records.append(_Record(k, log_time, rec.design, design, _law(design, eta), eta,
-                               start_ns))
-    n, m = records[0].design.n, records[0].design.m
-    for rec in records[1:]:
-        if (rec.design.n, rec.design.m) != (n, m):
-            raise _fail(log, f"design record {rec.index + 1} is for n = {rec.design.n}, "
-                             f"m = {rec.design.m}, record 1 for n = {n}, m = {m}")
-    for topic, series, size, letter, what in (("state", states, n, "x", "n"),
-                                              ("input", inputs, m, "u", "m")):
-        names = series.names
-        if len(names) != size or np.isnan(series.values).any():
-            raise _fail(log, f"{topic} messages carry "
-                             f"{len(names)} values ({', '.join(names)}), the design has "
-                             f"{what} = {size} ({letter}1..{letter}{size}): a run of another "
-                             "system, or a message with a missing entry")
-
-    _, first = np.unique(state_ns, return_index=True)
-    first.sort()
-    return LoadedRun(
-        log=log, records=records, n=n, m=m,
-        state_ns=state_ns[first], state_log=states.log_time[first], x=states.values[first],
-        state_repeated=len(state_ns) - len(first),
-        input_ns=stamps_ns(log.raw[input_topic]), input_log=inputs.log_time, u=inputs.values)
 
 
 @dataclass
@@ -226,45 +45,54 @@ class RunCheck:
 
 
 def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]:
-    """Input bound and recomputation of every logged input; u aligned to the unique states."""
+    """Input bound and recomputation of every logged input; u aligned to the unique states.
+
+    Each input is recomputed with the design record that governs its stamp.
+    """
     index = {int(s): k for k, s in enumerate(run.state_ns)}
     first_u: dict[int, NDArray] = {}
     u_on_states = np.full((len(run.state_ns), run.m), np.nan)
     worst = (0.0, None)
-    max_abs, u_max_at, bound_ok = 0.0, run.records[-1].design.system.u_max, True
-    counts = {"recomputed": 0, "reanswered": 0, "zero_commands": 0, "unpaired_nonzero": 0}
+    max_abs, u_max_at, bound_ok = 0.0, run.last.design.system.u_max, True
+    counts = {"recomputed": 0, "reanswered": 0, "zero_commands": 0, "unpaired_nonzero": 0,
+              "ungoverned_nonzero": 0}
+    zero = np.zeros(run.m)
     for k in range(len(run.input_ns)):
         u = run.u[k]
-        rec = run.record_at(int(run.input_log[k]))
-        u_max = rec.design.system.u_max
+        stamp = int(run.input_ns[k])
+        rec = run.record_for(stamp)
         peak = float(np.max(np.abs(u)))
+        u_max = (rec or run.last).design.system.u_max
         if peak > max_abs:
             max_abs, u_max_at = peak, u_max
         bound_ok &= peak <= u_max
-        stamp = int(run.input_ns[k])
         j = index.get(stamp)
         if stamp in first_u and np.array_equal(u, first_u[stamp]):
             counts["reanswered"] += 1       # the answer to a re-sent state
             continue
-        if stamp in first_u or j is None:
+        if stamp in first_u or j is None or rec is None:
             if not np.any(u):
                 counts["zero_commands"] += 1  # stale/stopped controller: u = 0 by design
                 continue
             if j is None:
                 counts["unpaired_nonzero"] += 1
                 continue
-        u_law, _ = rec.law((stamp - rec.start_ns) / NS_PER_S, run.x[j])
+            if rec is None:
+                counts["ungoverned_nonzero"] += 1   # before the first record's stamp
+                continue
+        t = maneuver_time(stamp, rec.start_ns)
+        u_law = zero if rec.record.zero_input else rec.law(t, run.x[j])[0]
         dev = float(np.max(np.abs(u - u_law)))
         counts["recomputed"] += 1
         if stamp not in first_u:
             first_u[stamp] = u
             u_on_states[j] = u
         if dev > worst[0] or worst[1] is None:
-            worst = (dev, (stamp - rec.start_ns) / NS_PER_S)
+            worst = (dev, t)
     bound = {"max_abs_u": max_abs, "u_max": u_max_at, "holds": bool(bound_ok)}
     max_dev = worst[0] if counts["recomputed"] else None
     holds = (counts["recomputed"] > 0 and max_dev <= RECOMPUTE_TOL
-             and counts["unpaired_nonzero"] == 0)
+             and counts["unpaired_nonzero"] == 0 and counts["ungoverned_nonzero"] == 0)
     recompute = {"max_deviation": max_dev, "at_t": worst[1], "tolerance": RECOMPUTE_TOL,
                  **counts, "holds": bool(holds)}
     return bound, recompute, u_on_states
@@ -273,18 +101,18 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
 def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
                  ) -> tuple[dict[str, Any], NDArray]:
     """||x|| at T_c and T relative to ||x(0)|| of the last maneuver; x != 0 before T."""
-    rec = run.records[-1]
+    rec = run.last
     design = rec.design
     t = (run.state_ns - rec.start_ns) / NS_PER_S
     norms = np.linalg.norm(run.x, axis=1)
     in_maneuver = np.nonzero(t >= 0)[0]
     if in_maneuver.size == 0:
-        raise _fail(run.log, f"no state at or after the maneuver start "
+        raise run_error(run.log, f"no state at or after the maneuver start "
                              f"{rec.start_ns / NS_PER_S:g} s")
     k0 = in_maneuver[np.argmin(t[in_maneuver])]
     x0 = float(norms[k0])
     if x0 == 0.0:
-        raise _fail(run.log, "x(0) = 0 at the maneuver start: nothing to stabilize")
+        raise run_error(run.log, "x(0) = 0 at the maneuver start: nothing to stabilize")
     dt = float(np.median(np.diff(t[in_maneuver]))) if in_maneuver.size > 1 else 0.0
     t_last = float(t[in_maneuver].max())
 
@@ -317,7 +145,7 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
     bound, recompute, u_states = _recompute(run)
     cert = _certificate(run)
     conv, t = _convergence(run, CONVERGENCE_TOL if cert is None else cert.epsilon_certified)
-    d = run.records[-1].design
+    d = run.last.design
     certified = _certificate_claims(run, cert, t)
     claims = [bound["holds"], conv["holds"], recompute["holds"]] + [
         c["holds"] for c in certified.values() if isinstance(c, dict) and "holds" in c]
@@ -326,8 +154,8 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
     report = {
         "file": str(run.log.path), "truncated": run.log.truncated, "warning": run.log.warning,
         "design": {"n": d.n, "m": d.m, "gamma0": d.gamma0, "T": d.T, "T_c": d.T_c,
-                   "gamma_c": d.gamma_c, "law": d.law, "eta": run.records[-1].eta,
-                   "maneuver_start": run.records[-1].start_ns / NS_PER_S,
+                   "gamma_c": d.gamma_c, "law": d.law, "eta": run.last.eta,
+                   "maneuver_start": run.last.start_ns / NS_PER_S,
                    "records": len(run.records)},
         "samples": {"states": len(run.state_ns), "states_repeated": run.state_repeated,
                     "inputs": len(run.input_ns), "status": status[0] if status else 0},
@@ -342,22 +170,22 @@ def _certificate(run: LoadedRun):
     """The certificate of the last design record, recomputed from its design (None: no
     certificate recorded, or a law without one)."""
     from .core.certificate import certify
-    rec = run.records[-1]
-    recorded = rec.record.get("certificate")
+    rec = run.last
+    recorded = rec.record.certificate
     if not isinstance(recorded, dict) or rec.design.law != "xie_zhou":
         return None
     try:
         return certify(rec.design, float(recorded.get("sample_time") or 0.0),
                        recorded.get("epsilon"), with_eta_max=False, eta=rec.eta)
     except DesignError as exc:
-        raise _fail(run.log, f"the recorded design is not certified at its sample time: "
+        raise run_error(run.log, f"the recorded design is not certified at its sample time: "
                              f"{exc}") from None
 
 
 def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     """x(0) in Omega and in E(gamma0); V(t_k) under the certified envelope; the sample rate."""
     from .core.laws import StatusEvaluator
-    rec = run.records[-1]
+    rec = run.last
     design = rec.design
     keep = np.nonzero(t >= 0)[0]
     k0 = keep[np.argmin(t[keep])]
@@ -381,7 +209,7 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     ratio = np.where(bound > 0, V / np.where(bound > 0, bound, 1.0), np.where(V > 0, np.inf, 0.0))
     ratio[np.argmin(tk)] = 0.0 if tk.size > 1 else ratio[0]   # V(0)/V(0): not informative
     worst = int(np.argmax(ratio))
-    out["certificate"] = {**cert.to_dict(), "recorded": rec.record.get("certificate")}
+    out["certificate"] = {**cert.to_dict(), "recorded": rec.record.certificate}
     below = bool(ratio[worst] <= 1.0 + ENVELOPE_RTOL)
     # A continuous-time envelope says nothing about a sampled loop (every recording is one):
     # it is reported, and claimed only by a certificate for the run's sample time.
@@ -481,8 +309,7 @@ def format_report(report: dict[str, Any]) -> str:
 def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
     """||x||, u (and U from the status topic) and gamma_bar over the maneuver time."""
     from .plots import plot_run
-    rec = run.records[-1]
-    design = rec.design
+    design = run.last.design
     keep = t >= 0
     gamma = np.array([design.gamma_bar(v) for v in t[keep]])
     U = None
@@ -490,7 +317,7 @@ def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
         status = run.log.status
         U_cols = [f"U{i + 1}" for i in range(run.m)]
         if all(c in status.names for c in U_cols):
-            status_ns = stamps_ns(run.log.raw[run.log.topic("status")])
+            status_ns = stamps_ns(run.log.raw[run.log.topic(STATUS)])
             idx = {int(s): k for k, s in enumerate(status_ns)}
             U = np.full((len(t), run.m), np.nan)
             for j, stamp in enumerate(run.state_ns):
@@ -536,16 +363,18 @@ def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) 
       clips to u_max exactly);
     - convergence: x(t) != 0 for every state with 0 <= t < T, and
       ||x(T)|| / ||x(0)|| <= CONVERGENCE_TOL (1e-6) at the state nearest T, t the maneuver
-      time (stamp - maneuver start of the last design record). A run ending before T does
+      time (stamp - maneuver start of the record in force at the end). A run ending before T does
       not reach the claim ("not reached", JSON null), which does not fail the check;
       ||x(T_c)|| / ||x(0)|| is reported for information;
-    - recomputation: every logged input against the law rebuilt from the design record in
-      force at its log time (the last one logged at or before it, at that record's eta),
-      evaluated on the logged state of the same stamp: max |u_logged - u_law| <=
-      RECOMPUTE_TOL (1e-9). A repeated input equal to the first for its stamp (answer to a
-      re-sent state) and an input u = 0 repeating a stamp or without a state (the
-      controller's stale/stopped command) are counted, not recomputed; a nonzero input
-      without a state of its stamp fails the claim.
+    - recomputation: every logged input against the law rebuilt from the design record
+      that governs its stamp (the one with the latest ``effective_from_ns`` at or before
+      it, at that record's eta and maneuver start; u = 0 for a record of a stopped or
+      inactive controller), evaluated on the logged state of the same stamp:
+      max |u_logged - u_law| <= RECOMPUTE_TOL (1e-9). A repeated input equal to the first
+      for its stamp (answer to a re-sent state) and an input u = 0 repeating a stamp or
+      without a state (the controller's stale command) are counted, not recomputed; a
+      nonzero input without a state of its stamp, or stamped before every record, fails
+      the claim.
 
     A truncated file (recorder killed) is checked on what it holds; its warning goes to
     stderr as one line.

@@ -14,8 +14,9 @@ Topics (relative, so namespaces and remaps apply):
   status       sensor_msgs/JointState out, same stamp: position = [t, gamma_bar, V, saturated,
                U1..Um] with V = 2 n gamma_bar x^T P(gamma_bar) x, the proof's Lyapunov function
                (Design.V: n gamma_bar x^T P0 x for law zhou2020)
-  design       std_msgs/String out (transient local): the design record as JSON, plus the
-               ``maneuver_start`` and ``eta`` in force
+  design       std_msgs/String out (transient local): the design record
+               (ptstab_ros.protocol.DesignRecord) in force from the state stamped
+               ``effective_from_ns`` on
   /diagnostics diagnostic_msgs/DiagnosticArray out, 1 Hz of wall time
 
 Services (std_srvs/Trigger, while active): ``~/start`` restarts the maneuver at the next state
@@ -27,12 +28,15 @@ and ``maneuver_start``. ``eta``, ``stale_timeout`` and ``maneuver_start`` change
 of any other design parameter is checked by building the new Design in the parameter callback
 (refused with the DesignError message) and takes effect at the next ``~/start`` or activate.
 While unconfigured there is no design to compare with: configure checks the values.
+
+Live changes, ~/start, ~/stop and the lifecycle transitions only queue what changes
+(``_Change``); the next state applies it before its input is computed and publishes the new
+design record stamped with that state, so the record says exactly which inputs it governs.
 """
 from __future__ import annotations
 
 import array
 import copy
-import json
 import math
 import sys
 import time
@@ -48,46 +52,28 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-from ptstab_ros import spinning
+from ptstab_ros import protocol, spinning
+from ptstab_ros.protocol import (DESIGN, DESIGN_QOS, DIAGNOSTICS, INPUT, JOINT_STATES, NS_PER_S,
+                                 PEER_QOS, PUB_QOS, STATE, STATE_QOS, STATUS, DesignRecord,
+                                 JointStateReader, SerializedJointState, input_names,
+                                 maneuver_time, state_names, status_names)
 from ptstab_ros.robot_interface import RobotInterface
-from ptstab_ros.wire import PUB_QOS, SerializedJointState
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import StatusEvaluator, make_law
 from ptstab_ros.core.params import DESIGN_PARAMETERS, certified_from_params
 from ptstab_ros.core.system import DesignError
 
-__all__ = ['ControllerNode', 'main', 'QOS_DEPTH', 'LIVE_PARAMETERS',
-           'DESIGN_CHANGE_PARAMETERS']
-
-# QOS (reliable, keep-last 10) is the profile for the controller's peers on state and input;
-# its own input/status writers use the run topics' PUB_QOS (ptstab_ros.wire). In lockstep one
-# state is in flight at a time, so nothing is ever dropped. The state subscription keeps 100:
-# at 1 kHz in realtime a scheduling stall of more than 10 ms on a loaded 2-core machine
-# overflowed 10 and lost states (measured, test/test_load.py); answering a 100 ms backlog is
-# harmless, the plant holds the newest input.
-QOS_DEPTH = 10
-STATE_QOS_DEPTH = 100
-QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                 depth=QOS_DEPTH)
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                       depth=STATE_QOS_DEPTH)
-# The design record is latched: a recorder or checker started later still gets it.
-DESIGN_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                        depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+__all__ = ['ControllerNode', 'main', 'LIVE_PARAMETERS', 'DESIGN_CHANGE_PARAMETERS']
 
 WARN_THROTTLE = 1.0
 DIAGNOSTICS_PERIOD = 1.0
 DIAGNOSTIC_NAME = 'ptstab_ros/controller'
-NS_PER_S = 1_000_000_000
 LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start')
 DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
-# Phases with u = 0 for every state: ~/stop, and the lifecycle's inactive state.
-ZERO_INPUT_PHASES = ('stopped', 'inactive')
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
             'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps',
             'stale_events', 'maneuvers', 'slow_samples')
@@ -107,7 +93,7 @@ _NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta', 'sample_tim
 
 
 class _Maneuver:
-    """The frozen snapshot one state callback reads: design, law, status table, eta."""
+    """The frozen snapshot one state callback reads: design, law, status table, eta, record."""
 
     __slots__ = ('design', 'law', 'status', 'eta', 'record', 'certificate', 'sample_ns')
 
@@ -116,10 +102,9 @@ class _Maneuver:
         self.law = law
         self.status = StatusEvaluator(design)
         self.eta = eta
-        self.record = json.loads(design.to_json())
         self.certificate = certificate
-        if certificate is not None:
-            self.record['certificate'] = certificate.to_dict()
+        self.record = DesignRecord.of_design(
+            design, eta, certificate=None if certificate is None else certificate.to_dict())
         dt = certificate.sample_time if certificate is not None else 0.0
         self.sample_ns = round(dt * NS_PER_S * (1 + SAMPLE_TIME_TOLERANCE)) if dt else 0
 
@@ -144,13 +129,34 @@ class _Maneuver:
             law = copy.copy(law)
             law.set_eta(eta)
         new = copy.copy(self)
-        new.law, new.eta = law, eta
+        new.law, new.eta, new.record = law, eta, self.record.replace(eta=eta)
         return new
 
     def describe(self) -> str:
         d = self.design
         return (f'law={d.law} schedule={d.schedule} gamma0={d.gamma0:.6g} T={d.T:g} '
                 f'T_c={d.T_c:g} gamma_c={d.gamma_c:.6g} eta={self.eta:g}')
+
+
+_KEEP = object()   # _Change.start_ns: the maneuver start stays
+
+
+class _Change:
+    """What the next accepted state puts in force before its input is computed.
+
+    Live parameters, ~/start, ~/stop and the lifecycle transitions only fill this in (later
+    requests override earlier ones); the state path applies it at a state boundary and
+    publishes the design record stamped with that state. So every input is governed by the
+    one record stamped at or before it, published before it, and no request can land between
+    a record and the inputs it governs.
+    """
+
+    __slots__ = ('maneuver', 'start_ns', 'zero')
+
+    def __init__(self) -> None:
+        self.maneuver: _Maneuver | None = None   # None: the maneuver in force stays
+        self.start_ns: Any = _KEEP               # None: the maneuver starts at that state
+        self.zero: bool | None = None            # True: u = 0 (stopped, inactive)
 
 
 def _parameter_value(param: Parameter) -> Any:
@@ -193,6 +199,8 @@ class ControllerNode(LifecycleNode):
         self._reported = dict(self.counters)
         self.phase = 'unconfigured'
         self._stale_episode = False
+        self._change: _Change | None = None
+        self._zero = True
         self._start_ns: int | None = None
         self._last_stamp_ns: int | None = None
         self._max_interval_ns = 0
@@ -207,7 +215,7 @@ class ControllerNode(LifecycleNode):
         # walks in Python (12 per wait here): without them the lockstep loop runs 1.5x faster
         # (measured). The state subscription keeps the one that matters, incompatible QoS.
         self._quiet = PublisherEventCallbacks(use_default_callbacks=False)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10,
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS, 10,
                                                event_callbacks=self._quiet)
         self.create_service(Trigger, '~/start', self._on_start)
         self.create_service(Trigger, '~/stop', self._on_stop)
@@ -239,39 +247,42 @@ class ControllerNode(LifecycleNode):
         self._active = _Maneuver.build(design, self._eta, certificate)
         self._bind_design_io()
         quiet = self._quiet
-        self._input_pub = self.create_publisher(JointState, 'input', PUB_QOS,
+        self._input_pub = self.create_publisher(JointState, INPUT, PUB_QOS,
                                                 event_callbacks=quiet)
-        self._status_pub = self.create_publisher(JointState, 'status', PUB_QOS,
+        self._status_pub = self.create_publisher(JointState, STATUS, PUB_QOS,
                                                  event_callbacks=quiet)
-        self._design_pub = self.create_publisher(String, 'design', DESIGN_QOS,
+        self._design_pub = self.create_publisher(String, DESIGN, DESIGN_QOS,
                                                  event_callbacks=quiet)
         self._publishers_io = [self._input_pub, self._status_pub, self._design_pub]
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos,
                                             use_default_callbacks=False)
         if interface.joints:
             # The x in use goes out on `state` (stamped as the joint state) for the recording.
-            self._state_record = SerializedJointState(
-                [f'x{i + 1}' for i in range(self._n)], 'position')
-            self._state_record_pub = self.create_publisher(JointState, 'state', PUB_QOS,
+            self._state_record = SerializedJointState(state_names(self._n), 'position')
+            self._state_record_pub = self.create_publisher(JointState, STATE, PUB_QOS,
                                                            event_callbacks=quiet)
             self._publishers_io.append(self._state_record_pub)
             self._joint_names: list[str] | None = None
             self._joint_x = np.empty(self._n)
             self._state_sub = self.create_subscription(
-                JointState, 'joint_states', self._on_joint_state, STATE_QOS,
+                JointState, JOINT_STATES, self._on_joint_state, STATE_QOS,
                 event_callbacks=events)
         else:
             self._state_sub = self.create_subscription(
-                JointState, 'state', self._on_state, STATE_QOS, event_callbacks=events)
+                JointState, STATE, self._on_state, STATE_QOS, event_callbacks=events,
+                raw=True)
         if interface.command_topic:
             self._command = Float64MultiArray()
             self._command_pub = self.create_publisher(
-                Float64MultiArray, interface.command_topic, QOS, event_callbacks=quiet)
+                Float64MultiArray, interface.command_topic, PEER_QOS, event_callbacks=quiet)
             self._publishers_io.append(self._command_pub)
-        self._set_start_from_parameter()
+        self._zero = True
+        self._start_ns = None
         self._last_stamp_ns = None
         self.phase = 'inactive'
-        self._publish_design()
+        # Announced now (it governs no input yet); the first state puts it in force.
+        self._queue().start_ns = self._start_from_parameter()
+        self._publish_design(-1, self._start_from_parameter())
         self.get_logger().info(f'configured, design: {self._active.describe()}')
         return TransitionCallbackReturn.SUCCESS
 
@@ -305,6 +316,7 @@ class ControllerNode(LifecycleNode):
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._queue().zero = True
         self.phase = 'inactive'
         self._stale_episode = False
         self.get_logger().info('deactivated: answering states with u = 0 until activate')
@@ -330,14 +342,19 @@ class ControllerNode(LifecycleNode):
             self.destroy_publisher(publisher)
         self._publishers_io = []
         self._command_pub = None
-        self._active = self._pending = self._candidate = None
+        self._active = self._pending = self._candidate = self._change = None
         self._pending_changes = {}
         self.phase = 'unconfigured'
 
-    def _set_start_from_parameter(self) -> None:
-        self._start_ns = None
-        if self._start_param >= 0:
-            self._start_ns = round(self._start_param * NS_PER_S)
+    def _start_from_parameter(self) -> int | None:
+        """The maneuver start the parameter sets, None for -1 (the next state)."""
+        return round(self._start_param * NS_PER_S) if self._start_param >= 0 else None
+
+    def _queue(self) -> _Change:
+        """The change the next state applies (created on first use)."""
+        if self._change is None:
+            self._change = _Change()
+        return self._change
 
     def configured(self) -> bool:
         return self._active is not None
@@ -383,18 +400,17 @@ class ControllerNode(LifecycleNode):
     def _bind_design_io(self) -> None:
         """Sizes and input bound of the active design, and the prebuilt messages that carry them.
 
-        The input and status messages are serialized once (ptstab_ros.wire); a step writes the
-        stamp and values into their buffers. ``_effort`` and ``_status`` are views on those
-        values. Called at start-up and when ~/start brings in a changed design (B may change m).
+        The input and status messages are serialized once (ptstab_ros.protocol); a step writes
+        the stamp and values into their buffers. ``_effort`` and ``_status`` are views on those
+        values. Called at configure and when a state brings in a changed design (B may change m).
         """
         design = self._active.design
         self._n, self._m = design.n, design.m
         self._u_max = design.system.u_max
-        self._input = SerializedJointState([f'u{i + 1}' for i in range(self._m)], 'effort')
+        self._state_reader = JointStateReader('position')
+        self._input = SerializedJointState(input_names(self._m), 'effort')
         self._effort = self._input.values
-        self._status_out = SerializedJointState(
-            ['t', 'gamma_bar', 'V', 'saturated'] + [f'U{i + 1}' for i in range(self._m)],
-            'position')
+        self._status_out = SerializedJointState(status_names(self._m), 'position')
         self._status = self._status_out.values
 
     def _design_values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -464,11 +480,11 @@ class ControllerNode(LifecycleNode):
                 self._eta = float(p.value)
                 if not self.configured():
                     continue
-                self._active = self._active.with_eta(self._eta)
+                change = self._queue()
+                change.maneuver = (change.maneuver or self._active).with_eta(self._eta)
                 if self._pending is not None:
                     self._pending = self._pending.with_eta(self._eta)
-                self.get_logger().info(f'eta = {self._eta:g} in force now')
-                self._publish_design()
+                self.get_logger().info(f'eta = {self._eta:g} in force from the next state')
             elif p.name == 'stale_timeout':
                 self.stale_timeout = float(p.value)
                 self.destroy_timer(self._stale_timer)
@@ -477,8 +493,7 @@ class ControllerNode(LifecycleNode):
             elif p.name == 'maneuver_start':
                 self._start_param = float(p.value)
                 if self._start_param >= 0 and self.configured():
-                    self._start_ns = round(self._start_param * NS_PER_S)
-                    self._publish_design()
+                    self._queue().start_ns = self._start_from_parameter()
         if self._candidate is not None:
             changes, candidate = self._candidate
             self._candidate = None
@@ -494,17 +509,20 @@ class ControllerNode(LifecycleNode):
             f'state: a publisher with incompatible QoS (policy {info.last_policy_kind}) cannot'
             ' reach this controller; it needs reliable delivery', throttle_duration_sec=WARN_THROTTLE)
 
-    def _on_state(self, msg: JointState) -> None:
-        position = msg.position
-        if len(position) != self._n:
+    def _on_state(self, data: bytes) -> None:
+        """A state as CDR bytes (a raw subscription: no Python message is built)."""
+        try:
+            stamp_ns, x = self._state_reader.read(data)
+        except ValueError as exc:
+            x, reason = (), str(exc)
+        else:
+            reason = f'expected {self._n} positions, got {len(x)}'
+        if len(x) != self._n:
             self.counters['dropped_length'] += 1
-            self.get_logger().warning(
-                f'state: expected {self._n} positions, got {len(position)}; dropped',
-                throttle_duration_sec=WARN_THROTTLE)
+            self.get_logger().warning(f'state: {reason}; dropped',
+                                      throttle_duration_sec=WARN_THROTTLE)
             return
-        x = np.frombuffer(position, dtype=np.float64) if isinstance(position, array.array) \
-            else np.asarray(position, dtype=np.float64)
-        self._answer(x, msg.header.stamp)
+        self._answer(x, stamp_ns)
 
     def _on_joint_state(self, msg: JointState) -> None:
         """A robot's JointState: x_i = msg.<state_fields[i]>[index of state_joints[i]]."""
@@ -532,7 +550,7 @@ class ControllerNode(LifecycleNode):
                 return
             x[i] = values[k]
         stamp = msg.header.stamp
-        if self._answer(x, stamp):
+        if self._answer(x.copy(), protocol.stamp_ns(stamp)):
             # The x in use, for the recording: state, input and status pair by this stamp.
             self._state_record.values[:] = x
             self._state_record.set_stamp(stamp.sec, stamp.nanosec)
@@ -545,9 +563,8 @@ class ControllerNode(LifecycleNode):
             self._command_pub.publish(self._command)
         self._input_pub.publish(self._input.data())
 
-    def _answer(self, x: np.ndarray, stamp: Any) -> bool:
-        """Answer the state x stamped `stamp`; False if it is dropped (counted)."""
-        snap = self._active
+    def _answer(self, x: np.ndarray, stamp_ns: int) -> bool:
+        """Answer the state x stamped `stamp_ns`; False if it is dropped (counted)."""
         c = self.counters
         # A finite sum implies finite entries; only a non-finite sum needs the full check.
         if not math.isfinite(x.sum()) and not np.isfinite(x).all():
@@ -555,7 +572,6 @@ class ControllerNode(LifecycleNode):
             self.get_logger().warning(f'state: non-finite position {x.tolist()}; dropped',
                                       throttle_duration_sec=WARN_THROTTLE)
             return False
-        stamp_ns = stamp.sec * NS_PER_S + stamp.nanosec
         last = self._last_stamp_ns
         if last is not None and stamp_ns <= last:
             c['dropped_stamp'] += 1
@@ -568,16 +584,18 @@ class ControllerNode(LifecycleNode):
                 f'state: stamp {stamp_ns * 1e-9:.9f} s not after the last accepted '
                 f'{last * 1e-9:.9f} s; dropped', throttle_duration_sec=WARN_THROTTLE)
             return False
-        if last is not None and snap.sample_ns and stamp_ns - last > snap.sample_ns:
+        sample_ns = self._active.sample_ns
+        if last is not None and sample_ns and stamp_ns - last > sample_ns:
             c['slow_samples'] += 1
             self._max_interval_ns = max(self._max_interval_ns, stamp_ns - last)
         self._last_stamp_ns = stamp_ns
-        if self._start_ns is None:
-            self._start_maneuver(stamp_ns)
-        t = (stamp_ns - self._start_ns) * 1e-9
+        if self._change is not None:
+            self._apply_change(stamp_ns)
+        snap = self._active
+        t = maneuver_time(stamp_ns, self._start_ns)
         # The critical path of the loop: the input goes out first; the plant integrates while
         # this node does the bookkeeping and the status below (measured in bench_pingpong).
-        stopped = self.phase in ZERO_INPUT_PHASES
+        stopped = self._zero
         if stopped:
             self._effort[:] = 0.0
         else:
@@ -588,9 +606,10 @@ class ControllerNode(LifecycleNode):
                                         'publishing u = 0', throttle_duration_sec=WARN_THROTTLE)
                 u = U = np.zeros(self._m)
             self._effort[:] = u
-        self._input.set_stamp(stamp.sec, stamp.nanosec)
+        sec, nanosec = divmod(stamp_ns, NS_PER_S)
+        self._input.set_stamp(sec, nanosec)
         self._send_input()
-        self._last_x = x.copy()
+        self._last_x = x   # not written to after this call (a message's own buffer, a copy)
         self._last_state_wall = time.monotonic()
         c['states'] += 1
         c['inputs'] += 1
@@ -605,19 +624,31 @@ class ControllerNode(LifecycleNode):
             self.phase = 'running' if t < snap.design.T_c else 'frozen'
         status[0] = t
         status[1], status[2] = snap.status(t, x)
-        self._status_out.set_stamp(stamp.sec, stamp.nanosec)
+        self._status_out.set_stamp(sec, nanosec)
         self._status_pub.publish(self._status_out.data())
         if self._stale_episode:
             self._stale_episode = False
             self.get_logger().info('states resumed')
         return True
 
-    def _start_maneuver(self, stamp_ns: int) -> None:
-        self._start_ns = stamp_ns
-        self.counters['maneuvers'] += 1
-        self.get_logger().info(f'maneuver {self.counters["maneuvers"]} starts at '
-                               f'{stamp_ns * 1e-9:.9f} s: {self._active.describe()}')
-        self._publish_design()
+    def _apply_change(self, stamp_ns: int) -> None:
+        """Put the queued change in force from the state stamped `stamp_ns`, and say so."""
+        change, self._change = self._change, None
+        if change.maneuver is not None:
+            resized = change.maneuver.design is not self._active.design
+            self._active = change.maneuver
+            if resized:
+                self._bind_design_io()
+        if change.zero is not None:
+            self._zero = change.zero
+        if change.start_ns is not _KEEP:
+            self._start_ns = change.start_ns
+        if self._start_ns is None:
+            self._start_ns = stamp_ns
+            self.counters['maneuvers'] += 1
+            self.get_logger().info(f'maneuver {self.counters["maneuvers"]} starts at '
+                                   f'{stamp_ns * 1e-9:.9f} s: {self._active.describe()}')
+        self._publish_design(stamp_ns, self._start_ns)
 
     def _check_stale(self) -> None:
         if self.phase not in ('running', 'frozen', 'stale'):
@@ -641,25 +672,22 @@ class ControllerNode(LifecycleNode):
         parameter >= 0 (a resumed maneuver).
         """
         assert self._active is not None
+        change = self._queue()
         changed = self._pending is not None
         if changed:
-            self._active = self._pending
+            change.maneuver = self._pending
+            self._n = self._pending.design.n   # the size of the states to come
             self._pending = None
             applied = ', '.join(f'{k}={v}' for k, v in self._pending_changes.items())
             self._pending_changes = {}
-            self._bind_design_io()
-        if activating:
-            self._set_start_from_parameter()
-        else:
-            self._start_ns = None
+        change.start_ns = self._start_from_parameter() if activating else None
+        change.zero = False
         self._last_stamp_ns = None   # a reset plant starts its stamps again
         self.phase = 'waiting'
         self._stale_episode = False
         what = f'new design ({applied})' if changed else 'unchanged design'
-        if self._start_ns is not None:
-            self._publish_design()   # the first state will not publish it (_start_maneuver)
         message = (f'maneuver restarts at the next state with the {what}: '
-                   f'{self._active.describe()}')
+                   f'{(change.maneuver or self._active).describe()}')
         self.get_logger().info(f'activated: {message}' if activating else message)
         return message
 
@@ -682,6 +710,7 @@ class ControllerNode(LifecycleNode):
                  ) -> Trigger.Response:
         if self._refused_unless_active(response):
             return response
+        self._queue().zero = True
         self.phase = 'stopped'
         response.success = True
         response.message = 'stopped: answering states with u = 0 until ~/start'
@@ -689,14 +718,12 @@ class ControllerNode(LifecycleNode):
         return response
 
     # ---------------------------------------------------------------- outputs
-    def _publish_design(self) -> None:
-        assert self._active is not None
-        record = dict(self._active.record)
-        record['eta'] = self._eta
-        record['maneuver_start'] = (-1.0 if self._start_ns is None
-                                    else self._start_ns / NS_PER_S)
-        record['maneuver_start_ns'] = -1 if self._start_ns is None else self._start_ns
-        self._design_pub.publish(String(data=json.dumps(record, sort_keys=True)))
+    def _publish_design(self, effective_from_ns: int, start_ns: int | None) -> None:
+        """The record of the maneuver in force from the state stamped `effective_from_ns`."""
+        record = self._active.record.replace(
+            maneuver_start_ns=-1 if start_ns is None else start_ns,
+            effective_from_ns=effective_from_ns, zero_input=self._zero)
+        self._design_pub.publish(String(data=record.to_json()))
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """The node's DiagnosticStatus; drops and non-finite inputs are since the last call."""

@@ -13,40 +13,16 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.task import Future
 
-from ptstab_ros import spinning
-from ptstab_ros.mcap_io import McapRunWriter, decode_string, qos_profiles_yaml
+from ptstab_ros import protocol, spinning
+from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
+from ptstab_ros.protocol import DESIGN, TOPIC_TYPES, DesignRecord, DesignRecordError, decode_string
 
-__all__ = ["DEFAULT_TOPICS", "TOPIC_TYPES", "RecorderNode", "main"]
+__all__ = ["DEFAULT_TOPICS", "RecorderNode", "main"]
 
-# Types of the run's topics are fixed by the interfaces; other topics are resolved from the graph.
-TOPIC_TYPES = {
-    "state": "sensor_msgs/msg/JointState",
-    "input": "sensor_msgs/msg/JointState",
-    "status": "sensor_msgs/msg/JointState",
-    "design": "std_msgs/msg/String",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
-    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
-}
 DEFAULT_TOPICS = list(TOPIC_TYPES)
-
-# Deep subscription queues: DDS keeps receiving while this node's executor is busy (flushing a
-# chunk, or starved by the loop's processes on a loaded 2-core host), and a keep-last reader
-# overwrites what the executor has not taken yet. 1000 (0.57 s of a 1750-steps/s lockstep run)
-# lost about 100 states, inputs and statuses twice in CI; 10000 holds 5 s of such a run
-# (about 2 MB per topic).
-_RUN_DEPTH = 10000
-_RUN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_RUN_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-_RUN_QOS_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_RUN_DEPTH,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
-_DESIGN_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _PLANT_GONE_S = 1.0
 _GRAPH_PERIOD_S = 0.1   # rosbag2's default topic polling interval
 
@@ -84,11 +60,11 @@ def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | No
     the first samples sent before it has matched the writer (seen with /clock here);
     rclpy logs an incompatible-QoS warning if a publisher offers only best effort.
     """
-    if topic.rsplit("/", 1)[-1] == "design" and type_name == TOPIC_TYPES["design"]:
-        return _DESIGN_QOS
+    if topic.rsplit("/", 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
+        return protocol.DESIGN_QOS
     if offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
-        return _RUN_QOS_LATCHED
-    return _RUN_QOS
+        return protocol.RECORDER_QOS_LATCHED
+    return protocol.RECORDER_QOS
 
 
 class RecorderNode(Node):
@@ -206,12 +182,13 @@ class RecorderNode(Node):
             if not self._writer.has_channel(topic):
                 self._register(topic, type_name)
             self._writer.write(topic, data, now, now)
-            if type_name == TOPIC_TYPES["design"] and topic.rsplit("/", 1)[-1] == "design":
+            if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit("/", 1)[-1] == DESIGN:
                 self._record_design(data, now)
         except OSError as exc:
             self._fail(exc)
 
     def _record_design(self, data: bytes, log_time_ns: int) -> None:
+        """Store the design message as received; warn if it is not a DesignRecord."""
         try:
             design = json.loads(decode_string(data))
         except (ValueError, UnicodeDecodeError) as exc:
@@ -220,6 +197,11 @@ class RecorderNode(Node):
         if not isinstance(design, dict):
             self.get_logger().warning("design message is not a JSON object; no design record")
             return
+        try:
+            DesignRecord.from_dict(design)
+        except DesignRecordError as exc:
+            self.get_logger().warning(f"design message stored, but {exc}",
+                                      throttle_duration_sec=10.0)
         self._writer.add_design(design, log_time_ns)
 
     # ----------------------------------------------------------------- timers

@@ -12,10 +12,11 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
-from .check import NS_PER_S, LoadedRun, load_run
 from .core.params import DESIGN_PARAMETERS, params_from_spec, parse_value
-from .mcap_io import TruncatedRunWarning
+from .mcap_reader import TruncatedRunWarning
 from .processes import allocate_domain, executable_command, node_env, stop
+from .protocol import (CLOCK, INPUT, NS_PER_S, STATE, split_ns, stamp_ns, state_names)
+from .run_loader import LoadedRun, RunRecord, load_run
 
 __all__ = ["IDENTICAL_TOL", "REPLAY_DOMAIN_IDS", "replay_run"]
 
@@ -52,15 +53,25 @@ def _yaml_scalar(value: Any) -> str:
     return '"' + str(value).replace('"', '\\"') + '"'
 
 
+def _first_record(run: LoadedRun) -> RunRecord:
+    return run.governing[0] if run.governing else run.last
+
+
 def controller_parameters(run: LoadedRun, overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """Parameters that rebuild the controller of the run's last design record."""
-    rec = run.records[-1]
-    p = params_from_spec(rec.record["spec"])
+    """Parameters that rebuild the controller of the run's first governing design record."""
+    rec = _first_record(run)
+    p = params_from_spec(rec.record.spec)
     p["eta"] = float(rec.eta)
     p["maneuver_start"] = rec.start_ns / NS_PER_S
     p["use_sim_time"] = True
     # A replay is paced by this process: a wall-time gap must not turn the controller stale.
     p["stale_timeout"] = 3600.0
+    p.update(_typed(overrides))
+    return p
+
+
+def _typed(overrides: Mapping[str, Any]) -> dict[str, Any]:
+    p = {}
     for name, value in overrides.items():
         # '--param eta=2' parses as an int; rcl refuses an integer for a double parameter.
         kind = DESIGN_PARAMETERS.get(name, ("",))[0]
@@ -78,17 +89,52 @@ def _write_params(path: Path, params: Mapping[str, Any]) -> None:
     path.write_text("\n".join(lines) + "\n")
 
 
+def transition(prev: RunRecord, rec: RunRecord, overrides: Mapping[str, Any]
+               ) -> list[tuple[str, Any]]:
+    """The requests that take a controller from record `prev` to `rec` at the next state.
+
+    ("set", {name: value}) sets parameters atomically, ("start", None) and ("stop", None)
+    call ~/start and ~/stop; in this order, as the controller composes them (a later request
+    overrides an earlier one). Parameters in `overrides` stay as the user set them.
+    """
+    steps: list[tuple[str, Any]] = []
+    old, new = params_from_spec(prev.record.spec), params_from_spec(rec.record.spec)
+    changed = {k: v for k, v in new.items() if k not in ("eta", "n") and old.get(k) != v
+               and k not in overrides}
+    if changed:
+        steps.append(("set", changed))
+    if rec.record.zero_input and not prev.record.zero_input:
+        steps.append(("stop", None))
+    restart = bool(changed) or (rec.start_ns == rec.effective_from_ns
+                                and rec.start_ns != prev.start_ns)
+    if not rec.record.zero_input and (restart or prev.record.zero_input):
+        steps.append(("start", None))
+        restart = True
+    params: dict[str, Any] = {}
+    if rec.eta != prev.eta and "eta" not in overrides:
+        params["eta"] = float(rec.eta)
+    expected_start = rec.effective_from_ns if restart else prev.start_ns
+    if rec.start_ns != expected_start and "maneuver_start" not in overrides:
+        params["maneuver_start"] = rec.start_ns / NS_PER_S
+    if params:
+        steps.append(("set", params))
+    return steps
+
+
 class _Replayer:
-    """The replay's own node: /clock and state out, input in."""
+    """The replay's own node: /clock and state out, input in, the controller's services."""
 
     def __init__(self, domain: int) -> None:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rcl_interfaces.srv import SetParametersAtomically
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
+        from std_srvs.srv import Trigger
+
+        from .protocol import PEER_QOS
 
         self._rclpy = rclpy
         self.context = Context()
@@ -96,26 +142,50 @@ class _Replayer:
         self.node = Node("ptstab_replay", context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
-                         history=HistoryPolicy.KEEP_LAST, depth=10)
-        self.clock_pub = self.node.create_publisher(Clock, "/clock", qos)
-        self.state_pub = self.node.create_publisher(JointState, "state", qos)
+        self.clock_pub = self.node.create_publisher(Clock, CLOCK, PEER_QOS)
+        self.state_pub = self.node.create_publisher(JointState, STATE, PEER_QOS)
         self.inputs: dict[int, np.ndarray] = {}
-        self.node.create_subscription(JointState, "input", self._on_input, qos)
+        self.node.create_subscription(JointState, INPUT, self._on_input, PEER_QOS)
         self.Clock, self.JointState = Clock, JointState
+        self.clients = {
+            "set": self.node.create_client(SetParametersAtomically,
+                                           "controller/set_parameters_atomically"),
+            "start": self.node.create_client(Trigger, "controller/start"),
+            "stop": self.node.create_client(Trigger, "controller/stop")}
 
     def _on_input(self, msg) -> None:
-        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-        self.inputs.setdefault(stamp, np.array(msg.effort, dtype=float))
+        self.inputs.setdefault(stamp_ns(msg.header.stamp), np.array(msg.effort, dtype=float))
 
     def matched(self) -> bool:
         return (self.state_pub.get_subscription_count() > 0
                 and self.clock_pub.get_subscription_count() > 0
-                and self.node.count_publishers("input") > 0)
+                and self.node.count_publishers(INPUT) > 0
+                and all(client.service_is_ready() for client in self.clients.values()))
+
+    def request(self, kind: str, params: Mapping[str, Any] | None, proc: subprocess.Popen
+                ) -> None:
+        """One transition step (see :func:`transition`); ValueError if it is refused."""
+        client = self.clients[kind]
+        request = client.srv_type.Request()
+        if kind == "set":
+            from rclpy.parameter import Parameter
+            request.parameters = [Parameter(k, value=v).to_parameter_msg()
+                                  for k, v in params.items()]
+        future = client.call_async(request)
+        if not self.spin_until(future.done, STEP_TIMEOUT, proc):
+            raise ValueError(f"controller did not answer {kind} {params or ''} within "
+                             f"{STEP_TIMEOUT:g} s")
+        result = future.result()
+        if kind == "set":
+            ok, reason = result.result.successful, result.result.reason
+        else:
+            ok, reason = result.success, result.message
+        if not ok:
+            raise ValueError(f"controller refused {kind} {params or ''}: {reason}")
 
     def publish(self, stamp_ns: int, x: np.ndarray, names: list[str]) -> None:
         clock = self.Clock()
-        clock.clock.sec, clock.clock.nanosec = divmod(int(stamp_ns), NS_PER_S)
+        clock.clock.sec, clock.clock.nanosec = split_ns(stamp_ns)
         self.clock_pub.publish(clock)
         msg = self.JointState()
         msg.header.stamp = clock.clock
@@ -151,8 +221,11 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
 
     The recorded states (each stamp once, in file order) are published one at a time,
     /clock first, then the state, waiting for the input of the same stamp before the next.
-    Each new input is compared with the first recorded input of that stamp. ``domain_id``
-    None: a free id of REPLAY_DOMAIN_IDS, held for the replay.
+    Before the state from whose stamp a design record governs, the controller gets the
+    requests that put that record in force (:func:`transition`: parameters, ~/start,
+    ~/stop), as the recorded controller got them. Each new input is compared with the first
+    recorded input of that stamp. ``domain_id`` None: a free id of REPLAY_DOMAIN_IDS, held
+    for the replay.
 
     Raises
     ------
@@ -166,14 +239,13 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         run = load_run(path)
     if run.log.truncated:
         print(f"ptstab replay: warning: {' '.join(run.log.warning.split())}", file=sys.stderr)
-    if len({(r.eta, str(r.record["spec"])) for r in run.records}) > 1:
-        print("ptstab replay: warning: the run has design records with different designs or "
-              "eta; the replay uses the last one throughout", file=sys.stderr)
+    changes = [(rec.effective_from_ns, transition(prev, rec, overrides))
+               for prev, rec in zip(run.governing, run.governing[1:])]
     recorded: dict[int, np.ndarray] = {}
     for stamp, u in zip(run.input_ns, run.u):
         recorded.setdefault(int(stamp), u)
     params = controller_parameters(run, overrides)
-    names = [f"x{i + 1}" for i in range(run.n)]
+    names = state_names(run.n)
     domain, lock = (domain_id, None) if domain_id is not None else allocate_domain(REPLAY_DOMAIN_IDS)
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="ptstab_replay_") as tmp:
@@ -200,6 +272,9 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
             next_progress = ready + PROGRESS_PERIOD
             for k, (stamp, x) in enumerate(zip(run.state_ns, run.x)):
                 stamp = int(stamp)
+                while changes and changes[0][0] <= stamp:
+                    for kind, params in changes.pop(0)[1]:
+                        replayer.request(kind, params, proc)
                 replayer.publish(stamp, x, names)
                 if not replayer.spin_until(lambda: stamp in replayer.inputs, STEP_TIMEOUT, proc):
                     raise ValueError(
@@ -220,11 +295,12 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
             if lock is not None:
                 os.close(lock)
     compared = ~np.isnan(diffs)
-    t = (run.state_ns - run.records[-1].start_ns) / NS_PER_S
+    t = (run.state_ns - run.last.start_ns) / NS_PER_S
     worst = int(np.nanargmax(diffs)) if compared.any() else None
     return {
         "file": str(run.log.path), "overrides": dict(overrides), "domain_id": domain,
         "states": len(run.state_ns), "compared": int(compared.sum()),
+        "records": len(run.governing),
         "max_difference": float(diffs[worst]) if worst is not None else None,
         "at_t": float(t[worst]) if worst is not None else None,
         "nonzero": int(np.sum(diffs[compared] > 0)),

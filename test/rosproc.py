@@ -1,11 +1,12 @@
 """Helpers for tests that run real node processes over DDS (shared by all test modules).
 
-- :func:`child_env` and :func:`resolve_executable` find an executable the way ``ros2 run``
-  does (``<prefix>/lib/ptstab_ros/<exe>`` of the package prefix in the ament index), with
-  fall-backs for a pip install into the venv (``<venv>/bin/<exe>``) and for an uninstalled
-  checkout (``python -c 'from module import main; ...'``).
-- :func:`allocate_domain_id` hands out a ROS_DOMAIN_ID that no other test of this or of a
-  parallel pytest run holds (an exclusive lock file per id).
+Starting processes is the package's own :mod:`ptstab_ros.processes` (what the demo and
+``ptstab replay`` use); this module adds what only tests need:
+
+- :func:`allocate_domain_id` hands out a ROS_DOMAIN_ID of the test range that no other test of
+  this or of a parallel pytest run holds (the lock files of ``processes.allocate_domain``).
+- :func:`child_env` is ``processes.node_env`` with discovery forced onto localhost and the
+  logs in a temporary folder; :func:`resolve_executable` is ``processes.executable_command``.
 - :class:`NodeProcess` starts a node with its output in temporary files and stops it with
   SIGINT (then SIGKILL) on exit.
 - :class:`RosContext` is a fresh rclpy Context on a given domain for the test's own nodes.
@@ -14,23 +15,25 @@
 """
 from __future__ import annotations
 
-import fcntl
 import os
-import re
-import signal
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
-from unittest import mock
 
-PACKAGE = 'ptstab_ros'
+from ptstab_ros import processes
+from ptstab_ros.processes import PACKAGE, package_prefix
+from ptstab_ros.processes import executable_command as resolve_executable
+
+__all__ = ['PACKAGE', 'NodeProcess', 'RosContext', 'allocate_domain_id', 'child_env',
+           'package_prefix', 'release_domain_id', 'require_ros2_tools', 'resolve_executable',
+           'ros2_env', 'run_node']
+
 REPO = Path(__file__).resolve().parent.parent
 # Domain 0 is everyone's default and 40..60 are kept for manual experiments.
 DOMAIN_IDS = [d for d in range(1, 102) if not 40 <= d <= 60]
-_LOCK_DIR = Path(tempfile.gettempdir()) / 'ptstab_ros_domain_locks'
 # The official Jazzy ros2cli/launch wheels; `make venv` installs them when the folder exists.
 ROS2_TOOLS = REPO.parent / 'shared' / 'ros2-tools'
 _held_locks: dict[int, int] = {}
@@ -38,21 +41,14 @@ _held_locks: dict[int, int] = {}
 
 def allocate_domain_id() -> int:
     """A ROS_DOMAIN_ID held exclusively by this process until :func:`release_domain_id`."""
-    _LOCK_DIR.mkdir(exist_ok=True)
     start = os.getpid() % len(DOMAIN_IDS)
-    for i in range(len(DOMAIN_IDS)):
-        domain = DOMAIN_IDS[(start + i) % len(DOMAIN_IDS)]
-        if domain in _held_locks:
-            continue
-        fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            continue
-        _held_locks[domain] = fd
-        return domain
-    raise RuntimeError(f'all {len(DOMAIN_IDS)} test ROS domain ids are in use')
+    order = DOMAIN_IDS[start:] + DOMAIN_IDS[:start]
+    try:
+        domain, fd = processes.allocate_domain([d for d in order if d not in _held_locks])
+    except ValueError:
+        raise RuntimeError(f'all {len(DOMAIN_IDS)} test ROS domain ids are in use') from None
+    _held_locks[domain] = fd
+    return domain
 
 
 def require_ros2_tools() -> None:
@@ -96,62 +92,10 @@ def child_env(domain_id: int, extra: Mapping[str, str] | None = None,
     `prefixes` go first on AMENT_PREFIX_PATH; the venv (``sys.prefix``, where a pip
     install puts the ament index marker) always comes last.
     """
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = str(domain_id)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env = processes.node_env(domain_id, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+                                         **(extra or {})}, prefixes)
     env.setdefault('ROS_LOG_DIR', str(Path(tempfile.gettempdir()) / 'ptstab_ros_test_logs'))
-    env['PYTHONUNBUFFERED'] = '1'
-    paths = [str(p) for p in prefixes]
-    paths += [p for p in env.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
-    paths.append(sys.prefix)
-    env['AMENT_PREFIX_PATH'] = os.pathsep.join(dict.fromkeys(paths))
-    if extra:
-        env.update(extra)
     return env
-
-
-def package_prefix(env: Mapping[str, str]) -> str | None:
-    """The ament index prefix of ptstab_ros under ``env['AMENT_PREFIX_PATH']``, or None."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    with mock.patch.dict(os.environ, {'AMENT_PREFIX_PATH': env.get('AMENT_PREFIX_PATH', '')}):
-        try:
-            return get_package_prefix(PACKAGE)
-        except PackageNotFoundError:
-            return None
-
-
-def console_scripts() -> dict[str, str]:
-    """Executable name -> 'module:function', from the installed metadata or setup.py."""
-    from importlib.metadata import PackageNotFoundError, distribution
-    try:
-        return {ep.name: ep.value for ep in distribution(PACKAGE).entry_points
-                if ep.group == 'console_scripts'}
-    except PackageNotFoundError:
-        text = (REPO / 'setup.py').read_text()
-        return dict(re.findall(r"'(\w+) = ([\w.]+:\w+)'", text))
-
-
-def resolve_executable(exe: str, env: Mapping[str, str]) -> list[str]:
-    """Command line prefix that runs `exe` of ptstab_ros, like ``ros2 run ptstab_ros exe``.
-
-    Order: ``<ament prefix>/lib/ptstab_ros/exe`` (colcon install, or the venv after
-    ``make venv``), ``<venv>/bin/exe`` (plain pip install), the entry point run in this
-    interpreter (checkout without install).
-    """
-    prefix = package_prefix(env)
-    if prefix is not None:
-        path = Path(prefix) / 'lib' / PACKAGE / exe
-        if os.access(path, os.X_OK):
-            return [str(path)]
-    path = Path(sys.prefix) / 'bin' / exe
-    if os.access(path, os.X_OK):
-        return [str(path)]
-    target = console_scripts().get(exe)
-    if target is None:
-        raise FileNotFoundError(f'no executable {exe!r} in package {PACKAGE}')
-    module, func = target.split(':')
-    return [sys.executable, '-c',
-            f'import sys; from {module} import {func}; sys.exit({func}())']
 
 
 class NodeProcess:
@@ -201,14 +145,7 @@ class NodeProcess:
     def stop(self) -> int:
         """SIGINT, wait up to stop_timeout, then SIGKILL; returns the exit code."""
         assert self.proc is not None
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(self.stop_timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.returncode
+        return processes.stop(self.proc, self.stop_timeout)
 
     @staticmethod
     def _read(f: 'tempfile._TemporaryFileWrapper') -> str:

@@ -9,7 +9,7 @@ from scipy.integrate import quad
 
 from ptstab_ros.core import certificate as C
 from ptstab_ros.core.design import Ball, Design, DesignSpec
-from ptstab_ros.core.simulate import zoh
+from ptstab_ros.core.system import zoh
 from ptstab_ros.core.system import DesignError
 
 A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -2, -2.0]])

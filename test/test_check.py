@@ -14,7 +14,8 @@ from sensor_msgs.msg import JointState
 from ptstab_ros.check import CONVERGENCE_TOL, RECOMPUTE_TOL, analyze_run, check_run
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import make_law
-from ptstab_ros.mcap_io import McapRunWriter, read_run
+from ptstab_ros.mcap_reader import read_run
+from ptstab_ros.mcap_writer import McapRunWriter
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"

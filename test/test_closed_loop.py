@@ -29,7 +29,7 @@ _PINGPONG = textwrap.dedent('''
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
-    from ptstab_ros.controller_node import QOS
+    from ptstab_ros.protocol import PEER_QOS as QOS
     role, count = sys.argv[1], int(sys.argv[2])
     rclpy.init()
     node = rclpy.create_node('pingpong_' + role)

@@ -71,7 +71,7 @@ class Peer:
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
 
-        from ptstab_ros.controller_node import DESIGN_QOS, QOS
+        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS as QOS
         self.ros = ros
         self.JointState = JointState
         self.node = ros.node('controller_peer')

@@ -37,7 +37,7 @@ def test_every_panel_is_placed_and_plots_something(layout):
 
 
 def test_message_paths_exist_in_a_recording(layout):
-    from ptstab_ros.mcap_io import read_run
+    from ptstab_ros.mcap_reader import read_run
     run = read_run(RECORDING)
     widths = {'/state': ('position', len(run.state.names)),
               '/input': ('effort', len(run.input.names)),

@@ -121,7 +121,7 @@ def finished_cleanly(output: str) -> set[str]:
 
 
 def test_ros2_launch_ends_on_ctrl_c_with_every_process_exiting_0(cli_env, params_file, tmp_path):
-    from ptstab_ros.mcap_io import read_run
+    from ptstab_ros.mcap_reader import read_run
     out = tmp_path / 'run.mcap'
     with ros2_launch([f'params_file:={params_file}', f'output:={out}',
                       'mode:=realtime'], cli_env, tmp_path) as proc:

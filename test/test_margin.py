@@ -14,7 +14,7 @@ from ptstab_ros.core.design import Ball, Ellipsoid, PointSet, design
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.core.margin import (StretchedLaw, boundary_directions, boundary_map, final_ratios,
                                     observed_time, time_optimal)
-from ptstab_ros.core.simulate import zoh
+from ptstab_ros.core.system import zoh
 from ptstab_ros.core.system import DesignError
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])    # the double integrator x1' = x2, x2' = u

@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ptstab_ros.mcap_io import TruncatedRunWarning, read_run
+from ptstab_ros.mcap_reader import TruncatedRunWarning, read_run
 
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = {"T": 64.0, "u_max": 1.0, "eta": 0.5, "law": "bounded_pt"}
@@ -291,7 +291,7 @@ def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domai
     /clock stay volatile depth 10 here, so the recorder must adapt its durability per topic:
     a transient-local reader would not match them at all.
     """
-    from ptstab_ros.wire import PUB_QOS
+    from ptstab_ros.protocol import PUB_QOS
     pub = Publisher(domain_id)
     try:
         for topic in ("state", "status"):             # the plant's and the controller's QoS

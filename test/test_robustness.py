@@ -95,7 +95,7 @@ class Peer:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
-        from ptstab_ros.controller_node import DESIGN_QOS, QOS
+        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS as QOS
         self.ros = ros
         self.JointState = JointState
         self.node = ros.node(name, namespace=namespace)
@@ -123,7 +123,7 @@ class Peer:
 
     def subscribe_states(self) -> None:
         """Also collect the plant's states (for closed-loop runs)."""
-        from ptstab_ros.controller_node import QOS
+        from ptstab_ros.protocol import PEER_QOS as QOS
         self.node.create_subscription(self.JointState, 'state', self.states.append, QOS)
 
     def wait_ready(self, proc: NodeProcess, services: bool = True) -> None:
@@ -617,7 +617,7 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig,
     """
     from rosbags.highlevel import AnyReader
 
-    from ptstab_ros.mcap_io import read_run
+    from ptstab_ros.mcap_reader import read_run
     params = realtime_params(tmp_path)
     output = tmp_path / 'run.mcap'
     peer = Peer(ros, status=False)
@@ -670,7 +670,7 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     dt = 0.002
     params = write_params(tmp_path / 'lockstep.yaml', **{
         **DOUBLE_INTEGRATOR, 'dt': dt, 'mode': 'lockstep', 'stop_time': 3 * T})
-    from ptstab_ros.controller_node import QOS
+    from ptstab_ros.protocol import PEER_QOS as QOS
     from sensor_msgs.msg import JointState
     node = ros.node('after_T')
     # Raw messages: the test keeps up with the loop without deserializing in Python.

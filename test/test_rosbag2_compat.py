@@ -77,7 +77,7 @@ def test_header_profile_is_ros2(summary):
 
 
 def test_schemas_are_ros2msg_full_definitions(summary):
-    from ptstab_ros.mcap_io import ros2_schema_text
+    from ptstab_ros.mcap_writer import ros2_schema_text
     _, s, _ = summary
     assert s.schemas
     for schema in s.schemas.values():
@@ -107,7 +107,7 @@ def test_channels_carry_cdr_qos_and_type_hash(summary):
                 assert all(isinstance(v, int) and v >= 0 for v in profile[key].values())
             assert isinstance(profile['depth'], int)
             assert isinstance(profile['avoid_ros_namespace_conventions'], bool)
-    # The run topics' writers (ptstab_ros.wire.PUB_QOS) as discovery announces them: reliable,
+    # The run topics' writers (ptstab_ros.protocol.PUB_QOS) as discovery announces them: reliable,
     # transient local; history and depth are not announced, rmw reports them unknown and 0.
     for topic in RUN_TOPICS:
         profile, = yaml.safe_load(topics[topic].metadata['offered_qos_profiles'])

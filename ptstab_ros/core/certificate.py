@@ -24,8 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .design import Design, DesignSpec
-from .simulate import zoh
-from .system import DesignError
+from .system import DesignError, zoh
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',
            'certify', 'certified_design', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX', 'SAFETY',

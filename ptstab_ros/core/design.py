@@ -13,7 +13,7 @@ from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
 from .ple import NestedPLE, delta_bar
-from .system import DesignError, LinearSystem, as_matrix, check_names
+from .system import DesignError, LinearSystem, as_matrix, check_names, zoh
 
 __all__ = [
     "Omega", "Ball", "Ellipsoid", "PointSet", "omega_from_dict",
@@ -582,7 +582,6 @@ class Design:
         keeps them near the origin only if this is < 1 (the frozen gain is the largest one).
         For the paper example with eta = 5 that takes dt <= about 1 ms.
         """
-        from .simulate import zoh
         eta = self.eta if eta is None else float(eta)
         Ad, Bd = zoh(self.system.A, self.system.B, float(dt))
         c = (1.0 if self.law == "zhou2020" else 0.5 + eta) * self.system.u_max

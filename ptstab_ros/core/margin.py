@@ -13,8 +13,7 @@ from scipy.optimize import linprog
 
 from .design import Design
 from .laws import make_law
-from .simulate import zoh
-from .system import DesignError, as_vector
+from .system import DesignError, as_vector, zoh
 
 __all__ = [
     "StretchedLaw", "stretched_design", "boundary_map", "touch_direction", "boundary_directions",

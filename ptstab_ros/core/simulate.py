@@ -10,9 +10,9 @@ from scipy.integrate import solve_ivp
 
 from .design import Design
 from .laws import make_law
-from .system import DesignError, as_vector
+from .system import DesignError, as_vector, zoh
 
-__all__ = ["SimResult", "simulate", "zoh", "metrics"]
+__all__ = ["SimResult", "simulate", "metrics"]
 
 # Continuous-time integration pieces (see simulate) and the absolute tolerance of each, as a
 # fraction of rtol * ||x|| at the start of the piece.
@@ -23,15 +23,6 @@ NORM_ATOL = 1e-3
 # dx/dt over a piece.
 INPUT_NOISE_C = 10.0
 
-
-def zoh(A: NDArray, B: NDArray, dt: float) -> tuple[NDArray, NDArray]:
-    """Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt."""
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A
-    M[:n, n:] = B
-    E = sla.expm(M * dt)
-    return E[:n, :n], E[:n, n:]
 
 
 @dataclass

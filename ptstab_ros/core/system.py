@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -15,6 +16,7 @@ __all__ = [
     "LinearSystem",
     "staircase",
     "check_names",
+    "zoh",
 ]
 
 
@@ -247,3 +249,22 @@ def check_names(value: str, allowed: Sequence[str], what: str) -> str:
     if value not in allowed:
         raise DesignError(f"unknown {what} {value!r}; expected one of: {', '.join(allowed)}")
     return value
+
+
+def zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt.
+
+    Notes
+    -----
+    ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` with ``Ad = e^(A dt)`` and
+    ``Bd = int_0^dt e^(A s) ds B``, so ``x(t + dt) = Ad x(t) + Bd u`` for u constant on
+    [t, t + dt]. One expm avoids inverting A (which may be singular).
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * dt
+    M[:n, n:] = B * dt
+    E = sla.expm(M)
+    return E[:n, :n].copy(), E[:n, n:].copy()

@@ -28,7 +28,7 @@ import rosproc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from ptstab_ros.mcap_io import read_run  # noqa: E402
+from ptstab_ros.mcap_reader import read_run  # noqa: E402
 
 PAPER_A = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, -2.0]
 TWO_DI_A = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]

@@ -1,4 +1,5 @@
-"""Tests of ptstab_ros.mcap_io: schema text, rosbag2-compatible writing, offline reading."""
+"""Tests of ptstab_ros.mcap_writer and mcap_reader: schema text, rosbag2-compatible writing,
+offline reading."""
 
 import json
 from pathlib import Path
@@ -12,16 +13,9 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
-from ptstab_ros.mcap_io import (
-    DESIGN_METADATA_NAME,
-    McapRunWriter,
-    RunLogError,
-    TruncatedRunWarning,
-    decode_joint_state,
-    qos_profiles_yaml,
-    read_run,
-    ros2_schema_text,
-)
+from ptstab_ros.mcap_reader import RunLogError, TruncatedRunWarning, read_run
+from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml, ros2_schema_text
+from ptstab_ros.protocol import DESIGN_METADATA_NAME, decode_joint_state
 
 RELIABLE = qos_profiles_yaml(
     [dict(history="keep_last", depth=10, reliability="reliable", durability="volatile")]
