@@ -219,3 +219,15 @@ def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
     text = subprocess.run([sys.executable, "-m", "ptstab_ros.cli", "simulate", "--params-file",
                            str(f)], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert text.returncode == 0 and "no x0 given" in text.stderr
+
+
+def test_twenty_state_three_input_design_is_invariant_under_rotation():
+    """n = 20, m = 3 (three double integrators, oscillators, stable pairs and reals; random B):
+    the design of a rotated copy (the ball maps to itself) has the same gamma0, delta_c, T_f
+    to 1e-9 relative: invariances exact in exact arithmetic."""
+    A, B = systems.mixed_multi(20, 3)
+    Ar, Br, _ = systems.rotated(A, B, seed=7)
+    base = design(A=A, B=B, omega=Ball(1.0))
+    rot = design(A=Ar, B=Br, omega=Ball(1.0))
+    for key in ("gamma0", "delta_c", "T_f"):
+        assert getattr(rot, key) == pytest.approx(getattr(base, key), rel=1e-9), key
