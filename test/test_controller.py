@@ -165,10 +165,7 @@ def values_of(status) -> dict:
 
 def expected(design, t: float, x, eta: float | None = None):
     from ptstab_ros.core.laws import make_law
-    law = make_law(design)
-    if eta is not None:
-        law.set_eta(eta)
-    return law(t, np.asarray(x, float))
+    return make_law(design, eta)(t, np.asarray(x, float))
 
 
 def lyapunov(design, t: float, x) -> float:
