@@ -228,7 +228,6 @@ def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
     assert text.returncode == 0 and "no x0 given" in text.stderr
 
 
-@pytest.mark.slow
 def test_twenty_state_three_input_design_is_invariant_under_rotation():
     """n = 20, m = 3 (three double integrators, oscillators, stable pairs and reals; random B):
     the design of a rotated copy (the ball maps to itself) has the same gamma0, delta_c, T_f
