@@ -126,6 +126,7 @@ def cmd_simulate(args) -> int:
     if args.dt is not None and args.sample_time is None:
         p["sample_time"] = args.dt      # --dt alone: the design certified for that rate
     dt = args.dt if args.dt is not None else (args.sample_time or None)
+    spec = spec_from_params(p)
     d, cert = _certified(args, p)
     x0_source = "given"
     if "x0" in p and np.size(p["x0"]):

@@ -27,7 +27,6 @@ def at10ms():
     return C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), 0.01)
 
 
-@pytest.mark.slow
 def test_schedule_integral_against_quadrature_of_gamma(paper):
     # Reference: int_0^t gamma(s) ds by adaptive quadrature of the schedule itself.
     for t in (10.0, 40.0, 60.0, 63.5):
@@ -36,7 +35,6 @@ def test_schedule_integral_against_quadrature_of_gamma(paper):
         assert got == pytest.approx(ref, rel=1e-7)
 
 
-@pytest.mark.slow
 def test_reciprocal_schedule_integral_closed_form():
     # Reference: gamma(t) = T gamma0/(T - t) gives int_0^t gamma = T gamma0 ln(T/(T - t)).
     d = Design(DesignSpec(A=A, B=B, schedule='reciprocal'))
@@ -84,7 +82,6 @@ def _mp_rho(design, seq, k, eta, nxt=None):
     return float(best)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize('dt,eta', [(0.01, 0.0), (0.001, 5.0)])
 def test_per_sample_factor_against_50_digit_arithmetic(paper, dt, eta):
     # Reference: the same generalized eigenvalue problem solved in mpmath at 50 digits.
@@ -132,7 +129,6 @@ def test_factors_nested_in_eta(paper):
         previous = rho
 
 
-@pytest.mark.slow
 def test_retimed_equals_a_fresh_design(paper):
     # Reference: Design built from the spec with the same T, T_c and eta.
     again = paper.retimed(70.0, 69.5, 1.0)
@@ -162,7 +158,6 @@ def _sampled_runs(design, X0, dt, t_end):
     return V, X
 
 
-@pytest.mark.slow
 def test_brute_force_runs_from_the_boundary_stay_under_the_envelope(at10ms):
     # Reference: 64 sampled runs from the boundary of Omega (the touching point and random
     # directions): V(t_k) <= the certified envelope at every sample, ||x(T)|| <= epsilon.
@@ -178,7 +173,6 @@ def test_brute_force_runs_from_the_boundary_stay_under_the_envelope(at10ms):
     assert cert.omega_level <= 4.0 * (1 + 1e-12)
 
 
-@pytest.mark.slow
 def test_epsilon_target_chooses_T_c_then_the_smallest_integer_T():
     spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=0.0)
     d, cert = C.certified_design(spec, 0.02, 1e-5)
@@ -189,7 +183,6 @@ def test_epsilon_target_chooses_T_c_then_the_smallest_integer_T():
                            1e-5)
 
 
-@pytest.mark.slow
 def test_impossible_eta_names_what_would_work():
     spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, T=64.0)
     with pytest.raises(DesignError, match=r'needs T >= \d+ s') as err:
@@ -206,7 +199,6 @@ def test_eta_chosen_is_certified_and_nested(at10ms):
         assert not isinstance(C._evaluate(d, seq, eta), str)
 
 
-@pytest.mark.slow
 def test_continuous_epsilon_chooses_a_later_truncation(paper):
     d, cert = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0)), 0.0, 1e-6)
     assert cert.epsilon_certified <= 1e-6 * (1 + 1e-6)
@@ -216,7 +208,6 @@ def test_continuous_epsilon_chooses_a_later_truncation(paper):
     assert earlier > 1e-6
 
 
-@pytest.mark.slow
 def test_bad_requests():
     spec = DesignSpec(A=A, B=B)
     with pytest.raises(DesignError, match='epsilon must satisfy'):

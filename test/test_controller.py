@@ -12,9 +12,6 @@ import pytest
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess, run_node
 
-# Multi-process: `make check` leaves this module out (setup.cfg markers).
-pytestmark = pytest.mark.integration
-
 NS = 1_000_000_000
 # Any parameter change builds a Design (1-3 s); parameter and start-up waits allow for a
 # loaded machine.

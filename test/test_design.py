@@ -26,7 +26,6 @@ def level(g, D):
     return 2 * 4 * g * D ** 2 * np.linalg.eigvalsh(P_exact(g))[-1]
 
 
-@pytest.mark.slow
 def test_table1_gamma0_admissible_and_to_the_printed_digits(paper_designs):
     for d, D, g0 in zip(paper_designs, TABLE1["D"], TABLE1["gamma0"]):
         assert level(g0, D) <= 4.0                  # the printed gamma0: Omega(D) in E(gamma0)
@@ -57,7 +56,6 @@ def psi_exact(g, delta_c, n=4):
     return 1.0 + min(delta_c, dbar) / (2 * n)
 
 
-@pytest.mark.slow
 def test_T_f_against_quadrature_of_the_exact_polynomial(d1):
     """Remark 1: T_f(gamma0) = integral_gamma0^inf psi_f(s)/s^2 ds, by scipy quad in u = 1/s."""
     ref, err = quad(lambda u: psi_exact(1.0 / u, d1.delta_c) if u > 0 else
@@ -67,7 +65,6 @@ def test_T_f_against_quadrature_of_the_exact_polynomial(d1):
     assert d1.T_f <= d1.T_theorem2  # Remark 1: never more conservative than Theorem 2
 
 
-@pytest.mark.slow
 def test_refined_schedule_solves_remark1(d1):
     for t in (0.0, 5.0, 30.0, 60.0, 63.0, 63.79):
         g = d1.gamma_of_t(t)
@@ -89,7 +86,6 @@ def test_truncation_and_run_table(d1):
         assert np.linalg.norm(d1.P_bar(t) - P) <= 1e-12 * np.linalg.norm(P)
 
 
-@pytest.mark.slow
 def test_reciprocal_schedule_theorem2():
     d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, schedule="reciprocal")
     assert d.bound == pytest.approx((8 + d.delta_c) / (8 * 0.0856))
@@ -98,7 +94,6 @@ def test_reciprocal_schedule_theorem2():
         assert d.gamma_bar(t) == pytest.approx(d.T * d.gamma0 / (d.T - t), rel=1e-12)
 
 
-@pytest.mark.slow
 def test_initial_sets():
     ball = design(A=A, B=B, omega=Ball(2.0))
     ell = design(A=A, B=B, omega=Ellipsoid(np.eye(4) / 4.0))
@@ -115,7 +110,6 @@ def test_initial_sets():
     assert 8 * one.gamma0 * p @ one.ple.P(one.gamma0) @ p == pytest.approx(4.0, rel=1e-12)
 
 
-@pytest.mark.slow
 def test_u_max_scales_like_B():
     d2 = design(A=A, B=B, u_max=2.0, omega=Ball(1.0))
     d1 = design(A=A, B=2 * B, u_max=1.0, omega=Ball(1.0))
@@ -123,7 +117,6 @@ def test_u_max_scales_like_B():
     assert d2.T == d1.T
 
 
-@pytest.mark.slow
 def test_serialization_round_trip(d1):
     rec = json.loads(d1.to_json())
     again = Design.from_dict(rec)
@@ -164,7 +157,6 @@ def test_bad_ball_radius(D):
     (dict(schedule="linear"), "unknown schedule 'linear'; expected one of: refined, reciprocal"),
     (dict(law="zhou2020"), "zhou2020 needs Assumption 2"),
 ])
-@pytest.mark.slow
 def test_bad_design_parameters(kwargs, match):
     with pytest.raises(DesignError, match=match):
         design(A=A, B=B, omega=Ball(1.0), **kwargs)

@@ -15,7 +15,6 @@ def d1():
     return design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
 
 
-@pytest.mark.slow
 def test_run_stage_gain_matches_exact_polynomial(d1):
     """What the run stage evaluates (Chebyshev table in ln(T - t)) within 1e-10 of the paper's P."""
     law = make_law(d1)
@@ -59,7 +58,6 @@ def test_eta_of_the_law_and_checked(d1):
             make_law(d1, bad)
 
 
-@pytest.mark.slow
 def test_u_max_other_than_one():
     """|u| <= u_max is the paper's unit bound for B_n = u_max B: P_n = P/u_max^2 solves the
     nested PLEs of (A, B_n), so U = -(1/2 + eta) u_max B_n^T P_n x = -(1/2 + eta) B^T P x."""
@@ -123,7 +121,6 @@ def song_appendix_c(t, x, T):
     return 2 * x3 + 2 * x4 - (L0 + L1 + k * z) / mu
 
 
-@pytest.mark.slow
 def test_song2017_matches_appendix_c(d1):
     song = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, law="song2017")
     assert (song.gamma0, song.T, song.T_c) == (d1.gamma0, d1.T, d1.T_c)   # the same design

@@ -17,9 +17,6 @@ from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 from test_robustness import NS, Peer, ros_args, wall_stamp_ns
 
-# Multi-process: `make check` leaves this module out (setup.cfg markers).
-pytestmark = pytest.mark.integration
-
 RATE = 1000.0
 DURATION = 60.0
 RSS_GROWTH_LIMIT_KB = 20 * 1024

@@ -24,9 +24,6 @@ import rosproc
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 
-# Multi-process: `make check` leaves this module out (setup.cfg markers).
-pytestmark = pytest.mark.integration
-
 NS = 1_000_000_000
 STARTUP_TIMEOUT = 60.0
 SERVICE_TIMEOUT = 30.0

@@ -15,7 +15,6 @@ def paper_run():
     return d, simulate(d, X0)
 
 
-@pytest.mark.slow
 def test_paper_example_claims(paper_run):
     d, r = paper_run
     assert np.all(np.abs(r.u) <= 1.0)
@@ -28,7 +27,6 @@ def test_paper_example_claims(paper_run):
     assert np.all(np.isfinite(norms)) and norms[-1] < norms[0]
 
 
-@pytest.mark.slow
 def test_sampled_loop_agrees_with_continuous(paper_run):
     d, r = paper_run
     s = simulate(d, X0, dt=1e-3)
@@ -37,7 +35,6 @@ def test_sampled_loop_agrees_with_continuous(paper_run):
     assert s.metrics["x_norm_T_rel"] <= 1e-8
 
 
-@pytest.mark.slow
 def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_run):
     """The radius of the frozen-gain loop predicts which sampled runs converge."""
     d, _ = paper_run
@@ -76,7 +73,6 @@ SYSTEMS = {
 }
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_beyond_the_paper_converges_by_T(name):
     Am, Bm, x0, laws = SYSTEMS[name]
@@ -89,7 +85,6 @@ def test_beyond_the_paper_converges_by_T(name):
         assert r.metrics["min_x_norm_before_T"] > 0
 
 
-@pytest.mark.slow
 def test_ellipsoid_initial_set_other_than_a_ball():
     Q = np.diag([1.0, 4.0, 9.0, 16.0])
     d = design(A=A, B=B, omega=Ellipsoid(Q))

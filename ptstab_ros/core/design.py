@@ -340,7 +340,7 @@ class NestedPLEDesign(LawDesign):
     """
 
     name = 'xie_zhou'
-    law_class: type[Law] = XieZhouLaw
+    law_class = XieZhouLaw
     level_factor = 2.0
     level_limit = 4.0
     level_set = 'E(gamma0)'
@@ -486,7 +486,7 @@ class Song2017Design(NestedPLEDesign):
     """
 
     name = 'song2017'
-    law_class: type[Law] = Song2017Law
+    law_class = Song2017Law
 
     def check(self):
         Song2017Law.check_system(self.system)
@@ -505,7 +505,7 @@ class Zhou2020Design(LawDesign):
     """
 
     name = 'zhou2020'
-    law_class: type[Law] = Zhou2020Law
+    law_class = Zhou2020Law
     level_factor = 1.0
     level_limit = 1.0
     level_set = 'E0(gamma0)'
