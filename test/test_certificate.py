@@ -140,8 +140,8 @@ def test_retimed_equals_a_fresh_design(paper):
 
 def _sampled_runs(design, X0, dt, t_end):
     """Batched ZOH runs of the law (independent of the certificate code): V at every sample."""
-    from ptstab_ros.core.laws import make_law
-    law = make_law(design)
+    from ptstab_ros.core.laws import XieZhouLaw
+    law = XieZhouLaw(design)
     Phi, Gam = zoh(design.system.A, design.system.B, dt)
     dt_ns = round(dt * 1e9)
     steps = int(round(t_end / dt))
