@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from ptstab_ros.core.design import Ball, Design, Ellipsoid, PointSet, design
+from ptstab_ros.core.design import Ball, Design, DesignSpec, Ellipsoid, PointSet, design
 from ptstab_ros.core.system import AssumptionError, DesignError
 from paper_reference import A, B, TABLE1, H_eigenvalues, P_exact
 
