@@ -102,7 +102,8 @@ def test_offline_recomputation(name):
     """The logged inputs from the logged states, the record's spec, eta and maneuver start."""
     log = read_run(fixture(name))
     record = log.designs[-1].design
-    law = make_law(Design.from_dict(record), record["eta"])
+    law = make_law(Design.from_dict(record))
+    law.set_eta(record["eta"])
     x = {round(t * 1e9): v for t, v in zip(log.state.t, log.state.values)}
     seen, worst = set(), 0.0
     for t, u in zip(log.input.t, log.input.values):

@@ -165,7 +165,10 @@ def values_of(status) -> dict:
 
 def expected(design, t: float, x, eta: float | None = None):
     from ptstab_ros.core.laws import make_law
-    return make_law(design, eta)(t, np.asarray(x, float))
+    law = make_law(design)
+    if eta is not None:
+        law.set_eta(eta)
+    return law(t, np.asarray(x, float))
 
 
 def lyapunov(design, t: float, x) -> float:
