@@ -261,15 +261,19 @@ class _Perturbed:
         return any(abs(np.mean(t[a]) - np.mean(t[b]) - d0) >= SPLIT_SHIFT * abs(d0)
                    for t in self.trials)
 
+    def _mean_and_motion(self, members: list[int]) -> tuple[complex, float]:
+        """A cluster's mean and the most the perturbations move it."""
+        c = complex(np.mean(self.ev[members]))
+        return c, max(abs(np.mean(t[members]) - c) for t in self.trials)
+
     def on_axis(self, members: list[int]) -> bool:
         """Whether the mean of a cluster is on the imaginary axis to what rounding moves it."""
-        c = np.mean(self.ev[members])
-        moved = max(abs(np.mean(t[members]) - c) for t in self.trials)
+        c, moved = self._mean_and_motion(members)
         return abs(c.real) <= AXIS_C * moved
 
     def on_real_axis(self, members: list[int]) -> bool:
-        c = np.mean(self.ev[members])
-        moved = max(abs(np.mean(t[members]) - c) for t in self.trials)
+        """Whether the mean of a cluster is on the real axis to what rounding moves it."""
+        c, moved = self._mean_and_motion(members)
         return abs(c.imag) <= AXIS_C * moved
 
 
@@ -324,14 +328,6 @@ def _ordered_schur(A: NDArray, pick) -> tuple[NDArray, int]:
     """Real Schur vectors of A with the eigenvalues selected by pick(re, im) first."""
     _, U, sdim = sla.schur(A, output="real", sort=pick)
     return U, int(sdim)
-
-
-def _orth_complement(V: NDArray, n: int) -> NDArray:
-    """Orthonormal basis of the orthogonal complement of range(V) in R^n."""
-    if V.shape[1] == 0:
-        return np.eye(n)
-    U, _, _ = np.linalg.svd(V, full_matrices=True)
-    return U[:, V.shape[1]:]
 
 
 def _stable_subspace(A: NDArray, picks: list, ncrit: int) -> NDArray:
@@ -453,7 +449,7 @@ class _CriticalFrame:
         crit_col = (owner >= 0)[None, :]
         below = lv[:, None] < lv[None, :]
         level_eq = (lv[:, None] == lv[None, :]) & zf[:, None] & zf[None, :]
-        structural = (crit_col & (~same | below | (same & level_eq))) | ~same
+        structural = ~same | (crit_col & (below | level_eq))
         noise = float(np.max(np.abs(Ahat[structural]))) if structural.any() else 0.0
         if noise > 1e-6 * scale and graded:
             return cls.build(A, B, scale, graded=False)
@@ -587,13 +583,16 @@ class NestedPLE:
             crit = np.linalg.norm(At) + np.linalg.norm(Bt)
         return float(stair), float(crit)
 
+    def _unit_pair(self, gamma: float, frame: str) -> tuple[NDArray, NDArray]:
+        """(A~, B~) of the unit problem at gamma in the staircase or the critical frame."""
+        if frame == "staircase":
+            return self._staircase_scaled(gamma, gamma), self.Bh
+        return self.critical.scaled(gamma)[:2]
+
     def _unit_condition(self, gamma: float, frame: str) -> float:
         """cond(P~) of the unit problem at gamma in the staircase or the critical frame (inf
         when it cannot be solved there)."""
-        if frame == "staircase":
-            At, Bt = self._staircase_scaled(gamma, gamma), self.Bh
-        else:
-            At, Bt, _ = self.critical.scaled(gamma)
+        At, Bt = self._unit_pair(gamma, frame)
         if not (np.all(np.isfinite(At)) and np.all(np.isfinite(Bt))):
             return math.inf
         try:
@@ -616,18 +615,16 @@ class NestedPLE:
         if self.homogeneous:
             return 0.0
         if self.critical.nilpotent:
-            lo, hi = math.log(self.rho_ref) - 40.0, math.log(self.rho_ref) + 40.0
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                stair, crit = self._frame_size(math.exp(mid))
-                lo, hi = (lo, mid) if stair <= crit else (mid, hi)
-            return math.exp(hi)
-
-        def staircase_better(g):
-            return self._unit_condition(g, "staircase") <= self._unit_condition(g, "critical")
-        width = SWITCH_DECADES * math.log(10.0)
+            def staircase_better(g):
+                stair, crit = self._frame_size(g)
+                return stair <= crit
+            width, steps = 40.0, 60
+        else:
+            def staircase_better(g):
+                return self._unit_condition(g, "staircase") <= self._unit_condition(g, "critical")
+            width, steps = SWITCH_DECADES * math.log(10.0), SWITCH_BISECTIONS
         lo, hi = math.log(self.rho_ref) - width, math.log(self.rho_ref) + width
-        for _ in range(SWITCH_BISECTIONS):
+        for _ in range(steps):
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if staircase_better(math.exp(mid)) else (mid, hi)
         return math.exp(hi)
@@ -639,12 +636,8 @@ class NestedPLE:
         g = self.gamma_switch
         deltas = []
         for frame in ("critical", "staircase"):
-            if frame == "staircase":
-                At, Bt = self._staircase_scaled(g, g), self.Bh
-            else:
-                At, Bt, _ = self.critical.scaled(g)
             try:
-                _, PiP, _, dP = _solve_unit(At, Bt)
+                _, PiP, _, dP = _solve_unit(*self._unit_pair(g, frame))
                 deltas.append(self._stats(PiP, dP).delta)
             except (np.linalg.LinAlgError, ValueError, DesignError):
                 return   # a frame that cannot be solved here fails where it is used, by name
