@@ -42,3 +42,13 @@ def ros(domain_id: int) -> Iterator[rosproc.RosContext]:
     """An initialized rclpy Context on this test's domain, with an executor."""
     with rosproc.RosContext(domain_id) as ctx:
         yield ctx
+
+
+def copy_messages(log, writer):
+    """Every channel and message of a read run (ptstab_ros.mcap_reader.read_run) into an
+    McapRunWriter, as logged; design records are the caller's."""
+    for topic, type_name in log.types.items():
+        writer.add_channel(topic, type_name)
+    for topic, records in log.raw.items():
+        for log_time, data in records:
+            writer.write(topic, data, log_time)

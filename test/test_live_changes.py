@@ -196,16 +196,13 @@ def test_random_live_changes_keep_check_and_replay_exact(node_env, ros, domain_i
 
 def shifted(src: Path, dst: Path, shift_ns: int) -> Path:
     """A copy of a run with every design record's effective_from_ns moved by shift_ns."""
+    from conftest import copy_messages
     from ptstab_ros.mcap_reader import read_run
     from ptstab_ros.mcap_writer import McapRunWriter
     from ptstab_ros.protocol import DesignRecord
     log = read_run(src)
     writer = McapRunWriter(dst)
-    for topic, type_name in log.types.items():
-        writer.add_channel(topic, type_name)
-    for topic, records in log.raw.items():
-        for log_time, data in records:
-            writer.write(topic, data, log_time)
+    copy_messages(log, writer)
     for logged in log.designs:
         record = DesignRecord.from_dict(logged.design)
         if record.effective_from_ns is not None and record.effective_from_ns >= 0:

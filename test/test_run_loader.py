@@ -13,6 +13,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
+from conftest import copy_messages
 from ptstab_ros.check import RECOMPUTE_TOL, analyze_run
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.mcap_reader import read_run
@@ -93,11 +94,7 @@ def test_an_input_before_every_record_is_not_recomputed_and_fails(tmp_path, reco
     path = tmp_path / 'ungoverned.mcap'
     log = read_run(FIXTURE)
     writer = McapRunWriter(path)
-    for topic, type_name in log.types.items():
-        writer.add_channel(topic, type_name)
-    for topic, msgs in log.raw.items():
-        for log_time, data in msgs:
-            writer.write(topic, data, log_time)
+    copy_messages(log, writer)
     writer.add_design(late_first.to_dict(), 0)
     writer.finish()
     report = analyze_run(path)[0].report['recompute']
