@@ -203,6 +203,9 @@ class RecorderNode(Node):
             self.get_logger().warning(f"design message stored, but {exc}",
                                       throttle_duration_sec=10.0)
         self._writer.add_design(design, log_time_ns)
+        self.get_logger().info(
+            f"design record {self._writer.design_count} stored (eta {design.get('eta')}, "
+            f"effective from state stamp {design.get('effective_from_ns')})")
 
     # ----------------------------------------------------------------- timers
 

@@ -466,16 +466,22 @@ def test_stale_states_give_zero_input_and_stale_diagnostics_then_recover(paper_c
     assert values['stale_events'] == '1' and values['_level'] == 0, values
 
     stamps = {s for _, s in first + second}
+    # The answer to the last state may arrive after the 'running' report (seen on a slow host).
+    peer.ros.spin_until(lambda: stamps <= {stamp_of(m) for _, m in peer.inputs}, 10.0)
     answered = [(t, m) for t, m in peer.inputs if stamp_of(m) in stamps]
     others = [(t, m) for t, m in peer.inputs if stamp_of(m) not in stamps]
     assert len(answered) == len(stamps), (len(answered), len(stamps))
     assert all(abs(m.effort[0]) > 0 for _, m in answered), 'running inputs must be nonzero'
     assert all(list(m.effort) == [0.0] for _, m in others)
-    zeros = [(t, m) for t, m in others if t < second[0][0] + 0.05]
-    assert zeros and all(t > pause_start for t, _ in zeros), 'zero inputs only without states'
-    assert not [t for t, _ in others if second[0][0] + 0.05 < t < second[-1][0]], \
+    # By stamp (the controller stamps a stale u = 0 with its clock, the states' clock): the
+    # zero inputs lie between the first burst's last state and the second burst's first one.
+    last_ns, resume_ns = first[-1][1], second[0][1]
+    zeros = [(t, m) for t, m in others if stamp_of(m) < resume_ns + 50_000_000]
+    assert zeros and all(stamp_of(m) > last_ns for _, m in zeros), \
+        'zero inputs only without states'
+    assert not [m for _, m in others if resume_ns + 50_000_000 < stamp_of(m) < second[-1][1]], \
         'zero inputs while states come'
-    latency = zeros[0][0] - pause_start
+    latency = (stamp_of(zeros[0][1]) - last_ns) / NS
     diag_latency = next(t for t, v in peer.diagnostics
                         if t > pause_start and v['phase'] == 'stale') - pause_start
     # The stale check runs every stale_timeout / 4 on the wall clock.
@@ -515,19 +521,28 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
             plant.proc.kill()
             assert plant.wait(10.0) == -signal.SIGKILL
             killed = time.monotonic()
+            killed_ns = wall_stamp_ns()
         _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'stale', timeout=5.0)
         assert values['stale_events'] == '1', values
-        gone = [(t, m) for t, m in peer.inputs if t > killed + 0.1]
-        assert gone and all(list(m.effort) == [0.0] for _, m in gone)
+        # By stamp, not by arrival (a slow host delivers answers to the last states late):
+        # every state is stamped before the kill, so every input stamped after it is a stale
+        # u = 0, and there are some.
+        assert peer.ros.spin_until(lambda: any(stamp_of(m) > killed_ns for _, m in peer.inputs),
+                                   5.0)
+        gone = [m for _, m in peer.inputs if stamp_of(m) > killed_ns]
+        assert all(list(m.effort) == [0.0] for m in gone), gone
         latency = next(t for t, m in peer.inputs if t > killed and list(m.effort) == [0.0]) \
             - killed
         restart = time.monotonic()
         with NodeProcess('plant', ros_args(params), node_env) as plant:
             _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'running',
                                               timeout=STARTUP_TIMEOUT)
-            peer.spin(0.5)
-            back = [m for t, m in peer.inputs if t > restart and m.effort[0] != 0.0]
-            assert len(back) > 100, 'the loop did not resume'
+            def resumed():
+                return [m for t, m in peer.inputs if t > restart and m.effort[0] != 0.0]
+            # 100 answered states: 0.2 s of the 500 Hz loop on an idle host.
+            assert peer.ros.spin_until(lambda: len(resumed()) > 100, 30.0), \
+                f'the loop did not resume: {len(resumed())} nonzero inputs'
+            back = resumed()
             assert plant.returncode is None, plant.output()
         assert controller.returncode is None, controller.output()
         no_traceback(controller)
@@ -627,6 +642,10 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig,
             NodeProcess('plant', ros_args(params), node_env) as plant:
         nodes = {'recorder': recorder, 'controller': controller, 'plant': plant}
         peer.wait_diagnostics(lambda v: v['phase'] == 'running', timeout=STARTUP_TIMEOUT)
+        # The recorder matches the controller's design writer on its own schedule (once in CI,
+        # on a slow host, not within the 2 s below): the signals come after it stored one.
+        assert ros.spin_until(lambda: 'design record 1 stored' in recorder.stderr(),
+                              STARTUP_TIMEOUT), recorder.output()
         peer.spin(2.0)
         for proc in nodes.values():
             assert proc.returncode is None, proc.output()

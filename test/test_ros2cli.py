@@ -188,14 +188,24 @@ def wait_for_recorder(env: dict[str, str], recorder: Session) -> None:
         assert ok and recorder.proc.poll() is None, recorder.output()
 
 
-def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session) -> None:
+def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session,
+                  lister: str = 'ros2 node list', service: str = 'get_parameters') -> None:
+    """Until `lister` names the node and the daemon has discovered its `service`.
+
+    A node is discovered before its services are: ``ros2 param``/``ros2 lifecycle`` verbs
+    look the node up by its services (ros2lifecycle's get_node_names keeps only nodes with
+    a visible ``get_state``), and on a slow host said "Node not found" right after
+    ``ros2 node list`` had listed it.
+    """
     deadline = time.monotonic() + COMMAND_TIMEOUT
     while time.monotonic() < deadline:
         assert session.proc.poll() is None, session.output()
-        if name in run('ros2 node list', '', env, cwd).split():
+        if name in run(lister, '', env, cwd).split() \
+                and f'{name}/{service}' in run('ros2 service list', '', env, cwd).split():
             return
         time.sleep(0.5)
-    raise AssertionError(f'{name} not in `ros2 node list`\n{session.output()}')
+    raise AssertionError(f'{name} (with {name}/{service}) not in `{lister}`\n'
+                         f'{session.output()}')
 
 
 def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(env, tmp_path):
@@ -221,7 +231,8 @@ def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
     assert commands[-1][0] == 'ros2 lifecycle set /controller shutdown'
     controller = Session(argv(run_controller, cfg_path(env)), env, tmp_path)
     try:
-        wait_for_node('/controller', env, tmp_path, controller)
+        wait_for_node('/controller', env, tmp_path, controller,
+                      lister='ros2 lifecycle nodes', service='get_state')
         for command, comment in commands:
             check_quoted(command, comment, run(command, '', env, tmp_path))
         assert controller.proc.wait(30) == 0, controller.output()
