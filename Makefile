@@ -2,6 +2,8 @@
 #   make venv    create/refresh .venv (fast no-op when nothing changed); with the ROS 2
 #                command line and launch tools where ../shared/ros2-tools exists
 #   make test    run the test suite (real node processes, localhost-only DDS)
+#   make check   the unit tests only (in-process and quick: not integration, not slow)
+#   make lint    ament_flake8, ament_pep257 and mypy on ptstab_ros/core (ROS 2 style)
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
 #   make demo    run the demo
 PYTHON ?= python3.11
@@ -17,7 +19,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE
 ROS2_TOOLS ?= ../shared/ros2-tools
 ROS2_TOOLS_WHEELS := $(sort $(wildcard $(ROS2_TOOLS)/*.whl))
 
-.PHONY: venv test bench demo
+.PHONY: venv test check lint bench demo
 
 venv: $(VENV)/.stamp-package $(if $(ROS2_TOOLS_WHEELS),$(VENV)/.stamp-ros2-tools)
 
@@ -64,6 +66,19 @@ $(VENV)/.stamp-ros2-tools: $(VENV)/.stamp-requirements $(ROS2_TOOLS_WHEELS) \
 
 test: venv
 	$(PY) -m pytest -q test
+
+# The markers are registered in setup.cfg; test/conftest.py marks every test on a ROS domain.
+check: venv
+	$(PY) -m pytest -q -m "not integration and not slow" test
+
+# Every tool runs; the target fails when any of them finds something.
+LINT_PATHS := $(PACKAGE) plant_sim test bench launch setup.py
+lint: venv
+	status=0; \
+	$(VENV)/bin/ament_flake8 $(LINT_PATHS) || status=1; \
+	$(VENV)/bin/ament_pep257 $(LINT_PATHS) || status=1; \
+	$(PY) -m mypy || status=1; \
+	exit $$status
 
 bench: venv
 	for script in bench/*.py; do $(PY) $$script || exit 1; done

@@ -16,9 +16,38 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from systems import CLASSES, chain_blocks  # noqa: E402
 
-from ptstab_ros.core.design import Ball, design  # noqa: E402
+from ptstab_ros.core import design as design_module  # noqa: E402
+from ptstab_ros.core.design import Ball, Design, NestedPLEDesign, design  # noqa: E402
 
 STEPS = ("ple", "gamma0", "delta_c", "T_f", "run_table", "total")
+# The design's steps, timed from outside: each step's function wrapped in a timer (delta_c is
+# the law's certification without the T_f table).
+TIMED = {"ple": (design_module, "NestedPLE"), "gamma0": (Design, "_gamma0"),
+         "certify": (NestedPLEDesign, "certify"), "T_f": (NestedPLEDesign, "_psi_table"),
+         "run_table": (Design, "_build_run_table"), "total": (Design, "__init__")}
+spent = dict.fromkeys(TIMED, 0.0)
+
+
+def _timed(step, func):
+    def wrapper(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return func(*args, **kwargs)
+        finally:
+            spent[step] += time.perf_counter() - start
+    return wrapper
+
+
+for _step, (_owner, _name) in TIMED.items():
+    setattr(_owner, _name, _timed(_step, getattr(_owner, _name)))
+
+
+def timed_design(**kwargs):
+    """A design and the seconds of each of its STEPS."""
+    for step in spent:
+        spent[step] = 0.0
+    d = design(**kwargs)
+    return d, dict(spent, delta_c=spent["certify"] - spent["T_f"])
 
 
 def main():
@@ -31,8 +60,8 @@ def main():
         A, B = make()
         rows = []
         for _ in range(reps):
-            d = design(A=A, B=B, omega=Ball(1.0))
-            rows.append([d.timings[k] for k in STEPS])
+            d, seconds = timed_design(A=A, B=B, omega=Ball(1.0))
+            rows.append([seconds[k] for k in STEPS])
         med = np.median(np.array(rows), axis=0)
         frames = "homogeneous" if d.ple.homogeneous else "staircase + critical"
         print(f"| {name} | {d.n} | {d.m} | {frames} | {d.gamma0:.6g} | {d.delta_c:.6g} | "

@@ -195,7 +195,7 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     inside = _in_omega(omega, x0)
     status = StatusEvaluator(design)
     V0 = status(0.0, x0)[1]
-    limit = 4.0 if design.law != "zhou2020" else 1.0
+    limit = design.method.level_limit
     out: dict[str, Any] = {"initial_set": {
         "omega": omega.kind, "x0": x0.tolist(), "omega_measure": level,
         "in_omega": inside, "V0": V0, "E_level": limit,

@@ -5,6 +5,7 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
@@ -125,7 +126,6 @@ def cmd_simulate(args) -> int:
     if args.dt is not None and args.sample_time is None:
         p["sample_time"] = args.dt      # --dt alone: the design certified for that rate
     dt = args.dt if args.dt is not None else (args.sample_time or None)
-    spec = spec_from_params(p)
     d, cert = _certified(args, p)
     x0_source = "given"
     if "x0" in p and np.size(p["x0"]):
@@ -137,14 +137,14 @@ def cmd_simulate(args) -> int:
     from .core.simulate import simulate
     t_end = args.t_end if args.t_end is not None else d.T + 1.0
     bar, update = _progress(t_end, "simulate", not args.json and sys.stderr.isatty())
-    res = simulate(d, x0, t_end=t_end, dt=dt, law=args.law or spec.law, progress=update)
+    res = simulate(d, x0, t_end=t_end, dt=dt, progress=update)
     if bar is not None:
         bar.close()
     out = {k: res.metrics[k] for k in ("u_max", "E_u", "x_norm_T", "x_norm_T_rel")}
     out.update(x0=x0.tolist(), x0_source=x0_source)
     out.update(_certificate_keys(d, cert))
     out.update(T=d.T, T_c=d.T_c, gamma_c=d.gamma_c)
-    if res.law == "song2017":
+    if not d.method.law_class.saturated:
         out.update(U_max=res.metrics["U_max"], E_U=res.metrics["E_U"])
     if args.plot:
         from .plots import plot_run
@@ -173,7 +173,8 @@ def _reproduce_case(D: int, gamma0: float, A, B):
                           schedule="refined", law="xie_zhou"))
     x0 = (D / 2.0) * np.array([1.0, -1.0, 1.0, -1.0])
     ours = simulate(d, x0, t_end=d.T + 1.0)
-    song = simulate(d, x0, law="song2017")
+    # Song et al.'s law on the same design (same gamma0, T, T_c): its own design record.
+    song = simulate(Design(replace(d.spec, law="song2017")), x0)
     return d, ours, song
 
 
@@ -265,7 +266,7 @@ def _write_figures(out_dir: Path, cases) -> None:
     gam = np.logspace(-3, 4, 400)
     stats = np.array([[h.delta, h.trace, h.trace_sq]
                       for h in (d.ple.h_stats(1.0 / g) for g in gam)])
-    plot_delta(str(out_dir / FIGURES[0]), gam, stats[:, 0], d.f_of_u(stats), d.delta_c)
+    plot_delta(str(out_dir / FIGURES[0]), gam, stats[:, 0], d.method.f(stats), d.delta_c)
     labels = [f"D = {c[0].spec.omega.D:g} (T = {c[0].T:g})" for c in cases]
     plot_responses(str(out_dir / FIGURES[1]), [c[1] for c in cases], labels,
                    title="This paper's controller, x0 = (D/2)(1, -1, 1, -1)")
@@ -299,10 +300,9 @@ def cmd_margin(args) -> int:
         print(json.dumps(out))
         return 0
     r = out["ratios"]
-    law = "zhou2020" if d.law == "zhou2020" else f"{d.law}, {d.schedule} schedule, eta = {d.eta:g}"
+    law = f"{d.law}, {d.schedule} schedule, eta = {d.eta:g}"
     print(f"margin of the certificate for n = {d.n}, m = {d.m} ({law}), epsilon = {o.epsilon:g}")
-    what = ("(1 + delta_0)/gamma0 of Zhou 2020" if d.law == "zhou2020" else
-            {"refined": "T_f, refined schedule", "reciprocal": "Theorem 2, reciprocal schedule"}[d.schedule])
+    what = d.method.bound(d.schedule)[1]
     print(f"  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = {d.T:g}")
     print(f"  T_theorem2    {res.T_theorem2:<10.6g} Theorem 2 (reciprocal schedule)")
     print(f"  T_observed    {o.T_observed:<10.6g} smallest stretched T' with ||x(T')|| <= epsilon ||x(0)||"

@@ -110,10 +110,7 @@ class _Maneuver:
 
     @classmethod
     def build(cls, design: Design, eta: float, certificate: Any = None) -> '_Maneuver':
-        law = make_law(design)
-        if hasattr(law, 'set_eta'):
-            law.set_eta(eta)
-        return cls(design, law, eta, certificate)
+        return cls(design, make_law(design, eta), eta, certificate)
 
     def check_eta(self, eta: float) -> None:
         """A sampled-data certificate covers 0 <= eta <= eta_max only."""
@@ -123,13 +120,10 @@ class _Maneuver:
                               f'{cert.sample_time:g} s: eta <= {cert.eta_max:g} is')
 
     def with_eta(self, eta: float) -> '_Maneuver':
-        """The same design and tables with a law copy at another eta."""
-        law = self.law
-        if hasattr(law, 'set_eta'):
-            law = copy.copy(law)
-            law.set_eta(eta)
+        """The same design and tables with the law at another eta."""
         new = copy.copy(self)
-        new.law, new.eta, new.record = law, eta, self.record.replace(eta=eta)
+        new.law, new.eta = make_law(self.design, eta), eta
+        new.record = self.record.replace(eta=eta)
         return new
 
     def describe(self) -> str:

@@ -168,13 +168,6 @@ def _build(log: RunLog, k: int, record: DesignRecord, cache: dict[str, Design]) 
     return cache[key]
 
 
-def _law(design: Design, eta: float) -> Any:
-    law = make_law(design)
-    if hasattr(law, 'set_eta'):
-        law.set_eta(eta)
-    return law
-
-
 def _first_after(log_times: NDArray[np.int64], stamps: NDArray[np.int64],
                  log_time: int) -> int | None:
     """Stamp of the first message logged at or after `log_time` (None: there is none)."""
@@ -217,7 +210,7 @@ def load_run(path: str | Path) -> LoadedRun:
             # Unresolved (-1): the maneuver started at the first state after the record.
             first = _first_after(states.log_time, state_ns, log_time)
             start_ns = int(state_ns[0]) if first is None else first
-        records.append(RunRecord(k, log_time, record, design, _law(design, record.eta),
+        records.append(RunRecord(k, log_time, record, design, make_law(design, record.eta),
                                  effective, start_ns))
     n, m = records[0].design.n, records[0].design.m
     for rec in records[1:]:

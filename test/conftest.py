@@ -52,3 +52,14 @@ def copy_messages(log, writer):
     for topic, records in log.raw.items():
         for log_time, data in records:
             writer.write(topic, data, log_time)
+
+
+# Fixtures that give a test a ROS 2 domain: such a test talks DDS to node processes.
+_MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id'}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test on a ROS 2 domain as integration (see setup.cfg's markers)."""
+    for item in items:
+        if _MULTI_PROCESS_FIXTURES & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.integration)

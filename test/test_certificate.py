@@ -27,6 +27,7 @@ def at10ms():
     return C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), 0.01)
 
 
+@pytest.mark.slow
 def test_schedule_integral_against_quadrature_of_gamma(paper):
     # Reference: int_0^t gamma(s) ds by adaptive quadrature of the schedule itself.
     for t in (10.0, 40.0, 60.0, 63.5):
@@ -35,6 +36,7 @@ def test_schedule_integral_against_quadrature_of_gamma(paper):
         assert got == pytest.approx(ref, rel=1e-7)
 
 
+@pytest.mark.slow
 def test_reciprocal_schedule_integral_closed_form():
     # Reference: gamma(t) = T gamma0/(T - t) gives int_0^t gamma = T gamma0 ln(T/(T - t)).
     d = Design(DesignSpec(A=A, B=B, schedule='reciprocal'))
@@ -82,6 +84,7 @@ def _mp_rho(design, seq, k, eta, nxt=None):
     return float(best)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('dt,eta', [(0.01, 0.0), (0.001, 5.0)])
 def test_per_sample_factor_against_50_digit_arithmetic(paper, dt, eta):
     # Reference: the same generalized eigenvalue problem solved in mpmath at 50 digits.
@@ -129,6 +132,7 @@ def test_factors_nested_in_eta(paper):
         previous = rho
 
 
+@pytest.mark.slow
 def test_retimed_equals_a_fresh_design(paper):
     # Reference: Design built from the spec with the same T, T_c and eta.
     again = paper.retimed(70.0, 69.5, 1.0)
@@ -140,8 +144,8 @@ def test_retimed_equals_a_fresh_design(paper):
 
 def _sampled_runs(design, X0, dt, t_end):
     """Batched ZOH runs of the law (independent of the certificate code): V at every sample."""
-    from ptstab_ros.core.laws import XieZhouLaw
-    law = XieZhouLaw(design)
+    from ptstab_ros.core.laws import make_law
+    law = make_law(design)
     Phi, Gam = zoh(design.system.A, design.system.B, dt)
     dt_ns = round(dt * 1e9)
     steps = int(round(t_end / dt))
@@ -158,6 +162,7 @@ def _sampled_runs(design, X0, dt, t_end):
     return V, X
 
 
+@pytest.mark.slow
 def test_brute_force_runs_from_the_boundary_stay_under_the_envelope(at10ms):
     # Reference: 64 sampled runs from the boundary of Omega (the touching point and random
     # directions): V(t_k) <= the certified envelope at every sample, ||x(T)|| <= epsilon.
@@ -173,6 +178,7 @@ def test_brute_force_runs_from_the_boundary_stay_under_the_envelope(at10ms):
     assert cert.omega_level <= 4.0 * (1 + 1e-12)
 
 
+@pytest.mark.slow
 def test_epsilon_target_chooses_T_c_then_the_smallest_integer_T():
     spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=0.0)
     d, cert = C.certified_design(spec, 0.02, 1e-5)
@@ -183,6 +189,7 @@ def test_epsilon_target_chooses_T_c_then_the_smallest_integer_T():
                            1e-5)
 
 
+@pytest.mark.slow
 def test_impossible_eta_names_what_would_work():
     spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, T=64.0)
     with pytest.raises(DesignError, match=r'needs T >= \d+ s') as err:
@@ -199,6 +206,7 @@ def test_eta_chosen_is_certified_and_nested(at10ms):
         assert not isinstance(C._evaluate(d, seq, eta), str)
 
 
+@pytest.mark.slow
 def test_continuous_epsilon_chooses_a_later_truncation(paper):
     d, cert = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0)), 0.0, 1e-6)
     assert cert.epsilon_certified <= 1e-6 * (1 + 1e-6)
@@ -208,6 +216,7 @@ def test_continuous_epsilon_chooses_a_later_truncation(paper):
     assert earlier > 1e-6
 
 
+@pytest.mark.slow
 def test_bad_requests():
     spec = DesignSpec(A=A, B=B)
     with pytest.raises(DesignError, match='epsilon must satisfy'):

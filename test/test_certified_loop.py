@@ -10,6 +10,9 @@ import yaml
 
 from conftest import PAPER_EXAMPLE
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 SAMPLE_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02)
 
 

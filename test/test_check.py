@@ -52,6 +52,7 @@ def analyses():
     return {name: analyze_run(fixture(name)) for name in FIXTURES}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FIXTURES)
 def test_fixture_claims(analyses, name):
     dt, stop, n, m, converges = FIXTURES[name]
@@ -71,6 +72,7 @@ def test_fixture_claims(analyses, name):
     assert report["all_hold"] is converges
 
 
+@pytest.mark.integration  # runs the ptstab command line
 @pytest.mark.parametrize("name", FIXTURES)
 def test_cli_json_and_exit_code(name, tmp_path):
     converges = FIXTURES[name][4]
@@ -88,6 +90,7 @@ def test_cli_json_and_exit_code(name, tmp_path):
     assert plot.stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_table_and_check_run(capsys):
     assert check_run(fixture("two_di_dt0.002")) == 0
     out = capsys.readouterr().out
@@ -97,13 +100,13 @@ def test_table_and_check_run(capsys):
     assert "||x(T)||/||x0|| <= 1e-06" in out and "| NO" in out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FIXTURES)
 def test_offline_recomputation(name):
     """The logged inputs from the logged states, the record's spec, eta and maneuver start."""
     log = read_run(fixture(name))
     record = log.designs[-1].design
-    law = make_law(Design.from_dict(record))
-    law.set_eta(record["eta"])
+    law = make_law(Design.from_dict(record), record["eta"])
     x = {round(t * 1e9): v for t, v in zip(log.state.t, log.state.values)}
     seen, worst = set(), 0.0
     for t, u in zip(log.input.t, log.input.values):
@@ -117,6 +120,7 @@ def test_offline_recomputation(name):
     assert worst <= RECOMPUTE_TOL
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", FIXTURES)
 def test_rosbags_reads_every_message(name):
     dt, stop = FIXTURES[name][:2]
@@ -174,6 +178,7 @@ def one_error_line(proc):
     return lines[0]
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_not_mcap_exits_2(tmp_path):
     path = tmp_path / "notes.mcap"
     path.write_text("these are not the messages you are looking for\n")
@@ -182,6 +187,7 @@ def test_not_mcap_exits_2(tmp_path):
         check_run(path)
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_no_design_record_exits_2(tmp_path):
     path = tmp_path / "bare.mcap"
     writer = McapRunWriter(path)
@@ -192,6 +198,7 @@ def test_no_design_record_exits_2(tmp_path):
     assert "no 'ptstab_design' metadata record" in one_error_line(cli("check", path))
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_design_record_without_spec_exits_2(tmp_path):
     path = rewrite(fixture("two_di_dt0.02"), tmp_path / "foreign.mcap",
                    design={"T": 64.0, "u_max": 1.0, "eta": 0.5, "law": "bounded_pt"})
@@ -199,6 +206,7 @@ def test_design_record_without_spec_exits_2(tmp_path):
     assert "has no 'spec'" in line
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_other_system_exits_2(tmp_path):
     """States of a 4th-order plant under the design record of a double integrator."""
     other = Design.from_dict({"spec": {"A": [[0.0, 1.0], [0.0, 0.0]], "B": [[0.0], [1.0]],
@@ -211,6 +219,7 @@ def test_other_system_exits_2(tmp_path):
         check_run(path)
 
 
+@pytest.mark.slow
 def test_truncated_run_warns_and_checks(tmp_path, capsys):
     data = fixture("paper_dt0.05").read_bytes()
     path = tmp_path / "cut.mcap"
@@ -228,6 +237,7 @@ def test_truncated_run_warns_and_checks(tmp_path, capsys):
     assert code == 0
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_tampered_input_exits_1(tmp_path):
     path = rewrite(fixture("two_di_dt0.002"), tmp_path / "tampered.mcap", tamper=(100, [1.5, 0.0]))
     proc = cli("check", path, "--json")

@@ -33,6 +33,7 @@ from ptstab_ros.core.system import DesignError, LinearSystem  # noqa: E402
 GAMMAS = np.logspace(-6, 6, 7)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", range(2, 13))
 def test_chain_P_and_dP_in_the_proof_metric(n):
     """||P^-1/2 (P_computed - P) P^-1/2|| <= 1e-10 for P and dP/dgamma, gamma in [1e-6, 1e6]."""
@@ -58,6 +59,7 @@ def _chain_closed_form(n, D=1.0):
     return delta, brentq(level, 1e-8, 1e3, xtol=1e-16, rtol=1e-15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [2, 3, 5, 8, 10, 12])
 def test_chain_design_against_the_closed_form(n):
     d = design(A=systems.chain(n)[0], B=systems.chain(n)[1], omega=Ball(1.0))
@@ -92,6 +94,7 @@ def test_decoupled_chains_give_each_chains_own_P(lengths):
         assert np.all(np.abs(off) <= 1e-14 * scale), (lengths, g)
 
 
+@pytest.mark.slow
 def test_multi_input_gain_up_to_1e6():
     """B^T P to 1e-10 relative on a rotated 5-state, 2-input plant (double integrator,
     oscillator, stable real mode) against the 60-digit nested Lyapunov solves."""
@@ -120,6 +123,7 @@ COPIES = {
     ("Jordan +-1.5i, 3", lambda: systems.oscillator_jordan(1.5, 3)),
     ("mixed, n = 20, m = 3", lambda: systems.mixed_multi(20, 3)),
 ])
+@pytest.mark.slow
 def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make):
     """The critical frame's levels (the Jordan chains of the imaginary-axis eigenvalues) are
     a similarity invariant; after cond(S) = 1e4 the double integrator's zero splits into
@@ -151,6 +155,7 @@ def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
         NestedPLE(LinearSystem(A, B))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", COPIES)
 def test_rotated_and_scaled_copies_give_the_same_design(name):
     """Orthogonal Q (the ball maps to itself) and cond(S) = 1e4 (the ball maps to an
@@ -181,6 +186,7 @@ def test_orthogonal_change_of_coordinates_P_Q_is_Q_P_Q_T():
     ("Jordan +-1.5i, 2", lambda: systems.oscillator_jordan(1.5, 2), 5.0),
     ("mixed spectrum (n = 6)", systems.mixed_single, 5.0),
 ])
+@pytest.mark.slow
 def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
     """The touching point of Omega and E(gamma0) and two random points of the sphere."""
     A, B = make()
@@ -204,6 +210,7 @@ def test_a_failed_numerical_step_is_a_design_error_naming_it(monkeypatch):
         design(A=A, B=B, omega=Ball(1.0))
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
     A, B = systems.chain(3)
     f = tmp_path / "chain3.yaml"
@@ -221,6 +228,7 @@ def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
     assert text.returncode == 0 and "no x0 given" in text.stderr
 
 
+@pytest.mark.slow
 def test_twenty_state_three_input_design_is_invariant_under_rotation():
     """n = 20, m = 3 (three double integrators, oscillators, stable pairs and reals; random B):
     the design of a rotated copy (the ball maps to itself) has the same gamma0, delta_c, T_f

@@ -7,6 +7,9 @@ import pytest
 
 from conftest import PAPER_EXAMPLE, REPO
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 
 def ptstab(*args, timeout=300):
     return subprocess.run([sys.executable, "-m", "ptstab_ros.cli", *args], cwd=REPO,

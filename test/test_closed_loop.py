@@ -16,6 +16,9 @@ import pytest
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 NS = 1_000_000_000
 DT = 1e-3
 STOP_TIME = 65.0

@@ -12,6 +12,9 @@ import pytest
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess, run_node
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 NS = 1_000_000_000
 # Any parameter change builds a Design (1-3 s); parameter and start-up waits allow for a
 # loaded machine.
@@ -165,10 +168,7 @@ def values_of(status) -> dict:
 
 def expected(design, t: float, x, eta: float | None = None):
     from ptstab_ros.core.laws import make_law
-    law = make_law(design)
-    if eta is not None:
-        law.set_eta(eta)
-    return law(t, np.asarray(x, float))
+    return make_law(design, eta)(t, np.asarray(x, float))
 
 
 def lyapunov(design, t: float, x) -> float:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from ptstab_ros.core.design import Ball, Design, DesignSpec, Ellipsoid, PointSet, design
+from ptstab_ros.core.design import Ball, Design, Ellipsoid, PointSet, design
 from ptstab_ros.core.system import AssumptionError, DesignError
-from paper_reference import A, B, TABLE1, H_eigenvalues
+from paper_reference import A, B, TABLE1, H_eigenvalues, P_exact
 
 
 @pytest.fixture(scope="module")
@@ -21,9 +21,17 @@ def d1(paper_designs):
     return paper_designs[0]
 
 
+def level(g, D):
+    """max over ||x|| <= D of 2 n g x^T P(g) x, from the paper's exact polynomial P."""
+    return 2 * 4 * g * D ** 2 * np.linalg.eigvalsh(P_exact(g))[-1]
+
+
+@pytest.mark.slow
 def test_table1_gamma0_admissible_and_to_the_printed_digits(paper_designs):
-    for d, g0 in zip(paper_designs, TABLE1["gamma0"]):
-        assert d.gamma0 == g0                                   # admissible (else DesignError)
+    for d, D, g0 in zip(paper_designs, TABLE1["D"], TABLE1["gamma0"]):
+        assert level(g0, D) <= 4.0                  # the printed gamma0: Omega(D) in E(gamma0)
+        # the largest admissible: on the boundary of E, and Table 1 prints it truncated
+        assert level(d.gamma0_max, D) == pytest.approx(4.0, rel=1e-10)
         assert math.floor(d.gamma0_max * 1e4) / 1e4 == pytest.approx(g0, abs=1e-12)
 
 
@@ -49,6 +57,7 @@ def psi_exact(g, delta_c, n=4):
     return 1.0 + min(delta_c, dbar) / (2 * n)
 
 
+@pytest.mark.slow
 def test_T_f_against_quadrature_of_the_exact_polynomial(d1):
     """Remark 1: T_f(gamma0) = integral_gamma0^inf psi_f(s)/s^2 ds, by scipy quad in u = 1/s."""
     ref, err = quad(lambda u: psi_exact(1.0 / u, d1.delta_c) if u > 0 else
@@ -58,6 +67,7 @@ def test_T_f_against_quadrature_of_the_exact_polynomial(d1):
     assert d1.T_f <= d1.T_theorem2  # Remark 1: never more conservative than Theorem 2
 
 
+@pytest.mark.slow
 def test_refined_schedule_solves_remark1(d1):
     for t in (0.0, 5.0, 30.0, 60.0, 63.0, 63.79):
         g = d1.gamma_of_t(t)
@@ -79,6 +89,7 @@ def test_truncation_and_run_table(d1):
         assert np.linalg.norm(d1.P_bar(t) - P) <= 1e-12 * np.linalg.norm(P)
 
 
+@pytest.mark.slow
 def test_reciprocal_schedule_theorem2():
     d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, schedule="reciprocal")
     assert d.bound == pytest.approx((8 + d.delta_c) / (8 * 0.0856))
@@ -87,6 +98,7 @@ def test_reciprocal_schedule_theorem2():
         assert d.gamma_bar(t) == pytest.approx(d.T * d.gamma0 / (d.T - t), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_initial_sets():
     ball = design(A=A, B=B, omega=Ball(2.0))
     ell = design(A=A, B=B, omega=Ellipsoid(np.eye(4) / 4.0))
@@ -103,6 +115,7 @@ def test_initial_sets():
     assert 8 * one.gamma0 * p @ one.ple.P(one.gamma0) @ p == pytest.approx(4.0, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_u_max_scales_like_B():
     d2 = design(A=A, B=B, u_max=2.0, omega=Ball(1.0))
     d1 = design(A=A, B=2 * B, u_max=1.0, omega=Ball(1.0))
@@ -110,6 +123,7 @@ def test_u_max_scales_like_B():
     assert d2.T == d1.T
 
 
+@pytest.mark.slow
 def test_serialization_round_trip(d1):
     rec = json.loads(d1.to_json())
     again = Design.from_dict(rec)
@@ -124,17 +138,20 @@ def test_serialization_round_trip(d1):
     (dict(A=[[0.3, 1], [0, 0]], B=[[0.0], [1.0]]), AssumptionError, "positive real part"),
     (dict(A=A, B=np.ones((3, 1))), DesignError, "B must be 4x"),
     (dict(A=A, B=[[0], [0], [np.nan], [1]]), DesignError, "non-finite"),
-    (dict(A=A, B=B, omega=None), Exception, ""),
+    (dict(A=A, B=B, omega=None), DesignError,
+     "omega must be an initial set .Ball, Ellipsoid or PointSet., got None"),
+    (dict(A=A, B=B, omega=1.0), DesignError, "omega must be an initial set"),
 ])
 def test_bad_design_inputs(kwargs, exc, match):
-    if kwargs.get("omega", 1) is None:
-        with pytest.raises(DesignError, match=r"D \(radius of the initial ball\) must be"):
-            Ball(0.0)
-        with pytest.raises(DesignError, match="D"):
-            Ball(-1.0)
-        return
     with pytest.raises(exc, match=match):
         design(**kwargs)
+
+
+@pytest.mark.parametrize("D", [0.0, -1.0, math.nan, math.inf])
+def test_bad_ball_radius(D):
+    with pytest.raises(DesignError, match=r"D \(radius of the initial ball\) must be a finite"
+                                          r" number > 0, got"):
+        Ball(D)
 
 
 @pytest.mark.parametrize("kwargs,match", [
@@ -147,6 +164,7 @@ def test_bad_design_inputs(kwargs, exc, match):
     (dict(schedule="linear"), "unknown schedule 'linear'; expected one of: refined, reciprocal"),
     (dict(law="zhou2020"), "zhou2020 needs Assumption 2"),
 ])
+@pytest.mark.slow
 def test_bad_design_parameters(kwargs, match):
     with pytest.raises(DesignError, match=match):
         design(A=A, B=B, omega=Ball(1.0), **kwargs)

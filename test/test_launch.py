@@ -26,6 +26,9 @@ from launch.actions import IncludeLaunchDescription, RegisterEventHandler  # noq
 from launch.event_handlers import OnProcessExit  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 LAUNCH_FILE = rosproc.REPO / 'launch' / 'closed_loop.launch.py'
 # Two decoupled double integrators (T = 13 s), lockstep at 2 ms: 7000 steps, a few seconds.
 DOUBLE_INTEGRATORS = rosproc.REPO / 'config' / 'double_integrators.yaml'

@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from ptstab_ros.core.design import Ball, design
-from ptstab_ros.core.laws import Song2017Law, XieZhouLaw, Zhou2020Law, make_law, naive_law
+from ptstab_ros.core.design import LAWS, Ball, design
+from ptstab_ros.core.laws import XieZhouLaw, Zhou2020Law, make_law, naive_law
 from ptstab_ros.core.system import DesignError
 from paper_reference import A, B, P_exact
 
@@ -15,9 +15,11 @@ def d1():
     return design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
 
 
+@pytest.mark.slow
 def test_run_stage_gain_matches_exact_polynomial(d1):
     """What the run stage evaluates (Chebyshev table in ln(T - t)) within 1e-10 of the paper's P."""
-    law = XieZhouLaw(d1)
+    law = make_law(d1)
+    assert isinstance(law, XieZhouLaw)
     for t in np.linspace(0.0, d1.T_c, 301):
         g = d1.gamma_bar(t)
         exact = B.T @ P_exact(g)
@@ -26,7 +28,7 @@ def test_run_stage_gain_matches_exact_polynomial(d1):
 
 
 def test_law_is_sat_of_minus_half_plus_eta_BTPx(d1):
-    law = XieZhouLaw(d1)
+    law = make_law(d1)
     rng = np.random.default_rng(1)
     for t in (0.0, 10.0, 50.0, 63.0, 63.9, 64.0, 1e4):
         x = rng.standard_normal(4) * 1e-2
@@ -38,24 +40,26 @@ def test_law_is_sat_of_minus_half_plus_eta_BTPx(d1):
 
 
 def test_saturates_large_states_and_is_finite_after_T(d1):
-    law = XieZhouLaw(d1)
+    law = make_law(d1)
     u, U = law(63.9, np.array([1.0, -1.0, 1.0, -1.0]))
     assert abs(U[0]) > 1.0 and abs(u[0]) == 1.0
     for t in (d1.T, d1.T + 1e-9, 2 * d1.T, 1e9):
         assert np.all(np.isfinite(law(t, np.ones(4))[1]))
 
 
-def test_eta_live_and_checked(d1):
-    law = XieZhouLaw(d1)
+def test_eta_of_the_law_and_checked(d1):
     x = np.full(4, 1e-3)
-    _, U5 = law(1.0, x)
-    law.set_eta(0.0)
-    _, U0 = law(1.0, x)
+    _, U5 = make_law(d1)(1.0, x)
+    law0 = make_law(d1, 0.0)
+    _, U0 = law0(1.0, x)
+    assert d1.eta == 5.0 and law0.eta == 0.0
     assert U0[0] == pytest.approx(U5[0] * 0.5 / 5.5, rel=1e-14)
-    with pytest.raises(DesignError, match="eta must be a finite number >= 0"):
-        law.set_eta(-0.1)
+    for bad in (-0.1, math.nan, math.inf, "fast"):
+        with pytest.raises(DesignError, match="eta must be a finite number >= 0"):
+            make_law(d1, bad)
 
 
+@pytest.mark.slow
 def test_u_max_other_than_one():
     """|u| <= u_max is the paper's unit bound for B_n = u_max B: P_n = P/u_max^2 solves the
     nested PLEs of (A, B_n), so U = -(1/2 + eta) u_max B_n^T P_n x = -(1/2 + eta) B^T P x."""
@@ -69,7 +73,7 @@ def test_u_max_other_than_one():
 
 
 def test_naive_law_agrees(d1):
-    fast, slow = XieZhouLaw(d1), naive_law(d1)
+    fast, slow = make_law(d1), naive_law(d1)
     for t in (0.0, 20.0, 60.0):
         x = np.array([0.1, -0.2, 0.3, -0.4])
         assert np.allclose(fast(t, x)[1], slow(t, x)[1], rtol=1e-7)
@@ -83,13 +87,15 @@ def test_zhou2020_on_harmonic_oscillator():
     assert isinstance(law, Zhou2020Law)
     # P0 solves A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 (paper eq. PLE)
     g = 0.7
-    P0 = d.zhou_P0(g)
+    P0 = d.P(g)
     res = Ah.T @ P0 + P0 @ Ah - P0 @ Bh @ Bh.T @ P0 + g * P0
     assert np.linalg.norm(res) <= 1e-12 * np.linalg.norm(P0)
     assert np.trace(Bh.T @ P0 @ Bh) == pytest.approx(2 * g, rel=1e-12)   # tr = n gamma
     x = np.array([0.1, 0.2])
     u, U = law(1.0, x)
-    assert np.allclose(U, -Bh.T @ d.zhou_P0(d.gamma_bar(1.0)) @ x, rtol=1e-9)
+    assert np.allclose(U, -Bh.T @ d.P(d.gamma_bar(1.0)) @ x, rtol=1e-9)
+    assert np.array_equal(make_law(d, 0.0)(1.0, x)[1], U)      # eta does not enter
+    assert d.schedule == "reciprocal"                            # Zhou 2020's schedule
 
 
 def test_zhou2020_refused_for_stable_poles():
@@ -117,8 +123,12 @@ def song_appendix_c(t, x, T):
     return 2 * x3 + 2 * x4 - (L0 + L1 + k * z) / mu
 
 
+@pytest.mark.slow
 def test_song2017_matches_appendix_c(d1):
-    law = Song2017Law(d1)
+    song = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, law="song2017")
+    assert (song.gamma0, song.T, song.T_c) == (d1.gamma0, d1.T, d1.T_c)   # the same design
+    law = make_law(song)
+    assert law.name == "song2017" and not law.saturated
     rng = np.random.default_rng(2)
     for t in (0.0, 10.0, 40.0, 63.0, 63.7):
         x = rng.standard_normal(4)
@@ -128,14 +138,18 @@ def test_song2017_matches_appendix_c(d1):
 def test_song2017_refused_outside_controller_form():
     A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
     B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
-    d = design(A=A2, B=B2, omega=Ball(1.0))
     with pytest.raises(DesignError, match="song2017 applies to single-input systems in controller canonical form"):
-        make_law(d, "song2017")
+        design(A=A2, B=B2, omega=Ball(1.0), law="song2017")
 
 
-def test_unknown_law_name(d1):
-    with pytest.raises(DesignError, match="unknown law 'pid'"):
-        make_law(d1, "pid")
+@pytest.mark.parametrize("name", LAWS)
+def test_every_law_name_gives_its_law(name):
+    """make_law gives the class the design's law names, with the eta asked for."""
+    d = design(A=[[0.0, 1.0], [0.0, 0.0]], B=[[0.0], [1.0]], omega=Ball(1.0), law=name)
+    law = make_law(d, 2.0)
+    assert d.law == law.name == name and law.eta == 2.0
+    u, U = law(1.0, np.array([0.3, -0.2]))
+    assert np.all(np.isfinite(U)) and np.array_equal(u, np.clip(U, -1.0, 1.0) if law.saturated else U)
 
 
 def test_status_evaluator_matches_design(d1):

@@ -8,6 +8,9 @@ from rosproc import NodeProcess
 from test_controller import (NS, SERVICE_TIMEOUT, STARTUP_TIMEOUT, Peer, controller_args,
                              expected, paper_design, paper_params)  # noqa: F401 (fixtures)
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 
 class Lifecycle:
     """Clients of the controller's change_state and get_state services."""

@@ -14,10 +14,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 from test_robustness import NS, Peer, ros_args, wall_stamp_ns
+
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
 
 COUNT = 20_000
 WINDOW = 8

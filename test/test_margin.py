@@ -56,6 +56,7 @@ def di_observed(di):
 
 
 # --- the stretched schedule ---------------------------------------------------------------------
+@pytest.mark.slow
 def test_stretched_refined_schedule_solves_its_own_equation(paper):
     """Remark 1's schedule for T': K(1/gamma'(t')) = T_f (T' - t')/T', checked through the
     design's t_of_gamma (K(1/gamma) = T_f (1 - t_of_gamma/T)); the gain is B^T P(gamma') of a
@@ -72,6 +73,7 @@ def test_stretched_refined_schedule_solves_its_own_equation(paper):
         assert np.linalg.norm(law.gain(t) - direct) <= 1e-9 * np.linalg.norm(direct)
 
 
+@pytest.mark.slow
 def test_stretched_reciprocal_schedule_closed_form(paper_reciprocal):
     """Theorem 2's schedule for T': gamma'(t') = gamma0 T'/(T' - t'), truncated at T' - margin."""
     d = paper_reciprocal
@@ -98,6 +100,7 @@ def test_stretched_beyond_T_uses_a_longer_design(di):
     assert np.allclose(final_ratios(di, Tp, x0), final_ratios(direct, Tp, x0), rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_stretched_law_range_and_laws(paper):
     with pytest.raises(ValueError, match="T' must satisfy"):
         StretchedLaw(paper, paper.T + 1.0)
@@ -134,6 +137,7 @@ def test_boundary_directions_and_ellipsoid():
 
 
 # --- T_observed ---------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_bisection_just_below_fails_T_observed_passes(di, di_observed):
     o = di_observed
     eps = o.epsilon
@@ -151,12 +155,14 @@ def test_bisection_just_below_fails_T_observed_passes(di, di_observed):
     assert opt.lower <= opt.upper < o.T_observed
 
 
+@pytest.mark.slow
 def test_observed_time_looser_epsilon_needs_less_time(di, di_observed):
     loose = observed_time(di, points=16, epsilon=1e-3)
     assert loose.T_observed < di_observed.T_fail
 
 
 # --- T_optimal ----------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("x0", [(1.0, 0.0), (0.0, 1.0), (0.3, -0.5), (2.0, -1.9), (-1.0, 0.4)])
 def test_lp_brackets_the_double_integrator_closed_form(x0):
     """lower <= T* <= upper with T* = x2 + 2 sqrt(x2^2/2 + x1) (above the switching curve; the
@@ -169,6 +175,7 @@ def test_lp_brackets_the_double_integrator_closed_form(x0):
     assert opt.upper - opt.lower <= 1e-5
 
 
+@pytest.mark.slow
 def test_lp_bracket_narrows_with_the_step_like_h_squared():
     x0 = (0.0, 1.0)
     coarse = time_optimal(A2, B2, 1.0, x0, epsilon=1e-12, steps=50)
@@ -178,6 +185,7 @@ def test_lp_bracket_narrows_with_the_step_like_h_squared():
     assert (coarse.upper - coarse.lower) > 10 * (fine.upper - fine.lower)
 
 
+@pytest.mark.slow
 def test_lp_input_reaches_the_target_paper_x0():
     """The returned input, applied with exact zero-order hold, brings the paper's x(0) to
     ||x(upper)|| <= epsilon ||x0||, within the bound, bang-bang nearly everywhere; with u_max = 2
@@ -204,6 +212,7 @@ def ptstab(*args, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+@pytest.mark.integration  # runs the ptstab command line
 def test_margin_cli_json_and_plot(tmp_path):
     png = tmp_path / "margin.png"
     r = ptstab("margin", *DI_ARGS, "--points", "12", "--json", "--plot", str(png))
@@ -228,6 +237,7 @@ def test_margin_cli_json_and_plot(tmp_path):
     (["--param", "law=song2017"], "saturated laws"),
     (["--epsilon", "2"], "epsilon must be in (0, 1)"),
 ])
+@pytest.mark.integration  # runs the ptstab command line
 def test_margin_cli_bad_input_exit_2_one_line(args, message):
     r = ptstab("margin", *DI_ARGS, *args)
     assert r.returncode == 2

@@ -12,6 +12,9 @@ import pytest
 from conftest import PAPER_EXAMPLE, REPO
 from rosproc import PACKAGE, child_env, package_prefix, resolve_executable, run_node
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 EXECUTABLES = ['controller', 'plant', 'recorder', 'ptstab']
 
 

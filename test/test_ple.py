@@ -43,6 +43,7 @@ def test_naive_solve_is_what_the_care_is_for():
     assert rel(naive_P(A, B, 1e4)[0], P_exact(1e4)) > 1e-8
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
 def test_similarity_transformed_example(seed):
     """x = S^-1 x': A' = S A S^-1, B' = S B, exact answer S^-T P S^-1."""

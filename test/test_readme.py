@@ -16,6 +16,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rosproc  # noqa: E402
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 README = rosproc.REPO / "README.md"
 # Declared by rclpy itself on every node; README says so in one sentence.
 STANDARD = {"use_sim_time", "start_type_description_service"}

@@ -22,6 +22,9 @@ from std_msgs.msg import String
 
 from ptstab_ros.mcap_reader import TruncatedRunWarning, read_run
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = {"T": 64.0, "u_max": 1.0, "eta": 0.5, "law": "bounded_pt"}
 class Recorder:

@@ -8,6 +8,9 @@ import pytest
 
 from ptstab_ros.replay import IDENTICAL_TOL, replay, replay_run
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 REPO = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
 FIXTURES = {"paper_dt0.05": 1301, "paper_eta0_dt0.01": 6501, "two_di_dt0.02": 701, "two_di_dt0.002": 7001}

@@ -17,6 +17,9 @@ import pytest
 import rosproc
 from rosproc import NodeProcess, run_node
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 ROBOT = [sys.executable, str(Path(__file__).resolve().parent / 'robot_standin.py')]
 README = rosproc.REPO / 'README.md'
 

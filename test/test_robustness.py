@@ -24,6 +24,9 @@ import rosproc
 from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 NS = 1_000_000_000
 STARTUP_TIMEOUT = 60.0
 SERVICE_TIMEOUT = 30.0
@@ -58,10 +61,7 @@ def make_design(params: dict, **changes: Any):
 
 def expected_input(design, t: float, x, eta: float | None = None) -> np.ndarray:
     from ptstab_ros.core.laws import make_law
-    law = make_law(design)
-    if eta is not None:
-        law.set_eta(eta)
-    return law(t, np.asarray(x, float))[0]
+    return make_law(design, eta)(t, np.asarray(x, float))[0]
 
 
 def stamp_of(msg) -> int:
@@ -724,14 +724,16 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     frozen = status[:, 0] >= design.T_c
     assert np.all(status[frozen, 1] == design.gamma_c), 'gamma_bar != gamma_c after T_c'
     assert np.all(status[~frozen, 1] < design.gamma_c)
-    # The state decays after T: its norm over each T/2 window is below the previous one's
-    # (or has reached exactly 0 after underflow).
+    # Lockstep is the offline sampled loop (test_closed_loop.py): ||x(T)|| = 3.7e-9 ||x(0)||
+    # at dt = 2 ms. After T the frozen-gain loop contracts by about 1e-50 per T/2 = 5 s
+    # (README quotes both); the state's norm over each T/2 window is at most 1e-40 of the
+    # previous one's (or exactly 0 after underflow).
     norms = np.linalg.norm(x, axis=1)
     windows = [norms[(t_state >= a) & (t_state < a + T / 2)].max()
                for a in np.arange(T, 3 * T, T / 2)]
-    assert all(b < a or b == 0.0 for a, b in zip(windows, windows[1:])), windows
+    assert all(b <= 1e-40 * a or b == 0.0 for a, b in zip(windows, windows[1:])), windows
     x_T = norms[np.argmin(abs(t_state - T))]
-    assert x_T <= 1e-3 * np.linalg.norm(DOUBLE_INTEGRATOR['x0']), x_T
+    assert x_T <= 1e-8 * np.linalg.norm(DOUBLE_INTEGRATOR['x0']), x_T
     print(f'\nlockstep to 3T = {3 * T:g} s: {steps} steps, all finite; gamma_bar = gamma_c = '
           f'{design.gamma_c:.4g} on {frozen.sum()} statuses after T_c; ||x|| at T, 1.5T, ..: '
           + ', '.join(f'{w:.1e}' for w in [x_T] + windows))

@@ -21,6 +21,9 @@ import pytest
 
 import rosproc
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 rosproc.require_ros2_tools()
 
 README = rosproc.REPO / 'README.md'

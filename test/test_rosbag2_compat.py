@@ -14,6 +14,9 @@ import yaml
 
 from rosproc import NodeProcess, run_node
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 DOUBLE_INTEGRATORS = Path(__file__).resolve().parent.parent / 'config' / 'double_integrators.yaml'
 QOS_KEYS = ['history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
             'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions']

@@ -32,8 +32,7 @@ def rewrite(dst: Path, late_record: dict, late_log_time: str) -> Path:
     run = load_run(FIXTURE)
     log = read_run(FIXTURE)
     rec = run.last
-    law = make_law(rec.design)
-    law.set_eta(NEW_ETA)
+    law = make_law(rec.design, NEW_ETA)
     x = dict(zip(run.state_ns.tolist(), run.x))
     switch = int(run.state_ns[K])
     messages = sorted((t, topic, data) for topic, msgs in log.raw.items() for t, data in msgs)

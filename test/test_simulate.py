@@ -15,6 +15,7 @@ def paper_run():
     return d, simulate(d, X0)
 
 
+@pytest.mark.slow
 def test_paper_example_claims(paper_run):
     d, r = paper_run
     assert np.all(np.abs(r.u) <= 1.0)
@@ -27,6 +28,7 @@ def test_paper_example_claims(paper_run):
     assert np.all(np.isfinite(norms)) and norms[-1] < norms[0]
 
 
+@pytest.mark.slow
 def test_sampled_loop_agrees_with_continuous(paper_run):
     d, r = paper_run
     s = simulate(d, X0, dt=1e-3)
@@ -35,13 +37,19 @@ def test_sampled_loop_agrees_with_continuous(paper_run):
     assert s.metrics["x_norm_T_rel"] <= 1e-8
 
 
+@pytest.mark.slow
 def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_run):
+    """The radius of the frozen-gain loop predicts which sampled runs converge."""
     d, _ = paper_run
+    assert d.eta == 5.0
     assert d.sampled_spectral_radius(1e-3) < 1.0 < d.sampled_spectral_radius(2e-3)
     bad = simulate(d, X0, dt=2e-3)
-    assert bad.metrics["x_norm_T_rel"] > 1e-6           # what the radius predicts
-    good = simulate(d, X0, dt=1e-2, law=None) if d.max_sample_time(0.0) > 1e-2 else None
-    assert good is not None
+    assert bad.metrics["x_norm_T_rel"] > 1e-6           # radius > 1: no convergence
+    # eta = 0: a smaller frozen gain, stable at 10 ms (radius < 1), and the run converges
+    assert d.sampled_spectral_radius(1e-2, eta=0.0) < 1.0 and d.max_sample_time(0.0) > 1e-2
+    good = simulate(d, X0, dt=1e-2, eta=0.0)
+    assert good.metrics["x_norm_T_rel"] <= 1e-8 and np.all(np.abs(good.u) <= 1.0)
+    assert np.linalg.norm(good.x[-1]) < np.linalg.norm(good.x[np.argmin(abs(good.t - d.T_c))])
 
 
 def test_zoh_exact_for_double_integrator():
@@ -68,6 +76,7 @@ SYSTEMS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SYSTEMS))
 def test_beyond_the_paper_converges_by_T(name):
     Am, Bm, x0, laws = SYSTEMS[name]
@@ -80,6 +89,7 @@ def test_beyond_the_paper_converges_by_T(name):
         assert r.metrics["min_x_norm_before_T"] > 0
 
 
+@pytest.mark.slow
 def test_ellipsoid_initial_set_other_than_a_ball():
     Q = np.diag([1.0, 4.0, 9.0, 16.0])
     d = design(A=A, B=B, omega=Ellipsoid(Q))

@@ -8,6 +8,9 @@ import time
 
 import pytest
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 
 @pytest.fixture
 def saved_signal_handlers():

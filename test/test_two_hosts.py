@@ -27,6 +27,9 @@ import rosproc
 from rosproc import NodeProcess
 from test_robustness import DOUBLE_INTEGRATOR, NS, make_design, ros_args, write_params
 
+# Multi-process: `make check` leaves this module out (setup.cfg markers).
+pytestmark = pytest.mark.integration
+
 STARTUP_TIMEOUT = 60.0
 ADDRESSES = ('10.213.0.1/24', '10.213.0.2/24')
 

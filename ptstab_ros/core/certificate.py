@@ -255,7 +255,7 @@ def _psi_log_integral(design: Design, gammas: NDArray) -> NDArray:
     x, w = np.polynomial.legendre.leggauss(16)
     half = 0.5 * (edges[1:] - edges[:-1])
     v = half[:, None] * x[None, :] + 0.5 * (edges[1:] + edges[:-1])[:, None]
-    psi = design.psi_table.many(np.exp(-v).ravel() / g0)[:, 0].reshape(v.shape)
+    psi = design.method.psi_table.many(np.exp(-v).ravel() / g0)[:, 0].reshape(v.shape)
     cum = np.concatenate([[0.0], np.cumsum(np.sum(half[:, None] * w[None, :] * psi, axis=1))])
     return np.interp(np.log(gammas / g0), edges, cum)
 
@@ -265,7 +265,7 @@ def _remaining(design: Design, gammas: NDArray, T: float) -> NDArray:
     gammas = np.atleast_1d(np.asarray(gammas, float))
     if design.schedule == 'reciprocal':
         return T * design.gamma0 / gammas
-    return T * np.array([design._K(1.0 / g) for g in gammas]) / design.T_f
+    return T * np.array([design.method.K(1.0 / g) for g in gammas]) / design.T_f
 
 
 def continuous_bound(design: Design, gamma_c: NDArray | float, T: float | None = None

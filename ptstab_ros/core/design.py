@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field, replace
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 import scipy.linalg as sla
@@ -12,16 +12,17 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
+from .laws import Law, Song2017Law, XieZhouLaw, Zhou2020Law, check_eta
 from .ple import NestedPLE, delta_bar
 from .system import DesignError, LinearSystem, as_matrix, check_names, zoh
 
 __all__ = [
     "Omega", "Ball", "Ellipsoid", "PointSet", "omega_from_dict",
-    "DesignSpec", "Design", "design", "SCHEDULES", "LAWS",
+    "DesignSpec", "Design", "design", "SCHEDULES", "LAWS", "LawDesign", "NestedPLEDesign",
+    "Song2017Design", "Zhou2020Design", "LAW_DESIGNS",
 ]
 
 SCHEDULES = ("refined", "reciprocal")
-LAWS = ("xie_zhou", "zhou2020", "song2017")
 
 
 # --- initial sets ----------------------------------------------------------------------------
@@ -173,19 +174,80 @@ class DesignSpec:
                    law=d.get("law", "xie_zhou"))
 
 
+# --- tuning ----------------------------------------------------------------------------------
+# Degree of every piece of the adaptive Chebyshev tables: the tabulated functions are analytic
+# on each piece, where degree 16 reaches 1e-14 on pieces of a useful width (a higher degree
+# buys fewer pieces, not accuracy).
+TABLE_DEGREE = 16
+# gamma0 is searched in v = ln(gamma): a bracket [-START, START] widened by STEP until it holds
+# the boundary; beyond |v| = LIMIT (gamma outside 1e-26 .. 1e26, far outside any plant whose
+# entries a double holds with precision) there is no admissible gamma0.
+GAMMA0_BRACKET_START = 2.0
+GAMMA0_BRACKET_STEP = 4.0
+GAMMA0_BRACKET_LIMIT = 60.0
+# Local refinement of a supremum in v = ln(gamma): the maximum is flat, so 1e-10 in v leaves
+# an error of order 1e-20 in the value.
+SUP_XTOL = 1e-10
+# Rounding of an entry of P in system coordinates is about eps * its bound; the run table
+# asks for GAIN_TOL * max(own size, BOUND_SHARE * bound), i.e. to about 1e-14 of the bound.
+BOUND_SHARE = 1e-2
+# Relative accuracy of the delta/trace tables (coefficient tail of each piece).
+STATS_TOL = 1e-12
+# Below LOW_GAMMA_FLOOR * rho_ref (and at most LOW_GAMMA_SHARE * gamma0) the supremum search
+# for delta_c uses the limit gamma -> 0 (extrapolated from that range when A has stable or
+# oscillatory modes, whose frame loses about eps/gamma there).
+LOW_GAMMA_FLOOR = 1e-4
+LOW_GAMMA_SHARE = 0.1
+# Where the small-gamma frame cannot be solved, the floor of the delta_c search moves up by this
+# share of the remaining range plus one e-fold per attempt (a few attempts reach gamma0).
+FLOOR_RETREAT_SHARE = 0.25
+FLOOR_RETREAT_STEP = 1.0
+# Guards of the adaptive tables: a piece narrower than this fraction of the interval, or
+# more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
+TABLE_MIN_WIDTH = 1e-6
+TABLE_MAX_SEGMENTS = 256
+# Nodes of the trace tables around which the supremum of delta is refined.
+SUP_CANDIDATES = 3
+# Kinks of f = min(delta_c, delta-bar_c): located on KINK_GRID points per stats-table piece
+# (delta-bar_c is smooth there, so a sign change between neighbours brackets each crossing);
+# a gap below KINK_TOL * delta_c is rounding of a homogeneous pair, not a crossing.
+KINK_GRID = 40
+KINK_TOL = 1e-9
+# psi_f is tabulated to PSI_TOL: K and T_f are its integral, which the schedule inverts to
+# about 1e-14; pieces may shrink to PSI_MIN_WIDTH of [0, 1/gamma0] around a kink.
+PSI_TOL = 1e-14
+PSI_MIN_WIDTH = 1e-12
+# Zhou 2020's delta_0 = sup over [gamma0, ZHOU_TOP * max(rho_ref, gamma0)] of the single PLE's
+# delta, on ZHOU_GRID log-spaced points then refined: its delta settles within a few decades
+# above the plant's own rate rho_ref.
+ZHOU_TOP = 1e4
+ZHOU_GRID = 61
+# Initial pieces of the run table: equal width RUN_PIECE_WIDTH in s = ln(T - t) (the entries
+# change by a bounded factor per piece, see _build_run_table); a piece is never refined below
+# RUN_MIN_WIDTH in s.
+RUN_PIECE_WIDTH = 0.5
+RUN_MIN_WIDTH = 1e-9
+# max_sample_time: doubling from DT_START up to DT_LIMIT, then DT_BISECTIONS halvings, which
+# take the bracket below the rounding of a double.
+DT_START = 1e-6
+DT_LIMIT = 1e3
+DT_BISECTIONS = 60
+
+
 # --- helpers ---------------------------------------------------------------------------------
 def _largest_admissible(level: Callable[[float], float], limit: float, what: str) -> float:
     """Largest gamma with level(gamma) <= limit; level is increasing in gamma."""
     def phi(v):
         return math.log(level(math.exp(v))) - math.log(limit)
-    lo, hi = -2.0, 2.0
+    lo, hi = -GAMMA0_BRACKET_START, GAMMA0_BRACKET_START
     while phi(lo) > 0:
-        lo -= 4.0
-        if lo < -60:
-            raise DesignError(f"no admissible gamma0 found for {what}: the initial set is too large")
+        lo -= GAMMA0_BRACKET_STEP
+        if lo < -GAMMA0_BRACKET_LIMIT:
+            raise DesignError(f'no admissible gamma0 found for {what}: the initial set is too'
+                              ' large')
     while phi(hi) < 0:
-        hi += 4.0
-        if hi > 60:
+        hi += GAMMA0_BRACKET_STEP
+        if hi > GAMMA0_BRACKET_LIMIT:
             break
     v = brentq(phi, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
     g = math.exp(v)
@@ -195,166 +257,132 @@ def _largest_admissible(level: Callable[[float], float], limit: float, what: str
 
 
 def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count: int) -> float:
-    """sup of func(gamma) over [lo, hi]: log grid, then a local refinement around the best."""
+    """Sup of func(gamma) over [lo, hi]: log grid, then a local refinement around the best."""
     logs = np.linspace(math.log(lo), math.log(hi), count)
     vals = np.array([func(math.exp(v)) for v in logs])
     k = int(np.argmax(vals))
     best = float(vals[k])
     if 0 < k < count - 1:
         res = minimize_scalar(lambda v: -func(math.exp(v)), bounds=(logs[k - 1], logs[k + 1]),
-                              method="bounded", options={"xatol": 1e-10})
+                              method='bounded', options={'xatol': SUP_XTOL})
         best = max(best, -float(res.fun))
     return best
 
 
-# Rounding of an entry of P in system coordinates is about eps * its bound; the run table
-# asks for GAIN_TOL * max(own size, BOUND_SHARE * bound), i.e. to about 1e-14 of the bound.
-BOUND_SHARE = 1e-2
-# Relative accuracy of the delta/trace tables (coefficient tail of each piece).
-STATS_TOL = 1e-12
-# Below LOW_GAMMA_FLOOR * rho_ref the supremum search for delta_c uses the limit gamma -> 0
-# (extrapolated from that range when A has stable or oscillatory modes, whose frame loses
-# about eps/gamma there).
-LOW_GAMMA_FLOOR = 1e-4
-# Guards of the adaptive tables: a piece narrower than this fraction of the interval, or
-# more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
-TABLE_MIN_WIDTH = 1e-6
-TABLE_MAX_SEGMENTS = 256
-# Nodes of the trace tables around which the supremum of delta is refined.
-SUP_CANDIDATES = 3
+# --- the laws' designs (strategies) ----------------------------------------------------------
+class LawDesign:
+    """How a law is certified: its Lyapunov matrix P(gamma), level sets and bound on T.
 
-
-# --- the design ------------------------------------------------------------------------------
-class Design:
-    """A frozen, serializable design; everything the run stage evaluates is precomputed.
-
-    Attributes (paper names): n, m, gamma0, gamma0_max, delta_c, T_f (Remark 1),
-    T_theorem2 = (2n + delta_c)/(2n gamma0) (eq. defT), T, T_c, gamma_c (Remark 2), eta,
-    schedule, law. `bound` is the certified bound T must exceed for the chosen law/schedule.
+    One subclass per name in LAWS. A Design holds one as ``method``; `make_law` builds the
+    run-stage law from ``method.law_class``. The level set of gamma is
+    E(gamma) = {x : level_factor n gamma x^T P(gamma) x <= level_limit}: inside it the law's
+    input is unsaturated.
     """
 
-    GAIN_TOL = 1e-12
+    name = ''
+    law_class: type[Law]
+    level_factor = 1.0
+    level_limit = 1.0
+    level_set = ''
+    level_text = ''
 
-    def __init__(self, spec: DesignSpec):
-        self._step = "the inputs"
-        try:
-            self._build(spec)
-        except DesignError:
-            raise
-        except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
-            # Numerical failures of the solvers, named by the design step they stopped.
-            raise DesignError(f"the design failed computing {self._step}: {exc}"
-                              " (the pair (A, B) may be too close to an uncontrollable one, or"
-                              " too badly scaled; see README, 'What the package handles')") from exc
+    def __init__(self, system: LinearSystem, ple: NestedPLE) -> None:
+        self.system = system
+        self.ple = ple
+        self.n = system.n
+        self.delta_c = self.T_f = self.T_theorem2 = math.nan
+        self.delta_c_floor = 0.0
 
-    def _build(self, spec: DesignSpec) -> None:
-        check_names(spec.schedule, SCHEDULES, "schedule")
-        check_names(spec.law, LAWS, "law")
-        if not (np.isfinite(spec.eta) and spec.eta >= 0):
-            raise DesignError(f"eta must be a finite number >= 0, got {spec.eta}")
-        if not (np.isfinite(spec.margin) and spec.margin > 0):
-            raise DesignError(f"margin (T - T_c) must be a finite number > 0, got {spec.margin}")
-        import time
-        clock = time.perf_counter
-        start = clock()
-        self.timings: dict[str, float] = {}
-        self.spec = spec
-        self.system = LinearSystem(spec.A, spec.B, spec.u_max)
-        self.n, self.m = self.system.n, self.system.m
-        if spec.omega.kind == "ellipsoid" and spec.omega.Q.shape[0] != self.n:
-            raise DesignError(f"omega Q must be {self.n}x{self.n}, got {spec.omega.Q.shape[0]}x{spec.omega.Q.shape[1]}")
-        if spec.omega.kind == "points" and spec.omega.points.shape[1] != self.n:
-            raise DesignError(f"omega points must have {self.n} coordinates, got {spec.omega.points.shape[1]}")
-        # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
-        self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
-        self._step = "the frames of the nested PLEs (staircase and critical modes)"
-        self.ple = NestedPLE(self.normalized)
-        self.timings["ple"] = clock() - start
-        self.eta = float(spec.eta)
-        self.schedule = spec.schedule
-        self.law = spec.law
+    def check(self) -> None:
+        """Refuse a plant outside the law's own assumptions (beyond Assumption 1)."""
+
+    def schedule(self, requested: str) -> str:
+        """The schedule the law runs, given the requested one."""
+        return requested
+
+    def P(self, gamma: float) -> NDArray:
+        """The Lyapunov matrix of the law at gamma."""
+        raise NotImplementedError
+
+    def gain_row(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """P, B_n^T P and the rounding bounds of their entries (see NestedPLE.gain_table_row)."""
+        P = self.P(gamma)
+        K = self.system.B.T @ P
+        return P, K, np.abs(P), np.abs(K)
+
+    def frame_switches(self) -> tuple[float, ...]:
+        """Gammas where P changes frame: the run table breaks there."""
+        return ()
+
+    def gain_factor(self, eta: float) -> float:
+        """C of the law u = sat(-c B^T P(gamma_bar(t)) x)."""
+        raise DesignError(f'law {self.name} is not a saturated linear feedback: it has no'
+                          ' sampled-loop gain')
+
+    def certify(self, gamma0: float, step: Callable[[str], None]) -> None:
+        """Compute delta_c, T_f and T_theorem2 for gamma0; `step` names each stage."""
+        raise NotImplementedError
+
+    def bound(self, schedule: str) -> tuple[float, str]:
+        """The certified bound T must exceed, and what it is."""
+        raise NotImplementedError
+
+    def K(self, u: float) -> float:
+        """K(u) of the refined schedule (Remark 1)."""
+        raise DesignError(f'law {self.name} has no refined schedule')
+
+
+class NestedPLEDesign(LawDesign):
+    """This paper's design: P from the nested PLEs (Theorem 1), Theorem 2 and Remark 1.
+
+    V = 2 n gamma x^T P(gamma) x; E(gamma) = {V <= 4}; T > T_f(gamma0) (refined schedule) or
+    T > (2n + delta_c)/(2n gamma0) (reciprocal schedule, eq. defT).
+    """
+
+    name = 'xie_zhou'
+    law_class: type[Law] = XieZhouLaw
+    level_factor = 2.0
+    level_limit = 4.0
+    level_set = 'E(gamma0)'
+    level_text = '2 n gamma0 x^T P x'
+
+    def P(self, gamma):
+        return self.ple.P(gamma)
+
+    def gain_row(self, gamma):
+        return self.ple.gain_table_row(gamma)
+
+    def frame_switches(self):
+        return () if self.ple.homogeneous else (self.ple.gamma_switch,)
+
+    def gain_factor(self, eta):
+        return 0.5 + eta
+
+    def bound(self, schedule):
+        if schedule == 'reciprocal':
+            return self.T_theorem2, '(2n + delta_c)/(2n gamma0) of Theorem 2'
+        return self.T_f, 'T_f(gamma0) of Remark 1'
+
+    def certify(self, gamma0, step):
         n = self.n
-
-        if self.law == "zhou2020":
-            # The single-PLE design of Zhou 2020: its own gamma0, delta_0 and bound (reported
-            # under the same keys: delta_c = delta_0, T_f = T_theorem2 = (1 + delta_0)/gamma0).
-            self._zhou_design()
-            self.delta_c = self.zhou_delta0
-            self.T_f = self.T_theorem2 = self.zhou_T_bound
-        else:
-            self._xie_zhou_design()
-        bound = {"refined": self.T_f, "reciprocal": self.T_theorem2}[self.schedule]
-        if self.law == "zhou2020":
-            bound = self.zhou_T_bound
-        self.bound = bound
-        if spec.T is None or spec.T == 0:
-            self.T = float(math.floor(bound) + 1)
-        else:
-            T = float(spec.T)
-            if not (np.isfinite(T) and T > bound):
-                what = {"refined": "T_f(gamma0) of Remark 1", "reciprocal": "(2n + delta_c)/(2n gamma0) of Theorem 2"}[self.schedule]
-                if self.law == "zhou2020":
-                    what = "(1 + delta_0)/gamma0 of the Zhou 2020 law"
-                raise DesignError(
-                    f"T = {T:g} is below the certified bound: T must exceed {what} = {bound:.6g}"
-                    f" (gamma0 = {self.gamma0:.6g})")
-            self.T = T
-        if spec.T_c is None or spec.T_c == 0:
-            self.T_c = self.T - float(spec.margin)
-        else:
-            self.T_c = float(spec.T_c)
-        if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
-            raise DesignError(f"T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}")
-        self.gamma_c = self.gamma_of_t(self.T_c)
-        self._step = "the run-stage table of B^T P(gamma_bar(t))"
-        mark = clock()
-        self._build_run_table()
-        self.timings["run_table"] = clock() - mark
-        self.timings["total"] = clock() - start
-
-    def _xie_zhou_design(self) -> None:
-        import time
-        spec, n = self.spec, self.n
-        mark = time.perf_counter()
-        self._step = "gamma0 (the largest gamma with Omega inside E(gamma))"
-        self.gamma0_max = _largest_admissible(
-            lambda g: 2 * n * g * spec.omega.level(self.ple.P(g)), 4.0, "E(gamma)")
-        if spec.gamma0 is None or spec.gamma0 == 0:
-            self.gamma0 = self.gamma0_max
-        else:
-            g0 = float(spec.gamma0)
-            if not (np.isfinite(g0) and g0 > 0):
-                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {g0}")
-            v = 2 * n * g0 * spec.omega.level(self.ple.P(g0))
-            if v > 4.0:
-                raise DesignError(
-                    f"gamma0 = {g0:.6g} is not admissible: the initial set is not inside E(gamma0)"
-                    f" (max 2 n gamma0 x^T P x = {v:.6g} > 4); the largest admissible gamma0 is"
-                    f" {self.gamma0_max:.6g}")
-            self.gamma0 = g0
-
-        self.timings["gamma0"] = time.perf_counter() - mark
-        mark = time.perf_counter()
-        self._step = "delta_c (the supremum of delta(gamma) over gamma > 0)"
+        self.gamma0 = gamma0
+        step('delta_c (the supremum of delta(gamma) over gamma > 0)')
         self._delta_samples: dict[float, float] = {}
         # Only the traces set the accuracy: delta (column 0) has kinks, see _delta_c.
-        self.stats_table = PiecewiseChebyshev.fit(
-            self._stats_row, 0.0, 1.0 / self.gamma0, degree=16, tol=STATS_TOL,
+        stats = PiecewiseChebyshev.fit(
+            self._stats_row, 0.0, 1.0 / gamma0, degree=TABLE_DEGREE, tol=STATS_TOL,
             groups=[slice(1, 2), slice(2, 3)],
-            min_width=TABLE_MIN_WIDTH / self.gamma0, max_segments=TABLE_MAX_SEGMENTS)
+            min_width=TABLE_MIN_WIDTH / gamma0, max_segments=TABLE_MAX_SEGMENTS)
         self.delta_c = self._delta_c()
-        self.timings["delta_c"] = time.perf_counter() - mark
-        mark = time.perf_counter()
-        self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * self.gamma0)
-        self._step = "T_f (Remark 1)"
-        self._build_psi()
-        self.T_f = float(self._K(1.0 / self.gamma0))
-        self.timings["T_f"] = time.perf_counter() - mark
+        self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * gamma0)
+        step('T_f (Remark 1)')
+        # psi_f itself is read by the certificate (ptstab_ros.core.certificate).
+        self.psi_table = self._psi_table(stats)
+        self._K_table = self.psi_table.integral()
+        self.T_f = self.K(1.0 / gamma0)
 
-    # --- delta_c, f, T_f ------------------------------------------------------------------
     def _delta_c(self) -> float:
-        """sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits
-        included.
+        """Sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits.
 
         delta(gamma) = lambda_max(H) has kinks where eigenvalues of H cross, so it is not
         interpolated; the smooth traces are: on [gamma0, inf) by the stats table in u = 1/gamma
@@ -366,14 +394,13 @@ class Design:
         """
         ple = self.ple
         top = math.log(self.gamma0)
-        floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, 0.1 * self.gamma0))
+        floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, LOW_GAMMA_SHARE * self.gamma0))
         limits = [ple.h_stats_at(np.inf).delta]
         numerical = (np.linalg.LinAlgError, ValueError, ArithmeticError)
         # Below gamma0 only the reported value of delta_c depends on delta (the schedule runs
         # on gamma >= gamma0): where the small-gamma frame cannot be solved (a badly scaled
         # plant with oscillatory Jordan blocks), the search range is shortened and the range
         # covered is reported as delta_c_floor.
-        self.delta_c_floor = 0.0
         try:
             limits.append(ple.h_stats_at(0.0).delta)
         except numerical:
@@ -381,12 +408,14 @@ class Design:
         while floor < top:
             try:
                 PiecewiseChebyshev.fit(lambda v: self._stats_at(math.exp(v)), floor, top,
-                                       degree=16, tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
+                                       degree=TABLE_DEGREE, tol=STATS_TOL,
+                                       groups=[slice(1, 2), slice(2, 3)],
                                        min_width=TABLE_MIN_WIDTH * (top - floor),
                                        max_segments=TABLE_MAX_SEGMENTS)
                 break
             except numerical:
-                floor = min(top, floor + 0.25 * (top - floor) + 1.0)
+                floor = min(top, floor + FLOOR_RETREAT_SHARE * (top - floor)
+                            + FLOOR_RETREAT_STEP)
                 self.delta_c_floor = math.exp(floor)
         logs = np.log(np.array(sorted(self._delta_samples)))
         vals = np.array([self._delta_samples[g] for g in sorted(self._delta_samples)])
@@ -399,42 +428,38 @@ class Design:
                         return -ple.h_stats_at(math.exp(v)).delta
                     except numerical:
                         return math.inf
-                res = minimize_scalar(neg_delta, bounds=(lo, hi), method="bounded",
-                                      options={"xatol": 1e-10})
+                res = minimize_scalar(neg_delta, bounds=(lo, hi), method='bounded',
+                                      options={'xatol': SUP_XTOL})
                 best = max(best, -float(res.fun))
         return float(max([best] + limits))
 
-    def f_of_u(self, stats: NDArray) -> NDArray:
-        """f = min(delta_c, delta-bar_c) from columns (delta, tr H, tr H^2)."""
-        return np.minimum(self.delta_c, self._dbar(stats))
+    def _psi_table(self, stats: PiecewiseChebyshev) -> PiecewiseChebyshev:
+        """psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0], f = min(delta_c, delta-bar_c).
 
-    def _build_psi(self) -> None:
-        """psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0]; K(u) = integral_0^u psi_f(1/w) dw.
-
-        With u = 1/gamma, T_f(gamma0) = K(1/gamma0) and the refined schedule (eq. refinedgamma)
-        is K(1/gamma(t)) = T_f (T - t)/T: a bounded, monotone integrand (1 <= psi_f <= 1 +
-        delta_c/2n) on a finite interval, including the limit gamma -> infinity at u = 0.
+        With u = 1/gamma, T_f(gamma0) = K(1/gamma0), K(u) = integral_0^u psi_f(1/w) dw, and the
+        refined schedule (eq. refinedgamma) is K(1/gamma(t)) = T_f (T - t)/T: a bounded,
+        monotone integrand (1 <= psi_f <= 1 + delta_c/2n) on a finite interval, including the
+        limit gamma -> infinity at u = 0.
         """
         u0 = 1.0 / self.gamma0
-        stats = self.stats_table
         # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
         # A crossing counts when the gap changes sign by more than the tables' accuracy (for
         # a homogeneous pair delta-bar_c and delta_c can agree to rounding everywhere).
-        grid = np.linspace(0.0, u0, 40 * stats.segments + 1)
+        grid = np.linspace(0.0, u0, KINK_GRID * stats.segments + 1)
         gap = self._dbar(stats.many(grid)) - self.delta_c
-        gap[np.abs(gap) <= 1e-9 * self.delta_c] = 0.0
-        kinks = []
-        for i in np.nonzero(gap[:-1] * gap[1:] < 0)[0]:
-            kinks.append(brentq(lambda u: self._dbar(stats(u)[None, :])[0] - self.delta_c,
-                                grid[i], grid[i + 1], xtol=1e-14))
-        breaks = sorted(set([0.0, u0] + kinks))
+        gap[np.abs(gap) <= KINK_TOL * self.delta_c] = 0.0
+        kinks = [brentq(lambda u: self._dbar(stats(u)[None, :])[0] - self.delta_c,
+                        grid[i], grid[i + 1], xtol=1e-14)
+                 for i in np.nonzero(gap[:-1] * gap[1:] < 0)[0]]
         n = self.n
-        psi = PiecewiseChebyshev.fit(lambda u: 1.0 + self.f_of_u(stats(u)[None, :]) / (2 * n),
-                                     0.0, u0, degree=16, tol=1e-14, initial=breaks,
-                                     min_width=1e-12 * u0)
-        self.psi_table = psi
-        self.kinks = kinks
-        self._K_table = psi.integral()
+        return PiecewiseChebyshev.fit(lambda u: 1.0 + self.f(stats(u)[None, :]) / (2 * n),
+                                      0.0, u0, degree=TABLE_DEGREE, tol=PSI_TOL,
+                                      initial=sorted(set([0.0, u0] + kinks)),
+                                      min_width=PSI_MIN_WIDTH * u0)
+
+    def f(self, stats: NDArray) -> NDArray:
+        """F = min(delta_c, delta-bar_c) (Remark 1) from columns (delta, tr H, tr H^2)."""
+        return np.minimum(self.delta_c, self._dbar(stats))
 
     def _stats_row(self, u: float) -> NDArray:
         return self._stats_at(np.inf if u == 0.0 else 1.0 / u)
@@ -450,33 +475,209 @@ class Design:
         """delta-bar_c of Theorem 1 item 6 from columns (delta, tr H, tr H^2)."""
         return delta_bar(stats[..., 1], stats[..., 2], self.n)
 
-    def _K(self, u: float) -> float:
+    def K(self, u):
         return float(self._K_table(u)[0])
 
-    def T_f_of(self, gamma0: float) -> float:
-        """T_f at another gamma0 >= the design's (for Table 1 style comparisons)."""
-        return self._K(1.0 / gamma0)
+
+class Song2017Design(NestedPLEDesign):
+    """Song et al. 2017 (Appendix C) compared on this paper's design: same gamma0, T, T_c.
+
+    Its law is the unconstrained command of a single-input plant in controller canonical form.
+    """
+
+    name = 'song2017'
+    law_class: type[Law] = Song2017Law
+
+    def check(self):
+        Song2017Law.check_system(self.system)
+
+    def gain_factor(self, eta):
+        return LawDesign.gain_factor(self, eta)
+
+
+class Zhou2020Design(LawDesign):
+    """The single-PLE design of Zhou 2020 (the paper's 'Existing Solution').
+
+    A^T P0 + P0 A - P0 B B^T P0 = -gamma P0, V = n gamma x^T P0 x, E0(gamma) = {V <= 1}, the
+    reciprocal schedule and T > (1 + delta_0)/gamma0 with delta_0 = sup over gamma >= gamma0 of
+    lambda_max(gamma P0' P0^-1), derived the same way as Theorem 2 (reported under the keys
+    delta_c = delta_0, T_f = T_theorem2). Needs Assumption 2.
+    """
+
+    name = 'zhou2020'
+    law_class: type[Law] = Zhou2020Law
+    level_factor = 1.0
+    level_limit = 1.0
+    level_set = 'E0(gamma0)'
+    level_text = 'n gamma0 x^T P0 x'
+
+    def check(self):
+        if not self.system.critical_only():
+            eig = ', '.join(f'{z:.4g}' for z in self.system.eigenvalues if abs(z.real) > 1e-9)
+            raise DesignError(
+                'law zhou2020 needs Assumption 2 (every eigenvalue of A on the imaginary axis);'
+                f' A has eigenvalue(s) {eig} off the axis: use law xie_zhou')
+
+    def schedule(self, requested):
+        return 'reciprocal'
+
+    def P(self, gamma):
+        """P0(gamma) = W^-1, (A + gamma/2 I) W + W (A + gamma/2 I)^T = B B^T (Lemma 2)."""
+        return self.ple.single_ple(gamma)[0]
+
+    def gain_factor(self, eta):
+        return 1.0
+
+    def bound(self, schedule):
+        return self.T_theorem2, '(1 + delta_0)/gamma0 of the Zhou 2020 law'
+
+    def certify(self, gamma0, step):
+        step('delta_0 (the supremum of delta(gamma) over gamma >= gamma0, Zhou 2020)')
+        # The bound uses dP0/dgamma along the schedule only: gamma >= gamma0.
+        top = ZHOU_TOP * max(self.ple.rho_ref, gamma0)
+        with np.errstate(all='ignore'):
+            delta0 = _sup_on_log_grid(lambda g: self.ple.single_ple(g)[1], gamma0, top,
+                                      ZHOU_GRID)
+        if not np.isfinite(delta0):
+            raise DesignError(
+                'law zhou2020: the single PLE of Zhou 2020 cannot be solved accurately for this'
+                f' system on gamma in [{gamma0:.3g}, {top:.3g}] (P0 = W^-1 is numerically'
+                ' singular there): use law xie_zhou')
+        self.delta_c = delta0
+        self.T_f = self.T_theorem2 = (1.0 + delta0) / gamma0
+
+
+LAW_DESIGNS: dict[str, type[LawDesign]] = {
+    cls.name: cls for cls in (NestedPLEDesign, Zhou2020Design, Song2017Design)}
+LAWS = tuple(LAW_DESIGNS)
+
+
+# --- the design ------------------------------------------------------------------------------
+class Design:
+    """A frozen, serializable design; everything the run stage evaluates is precomputed.
+
+    Attributes (paper names): n, m, gamma0, gamma0_max, delta_c, T_f (Remark 1),
+    T_theorem2 = (2n + delta_c)/(2n gamma0) (eq. defT), T, T_c, gamma_c (Remark 2), eta,
+    schedule, law. `bound` is the certified bound T must exceed for the chosen law/schedule;
+    `method` is the law's LawDesign.
+    """
+
+    GAIN_TOL = 1e-12
+
+    def __init__(self, spec: DesignSpec):
+        self._step = 'the inputs'
+        try:
+            self._build(spec)
+        except DesignError:
+            raise
+        except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
+            # Numerical failures of the solvers, named by the design step they stopped.
+            raise DesignError(f'the design failed computing {self._step}: {exc}'
+                              ' (the pair (A, B) may be too close to an uncontrollable one, or'
+                              " too badly scaled; see README, 'What the package handles')"
+                              ) from exc
+
+    def _enter(self, step: str) -> None:
+        self._step = step
+
+    def _build(self, spec: DesignSpec) -> None:
+        if not isinstance(spec.omega, Omega):
+            raise DesignError('omega must be an initial set (Ball, Ellipsoid or PointSet), got'
+                              f' {spec.omega!r}')
+        check_names(spec.schedule, SCHEDULES, 'schedule')
+        check_names(spec.law, LAWS, 'law')
+        self.eta = check_eta(spec.eta)
+        if not (np.isfinite(spec.margin) and spec.margin > 0):
+            raise DesignError(f'margin (T - T_c) must be a finite number > 0, got {spec.margin}')
+        self.spec = spec
+        self.system = LinearSystem(spec.A, spec.B, spec.u_max)
+        self.n, self.m = self.system.n, self.system.m
+        n = self.n
+        if spec.omega.kind == 'ellipsoid' and spec.omega.Q.shape[0] != n:
+            raise DesignError(f'omega Q must be {n}x{n}, got'
+                              f' {spec.omega.Q.shape[0]}x{spec.omega.Q.shape[1]}')
+        if spec.omega.kind == 'points' and spec.omega.points.shape[1] != n:
+            raise DesignError(f'omega points must have {n} coordinates, got'
+                              f' {spec.omega.points.shape[1]}')
+        # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
+        self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
+        self._step = 'the frames of the nested PLEs (staircase and critical modes)'
+        self.ple = NestedPLE(self.normalized)
+        self.method = LAW_DESIGNS[spec.law](self.normalized, self.ple)
+        self.method.check()
+        self.law = spec.law
+        self.schedule = self.method.schedule(spec.schedule)
+        self._step = 'gamma0 (the largest gamma with Omega inside E(gamma))'
+        self.gamma0_max, self.gamma0 = self._gamma0(spec)
+        self.method.certify(self.gamma0, self._enter)
+        self.delta_c, self.delta_c_floor = self.method.delta_c, self.method.delta_c_floor
+        self.T_f, self.T_theorem2 = self.method.T_f, self.method.T_theorem2
+        self.bound, what = self.method.bound(self.schedule)
+        if spec.T is None or spec.T == 0:
+            self.T = float(math.floor(self.bound) + 1)
+        else:
+            T = float(spec.T)
+            if not (np.isfinite(T) and T > self.bound):
+                raise DesignError(
+                    f'T = {T:g} is below the certified bound: T must exceed {what} ='
+                    f' {self.bound:.6g} (gamma0 = {self.gamma0:.6g})')
+            self.T = T
+        if spec.T_c is None or spec.T_c == 0:
+            self.T_c = self.T - float(spec.margin)
+        else:
+            self.T_c = float(spec.T_c)
+        if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
+            raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
+        self.gamma_c = self.gamma_of_t(self.T_c)
+        self._step = 'the run-stage table of B^T P(gamma_bar(t))'
+        self._build_run_table()
+
+    def _gamma0(self, spec: DesignSpec) -> tuple[float, float]:
+        """(largest admissible gamma0, the design's gamma0): Omega inside E(gamma0)."""
+        method = self.method
+        scale = method.level_factor * self.n
+
+        def level(g: float) -> float:
+            return scale * g * spec.omega.level(method.P(g))
+        largest = _largest_admissible(level, method.level_limit, method.level_set)
+        if spec.gamma0 is None or spec.gamma0 == 0:
+            return largest, largest
+        g0 = float(spec.gamma0)
+        if not (np.isfinite(g0) and g0 > 0):
+            raise DesignError(f'gamma0 must be a finite number > 0 (or 0 for automatic), got {g0}')
+        v = level(g0)
+        if v > method.level_limit:
+            raise DesignError(
+                f'gamma0 = {g0:.6g} is not admissible: the initial set is not inside'
+                f' {method.level_set} (max {method.level_text} = {v:.6g} >'
+                f' {method.level_limit:g}); the largest admissible gamma0 is {largest:.6g}')
+        return largest, g0
+
+    def P(self, gamma: float) -> NDArray:
+        """The law's Lyapunov matrix at gamma: P of the nested PLEs, P0 for zhou2020."""
+        return self.method.P(gamma)
 
     # --- schedules --------------------------------------------------------------------------
     def gamma_of_t(self, t: float) -> float:
         """The schedule gamma(t) on [0, T) (not truncated): Theorem 2 or Remark 1."""
         t = float(t)
         if not (0.0 <= t < self.T):
-            raise ValueError(f"gamma(t) is defined for 0 <= t < T = {self.T}, got {t}")
-        if self.schedule == "reciprocal" or self.law == "zhou2020":
+            raise ValueError(f'gamma(t) is defined for 0 <= t < T = {self.T}, got {t}')
+        if self.schedule == 'reciprocal':
             return self.T * self.gamma0 / (self.T - t)
         target = self.T_f * (self.T - t) / self.T
-        u0 = 1.0 / self.gamma0
         if target >= self.T_f:
             return self.gamma0
-        u = brentq(lambda u: self._K(u) - target, 0.0, u0, xtol=1e-16, rtol=4 * np.finfo(float).eps)
+        K = self.method.K
+        u = brentq(lambda u: K(u) - target, 0.0, 1.0 / self.gamma0, xtol=1e-16,
+                   rtol=4 * np.finfo(float).eps)
         return 1.0 / u
 
     def t_of_gamma(self, gamma: float) -> float:
         """Inverse of the schedule: the time at which gamma is reached."""
-        if self.schedule == "reciprocal" or self.law == "zhou2020":
+        if self.schedule == 'reciprocal':
             return self.T * (1.0 - self.gamma0 / gamma)
-        return self.T * (1.0 - self._K(1.0 / gamma) / self.T_f)
+        return self.T * (1.0 - self.method.K(1.0 / gamma) / self.T_f)
 
     def gamma_bar(self, t: float) -> float:
         """Truncated schedule of Remark 2: gamma(t) before T_c, gamma_c after (gamma0 before 0)."""
@@ -488,34 +689,28 @@ class Design:
 
     # --- the run-stage table ---------------------------------------------------------------
     def _gain_row(self, t: float) -> NDArray:
-        """gamma, B^T P, upper P, then the rounding bounds of the same entries (see
-        NestedPLE.gain_table_row), which only set the table's per-entry accuracy."""
+        """Gamma, B^T P, upper P, then the rounding bounds of the same entries.
+
+        The bounds (see NestedPLE.gain_table_row) only set the table's per-entry accuracy.
+        """
         g = self.gamma_of_t(min(max(t, 0.0), self.T_c))
-        if self.law == "zhou2020":
-            P = self.zhou_P0(g)
-            K = self.normalized.B.T @ P
-            Pb, Kb = np.abs(P), np.abs(K)
-        else:
-            P, K, Pb, Kb = self.ple.gain_table_row(g)
+        P, K, Pb, Kb = self.method.gain_row(g)
         iu = np.triu_indices(self.n)
         return np.concatenate([[g], K.ravel(), P[iu], Kb.ravel(), Pb[iu]])
 
-    def _P_law(self, g: float) -> NDArray:
-        if self.law == "zhou2020":
-            return self.zhou_P0(g)
-        return self.ple.P(g)
-
     def _table_breaks(self, lo: float, hi: float, count: int) -> list[float]:
-        """Equal pieces in s, plus a break where NestedPLE changes frame (gamma = rho_ref): the
-        two frames agree only to their rounding, which would stall the refinement there."""
+        """Equal pieces in s, plus a break where P changes frame (NestedPLE: gamma_switch).
+
+        The two frames agree only to their rounding, which would stall the refinement there.
+        """
         breaks = set(np.linspace(lo, hi, count + 1).tolist())
-        switch = self.ple.gamma_switch
-        if self.law != "zhou2020" and not self.ple.homogeneous and self.gamma0 < switch < self.gamma_c:
-            breaks.add(math.log(self.T - self.t_of_gamma(switch)))
+        for switch in self.method.frame_switches():
+            if self.gamma0 < switch < self.gamma_c:
+                breaks.add(math.log(self.T - self.t_of_gamma(switch)))
         return sorted(b for b in breaks if lo <= b <= hi)
 
     def _build_run_table(self) -> None:
-        """gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
+        """Gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
 
         Both schedules blow up like 1/(T - t) (Remark 1: K(u) ~ psi_f(inf) u near u = 0), so in
         s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1): segments of
@@ -524,7 +719,7 @@ class Design:
         n, m = self.n, self.m
         nk = m * n
         lo, hi = math.log(self.T - self.T_c), math.log(self.T)
-        count = max(2, int(math.ceil((hi - lo) / 0.5)))
+        count = max(2, int(math.ceil((hi - lo) / RUN_PIECE_WIDTH)))
         iu = np.triu_indices(n)
         diag = np.nonzero(iu[0] == iu[1])[0]
         nv = 1 + nk + iu[0].size
@@ -537,7 +732,7 @@ class Design:
             # never below what rounding leaves of them (the bound columns, BOUND_SHARE).
             Pd = np.abs(vals[:, 1 + nk + diag])
             K = vals[:, 1:1 + nk].reshape(-1, m, n)
-            bpb = np.abs(np.einsum("pij,ji->pi", K, Bn))
+            bpb = np.abs(np.einsum('pij,ji->pi', K, Bn))
             Ks = np.sqrt(bpb[:, :, None] * Pd[:, None, :]).reshape(-1, nk)
             Ps = np.sqrt(Pd[:, iu[0]] * Pd[:, iu[1]])
             own = np.hstack([np.abs(vals[:, :1]), Ks, Ps])
@@ -546,8 +741,8 @@ class Design:
             # The bounds jump where the frame changes; they are not interpolated (scale 0).
             return np.hstack([scale, np.zeros_like(vals[:, nv:])])
         full = PiecewiseChebyshev.fit(
-            lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=16, tol=self.GAIN_TOL,
-            column_scale=natural_scale, min_width=1e-9,
+            lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=TABLE_DEGREE,
+            tol=self.GAIN_TOL, column_scale=natural_scale, min_width=RUN_MIN_WIDTH,
             initial=self._table_breaks(lo, hi, count))
         full = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :nv])
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
@@ -569,12 +764,6 @@ class Design:
         P[iu] = self.P_table(math.log(self.T - max(t, 0.0)))
         return P + np.triu(P, 1).T
 
-    def V(self, t: float, x: NDArray) -> float:
-        """The Lyapunov function of the proof: 2 n g x^T P(g) x at g = gamma_bar(t) (Theorem 2);
-        n g x^T P0(g) x for zhou2020. V <= 4 (resp. 1) keeps every input unsaturated."""
-        factor = self.n if self.law == "zhou2020" else 2 * self.n
-        return float(factor * self.gamma_bar(t) * (x @ self.P_bar(t) @ x))
-
     def sampled_spectral_radius(self, dt: float, eta: float | None = None) -> float:
         """Spectral radius of the sampled loop after T_c: x+ = (Ad - c Bd B^T P(gamma_c)) x.
 
@@ -582,17 +771,17 @@ class Design:
         keeps them near the origin only if this is < 1 (the frozen gain is the largest one).
         For the paper example with eta = 5 that takes dt <= about 1 ms.
         """
-        eta = self.eta if eta is None else float(eta)
+        eta = self.eta if eta is None else check_eta(eta)
         Ad, Bd = zoh(self.system.A, self.system.B, float(dt))
-        c = (1.0 if self.law == "zhou2020" else 0.5 + eta) * self.system.u_max
+        c = self.method.gain_factor(eta) * self.system.u_max
         return float(np.max(np.abs(np.linalg.eigvals(Ad - c * Bd @ self.K_c))))
 
     def max_sample_time(self, eta: float | None = None) -> float:
-        """Largest dt with sampled_spectral_radius(dt) < 1 (bisection from 1e-6 s)."""
-        lo, hi = 1e-6, 1e-6
-        while self.sampled_spectral_radius(hi, eta) < 1.0 and hi < 1e3:
+        """Largest dt with sampled_spectral_radius(dt) < 1 (doubling, then bisection)."""
+        lo, hi = DT_START, DT_START
+        while self.sampled_spectral_radius(hi, eta) < 1.0 and hi < DT_LIMIT:
             lo, hi = hi, hi * 2.0
-        for _ in range(60):
+        for _ in range(DT_BISECTIONS):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if self.sampled_spectral_radius(mid, eta) < 1.0 else (lo, mid)
         return lo
@@ -606,88 +795,48 @@ class Design:
         """
         import copy
         spec = replace(self.spec, T=float(T), T_c=float(T_c),
-                       eta=self.eta if eta is None else float(eta))
+                       eta=self.eta if eta is None else check_eta(eta))
         if not (np.isfinite(spec.T) and spec.T > self.bound):
             raise DesignError(f"T = {spec.T:g} is below the certified bound {self.bound:.6g}")
         if not (np.isfinite(spec.T_c) and 0 < spec.T_c < spec.T):
             raise DesignError(f"T_c must satisfy 0 < T_c < T = {spec.T:g}, got T_c = {spec.T_c:g}")
         new = copy.copy(self)
         new.spec, new.T, new.T_c, new.eta = spec, spec.T, spec.T_c, float(spec.eta)
-        new.timings = dict(self.timings)
         new.gamma_c = new.gamma_of_t(new.T_c)
         new._build_run_table()
         return new
 
-    # --- Zhou 2020 (single PLE) -------------------------------------------------------------
-    def zhou_P0(self, g: float) -> NDArray:
-        """P0(g) of Zhou 2020: (A + g/2 I) W + W (A + g/2 I)^T = B B^T, P0 = W^-1 (Lemma 2)."""
-        return self.ple.single_ple(g)[0]
-
-    def _zhou_design(self) -> None:
-        if not self.system.critical_only():
-            eig = ", ".join(f"{z:.4g}" for z in self.system.eigenvalues if abs(z.real) > 1e-9)
-            raise DesignError(
-                f"law zhou2020 needs Assumption 2 (every eigenvalue of A on the imaginary axis);"
-                f" A has eigenvalue(s) {eig} off the axis: use law xie_zhou")
-        n = self.n
-
-        def delta0(g):
-            return self.ple.single_ple(g)[1]
-        self.gamma0_max = _largest_admissible(
-            lambda g: n * g * self.spec.omega.level(self.zhou_P0(g)), 1.0, "E0(gamma)")
-        if self.spec.gamma0 is None or self.spec.gamma0 == 0:
-            self.gamma0 = self.gamma0_max
-        else:
-            self.gamma0 = float(self.spec.gamma0)
-            if not (np.isfinite(self.gamma0) and self.gamma0 > 0):
-                raise DesignError(f"gamma0 must be a finite number > 0 (or 0 for automatic), got {self.gamma0}")
-            v = n * self.gamma0 * self.spec.omega.level(self.zhou_P0(self.gamma0))
-            if v > 1.0:
-                raise DesignError(f"gamma0 = {self.gamma0:.6g} is not admissible for zhou2020:"
-                                  f" max n gamma0 x^T P0 x = {v:.6g} > 1")
-        # The bound uses dP0/dgamma along the schedule only: gamma >= gamma0.
-        top = 1e4 * max(self.ple.rho_ref, self.gamma0)
-        with np.errstate(all="ignore"):
-            self.zhou_delta0 = _sup_on_log_grid(delta0, self.gamma0, top, 61)
-        if not np.isfinite(self.zhou_delta0):
-            raise DesignError(
-                "law zhou2020: the single PLE of Zhou 2020 cannot be solved accurately for this"
-                f" system on gamma in [{self.gamma0:.3g}, {top:.3g}] (P0 = W^-1 is numerically"
-                " singular there): use law xie_zhou")
-        self.zhou_T_bound = (1.0 + self.zhou_delta0) / self.gamma0
-
     # --- output -----------------------------------------------------------------------------
     def touching_point(self) -> NDArray:
         """The point of Omega on the boundary of E(gamma0) (Omega.touching_point of P(gamma0))."""
-        P0 = self.zhou_P0(self.gamma0) if self.law == "zhou2020" else self.ple.P(self.gamma0)
-        return self.spec.omega.touching_point(P0)
+        return self.spec.omega.touching_point(self.P(self.gamma0))
 
     def summary(self) -> dict:
         """The JSON keys of `ptstab design --json`."""
-        return {"n": self.n, "m": self.m, "gamma0": self.gamma0, "T_f": self.T_f,
-                "T_theorem2": self.T_theorem2, "T": self.T, "T_c": self.T_c,
-                "gamma_c": self.gamma_c, "delta_c": self.delta_c}
+        return {'n': self.n, 'm': self.m, 'gamma0': self.gamma0, 'T_f': self.T_f,
+                'T_theorem2': self.T_theorem2, 'T': self.T, 'T_c': self.T_c,
+                'gamma_c': self.gamma_c, 'delta_c': self.delta_c}
 
     def to_dict(self) -> dict:
         """Inputs and results: what an MCAP design record holds."""
         from .. import __version__
-        d = {"spec": self.spec.to_dict(), "version": __version__}
+        d = {'spec': self.spec.to_dict(), 'version': __version__}
         d.update(self.summary())
-        d.update({"gamma0_max": self.gamma0_max,
-                  "delta_c_floor": getattr(self, "delta_c_floor", 0.0), "bound": self.bound, "eta": self.eta,
-                  "schedule": self.schedule, "law": self.law, "u_max": self.system.u_max,
-                  "omega": self.spec.omega.to_dict(), "A": self.system.A.tolist(),
-                  "B": self.system.B.tolist()})
+        d.update({'gamma0_max': self.gamma0_max, 'delta_c_floor': self.delta_c_floor,
+                  'bound': self.bound, 'eta': self.eta, 'schedule': self.schedule,
+                  'law': self.law, 'u_max': self.system.u_max,
+                  'omega': self.spec.omega.to_dict(), 'A': self.system.A.tolist(),
+                  'B': self.system.B.tolist()})
         return d
 
     def to_json(self) -> str:
+        """to_dict as JSON with sorted keys."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Design":
+    def from_dict(cls, d: dict) -> Design:
         """Rebuild from a design record (the stored inputs; results are recomputed)."""
-        spec = DesignSpec.from_dict(d["spec"])
-        return cls(spec)
+        return cls(DesignSpec.from_dict(d['spec']))
 
 
 def design(spec: DesignSpec | None = None, **kwargs) -> Design:

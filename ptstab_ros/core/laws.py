@@ -4,28 +4,69 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from math import comb, log
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import Design
-from .system import DesignError
+from .system import DesignError, LinearSystem
 
-__all__ = ["XieZhouLaw", "Zhou2020Law", "Song2017Law", "StatusEvaluator", "make_law", "naive_law"]
+if TYPE_CHECKING:  # the design imports the laws (each LawDesign names its law class)
+    from .design import Design
+
+__all__ = ['Law', 'XieZhouLaw', 'Zhou2020Law', 'Song2017Law', 'StatusEvaluator', 'make_law',
+           'naive_law', 'check_eta']
 
 
-class _TableLaw:
-    """u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
+def check_eta(eta: float) -> float:
+    """Eta as a float, or a DesignError: the feedback factor is 1/2 + eta, eta >= 0."""
+    try:
+        value = float(eta)
+    except (TypeError, ValueError):
+        raise DesignError(f'eta must be a finite number >= 0, got {eta!r}') from None
+    if not (np.isfinite(value) and value >= 0):
+        raise DesignError(f'eta must be a finite number >= 0, got {eta}')
+    return value
 
-    t is the maneuver time (0 at the start). For t >= T_c the gain is frozen at gamma_c
-    (Remark 2 of the paper), so the law is defined, finite and exponentially stabilizing for
-    every t >= 0, including t >= T.
+
+def make_law(design: Design, eta: float | None = None) -> Law:
+    """The run-stage law of the design at `eta` (default: the design's eta).
+
+    The only way to a law: the design's LawDesign names the class (design.method.law_class).
+    eta enters the xie_zhou law only; it is checked and kept (``law.eta``) for every law.
+    """
+    return design.method.law_class(design, design.eta if eta is None else eta)
+
+
+class Law:
+    """A run-stage law: ``law(t, x) -> (u, U)``, t the maneuver time (0 at the start).
+
+    u is what the plant applies (within u_max), U the unsaturated command. ``saturated`` says
+    whether u is U clipped to the bound (the laws the paper certifies) or U itself.
     """
 
-    name = ""
+    name = ''
+    saturated = True
 
-    def __init__(self, design: Design, factor: float):
+    def __init__(self, design: Design, eta: float) -> None:
         self.design = design
+        self.eta = check_eta(eta)
+
+    def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
+        """(u, U) at maneuver time t and state x."""
+        raise NotImplementedError
+
+
+class _TableLaw(Law):
+    """u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
+
+    c = design.method.gain_factor(eta). For t >= T_c the gain is frozen at gamma_c (Remark 2
+    of the paper), so the law is defined, finite and exponentially stabilizing for every
+    t >= 0, including t >= T.
+    """
+
+    def __init__(self, design: Design, eta: float) -> None:
+        super().__init__(design, eta)
         self.n, self.m = design.n, design.m
         self.u_max = design.system.u_max
         self.T_c = design.T_c
@@ -36,11 +77,8 @@ class _TableLaw:
         self._K_c = np.ascontiguousarray(design.K_c)
         self.T = design.T
         self._K_0 = np.ascontiguousarray(tab(math.log(self.T))[1:].reshape(self.m, self.n))
-        self.set_factor(factor)
-
-    def set_factor(self, factor: float) -> None:
+        self.factor = design.method.gain_factor(self.eta)
         # u_max scales the normalized command back to physical units (B_n = u_max B).
-        self.factor = float(factor)
         self._c = -self.factor * self.u_max
 
     def gain(self, t: float) -> NDArray:
@@ -67,72 +105,71 @@ class _TableLaw:
 
 
 class XieZhouLaw(_TableLaw):
-    """This paper's law, eq. defgamat with the truncation of Remark 2:
-    u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x), P from the nested PLEs (Theorem 1)."""
+    """This paper's law, eq. defgamat with the truncation of Remark 2.
 
-    name = "xie_zhou"
+    u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x), P from the nested PLEs (Theorem 1).
+    """
 
-    def __init__(self, design: Design, eta: float | None = None):
-        eta = design.eta if eta is None else float(eta)
-        if not (np.isfinite(eta) and eta >= 0):
-            raise DesignError(f"eta must be a finite number >= 0, got {eta}")
-        self.eta = eta
-        super().__init__(design, 0.5 + eta)
-
-    def set_eta(self, eta: float) -> None:
-        if not (np.isfinite(eta) and eta >= 0):
-            raise DesignError(f"eta must be a finite number >= 0, got {eta}")
-        self.eta = float(eta)
-        self.set_factor(0.5 + self.eta)
+    name = 'xie_zhou'
 
 
 class Zhou2020Law(_TableLaw):
-    """The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x) with the single
-    PLE A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 and gamma(t) = T gamma0/(T - t), truncated at
-    T_c. Needs Assumption 2 (the design refuses otherwise)."""
+    """The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x).
 
-    name = "zhou2020"
-
-    def __init__(self, design: Design):
-        if design.law != "zhou2020":
-            raise DesignError("Zhou2020Law needs a design made with law='zhou2020'")
-        super().__init__(design, 1.0)
-
-
-class Song2017Law:
-    """Song et al. 2017 as in Appendix C: the unconstrained command U2 (no saturation: the
-    paper compares its actuator demand). Defined for single-input systems in controller
-    canonical form x_i' = x_(i+1), x_n' = a^T x + b u; parameters p = 2, k = 2 and
-    k_1..k_(n-1) the coefficients of (s + 2)^(n-1) (for n = 4: 8, 12, 6 as in the paper).
-    Time-varying gains frozen at T_c, like the other laws, so it stays finite at T.
+    P0 from the single PLE A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 and
+    gamma(t) = T gamma0/(T - t), truncated at T_c; eta does not enter. Needs Assumption 2
+    (the design refuses otherwise).
     """
 
-    name = "song2017"
+    name = 'zhou2020'
 
-    def __init__(self, design: Design, p: int = 2, k: float = 2.0):
+
+class Song2017Law(Law):
+    """Song et al. 2017 as in Appendix C: the unconstrained command U2.
+
+    No saturation: the paper compares its actuator demand. Defined for single-input systems in
+    controller canonical form x_i' = x_(i+1), x_n' = a^T x + b u; parameters p = 2, k = 2 and
+    k_1..k_(n-1) the coefficients of (s + 2)^(n-1) (for n = 4: 8, 12, 6 as in the paper).
+    Time-varying gains frozen at T_c, like the other laws, so it stays finite at T; eta does
+    not enter.
+    """
+
+    name = 'song2017'
+    saturated = False
+    # Appendix C's parameters: the order p of mu = (T/(T - t))^(n + p) and the gain k of z.
+    P_ORDER = 2
+    K_GAIN = 2.0
+
+    @staticmethod
+    def check_system(system: LinearSystem) -> None:
+        """Refuse a plant that is not single-input in controller canonical form."""
+        A, B = system.A, system.B
+        n = system.n
+        chain = np.allclose(A[:-1], np.eye(n, k=1)[:-1], rtol=0, atol=1e-12)
+        if (B.shape[1] != 1 or not chain or not np.allclose(B[:-1], 0.0, atol=1e-12)
+                or B[-1, 0] == 0):
+            raise DesignError(
+                'law song2017 applies to single-input systems in controller canonical form'
+                " (x_i' = x_(i+1) for i < n, x_n' = a^T x + b u); this (A, B) is not")
+
+    def __init__(self, design: Design, eta: float) -> None:
+        super().__init__(design, eta)
+        self.check_system(design.system)
         A, B = design.system.A, design.system.B
         n = design.n
-        chain = np.allclose(A[:-1], np.eye(n, k=1)[:-1], rtol=0, atol=1e-12)
-        e_n = np.zeros((n, 1))
-        e_n[-1, 0] = 1.0
-        if B.shape[1] != 1 or not chain or not np.allclose(B[:-1], 0.0, atol=1e-12) or B[-1, 0] == 0:
-            raise DesignError(
-                "law song2017 applies to single-input systems in controller canonical form"
-                " (x_i' = x_(i+1) for i < n, x_n' = a^T x + b u); this (A, B) is not")
-        self.design = design
         self.n = n
         self.T = design.T
         self.T_c = design.T_c
         self.a = A[-1].copy()
         self.b = float(B[-1, 0])
-        self.N = n + p
-        self.k = float(k)
-        self.kj = np.poly1d([1.0, 2.0]) ** (n - 1)
-        self.kj = self.kj.coeffs[::-1][: n - 1]          # k_1 .. k_(n-1)
+        self.N = n + self.P_ORDER
+        self.k = self.K_GAIN
+        self.kj = (np.poly1d([1.0, 2.0]) ** (n - 1)).coeffs[::-1][: n - 1]   # k_1 .. k_(n-1)
         self.u_max = design.system.u_max
         self.C = [[comb(j, i) for i in range(j + 1)] for j in range(n + 1)]
 
     def command(self, t: float, x: NDArray) -> float:
+        """U2 of Appendix C at maneuver time t (frozen at T_c)."""
         n, N, T = self.n, self.N, self.T
         t = min(t, self.T_c)
         s = T - t
@@ -152,20 +189,8 @@ class Song2017Law:
         return U.copy(), U
 
 
-def make_law(design: Design, name: str | None = None):
-    """The law object the design was made for (or `name`)."""
-    name = name or design.law
-    if name == "xie_zhou":
-        return XieZhouLaw(design)
-    if name == "zhou2020":
-        return Zhou2020Law(design)
-    if name == "song2017":
-        return Song2017Law(design)
-    raise DesignError(f"unknown law {name!r}; expected one of: xie_zhou, zhou2020, song2017")
-
-
 def naive_law(design: Design):
-    """The baseline run stage: both Lyapunov solves and inverses at every step."""
+    """The baseline run stage of xie_zhou: both Lyapunov solves and inverses at every step."""
     from .ple import naive_P
     A, Bn = design.normalized.A, design.normalized.B
     c = -(0.5 + design.eta) * design.system.u_max
@@ -181,8 +206,8 @@ def naive_law(design: Design):
 class StatusEvaluator:
     """(gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
 
-    V = 2 n gamma x^T P(gamma) x (Theorem 2's Lyapunov function; n gamma x^T P0 x for zhou2020,
-    the level 1 that keeps its input unsaturated). gamma and the upper triangle of P share one
+    V = level_factor n gamma x^T P(gamma) x of the design's LawDesign (Theorem 2's Lyapunov
+    function 2 n gamma x^T P x; n gamma x^T P0 x for zhou2020). gamma and the upper triangle of P share one
     coefficient matrix per table piece, with the factor 2 of the off-diagonal terms folded in,
     so x^T P x is one dot product with the upper triangle of x x^T.
     """
@@ -199,7 +224,7 @@ class StatusEvaluator:
         self._breaks = list(design.run_table.breaks)
         self._deg = design.run_table.degree
         self._Pc = design.P_c[self._iu] * weight
-        self._factor = float(n if design.law == "zhou2020" else 2 * n)
+        self._factor = float(design.method.level_factor * n)
         self._row0 = self._row(math.log(self.T))
 
     def _row(self, s: float) -> NDArray:

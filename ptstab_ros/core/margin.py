@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 from scipy.optimize import linprog
 
-from .design import Design
+from .design import LAW_DESIGNS, Design
 from .laws import make_law
 from .system import DesignError, as_vector, zoh
 
@@ -22,7 +22,14 @@ __all__ = [
 ]
 
 EPSILON = 1e-6          # ||x(T')|| <= EPSILON ||x(0)||: the target of `ptstab check`
-SATURATED_LAWS = ("xie_zhou", "zhou2020")
+# Halton points are kept this far from 0 and 1, where the normal quantile is infinite.
+QUANTILE_CLIP = 1e-12
+# stretched_run's absolute tolerance relative to ||x(0)||: far below the decades the state
+# falls by T', so rtol alone sets the accuracy of the plotted run.
+PLOT_ATOL = 1e-30
+# Ratios are searched in log; an exact 0 (underflow) counts as this, near the smallest double.
+RATIO_FLOOR = 1e-300
+SATURATED_LAWS = tuple(name for name, cls in LAW_DESIGNS.items() if cls.law_class.saturated)
 
 
 # --- the law with a stretched schedule ---------------------------------------------------------
@@ -45,7 +52,8 @@ class StretchedLaw:
     """
 
     def __init__(self, design: Design, T_prime: float):
-        if design.law not in SATURATED_LAWS:
+        law = make_law(design)
+        if not law.saturated:
             raise DesignError(f"the margin of the certificate is defined for the saturated laws"
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
         lead = design.T - design.T_c      # the design's margin, kept for every T'
@@ -57,7 +65,7 @@ class StretchedLaw:
         self.T = T_prime
         self.T_c = T_prime - lead
         self.scale = design.T / T_prime
-        self._law = make_law(design)
+        self._law = law
         self._c = self._law.factor * design.system.u_max
         self.u_max = design.system.u_max
 
@@ -120,7 +128,7 @@ def boundary_directions(design: Design, count: int = 200, seed: int = 0) -> NDAr
     Z = [touch_direction(design)]
     if count > 1:
         u = qmc.Halton(d=n, scramble=True, seed=seed).random(count - 1)
-        G = norm.ppf(np.clip(u, 1e-12, 1 - 1e-12))
+        G = norm.ppf(np.clip(u, QUANTILE_CLIP, 1 - QUANTILE_CLIP))
         Z.extend(G / np.linalg.norm(G, axis=1)[:, None])
     Z = np.array(Z)
     sign = np.sign(Z[np.arange(len(Z)), np.argmax(np.abs(Z), axis=1)])
@@ -186,7 +194,7 @@ def stretched_run(design: Design, T_prime: float, x0: ArrayLike, *, samples: int
     law = StretchedLaw(ref, T_prime)
     t_end = float(T_prime) if t_end is None else float(t_end)
     _, sols = _integrate(law, x0[None, :], t_end, rtol=rtol,
-                         atol=1e-30 * float(np.linalg.norm(x0)), dense=True)
+                         atol=PLOT_ATOL * float(np.linalg.norm(x0)), dense=True)
     t = np.union1d(np.linspace(0.0, t_end, samples), [law.T_c])
     t = t[t <= t_end]
     x = np.empty((t.size, design.n))
@@ -327,8 +335,8 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
             lo, hi = hi, upper
             continue
         top = np.argsort(rho_all)[-local_starts:]
-        Zl, Fl = _local_search(lambda Z: np.log(np.maximum(ratios(hi, Z), 1e-300)),
-                               S[top], np.log(np.maximum(rho_all[top], 1e-300)))
+        Zl, Fl = _local_search(lambda Z: np.log(np.maximum(ratios(hi, Z), RATIO_FLOOR)),
+                               S[top], np.log(np.maximum(rho_all[top], RATIO_FLOOR)))
         S = np.vstack([S, Zl])
         rho_all = np.concatenate([rho_all, np.exp(Fl)])
         if Fl.max() <= log_eps:

@@ -81,15 +81,15 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
 
 
 def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
-             law: str | None = None, rtol: float = 1e-10, samples: int = 20001,
-             progress=None) -> SimResult:
+             eta: float | None = None, rtol: float = 1e-10, samples: int = 20001, progress=None) -> SimResult:
     """Closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
 
     dt given: the sampled loop the ROS nodes run (input held over each sample, plant
     integrated exactly). dt None: continuous time with an adaptive DOP853 integrator, split
-    at T_c (the gain freezes there), bounded steps near T.
+    at T_c (the gain freezes there), bounded steps near T. The law is the design's at `eta`
+    (default: the design's eta); an unsaturated law (song2017) is compared on [0, T] only.
     """
-    law_obj = make_law(design, law)
+    law_obj = make_law(design, eta)
     n = design.n
     x0 = as_vector(x0, "x0", n)
     T = design.T
@@ -97,8 +97,8 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     if not (np.isfinite(t_end) and t_end > 0):
         raise DesignError(f"t_end must be a finite number > 0, got {t_end}")
     A, B = design.system.A, design.system.B
-    if law_obj.name == "song2017":
-        t_end = min(t_end, T)  # unconstrained command of Song et al.: compared on [0, T]
+    if not law_obj.saturated:
+        t_end = min(t_end, T)  # an unconstrained command (Song et al.): compared on [0, T]
     if dt is not None:
         if not (np.isfinite(dt) and dt > 0):
             raise DesignError(f"dt must be a finite number > 0, got {dt}")

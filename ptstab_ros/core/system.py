@@ -20,6 +20,11 @@ __all__ = [
 ]
 
 
+# Eigenvalue clusters (LinearSystem._cluster_radius).
+CLUSTER_FLOOR = 1e-6
+CLUSTER_SLACK = 10.0
+
+
 class DesignError(ValueError):
     """A design input that cannot be served: names the problem and what is expected."""
 
@@ -209,10 +214,20 @@ class LinearSystem:
             return np.zeros(0, complex)
         return np.linalg.eigvals(Ah[nc:, nc:])
 
+    def _cluster_radius(self) -> tuple[float, float]:
+        """(||A|| at least 1, the radius within which eigenvalues form one cluster).
+
+        A defective eigenvalue of multiplicity k splits by about eps^(1/k) ||A|| in floating
+        point: the radius allows that for k = n, CLUSTER_SLACK times over, and never less than
+        CLUSTER_FLOOR ||A||; a cluster's mean then decides the sign of its real part.
+        """
+        norm = max(1.0, float(np.linalg.norm(self.A, 2)))
+        share = max(CLUSTER_FLOOR, np.finfo(float).eps ** (1.0 / max(self.n, 1)))
+        return norm, share * norm * CLUSTER_SLACK
+
     def unstable_eigenvalues(self) -> list[complex]:
         """Eigenvalue clusters with positive real part beyond the tolerance."""
-        norm = max(1.0, float(np.linalg.norm(self.A, 2)))
-        radius = max(1e-6, np.finfo(float).eps ** (1.0 / max(self.n, 1))) * norm * 10
+        norm, radius = self._cluster_radius()
         bad = []
         for group in _clusters(self.eigenvalues, radius):
             if np.mean(group.real) > self.eig_tol * norm:
@@ -221,9 +236,8 @@ class LinearSystem:
 
     def critical_only(self) -> bool:
         """Assumption 2: every eigenvalue on the imaginary axis (Zhou 2020)."""
-        norm = max(1.0, float(np.linalg.norm(self.A, 2)))
-        radius = max(1e-6, np.finfo(float).eps ** (1.0 / max(self.n, 1))) * norm * 10
-        return all(abs(np.mean(g.real)) <= self.eig_tol * norm * 10 + radius
+        norm, radius = self._cluster_radius()
+        return all(abs(np.mean(g.real)) <= self.eig_tol * norm * CLUSTER_SLACK + radius
                    for g in _clusters(self.eigenvalues, radius))
 
     def check_assumption1(self) -> None:
