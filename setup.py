@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ament_python packaging of ptstab_ros (Python packages ptstab_ros and plant_sim)."""
 from glob import glob
 

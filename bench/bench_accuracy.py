@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Accuracy of P(gamma) over gamma in [1e-6, 1e6]: this implementation vs the naive one.
 
 Reference: the paper's explicit polynomial P(gamma) (Section 4), and S^-T P S^-1 for the

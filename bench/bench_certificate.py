@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Cost of the certificate on top of the design, and the certified loop per sample time.
 
 Table 1 (always): the paper example (n = 4), the plain design (the baseline, measured in the

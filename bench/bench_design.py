@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Design time per class of plant (bench/systems.py), the n = 64 bench system, and
 `ptstab reproduce` wall time.
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Load at a fixed wall-clock rate: the controller fed states at 1 kHz for 60 s.
 
 The paper example's controller as a node process, a driver node in this process publishing

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Lock-step loop rate: bare rclpy ping-pong vs the plant against an echo controller.
 
 Both use the plant's message types and QoS: sensor_msgs/JointState with n positions one way,

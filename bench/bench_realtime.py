@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Realtime mode at 500 Hz for 30 s: control-period jitter (p50/p99) and missed deadlines.
 
 Plant (realtime, dt = 2 ms, wall-clock timer), controller and recorder as three processes on

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Plants meeting Assumption 1, one or more per class the package handles.
 
 The paper's example and its n = 16, 64 relatives (chain_blocks), integrator chains, chains

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Exact zero-order-hold integration of dx/dt = A x + B u (ROS-free)."""
 from __future__ import annotations
 

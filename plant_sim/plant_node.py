@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Plant simulator node: exact zero-order-hold integration of dx/dt = A x + B u.
 
 Topics (relative, so namespaces and remaps apply):

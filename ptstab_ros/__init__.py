@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Bounded prescribed-time stabilization (Xie & Zhou) for ROS 2: numerics in ptstab_ros.core."""
 import os as _os
 

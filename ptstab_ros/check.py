@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """`ptstab check`: verify the paper's claims on a recorded run (input bound, convergence, law)."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """`ptstab`: design, simulate, reproduce the paper, check and replay recorded runs."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Controller node: u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x) answering every plant state.
 
 A managed (lifecycle) node. configure builds and validates the design from the parameters (a

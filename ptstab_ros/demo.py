@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """`make demo`: plant, controller and recorder as three ROS 2 processes on the paper example,
 then `ptstab check` on the recorded MCAP; leaves runs/<name>/ with the file, a summary and a figure."""
 from __future__ import annotations

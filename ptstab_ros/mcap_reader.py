@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """MCAP run files, reading: a run offline, without rclpy or a ROS environment.
 
 One sequential pass over a file written by :class:`~ptstab_ros.mcap_writer.McapRunWriter` (or

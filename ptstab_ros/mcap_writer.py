@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """MCAP run files, writing: rosbag2-compatible files of raw CDR messages.
 
 A run file holds the CDR bytes of every recorded message exactly as they came off the wire

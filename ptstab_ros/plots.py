@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Figures: a run (||x||, u, gamma_bar) and the paper's Figures 1-3."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Starting the package's nodes as processes, the way `ros2 run` finds them (demo, replay)."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The run protocol: topic names and types, QoS, stamps, CDR access and the design record.
 
 Every node, the recorder, ``ptstab check`` and ``ptstab replay`` take these from here.

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Recorder node: the run's topics as received (raw CDR) into a rosbag2-compatible MCAP file."""
 
 from __future__ import annotations

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """`ptstab replay`: feed a recorded state stream to a live controller and compare its inputs."""
 from __future__ import annotations
 

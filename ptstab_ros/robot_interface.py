@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """How the controller meets a robot: x from a sensor_msgs/JointState, u to a command topic.
 
 A robot running ros2_control publishes ``/joint_states`` (all its joints, position and velocity,

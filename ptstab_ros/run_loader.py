@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """A recorded run validated against its design records, every input attributed by stamp.
 
 :func:`load_run` reads a run file (:mod:`ptstab_ros.mcap_reader`), parses each design record

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Spin a node until it is done or SIGINT/SIGTERM asks it to stop, with no asynchronous exception.
 
 rclpy's own signal handling (``rclpy.init()`` with the default handler options) shuts the context

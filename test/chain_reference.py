@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Closed-form reference for integrator chains, independent of ptstab_ros.core.
 
 For the chain x_1' = x_2, ..., x_n' = u (A = shift, B = e_n) the nested PLEs are homogeneous:

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Shared pytest fixtures: a private ROS domain per test, child environments, rclpy contexts."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Reference values from the paper (Section 4), independent of ptstab_ros.core.
 
 P(gamma) of the example is the paper's explicit polynomial; its derivative and the scaled

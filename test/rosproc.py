@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Helpers for tests that run real node processes over DDS (shared by all test modules).
 
 Starting processes is the package's own :mod:`ptstab_ros.processes` (what the demo and

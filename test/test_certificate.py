@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The certificate (ptstab_ros.core.certificate) against closed forms, 50-digit arithmetic and
 brute force (sampled runs from the boundary of Omega)."""
 import math

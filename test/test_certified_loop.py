@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The paper example through the ROS loop (plant, controller, recorder in lockstep) with the
 design certified for each sample time: every `ptstab check` claim holds, observed <= certified.
 """

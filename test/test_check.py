@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of `ptstab check` on the recorded fixtures (test/data, see make_fixtures.py)."""
 
 import json

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The whole class of Assumption 1, not only the paper's example.
 
 Integrator chains, chains of unequal lengths, Jordan blocks at +-i w, mixed spectra,

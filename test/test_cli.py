@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """`ptstab` command line: JSON keys, figures, exit code 2 with one clear line on bad input."""
 import json
 import subprocess

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Closed loop over DDS: plant and controller processes on the paper example, lockstep, 1 ms.
 
 Every state, input and status is collected by a test-side subscriber and held against the

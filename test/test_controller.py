@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of the controller node as an OS process over DDS, driven by a test-side rclpy node."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The certified design: Table 1 of the paper, delta_c, T_f, schedules, initial sets, bad input."""
 import json
 import math

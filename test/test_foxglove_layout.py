@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """docs/foxglove_layout.json: every plotted message path exists in a paper-example recording."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """launch/closed_loop.launch.py: the loop started by launch ends by itself, or on Ctrl-C, cleanly.
 
 A launch_pytest test includes the launch file (of the working tree) and checks every process's

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Control laws: the table-driven run stage against exact solves; Zhou 2020; Song et al. 2017."""
 import math
 

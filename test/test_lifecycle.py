@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The managed controller: every lifecycle transition driven through its lifecycle services."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Live parameter changes during a lockstep run: the recording says which record governs
 which input.
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Load: the controller answers every one of 20,000 states, once, without growing.
 
 The states come as fast as the controller answers them, with at most WINDOW unanswered (below

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ptstab_ros.core.margin and `ptstab margin`: the stretched schedule, T_observed's bisection, the
 time-optimal LP against the double integrator's closed form."""
 import json

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of ptstab_ros.mcap_writer and mcap_reader: schema text, rosbag2-compatible writing,
 offline reading."""
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Packaging: colcon builds the package; executables resolve as `ros2 run` resolves them."""
 from __future__ import annotations
 

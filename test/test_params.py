@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Parameter files and dicts -> DesignSpec (shared by the nodes and the CLI)."""
 import numpy as np
 import pytest

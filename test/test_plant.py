@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of plant_sim: the exact ZOH integrator (closed forms) and the plant node over DDS."""
 from __future__ import annotations
 

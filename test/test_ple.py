@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Nested PLEs (Theorem 1) against the paper's explicit polynomial P(gamma) of Section 4."""
 import numpy as np
 import pytest

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of ptstab_ros.protocol: the prebuilt serialized JointState of the hot path.
 
 Reference: rclpy's own deserializer (``rclpy.serialization.deserialize_message``) and the

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of the recorder node as a real process over DDS, read back with rosbags and read_run."""
 
 import json

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of `ptstab replay`: the recorded states through a live controller process."""
 
 import subprocess

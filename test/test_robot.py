@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The controller on a robot's own interfaces: /joint_states in, Float64MultiArray commands out.
 
 A stand-in robot (test/robot_standin.py: realtime, 100 Hz, joints j2, wheel, j1) against the

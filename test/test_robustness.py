@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Robustness: bad parameters, bad messages, stale state, process faults, the time after T.
 
 Every test runs real node processes over DDS (localhost discovery, a private domain) and fails

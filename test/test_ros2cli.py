@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Every ``ros2 ...`` command in README, run with the real ros2cli against real nodes.
 
 The commands are read from README's code blocks. A command's comment may quote what it prints

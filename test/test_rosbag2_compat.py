@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The recorder's file, field by field, against what rosbag2 Jazzy's MCAP storage plugin writes
 and reads (rosbag2_storage_mcap/src/mcap_storage.cpp, rosbag2_storage/src/rosbag2_storage/qos.cpp
 of ros2/rosbag2): profile, schemas, channel metadata, the ``rosbag2`` metadata record.

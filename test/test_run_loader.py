@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Tests of ptstab_ros.run_loader: inputs attributed to design records by stamp, not arrival.
 
 A recorded run (fixture two_di_dt0.02, eta = 5 throughout) is rewritten so that from state K on

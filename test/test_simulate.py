@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Offline closed loop: the paper's claims on its example and on systems beyond it."""
 import numpy as np
 import pytest

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """LinearSystem: input checks and Assumption 1 (paper Section 2.2)."""
 import numpy as np
 import pytest

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Two hosts: controller and realtime plant in two network namespaces joined by a veth pair.
 
 Topology (created and removed by the test, root only): namespace A holds the controller and

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Certified ||x(T)|| <= epsilon ||x(0)||: Theorem 2's envelopes and the sampled (ZOH) loop.
 
 Two certificates for the truncated law of Remark 2, u = sat(-(1/2 + eta) B^T P(gamma_bar) x),

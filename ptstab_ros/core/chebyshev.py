@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Adaptive piecewise Chebyshev interpolation of vector-valued functions of one variable."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The certified design: gamma0 from the initial set, delta_c, f(gamma), T_f, T, T_c, gamma_c."""
 from __future__ import annotations
 

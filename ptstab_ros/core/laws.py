@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Control laws with one call, (t, x) -> (u, U): this paper's, Zhou 2020's and Song et al. 2017's."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """How conservative is the certificate: certified T vs the T the law needs vs the time-optimal limit."""
 from __future__ import annotations
 

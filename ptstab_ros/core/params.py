@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """ROS parameter files (ros__parameters) and parameter dicts -> a DesignSpec, for nodes and CLI."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Nested parametric Lyapunov equations (paper eqs. ple0/ple1): X, Y, P = Y - X and dP/dgamma."""
 from __future__ import annotations
 

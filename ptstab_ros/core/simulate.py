@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Offline closed-loop simulation and the paper's metrics (u_max, E_u, ||x(T)||)."""
 from __future__ import annotations
 

@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """The plant dx/dt = A x + B u with |u_i| <= u_max, input checks and the paper's assumptions."""
 from __future__ import annotations
 

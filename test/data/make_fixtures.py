@@ -1,3 +1,4 @@
+# SPDX-License-Identifier: Apache-2.0
 """Record the MCAP fixtures of test/data with real processes: plant + controller + recorder.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python test/data/make_fixtures.py [NAME ...]
