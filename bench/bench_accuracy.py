@@ -5,18 +5,17 @@ Reference: the paper's explicit polynomial P(gamma) (Section 4), and S^-T P S^-1
 example after a random similarity S with cond(S) = 100. Max relative Frobenius error per
 decade, 9 points per decade. Run: .venv/bin/python bench/bench_accuracy.py
 """
-import sys
 from pathlib import Path
+import sys
 
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
-import numpy as np
-import scipy.linalg as sla
+import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'test'))
 from paper_reference import A, B, P_exact  # noqa: E402
-
-from ptstab_ros.core.ple import NestedPLE, naive_P  # noqa: E402
+from ptstab_ros.core.ple import naive_P, NestedPLE  # noqa: E402
 from ptstab_ros.core.system import LinearSystem  # noqa: E402
+import scipy.linalg as sla  # noqa: E402
 
 
 def riccati_unscaled(A, B, g):
@@ -36,10 +35,10 @@ def main():
     V, _ = np.linalg.qr(rng.standard_normal((4, 4)))
     S = U @ np.diag(np.logspace(0, -2, 4)) @ V
     Si = np.linalg.inv(S)
-    cases = {"paper coordinates": (A, B, lambda g: P_exact(g)),
-             "transformed, cond(S) = 100": (S @ A @ Si, S @ B, lambda g: Si.T @ P_exact(g) @ Si)}
-    print("| coordinates | decade | this implementation | naive (2 Lyapunov + Y - X) | unscaled Riccati form |")
-    print("|---|---|---|---|---|")
+    cases = {'paper coordinates': (A, B, lambda g: P_exact(g)),
+             'transformed, cond(S) = 100': (S @ A @ Si, S @ B, lambda g: Si.T @ P_exact(g) @ Si)}
+    print('| coordinates | decade | this implementation | naive (2 Lyapunov + Y - X) | unscaled Riccati form |')
+    print('|---|---|---|---|---|')
     for name, (Am, Bm, exact) in cases.items():
         ple = NestedPLE(LinearSystem(Am, Bm))
         for lo in range(-6, 6):
@@ -53,10 +52,10 @@ def main():
                     except (np.linalg.LinAlgError, ValueError):
                         e = np.inf
                 errs.append(e)
-            print(f"| {name} | [1e{lo}, 1e{lo + 1}] | {errs[0]:.1e} | {errs[1]:.1e} | {errs[2]:.1e} |")
+            print(f'| {name} | [1e{lo}, 1e{lo + 1}] | {errs[0]:.1e} | {errs[1]:.1e} | {errs[2]:.1e} |')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     import warnings
-    warnings.simplefilter("ignore")
+    warnings.simplefilter('ignore')
     main()

@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
-import numpy as np
-import yaml
-
+import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 from ptstab_ros.cli import default_params_file
 from ptstab_ros.core.certificate import certified_design
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.params import load_params_file, spec_from_params
+import yaml
 
 SAMPLE_TIMES = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
 
@@ -45,9 +44,9 @@ def cost_table(repeat: int) -> str:
             d, c = certified_design(spec, dt)
             cert.append(time.perf_counter() - start)
         p, q = statistics.median(plain), statistics.median(cert)
-        rows.append(f"| {dt * 1e3:g} | {p:.2f} | {q:.2f} | {q - p:.2f} | {d.T_c:g} |"
-                    f" {d.gamma_c:.4g} | {c.epsilon_certified:.3g} |")
-    return "\n".join([
+        rows.append(f'| {dt * 1e3:g} | {p:.2f} | {q:.2f} | {q - p:.2f} | {d.T_c:g} |'
+                    f' {d.gamma_c:.4g} | {c.epsilon_certified:.3g} |')
+    return '\n'.join([
         '| dt [ms] (0: continuous) | design [s] | certified design [s] | on top [s] | T_c |'
         ' gamma_c | certified epsilon |', '|---|---|---|---|---|---|---|', *rows])
 
@@ -59,9 +58,9 @@ def loop_table(out: Path) -> str:
     rows = []
     for dt in SAMPLE_TIMES[1:]:
         data['/**']['ros__parameters'].update(dt=dt, sample_time=dt)
-        params = out / f"paper_dt{dt:g}.yaml"
+        params = out / f'paper_dt{dt:g}.yaml'
         params.write_text(yaml.safe_dump(data))
-        run_dir, ok = run_demo(out, f"certified_dt{dt:g}", str(params))
+        run_dir, ok = run_demo(out, f'certified_dt{dt:g}', str(params))
         summary = json.loads((run_dir / 'summary.json').read_text())
         checks = summary['checks']
         raw = read_run(run_dir / 'run.mcap')
@@ -72,9 +71,9 @@ def loop_table(out: Path) -> str:
                     f" {checks['certificate']['epsilon_certified']:.3g} |"
                     f" {checks['convergence']['x_T_rel']:.3g} | {len(states)} | {loop:.1f} |"
                     f" {summary['wall_time_s']:.1f} | {'yes' if ok else 'NO'} |")
-    return "\n".join([
+    return '\n'.join([
         '| dt [ms] | eta | T_c [s] | gamma_c | certified epsilon | observed'
-        " \\|\\|x(T)\\|\\|/\\|\\|x(0)\\|\\| | states | loop [s] | wall [s] | all claims |",
+        ' \\|\\|x(T)\\|\\|/\\|\\|x(0)\\|\\| | states | loop [s] | wall [s] | all claims |',
         '|---|---|---|---|---|---|---|---|---|---|', *rows])
 
 
@@ -85,7 +84,7 @@ def main() -> int:
     parser.add_argument('--out', type=Path, default=None,
                         help='directory for the loop runs (default: a temporary one)')
     args = parser.parse_args()
-    print(f"bench_certificate: paper example, n = 4, medians of {args.repeat}")
+    print(f'bench_certificate: paper example, n = 4, medians of {args.repeat}')
     print(cost_table(args.repeat))
     if args.loop:
         out = args.out or Path(tempfile.mkdtemp(prefix='bench_certificate-'))

@@ -5,27 +5,26 @@
 Run: .venv/bin/python bench/bench_design.py  (medians of 3 runs per class; n = 64 and
 reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s.
 """
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
-import numpy as np
+import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from systems import CLASSES, chain_blocks  # noqa: E402
-
 from ptstab_ros.core import design as design_module  # noqa: E402
-from ptstab_ros.core.design import Ball, Design, NestedPLEDesign, design  # noqa: E402
+from ptstab_ros.core.design import Ball, Design, design, NestedPLEDesign  # noqa: E402
+from systems import chain_blocks, CLASSES  # noqa: E402
 
-STEPS = ("ple", "gamma0", "delta_c", "T_f", "run_table", "total")
+STEPS = ('ple', 'gamma0', 'delta_c', 'T_f', 'run_table', 'total')
 # The design's steps, timed from outside: each step's function wrapped in a timer (delta_c is
 # the law's certification without the T_f table).
-TIMED = {"ple": (design_module, "NestedPLE"), "gamma0": (Design, "_gamma0"),
-         "certify": (NestedPLEDesign, "certify"), "T_f": (NestedPLEDesign, "_psi_table"),
-         "run_table": (Design, "_build_run_table"), "total": (Design, "__init__")}
+TIMED = {'ple': (design_module, 'NestedPLE'), 'gamma0': (Design, '_gamma0'),
+         'certify': (NestedPLEDesign, 'certify'), 'T_f': (NestedPLEDesign, '_psi_table'),
+         'run_table': (Design, '_build_run_table'), 'total': (Design, '__init__')}
 spent = dict.fromkeys(TIMED, 0.0)
 
 
@@ -48,15 +47,15 @@ def timed_design(**kwargs):
     for step in spent:
         spent[step] = 0.0
     d = design(**kwargs)
-    return d, dict(spent, delta_c=spent["certify"] - spent["T_f"])
+    return d, dict(spent, delta_c=spent['certify'] - spent['T_f'])
 
 
 def main():
-    print("| plant | n | m | frames | gamma0 | delta_c | T_f | "
-          + " | ".join(f"{k} [s]" for k in STEPS) + " |")
-    print("|---|---|---|---|---|---|---|" + "---|" * len(STEPS))
+    print('| plant | n | m | frames | gamma0 | delta_c | T_f | '
+          + ' | '.join(f'{k} [s]' for k in STEPS) + ' |')
+    print('|---|---|---|---|---|---|---|' + '---|' * len(STEPS))
     cases = [(name, make, 3) for name, make in CLASSES.items()]
-    cases.append(("bench system n = 64, m = 16", lambda: chain_blocks(64), 1))
+    cases.append(('bench system n = 64, m = 16', lambda: chain_blocks(64), 1))
     for name, make, reps in cases:
         A, B = make()
         rows = []
@@ -64,19 +63,19 @@ def main():
             d, seconds = timed_design(A=A, B=B, omega=Ball(1.0))
             rows.append([seconds[k] for k in STEPS])
         med = np.median(np.array(rows), axis=0)
-        frames = "homogeneous" if d.ple.homogeneous else "staircase + critical"
-        print(f"| {name} | {d.n} | {d.m} | {frames} | {d.gamma0:.6g} | {d.delta_c:.6g} | "
-              f"{d.T_f:.6g} | " + " | ".join(f"{v:.2f}" for v in med) + " |", flush=True)
+        frames = 'homogeneous' if d.ple.homogeneous else 'staircase + critical'
+        print(f'| {name} | {d.n} | {d.m} | {frames} | {d.gamma0:.6g} | {d.delta_c:.6g} | '
+              f'{d.T_f:.6g} | ' + ' | '.join(f'{v:.2f}' for v in med) + ' |', flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "ptstab_ros.cli", "reproduce", "--out", tmp, "--json"],
+        subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'reproduce', '--out', tmp, '--json'],
                        check=True, capture_output=True)
         wall = time.perf_counter() - t0
     print()
-    print("| command | wall time [s] | target [s] |")
-    print("|---|---|---|")
-    print(f"| ptstab reproduce (D = 1..4: designs, continuous-time runs of both laws, 3 figures) | {wall:.1f} | 20 |")
+    print('| command | wall time [s] | target [s] |')
+    print('|---|---|---|')
+    print(f'| ptstab reproduce (D = 1..4: designs, continuous-time runs of both laws, 3 figures) | {wall:.1f} | 20 |')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -4,18 +4,17 @@
 Run: make bench (or .venv/bin/python bench/bench_law.py). Prints a Markdown table.
 Both are timed in the same process, interleaved in batches, so machine noise hits both.
 """
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
-import numpy as np
+import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from systems import chain_blocks  # noqa: E402
-
 from ptstab_ros.core.design import Ball, design  # noqa: E402
 from ptstab_ros.core.laws import make_law, naive_law  # noqa: E402
+from systems import chain_blocks  # noqa: E402
 
 
 def timings(fn, ts, xs):
@@ -52,13 +51,13 @@ def main():
             err = max(err, np.linalg.norm(law.gain(t) - exact) / np.linalg.norm(exact))
         rows.append((n, d.m, np.median(f), np.percentile(f, 99), np.median(s), np.percentile(s, 99),
                      np.median(s) / np.median(f), err, t_design))
-    print("| n | m | run stage median [us] | p99 [us] | naive median [us] | naive p99 [us] |"
-          " speed-up (medians) | max rel. gain error vs fresh solve | design time [s] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print('| n | m | run stage median [us] | p99 [us] | naive median [us] | naive p99 [us] |'
+          ' speed-up (medians) | max rel. gain error vs fresh solve | design time [s] |')
+    print('|---|---|---|---|---|---|---|---|---|')
     for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]:.1f} | {r[3]:.1f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f}x |"
-              f" {r[7]:.1e} | {r[8]:.1f} |")
+        print(f'| {r[0]} | {r[1]} | {r[2]:.1f} | {r[3]:.1f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f}x |'
+              f' {r[7]:.1e} | {r[8]:.1f} |')
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     main()

@@ -13,12 +13,12 @@ test test/test_load.py.
 from __future__ import annotations
 
 import argparse
+from datetime import datetime, timezone
 import os
+from pathlib import Path
 import platform
 import sys
 import tempfile
-from datetime import datetime, timezone
-from pathlib import Path
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / 'test'))
 
 import rosproc  # noqa: E402
-from test_load import WARM, drive  # noqa: E402
+from test_load import drive, WARM  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import re
 import statistics
 import sys
 import time
-from pathlib import Path
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 REPO = Path(__file__).resolve().parent.parent

@@ -99,10 +99,10 @@ def scaled(A, B, cond: float = 1e4, seed: int = 0):
 
 
 CLASSES = {
-    "paper example (n = 4)": lambda: (A_PAPER.copy(), B_PAPER.copy()),
-    "chain of 10 integrators": lambda: chain(10),
-    "chains 4 + 2 (m = 2)": lambda: chains(4, 2),
-    "Jordan block at +-1.5i, size 2": lambda: oscillator_jordan(1.5, 2),
-    "mixed spectrum (n = 6)": mixed_single,
-    "mixed, n = 20, m = 3": lambda: mixed_multi(20, 3),
+    'paper example (n = 4)': lambda: (A_PAPER.copy(), B_PAPER.copy()),
+    'chain of 10 integrators': lambda: chain(10),
+    'chains 4 + 2 (m = 2)': lambda: chains(4, 2),
+    'Jordan block at +-1.5i, size 2': lambda: oscillator_jordan(1.5, 2),
+    'mixed spectrum (n = 6)': mixed_single,
+    'mixed, n = 20, m = 3': lambda: mixed_multi(20, 3),
 }

@@ -7,7 +7,6 @@ from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
-
 from ptstab_ros.core.system import zoh
 
 __all__ = ['ZOHPlant', 'zoh_matrices', 'as_matrix', 'as_vector', 'infer_dimensions',

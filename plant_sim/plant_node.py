@@ -22,9 +22,25 @@ import time
 from typing import Any
 
 import numpy as np
+from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
+from ptstab_ros import spinning
+from ptstab_ros.protocol import (
+    CLOCK,
+    INPUT,
+    NS_PER_S,
+    PEER_QOS,
+    PUB_QOS,
+    SerializedJointState,
+    STATE,
+    state_names,
+)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 import rclpy
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
@@ -34,11 +50,6 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
-
-from ptstab_ros import spinning
-from ptstab_ros.protocol import (CLOCK, INPUT, NS_PER_S, PEER_QOS, PUB_QOS, STATE,
-                                 SerializedJointState, state_names)
-from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
 
 __all__ = ['PlantNode', 'PlantConfigError', 'main']
 

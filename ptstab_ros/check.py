@@ -2,23 +2,23 @@
 """`ptstab check`: verify the paper's claims on a recorded run (input bound, convergence, law)."""
 from __future__ import annotations
 
-import json
-import sys
-import warnings
 from dataclasses import dataclass, field
+import json
 from pathlib import Path
+import sys
 from typing import Any
+import warnings
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .core.system import DesignError
 from .mcap_reader import TruncatedRunWarning
-from .protocol import NS_PER_S, STATUS, maneuver_time
-from .run_loader import LoadedRun, load_run, run_error, stamps_ns
+from .protocol import maneuver_time, NS_PER_S, STATUS
+from .run_loader import load_run, LoadedRun, run_error, stamps_ns
 
-__all__ = ["CONVERGENCE_TOL", "RECOMPUTE_TOL", "ENVELOPE_RTOL", "RunCheck", "analyze_run",
-           "check_run", "format_report"]
+__all__ = ['CONVERGENCE_TOL', 'RECOMPUTE_TOL', 'ENVELOPE_RTOL', 'RunCheck', 'analyze_run',
+           'check_run', 'format_report']
 
 # ||x(T)|| / ||x(0)|| below this counts as "x -> 0 at T". The paper's continuous-time
 # claim is exact convergence; in double precision the offline continuous loop of the paper
@@ -42,7 +42,7 @@ class RunCheck:
 
     @property
     def all_hold(self) -> bool:
-        return bool(self.report["all_hold"])
+        return bool(self.report['all_hold'])
 
 
 def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]:
@@ -55,8 +55,8 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
     u_on_states = np.full((len(run.state_ns), run.m), np.nan)
     worst = (0.0, None)
     max_abs, u_max_at, bound_ok = 0.0, run.last.design.system.u_max, True
-    counts = {"recomputed": 0, "reanswered": 0, "zero_commands": 0, "unpaired_nonzero": 0,
-              "ungoverned_nonzero": 0}
+    counts = {'recomputed': 0, 'reanswered': 0, 'zero_commands': 0, 'unpaired_nonzero': 0,
+              'ungoverned_nonzero': 0}
     zero = np.zeros(run.m)
     for k in range(len(run.input_ns)):
         u = run.u[k]
@@ -69,33 +69,33 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
         bound_ok &= peak <= u_max
         j = index.get(stamp)
         if stamp in first_u and np.array_equal(u, first_u[stamp]):
-            counts["reanswered"] += 1       # the answer to a re-sent state
+            counts['reanswered'] += 1       # the answer to a re-sent state
             continue
         if stamp in first_u or j is None or rec is None:
             if not np.any(u):
-                counts["zero_commands"] += 1  # stale/stopped controller: u = 0 by design
+                counts['zero_commands'] += 1  # stale/stopped controller: u = 0 by design
                 continue
             if j is None:
-                counts["unpaired_nonzero"] += 1
+                counts['unpaired_nonzero'] += 1
                 continue
             if rec is None:
-                counts["ungoverned_nonzero"] += 1   # before the first record's stamp
+                counts['ungoverned_nonzero'] += 1   # before the first record's stamp
                 continue
         t = maneuver_time(stamp, rec.start_ns)
         u_law = zero if rec.record.zero_input else rec.law(t, run.x[j])[0]
         dev = float(np.max(np.abs(u - u_law)))
-        counts["recomputed"] += 1
+        counts['recomputed'] += 1
         if stamp not in first_u:
             first_u[stamp] = u
             u_on_states[j] = u
         if dev > worst[0] or worst[1] is None:
             worst = (dev, t)
-    bound = {"max_abs_u": max_abs, "u_max": u_max_at, "holds": bool(bound_ok)}
-    max_dev = worst[0] if counts["recomputed"] else None
-    holds = (counts["recomputed"] > 0 and max_dev <= RECOMPUTE_TOL
-             and counts["unpaired_nonzero"] == 0 and counts["ungoverned_nonzero"] == 0)
-    recompute = {"max_deviation": max_dev, "at_t": worst[1], "tolerance": RECOMPUTE_TOL,
-                 **counts, "holds": bool(holds)}
+    bound = {'max_abs_u': max_abs, 'u_max': u_max_at, 'holds': bool(bound_ok)}
+    max_dev = worst[0] if counts['recomputed'] else None
+    holds = (counts['recomputed'] > 0 and max_dev <= RECOMPUTE_TOL
+             and counts['unpaired_nonzero'] == 0 and counts['ungoverned_nonzero'] == 0)
+    recompute = {'max_deviation': max_dev, 'at_t': worst[1], 'tolerance': RECOMPUTE_TOL,
+                 **counts, 'holds': bool(holds)}
     return bound, recompute, u_on_states
 
 
@@ -108,12 +108,12 @@ def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
     norms = np.linalg.norm(run.x, axis=1)
     in_maneuver = np.nonzero(t >= 0)[0]
     if in_maneuver.size == 0:
-        raise run_error(run.log, f"no state at or after the maneuver start "
-                             f"{rec.start_ns / NS_PER_S:g} s")
+        raise run_error(run.log, f'no state at or after the maneuver start '
+                             f'{rec.start_ns / NS_PER_S:g} s')
     k0 = in_maneuver[np.argmin(t[in_maneuver])]
     x0 = float(norms[k0])
     if x0 == 0.0:
-        raise run_error(run.log, "x(0) = 0 at the maneuver start: nothing to stabilize")
+        raise run_error(run.log, 'x(0) = 0 at the maneuver start: nothing to stabilize')
     dt = float(np.median(np.diff(t[in_maneuver]))) if in_maneuver.size > 1 else 0.0
     t_last = float(t[in_maneuver].max())
 
@@ -132,11 +132,11 @@ def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
         holds = None
     else:
         holds = x_T <= tolerance
-    conv = {"x0_norm": x0, "x_Tc_rel": at(design.T_c), "x_T_rel": x_T,
-            "min_rel_before_T": float(norms[before].min() / x0) if before.size else None,
-            "nonzero_before_T": nonzero, "reached_T": x_T is not None,
-            "t0": float(t[k0]), "t_last": t_last, "tolerance": tolerance,
-            "holds": holds}
+    conv = {'x0_norm': x0, 'x_Tc_rel': at(design.T_c), 'x_T_rel': x_T,
+            'min_rel_before_T': float(norms[before].min() / x0) if before.size else None,
+            'nonzero_before_T': nonzero, 'reached_T': x_T is not None,
+            't0': float(t[k0]), 't_last': t_last, 'tolerance': tolerance,
+            'holds': holds}
     return conv, t
 
 
@@ -148,21 +148,21 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
     conv, t = _convergence(run, CONVERGENCE_TOL if cert is None else cert.epsilon_certified)
     d = run.last.design
     certified = _certificate_claims(run, cert, t)
-    claims = [bound["holds"], conv["holds"], recompute["holds"]] + [
-        c["holds"] for c in certified.values() if isinstance(c, dict) and "holds" in c]
+    claims = [bound['holds'], conv['holds'], recompute['holds']] + [
+        c['holds'] for c in certified.values() if isinstance(c, dict) and 'holds' in c]
     counts = run.log.counts()
-    status = [c for topic, c in counts.items() if topic.rsplit("/", 1)[-1] == "status"]
+    status = [c for topic, c in counts.items() if topic.rsplit('/', 1)[-1] == 'status']
     report = {
-        "file": str(run.log.path), "truncated": run.log.truncated, "warning": run.log.warning,
-        "design": {"n": d.n, "m": d.m, "gamma0": d.gamma0, "T": d.T, "T_c": d.T_c,
-                   "gamma_c": d.gamma_c, "law": d.law, "eta": run.last.eta,
-                   "maneuver_start": run.last.start_ns / NS_PER_S,
-                   "records": len(run.records)},
-        "samples": {"states": len(run.state_ns), "states_repeated": run.state_repeated,
-                    "inputs": len(run.input_ns), "status": status[0] if status else 0},
-        "input_bound": bound, "convergence": conv, "recompute": recompute,
+        'file': str(run.log.path), 'truncated': run.log.truncated, 'warning': run.log.warning,
+        'design': {'n': d.n, 'm': d.m, 'gamma0': d.gamma0, 'T': d.T, 'T_c': d.T_c,
+                   'gamma_c': d.gamma_c, 'law': d.law, 'eta': run.last.eta,
+                   'maneuver_start': run.last.start_ns / NS_PER_S,
+                   'records': len(run.records)},
+        'samples': {'states': len(run.state_ns), 'states_repeated': run.state_repeated,
+                    'inputs': len(run.input_ns), 'status': status[0] if status else 0},
+        'input_bound': bound, 'convergence': conv, 'recompute': recompute,
         **certified,
-        "all_hold": all(c is not False for c in claims),
+        'all_hold': all(c is not False for c in claims),
     }
     return RunCheck(report), run, t, u_states
 
@@ -173,14 +173,14 @@ def _certificate(run: LoadedRun):
     from .core.certificate import certify
     rec = run.last
     recorded = rec.record.certificate
-    if not isinstance(recorded, dict) or rec.design.law != "xie_zhou":
+    if not isinstance(recorded, dict) or rec.design.law != 'xie_zhou':
         return None
     try:
-        return certify(rec.design, float(recorded.get("sample_time") or 0.0),
-                       recorded.get("epsilon"), with_eta_max=False, eta=rec.eta)
+        return certify(rec.design, float(recorded.get('sample_time') or 0.0),
+                       recorded.get('epsilon'), with_eta_max=False, eta=rec.eta)
     except DesignError as exc:
-        raise run_error(run.log, f"the recorded design is not certified at its sample time: "
-                             f"{exc}") from None
+        raise run_error(run.log, f'the recorded design is not certified at its sample time: '
+                             f'{exc}') from None
 
 
 def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
@@ -192,16 +192,16 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     k0 = keep[np.argmin(t[keep])]
     x0 = run.x[k0]
     omega = design.spec.omega
-    level = float(omega.level(np.outer(x0, x0)) if omega.kind != "points" else 0.0)
+    level = float(omega.level(np.outer(x0, x0)) if omega.kind != 'points' else 0.0)
     inside = _in_omega(omega, x0)
     status = StatusEvaluator(design)
     V0 = status(0.0, x0)[1]
     limit = design.method.level_limit
-    out: dict[str, Any] = {"initial_set": {
-        "omega": omega.kind, "x0": x0.tolist(), "omega_measure": level,
-        "in_omega": inside, "V0": V0, "E_level": limit,
-        "in_E_gamma0": bool(V0 <= limit * (1 + ENVELOPE_RTOL)),
-        "holds": bool(inside and V0 <= limit * (1 + ENVELOPE_RTOL))}}
+    out: dict[str, Any] = {'initial_set': {
+        'omega': omega.kind, 'x0': x0.tolist(), 'omega_measure': level,
+        'in_omega': inside, 'V0': V0, 'E_level': limit,
+        'in_E_gamma0': bool(V0 <= limit * (1 + ENVELOPE_RTOL)),
+        'holds': bool(inside and V0 <= limit * (1 + ENVELOPE_RTOL))}}
     if cert is None:
         return out
     tk = t[keep]
@@ -210,101 +210,101 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     ratio = np.where(bound > 0, V / np.where(bound > 0, bound, 1.0), np.where(V > 0, np.inf, 0.0))
     ratio[np.argmin(tk)] = 0.0 if tk.size > 1 else ratio[0]   # V(0)/V(0): not informative
     worst = int(np.argmax(ratio))
-    out["certificate"] = {**cert.to_dict(), "recorded": rec.record.certificate}
+    out['certificate'] = {**cert.to_dict(), 'recorded': rec.record.certificate}
     below = bool(ratio[worst] <= 1.0 + ENVELOPE_RTOL)
     # A continuous-time envelope says nothing about a sampled loop (every recording is one):
     # it is reported, and claimed only by a certificate for the run's sample time.
-    out["envelope"] = {"max_ratio": float(ratio[worst]), "at_t": float(tk[worst]),
-                       "samples": int(tk.size), "tolerance": ENVELOPE_RTOL,
-                       "claimed": cert.sample_time > 0, "below": below}
+    out['envelope'] = {'max_ratio': float(ratio[worst]), 'at_t': float(tk[worst]),
+                       'samples': int(tk.size), 'tolerance': ENVELOPE_RTOL,
+                       'claimed': cert.sample_time > 0, 'below': below}
     if cert.sample_time > 0:
-        out["envelope"]["holds"] = below
+        out['envelope']['holds'] = below
     if cert.sample_time > 0:
         gaps = np.diff(run.state_ns[keep]) / NS_PER_S
         top = float(gaps.max()) if gaps.size else 0.0
         # Information, not a claim: a realtime loop's jitter leaves the certificate's
         # uniform sampling; the envelope claim above says whether V stayed under it.
-        out["sample_rate"] = {"sample_time": cert.sample_time, "max_interval": top,
-                              "intervals_above": int(np.count_nonzero(
+        out['sample_rate'] = {'sample_time': cert.sample_time, 'max_interval': top,
+                              'intervals_above': int(np.count_nonzero(
                                   gaps > cert.sample_time * (1 + 1e-3))),
-                              "uniform": bool(top <= cert.sample_time * (1 + 1e-3))}
+                              'uniform': bool(top <= cert.sample_time * (1 + 1e-3))}
     return out
 
 
 def _in_omega(omega, x0: NDArray) -> bool:
     """x0 in the recorded initial set (ball, ellipsoid, convex hull of points)."""
-    if omega.kind == "ball":
+    if omega.kind == 'ball':
         return bool(np.linalg.norm(x0) <= omega.D * (1 + ENVELOPE_RTOL))
-    if omega.kind == "ellipsoid":
+    if omega.kind == 'ellipsoid':
         return bool(x0 @ omega.Q @ x0 <= 1 + ENVELOPE_RTOL)
     from scipy.optimize import linprog
     pts = omega.points
     A_eq = np.vstack([pts.T, np.ones((1, len(pts)))])
     b_eq = np.append(x0, 1.0)
-    res = linprog(np.zeros(len(pts)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method="highs")
+    res = linprog(np.zeros(len(pts)), A_eq=A_eq, b_eq=b_eq, bounds=(0, None), method='highs')
     return bool(res.status == 0)
 
 
 def _fmt(value: float | None) -> str:
-    return "-" if value is None else f"{value:.3g}"
+    return '-' if value is None else f'{value:.3g}'
 
 
 def _verdict(holds: bool | None) -> str:
-    return {True: "yes", False: "NO", None: "not reached"}[holds]
+    return {True: 'yes', False: 'NO', None: 'not reached'}[holds]
 
 
 def format_report(report: dict[str, Any]) -> str:
     """The claim | value | holds table of `ptstab check`."""
-    d, s = report["design"], report["samples"]
-    b, c, r = report["input_bound"], report["convergence"], report["recompute"]
+    d, s = report['design'], report['samples']
+    b, c, r = report['input_bound'], report['convergence'], report['recompute']
     rows = [
-        (f"|u_i| <= u_max at every input", f"max |u| = {_fmt(b['max_abs_u'])}, "
-         f"u_max = {_fmt(b['u_max'])}", _verdict(b["holds"])),
-        ("x(t) != 0 for 0 <= t < T", f"min ||x||/||x0|| = {_fmt(c['min_rel_before_T'])}",
-         _verdict(c["nonzero_before_T"])),
-        (f"||x(T_c)||/||x0|| (T_c = {d['T_c']:g} s)", _fmt(c["x_Tc_rel"]),
-         "" if c["x_Tc_rel"] is not None else "not reached"),
+        (f'|u_i| <= u_max at every input', f"max |u| = {_fmt(b['max_abs_u'])}, "
+         f"u_max = {_fmt(b['u_max'])}", _verdict(b['holds'])),
+        ('x(t) != 0 for 0 <= t < T', f"min ||x||/||x0|| = {_fmt(c['min_rel_before_T'])}",
+         _verdict(c['nonzero_before_T'])),
+        (f"||x(T_c)||/||x0|| (T_c = {d['T_c']:g} s)", _fmt(c['x_Tc_rel']),
+         '' if c['x_Tc_rel'] is not None else 'not reached'),
         (f"||x(T)||/||x0|| <= {c['tolerance']:.3g} (T = {d['T']:g} s, "
-         + ("certified" + (f", dt = {report['certificate']['sample_time']:g} s"
-                           if report["certificate"]["sample_time"] else ", continuous time")
-            if "certificate" in report else "no certificate recorded") + ")",
-         ("observed " + _fmt(c["x_T_rel"])) if c["reached_T"]
+         + ('certified' + (f", dt = {report['certificate']['sample_time']:g} s"
+                           if report['certificate']['sample_time'] else ', continuous time')
+            if 'certificate' in report else 'no certificate recorded') + ')',
+         ('observed ' + _fmt(c['x_T_rel'])) if c['reached_T']
          else f"run ends at t = {c['t_last']:g} s",
-         _verdict(c["holds"])),
-        (f"u = law(t, x), |du| <= {RECOMPUTE_TOL:g}",
+         _verdict(c['holds'])),
+        (f'u = law(t, x), |du| <= {RECOMPUTE_TOL:g}',
          f"max |du| = {_fmt(r['max_deviation'])} ({r['recomputed']} inputs)",
-         _verdict(r["holds"])),
+         _verdict(r['holds'])),
     ]
-    if "initial_set" in report:
-        i = report["initial_set"]
+    if 'initial_set' in report:
+        i = report['initial_set']
         rows.append((f"x(0) in Omega ({i['omega']}) and in E(gamma0)",
-                     f"V(0) = {i['V0']:.6g} <= {i['E_level']:g}", _verdict(i["holds"])))
-    if "envelope" in report:
-        e = report["envelope"]
-        rows.append(("V(t) <= certified envelope at every sample"
-                     + ("" if e["claimed"] else " (continuous-time certificate)"),
+                     f"V(0) = {i['V0']:.6g} <= {i['E_level']:g}", _verdict(i['holds'])))
+    if 'envelope' in report:
+        e = report['envelope']
+        rows.append(('V(t) <= certified envelope at every sample'
+                     + ('' if e['claimed'] else ' (continuous-time certificate)'),
                      f"max V/bound = {e['max_ratio']:.3g} ({e['samples']} samples)",
-                     _verdict(e["holds"]) if e["claimed"] else "(information)"))
-    if "sample_rate" in report:
-        q = report["sample_rate"]
+                     _verdict(e['holds']) if e['claimed'] else '(information)'))
+    if 'sample_rate' in report:
+        q = report['sample_rate']
         rows.append((f"state intervals <= certified dt = {q['sample_time']:g} s",
                      f"max interval = {q['max_interval']:.6g} s, {q['intervals_above']} above",
-                     "" if q["uniform"] else "(information)"))
+                     '' if q['uniform'] else '(information)'))
     w0 = max(len(row[0]) for row in rows)
     w1 = max(len(row[1]) for row in rows)
-    lines = [f"file: {report['file']}" + (" (truncated)" if report["truncated"] else ""),
+    lines = [f"file: {report['file']}" + (' (truncated)' if report['truncated'] else ''),
              f"design: n={d['n']} m={d['m']} law={d['law']} gamma0={d['gamma0']:.6g} "
              f"T={d['T']:g} T_c={d['T_c']:g} gamma_c={d['gamma_c']:.6g} eta={d['eta']:g} "
              f"({d['records']} record(s), maneuver start {d['maneuver_start']:g} s)",
              f"samples: {s['states']} states ({s['states_repeated']} re-sent), "
              f"{s['inputs']} inputs ({r['reanswered']} re-answers, {r['zero_commands']} "
              f"u = 0 commands, {r['unpaired_nonzero']} without a state), {s['status']} status",
-             "",
+             '',
              f"{'claim':<{w0}} | {'value':<{w1}} | holds",
              f"{'-' * w0}-+-{'-' * w1}-+------"]
-    lines += [f"{a:<{w0}} | {v:<{w1}} | {h}" for a, v, h in rows]
+    lines += [f'{a:<{w0}} | {v:<{w1}} | {h}' for a, v, h in rows]
     lines.append(f"all claims hold: {'yes' if report['all_hold'] else 'NO'}")
-    return "\n".join(lines)
+    return '\n'.join(lines)
 
 
 def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
@@ -316,7 +316,7 @@ def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
     U = None
     try:
         status = run.log.status
-        U_cols = [f"U{i + 1}" for i in range(run.m)]
+        U_cols = [f'U{i + 1}' for i in range(run.m)]
         if all(c in status.names for c in U_cols):
             status_ns = stamps_ns(run.log.raw[run.log.topic(STATUS)])
             idx = {int(s): k for k, s in enumerate(status_ns)}
@@ -330,7 +330,7 @@ def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
         pass  # a run without status: no unsaturated command to draw
     plot_run(path, t[keep], run.x[keep], u[keep], t[keep], gamma, T=design.T,
              T_c=design.T_c, U=U, u_max=design.system.u_max,
-             title=f"{Path(run.log.path).name}: n={design.n} m={design.m} T={design.T:g} s")
+             title=f'{Path(run.log.path).name}: n={design.n} m={design.m} T={design.T:g} s')
 
 
 def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) -> int:
@@ -381,10 +381,10 @@ def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) 
     stderr as one line.
     """
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TruncatedRunWarning)
+        warnings.simplefilter('ignore', TruncatedRunWarning)
         result, run, t, u = analyze_run(path)
     report = result.report
-    if report["truncated"]:
+    if report['truncated']:
         print(f"ptstab check: warning: {' '.join(report['warning'].split())}", file=sys.stderr)
     if plot:
         plot_checked_run(plot, run, t, u)

@@ -43,11 +43,42 @@ import sys
 import time
 from typing import Any, Iterable
 
-import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+import numpy as np
+from ptstab_ros import protocol, spinning
+from ptstab_ros.core.design import Design
+from ptstab_ros.core.laws import make_law, StatusEvaluator
+from ptstab_ros.core.params import certified_from_params, DESIGN_PARAMETERS
+from ptstab_ros.core.system import DesignError
+from ptstab_ros.protocol import (
+    DESIGN,
+    DESIGN_QOS,
+    DesignRecord,
+    DIAGNOSTICS,
+    INPUT,
+    input_names,
+    JOINT_STATES,
+    JointStateReader,
+    maneuver_time,
+    NS_PER_S,
+    PEER_QOS,
+    PUB_QOS,
+    SerializedJointState,
+    STATE,
+    state_names,
+    STATE_QOS,
+    STATUS,
+    status_names,
+)
+from ptstab_ros.robot_interface import RobotInterface
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
@@ -56,17 +87,6 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
-
-from ptstab_ros import protocol, spinning
-from ptstab_ros.protocol import (DESIGN, DESIGN_QOS, DIAGNOSTICS, INPUT, JOINT_STATES, NS_PER_S,
-                                 PEER_QOS, PUB_QOS, STATE, STATE_QOS, STATUS, DesignRecord,
-                                 JointStateReader, SerializedJointState, input_names,
-                                 maneuver_time, state_names, status_names)
-from ptstab_ros.robot_interface import RobotInterface
-from ptstab_ros.core.design import Design
-from ptstab_ros.core.laws import StatusEvaluator, make_law
-from ptstab_ros.core.params import DESIGN_PARAMETERS, certified_from_params
-from ptstab_ros.core.system import DesignError
 
 __all__ = ['ControllerNode', 'main', 'LIVE_PARAMETERS', 'DESIGN_CHANGE_PARAMETERS']
 

@@ -11,34 +11,34 @@ is :mod:`ptstab_ros.run_loader`'s.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import io
 import json
 import os
-import struct
-import warnings
-from dataclasses import dataclass, field
 from pathlib import Path
+import struct
 from typing import Any
+import warnings
 
-import numpy as np
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
+import numpy as np
 from numpy.typing import NDArray
 
 from .mcap_writer import split_type_name
-from .protocol import DESIGN_METADATA_NAME, JOINT_TOPIC_FIELDS, decode_joint_state
+from .protocol import decode_joint_state, DESIGN_METADATA_NAME, JOINT_TOPIC_FIELDS
 
 __all__ = [
-    "JointSeries",
-    "LoggedDesign",
-    "RunLog",
-    "RunLogError",
-    "TruncatedRunWarning",
-    "read_run",
+    'JointSeries',
+    'LoggedDesign',
+    'RunLog',
+    'RunLogError',
+    'TruncatedRunWarning',
+    'read_run',
 ]
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
 class RunLogError(ValueError):
@@ -79,7 +79,7 @@ class JointSeries:
         try:
             return self.values[:, self.names.index(name)]
         except ValueError:
-            raise KeyError(f"no column {name!r}; columns are {list(self.names)}") from None
+            raise KeyError(f'no column {name!r}; columns are {list(self.names)}') from None
 
 
 def _joint_series(records: list[tuple[int, bytes]], value_field: str) -> JointSeries:
@@ -141,7 +141,7 @@ class RunLog:
     raw: dict[str, list[tuple[int, bytes]]]
     designs: list[LoggedDesign]
     truncated: bool = False
-    warning: str = ""
+    warning: str = ''
     _series: dict[str, JointSeries] = field(default_factory=dict, repr=False)
 
     @property
@@ -157,25 +157,25 @@ class RunLog:
         """Full recorded topic name for ``name``: exact, or a unique one ending in ``/name``."""
         if name in self.raw:
             return name
-        matches = [t for t in self.raw if t.rsplit("/", 1)[-1] == name.lstrip("/")]
+        matches = [t for t in self.raw if t.rsplit('/', 1)[-1] == name.lstrip('/')]
         if len(matches) != 1:
             raise KeyError(
-                f"{self.path}: no unique topic {name!r} "
+                f'{self.path}: no unique topic {name!r} '
                 f"({'several: ' + str(matches) if matches else 'none'}); "
-                f"topics are {sorted(self.raw)}"
+                f'topics are {sorted(self.raw)}'
             )
         return matches[0]
 
     def joint_series(self, name: str, value_field: str | None = None) -> JointSeries:
         """Decoded JointState topic; ``value_field`` defaults per run topic (state: position)."""
         topic = self.topic(name)
-        if self.types[topic] != "sensor_msgs/msg/JointState":
+        if self.types[topic] != 'sensor_msgs/msg/JointState':
             raise RunLogError(
-                f"{self.path}: topic {topic!r} has type {self.types[topic]!r}, "
-                "expected sensor_msgs/msg/JointState"
+                f'{self.path}: topic {topic!r} has type {self.types[topic]!r}, '
+                'expected sensor_msgs/msg/JointState'
             )
-        value_field = value_field or JOINT_TOPIC_FIELDS.get(topic.rsplit("/", 1)[-1], "position")
-        key = f"{topic}:{value_field}"
+        value_field = value_field or JOINT_TOPIC_FIELDS.get(topic.rsplit('/', 1)[-1], 'position')
+        key = f'{topic}:{value_field}'
         if key not in self._series:
             self._series[key] = _joint_series(self.raw[topic], value_field)
         return self._series[key]
@@ -183,17 +183,17 @@ class RunLog:
     @property
     def state(self) -> JointSeries:
         """``state``: t = sample times, values = x (position)."""
-        return self.joint_series("state")
+        return self.joint_series('state')
 
     @property
     def input(self) -> JointSeries:
         """``input``: t = stamp of the state answered, values = u (effort)."""
-        return self.joint_series("input")
+        return self.joint_series('input')
 
     @property
     def status(self) -> JointSeries:
         """``status``: columns t, gamma_bar, V, saturated, U1..Um."""
-        return self.joint_series("status")
+        return self.joint_series('status')
 
     def messages(self, name: str) -> list[tuple[int, Any]]:
         """(log_time_ns, message) with rclpy deserialization (imports rclpy lazily)."""
@@ -203,7 +203,7 @@ class RunLog:
 
         topic = self.topic(name)
         package, type_name = split_type_name(self.types[topic])
-        msg_type = getattr(importlib.import_module(f"{package}.msg"), type_name)
+        msg_type = getattr(importlib.import_module(f'{package}.msg'), type_name)
         return [(log, deserialize_message(data, msg_type)) for log, data in self.raw[topic]]
 
 
@@ -214,7 +214,7 @@ def _complete_prefix(data: bytes) -> tuple[int, bool]:
     footer_opcode = 0x02
     while pos + 9 <= size:
         opcode = data[pos]
-        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        (length,) = struct.unpack_from('<Q', data, pos + 1)
         end = pos + 9 + length
         if end > size:
             break
@@ -260,11 +260,11 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise RunLogError(f"{path}: cannot read run file: {exc.strerror or exc}") from exc
+        raise RunLogError(f'{path}: cannot read run file: {exc.strerror or exc}') from exc
     if not data.startswith(MCAP_MAGIC):
         raise RunLogError(
-            f"{path}: not an MCAP file (starts with {data[:8]!r}, expected the MCAP magic "
-            f"{MCAP_MAGIC!r}); expected a run file written by the ptstab recorder"
+            f'{path}: not an MCAP file (starts with {data[:8]!r}, expected the MCAP magic '
+            f'{MCAP_MAGIC!r}); expected a run file written by the ptstab recorder'
         )
     good_end, complete = _complete_prefix(data)
     schemas: dict[int, Schema] = {}
@@ -272,7 +272,7 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     types: dict[str, str] = {}
     raw: dict[str, list[tuple[int, bytes]]] = {}
     designs: list[LoggedDesign] = []
-    header = Header(profile="", library="")
+    header = Header(profile='', library='')
     reader = StreamReader(io.BytesIO(data[len(MCAP_MAGIC) : good_end]), skip_magic=True)
     try:
         for record in reader.records:
@@ -283,13 +283,13 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
             elif isinstance(record, Channel):
                 channels[record.id] = record
                 schema = schemas.get(record.schema_id)
-                types[record.topic] = schema.name if schema else ""
+                types[record.topic] = schema.name if schema else ''
                 raw.setdefault(record.topic, [])
             elif isinstance(record, Message):
                 channel = channels.get(record.channel_id)
                 if channel is None:
                     raise RunLogError(
-                        f"{path}: message on channel {record.channel_id} before its channel record"
+                        f'{path}: message on channel {record.channel_id} before its channel record'
                     )
                 raw[channel.topic].append((record.log_time, record.data))
             elif isinstance(record, Metadata) and record.name == DESIGN_METADATA_NAME:
@@ -301,22 +301,22 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     except (McapError, struct.error, ValueError) as exc:
         if isinstance(exc, RunLogError):
             raise
-        raise RunLogError(f"{path}: corrupt MCAP record: {exc}") from exc
+        raise RunLogError(f'{path}: corrupt MCAP record: {exc}') from exc
 
-    warning = ""
+    warning = ''
     if not complete:
         n_messages = sum(len(v) for v in raw.values())
         last = max((r[-1][0] for r in raw.values() if r), default=None)
         warning = (
-            f"{path}: file is incomplete (no summary/footer; recorder killed?): read "
-            f"{n_messages} messages from the first {good_end} of {len(data)} bytes, up to the "
-            "last complete record"
-            + ("" if last is None else f" (last log time {last * 1e-9:.3f} s)")
+            f'{path}: file is incomplete (no summary/footer; recorder killed?): read '
+            f'{n_messages} messages from the first {good_end} of {len(data)} bytes, up to the '
+            'last complete record'
+            + ('' if last is None else f' (last log time {last * 1e-9:.3f} s)')
         )
         warnings.warn(warning, TruncatedRunWarning, stacklevel=2)
     if require_design and not designs:
         raise RunLogError(
-            f"{path}: no {DESIGN_METADATA_NAME!r} metadata record; expected at least one design "
+            f'{path}: no {DESIGN_METADATA_NAME!r} metadata record; expected at least one design '
             "record, written by the recorder when the controller publishes on its 'design' topic"
         )
     return RunLog(
@@ -333,12 +333,12 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
 
 def _design_record(path: Path, record: Metadata) -> LoggedDesign:
     try:
-        design = json.loads(record.metadata["json"])
+        design = json.loads(record.metadata['json'])
     except (KeyError, json.JSONDecodeError) as exc:
         raise RunLogError(
             f"{path}: {DESIGN_METADATA_NAME!r} metadata record without valid 'json' entry: {exc}"
         ) from exc
-    log_time = record.metadata.get("log_time_ns")
+    log_time = record.metadata.get('log_time_ns')
     return LoggedDesign(
         design=design,
         log_time_ns=int(log_time) if log_time is not None else None,

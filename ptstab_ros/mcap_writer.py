@@ -11,44 +11,44 @@ controller published. :mod:`ptstab_ros.mcap_reader` reads such files back.
 
 from __future__ import annotations
 
+from collections import Counter
 import importlib.util
 import json
 import os
+from pathlib import Path
 import re
 import sys
-from collections import Counter
-from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import yaml
 from mcap import __version__ as _MCAP_VERSION
 from mcap.writer import CompressionType, IndexType, Writer
+import yaml
 
 from .protocol import DESIGN_METADATA_NAME
 
 __all__ = [
-    "ROSBAG2_METADATA_NAME",
-    "McapRunWriter",
-    "qos_profiles_yaml",
-    "ros2_schema_text",
-    "split_type_name",
+    'ROSBAG2_METADATA_NAME',
+    'McapRunWriter',
+    'qos_profiles_yaml',
+    'ros2_schema_text',
+    'split_type_name',
 ]
 
 # rosbag2's own metadata record: its MCAP storage plugin reads ROS_DISTRO from it (and logs an
 # error for a record without it); serialized_metadata is the bag's metadata.yaml document.
-ROSBAG2_METADATA_NAME = "rosbag2"
-ROS_DISTRO = "jazzy"
+ROSBAG2_METADATA_NAME = 'rosbag2'
+ROS_DISTRO = 'jazzy'
 # The metadata.yaml format of rosbag2 in Jazzy (rosbag2_storage::MetadataIo).
 ROSBAG2_METADATA_VERSION = 9
 
-_SCHEMA_DELIMITER = "=" * 80 + "\n"
+_SCHEMA_DELIMITER = '=' * 80 + '\n'
 _PRIMITIVE_TYPES = frozenset(
-    "bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 "
-    "string wstring".split()
+    'bool byte char float32 float64 int8 uint8 int16 uint16 int32 uint32 int64 uint64 '
+    'string wstring'.split()
 )
 # Field types in a .msg text: the same pattern rosbag2's message definition cache uses.
-_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-_TYPE_NAME = re.compile(r"^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$")
+_MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
+_TYPE_NAME = re.compile(r'^([a-zA-Z0-9_]+)/(?:msg/)?([a-zA-Z0-9_]+)$')
 
 
 def split_type_name(type_name: str) -> tuple[str, str]:
@@ -63,7 +63,7 @@ def split_type_name(type_name: str) -> tuple[str, str]:
 
 def _share_prefixes(package: str) -> list[Path]:
     """Install prefixes that may hold share/<package>: ament index, this Python, the package."""
-    prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes = [Path(p) for p in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep) if p]
     prefixes.append(Path(sys.prefix))
     # The PyPI wheels install site-packages/<pkg> next to <prefix>/share/<pkg>.
     spec = importlib.util.find_spec(package)
@@ -77,12 +77,12 @@ def _msg_definition(type_name: str) -> str:
     package, name = split_type_name(type_name)
     tried = []
     for prefix in _share_prefixes(package):
-        candidate = prefix / "share" / package / "msg" / f"{name}.msg"
+        candidate = prefix / 'share' / package / 'msg' / f'{name}.msg'
         if candidate.is_file():
-            return candidate.read_text(encoding="utf-8")
+            return candidate.read_text(encoding='utf-8')
         tried.append(str(candidate.parent))
     raise LookupError(
-        f"no .msg definition for {type_name!r}: {name}.msg not found in any of {tried}"
+        f'no .msg definition for {type_name!r}: {name}.msg not found in any of {tried}'
     )
 
 
@@ -92,9 +92,9 @@ def _msg_dependencies(text: str, package: str) -> list[str]:
         if field_type in _PRIMITIVE_TYPES:
             continue
         dep_package, dep_name = split_type_name(
-            field_type if "/" in field_type else f"{package}/{field_type}"
+            field_type if '/' in field_type else f'{package}/{field_type}'
         )
-        deps.add(f"{dep_package}/msg/{dep_name}")
+        deps.add(f'{dep_package}/msg/{dep_name}')
     return sorted(deps)
 
 
@@ -130,23 +130,23 @@ def ros2_schema_text(type_name: str) -> str:
     'string data'
     """
     package, name = split_type_name(type_name)
-    root = f"{package}/msg/{name}"
+    root = f'{package}/msg/{name}'
     seen = {root}
 
     def append_recursive(full_name: str) -> str:
-        dep_package = full_name.split("/", 1)[0]
+        dep_package = full_name.split('/', 1)[0]
         text = _msg_definition(full_name)
         for dep in _msg_dependencies(text, dep_package):
             if dep not in seen:
                 seen.add(dep)
-                text += "\n" + _SCHEMA_DELIMITER + f"MSG: {dep}\n" + append_recursive(dep)
+                text += '\n' + _SCHEMA_DELIMITER + f'MSG: {dep}\n' + append_recursive(dep)
         return text
 
     return append_recursive(root)
 
 
 def _duration_yaml(ns: int, indent: str) -> str:
-    return f"\n{indent}  sec: {ns // 1_000_000_000}\n{indent}  nsec: {ns % 1_000_000_000}"
+    return f'\n{indent}  sec: {ns // 1_000_000_000}\n{indent}  nsec: {ns % 1_000_000_000}'
 
 
 _INFINITE_NS = 9_223_372_036_854_775_807
@@ -173,7 +173,7 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     """
     items = []
     for p in profiles:
-        avoid = "true" if p.get("avoid_ros_namespace_conventions", False) else "false"
+        avoid = 'true' if p.get('avoid_ros_namespace_conventions', False) else 'false'
         items.append(
             f"- history: {p['history']}\n"
             f"  depth: {int(p['depth'])}\n"
@@ -182,34 +182,34 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
             f"  deadline:{_duration_yaml(int(p.get('deadline_ns', _INFINITE_NS)), '  ')}\n"
             f"  lifespan:{_duration_yaml(int(p.get('lifespan_ns', _INFINITE_NS)), '  ')}\n"
             f"  liveliness: {p.get('liveliness', 'automatic')}\n"
-            "  liveliness_lease_duration:"
+            '  liveliness_lease_duration:'
             f"{_duration_yaml(int(p.get('liveliness_lease_duration_ns', _INFINITE_NS)), '  ')}\n"
-            f"  avoid_ros_namespace_conventions: {avoid}"
+            f'  avoid_ros_namespace_conventions: {avoid}'
         )
-    return "\n".join(items)
+    return '\n'.join(items)
 
 
 def _package_version() -> str:
     try:
         from importlib.metadata import version
 
-        return version("ptstab_ros")
+        return version('ptstab_ros')
     except Exception:  # not installed (source tree): the version is unknown, not an error
-        return "unknown"
+        return 'unknown'
 
 
 def _design_metadata(design: Mapping[str, Any], log_time_ns: int | None) -> dict[str, str]:
     """``{"json": ..., <flat scalar keys>}``: MCAP metadata maps str -> str only."""
-    record = {"json": json.dumps(design, sort_keys=True, allow_nan=True)}
+    record = {'json': json.dumps(design, sort_keys=True, allow_nan=True)}
     for key, value in design.items():
-        if key == "json":
+        if key == 'json':
             continue
         if isinstance(value, str):
             record[str(key)] = value
         elif isinstance(value, (bool, int, float)) or value is None:
             record[str(key)] = json.dumps(value)
     if log_time_ns is not None:
-        record["log_time_ns"] = str(int(log_time_ns))
+        record['log_time_ns'] = str(int(log_time_ns))
     return record
 
 
@@ -247,7 +247,7 @@ class McapRunWriter:
         library: str | None = None,
     ) -> None:
         self.path = Path(path)
-        self._stream = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
+        self._stream = open(self.path, 'wb')  # noqa: SIM115 - closed in finish()
         self._writer = Writer(
             self._stream,
             chunk_size=chunk_size,
@@ -268,8 +268,8 @@ class McapRunWriter:
         self.finished = False
         try:
             self._writer.start(
-                profile="ros2",
-                library=library or f"ptstab_ros {_package_version()}; mcap-python {_MCAP_VERSION}",
+                profile='ros2',
+                library=library or f'ptstab_ros {_package_version()}; mcap-python {_MCAP_VERSION}',
             )
             # Reach the disk now, so an unwritable target fails at start-up, not later.
             self._writer.flush()
@@ -277,8 +277,8 @@ class McapRunWriter:
             self._stream.close()
             raise
 
-    def add_channel(self, topic: str, type_name: str, qos_profiles_yaml: str = "",
-                    type_hash: str = "") -> int:
+    def add_channel(self, topic: str, type_name: str, qos_profiles_yaml: str = '',
+                    type_hash: str = '') -> int:
         """Register ``topic`` with its schema; idempotent for the same type. Returns the id.
 
         ``type_hash`` is the type description hash the publishers announce (``RIHS01_<hex>``),
@@ -288,19 +288,19 @@ class McapRunWriter:
             channel_id, known_type = self._channels[topic]
             if known_type != type_name:
                 raise ValueError(
-                    f"topic {topic!r} is registered with type {known_type!r}, not {type_name!r}"
+                    f'topic {topic!r} is registered with type {known_type!r}, not {type_name!r}'
                 )
             return channel_id
         if type_name not in self._schemas:
             self._schemas[type_name] = self._writer.register_schema(
                 name=type_name,
-                encoding="ros2msg",
-                data=ros2_schema_text(type_name).encode("utf-8"),
+                encoding='ros2msg',
+                data=ros2_schema_text(type_name).encode('utf-8'),
             )
-        metadata = {"offered_qos_profiles": qos_profiles_yaml, "topic_type_hash": type_hash}
+        metadata = {'offered_qos_profiles': qos_profiles_yaml, 'topic_type_hash': type_hash}
         channel_id = self._writer.register_channel(
             topic=topic,
-            message_encoding="cdr",
+            message_encoding='cdr',
             schema_id=self._schemas[type_name],
             metadata=metadata,
         )
@@ -350,31 +350,31 @@ class McapRunWriter:
         """The run as rosbag2's metadata.yaml describes a bag of this one file (version 9)."""
         start = self._first_ns or 0
         duration = (self._last_ns or 0) - start
-        topics = [{"topic_metadata": {"name": topic, "type": type_name,
-                                      "serialization_format": "cdr",
-                                      "offered_qos_profiles":
-                                          self._channel_metadata[topic]["offered_qos_profiles"],
-                                      "type_description_hash":
-                                          self._channel_metadata[topic]["topic_type_hash"]},
-                   "message_count": self.counts[topic]}
+        topics = [{'topic_metadata': {'name': topic, 'type': type_name,
+                                      'serialization_format': 'cdr',
+                                      'offered_qos_profiles':
+                                          self._channel_metadata[topic]['offered_qos_profiles'],
+                                      'type_description_hash':
+                                          self._channel_metadata[topic]['topic_type_hash']},
+                   'message_count': self.counts[topic]}
                   for topic, (_, type_name) in self._channels.items()]
         total = sum(self.counts.values())
-        return {"rosbag2_bagfile_information": {
-            "version": ROSBAG2_METADATA_VERSION,
-            "storage_identifier": "mcap",
-            "duration": {"nanoseconds": duration},
-            "starting_time": {"nanoseconds_since_epoch": start},
-            "message_count": total,
-            "topics_with_message_count": topics,
-            "compression_format": "",
-            "compression_mode": "",
-            "relative_file_paths": [self.path.name],
-            "files": [{"path": self.path.name,
-                       "starting_time": {"nanoseconds_since_epoch": start},
-                       "duration": {"nanoseconds": duration},
-                       "message_count": total}],
-            "custom_data": None,
-            "ros_distro": ROS_DISTRO,
+        return {'rosbag2_bagfile_information': {
+            'version': ROSBAG2_METADATA_VERSION,
+            'storage_identifier': 'mcap',
+            'duration': {'nanoseconds': duration},
+            'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': total,
+            'topics_with_message_count': topics,
+            'compression_format': '',
+            'compression_mode': '',
+            'relative_file_paths': [self.path.name],
+            'files': [{'path': self.path.name,
+                       'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration},
+                       'message_count': total}],
+            'custom_data': None,
+            'ros_distro': ROS_DISTRO,
         }}
 
     def finish(self) -> int:
@@ -386,8 +386,8 @@ class McapRunWriter:
             self.finished = True
             try:
                 self._writer.add_metadata(ROSBAG2_METADATA_NAME, {
-                    "ROS_DISTRO": ROS_DISTRO,
-                    "serialized_metadata": yaml.safe_dump(self.bag_metadata(), sort_keys=False),
+                    'ROS_DISTRO': ROS_DISTRO,
+                    'serialized_metadata': yaml.safe_dump(self.bag_metadata(), sort_keys=False),
                 })
                 self._writer.finish()
             finally:

@@ -24,10 +24,10 @@ attribute inputs to records by stamp, never by arrival order.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import json
 import math
 import struct
-from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np

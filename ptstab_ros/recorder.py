@@ -6,22 +6,21 @@ from __future__ import annotations
 import importlib
 import json
 import os
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 from typing import Any
 
-import rclpy
+from ptstab_ros import protocol, spinning
+from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
+from ptstab_ros.protocol import decode_string, DESIGN, DesignRecord, DesignRecordError, TOPIC_TYPES
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+import rclpy
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.task import Future
 
-from ptstab_ros import protocol, spinning
-from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
-from ptstab_ros.protocol import DESIGN, TOPIC_TYPES, DesignRecord, DesignRecordError, decode_string
-
-__all__ = ["DEFAULT_TOPICS", "RecorderNode", "main"]
+__all__ = ['DEFAULT_TOPICS', 'RecorderNode', 'main']
 
 DEFAULT_TOPICS = list(TOPIC_TYPES)
 _PLANT_GONE_S = 1.0
@@ -33,21 +32,21 @@ class RecorderError(RuntimeError):
 
 
 def _message_class(type_name: str) -> Any:
-    package, kind, name = type_name.split("/")
-    return getattr(importlib.import_module(f"{package}.{kind}"), name)
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
 
 
 def _qos_dict(qos: QoSProfile) -> dict[str, Any]:
     return {
-        "history": qos.history.name.lower(),
-        "depth": qos.depth,
-        "reliability": qos.reliability.name.lower(),
-        "durability": qos.durability.name.lower(),
-        "deadline_ns": qos.deadline.nanoseconds,
-        "lifespan_ns": qos.lifespan.nanoseconds,
-        "liveliness": qos.liveliness.name.lower(),
-        "liveliness_lease_duration_ns": qos.liveliness_lease_duration.nanoseconds,
-        "avoid_ros_namespace_conventions": qos.avoid_ros_namespace_conventions,
+        'history': qos.history.name.lower(),
+        'depth': qos.depth,
+        'reliability': qos.reliability.name.lower(),
+        'durability': qos.durability.name.lower(),
+        'deadline_ns': qos.deadline.nanoseconds,
+        'lifespan_ns': qos.lifespan.nanoseconds,
+        'liveliness': qos.liveliness.name.lower(),
+        'liveliness_lease_duration_ns': qos.liveliness_lease_duration.nanoseconds,
+        'avoid_ros_namespace_conventions': qos.avoid_ros_namespace_conventions,
     }
 
 
@@ -61,7 +60,7 @@ def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | No
     the first samples sent before it has matched the writer (seen with /clock here);
     rclpy logs an incompatible-QoS warning if a publisher offers only best effort.
     """
-    if topic.rsplit("/", 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
+    if topic.rsplit('/', 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
         return protocol.DESIGN_QOS
     if offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
         return protocol.RECORDER_QOS_LATCHED
@@ -94,24 +93,24 @@ class RecorderNode(Node):
     and never blocks the publishers (they are separate processes).
     """
 
-    def __init__(self, node_name: str = "recorder", **kwargs: Any) -> None:
+    def __init__(self, node_name: str = 'recorder', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.declare_parameter("output", "run.mcap", ParameterDescriptor(
+        self.declare_parameter('output', 'run.mcap', ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="MCAP output file; the parent directory is created"))
-        self.declare_parameter("topics", DEFAULT_TOPICS, ParameterDescriptor(
+            description='MCAP output file; the parent directory is created'))
+        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description="topics to record (relative names resolve in the node namespace); "
-                        "types of the run topics are fixed, others come from the graph"))
-        self.declare_parameter("flush_period", 0.5, ParameterDescriptor(
+            description='topics to record (relative names resolve in the node namespace); '
+                        'types of the run topics are fixed, others come from the graph'))
+        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
             type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            description="seconds between flushes to the OS; a SIGKILL loses about this much",
+            description='seconds between flushes to the OS; a SIGKILL loses about this much',
             floating_point_range=[_float_range(0.01, 10.0)]))
-        self.declare_parameter("stop_on_plant_exit", True, ParameterDescriptor(
+        self.declare_parameter('stop_on_plant_exit', True, ParameterDescriptor(
             type=ParameterType.PARAMETER_BOOL, read_only=True,
             description="finish and exit 0 when 'state' had a publisher and has none for 1 s"))
-        self.output = Path(self.get_parameter("output").value).expanduser()
-        self.stop_on_plant_exit = bool(self.get_parameter("stop_on_plant_exit").value)
+        self.output = Path(self.get_parameter('output').value).expanduser()
+        self.stop_on_plant_exit = bool(self.get_parameter('stop_on_plant_exit').value)
         self.finished = Future()
         self.exit_code = 0
         self._failed = False
@@ -122,7 +121,7 @@ class RecorderNode(Node):
 
         self._writer = _open_writer(self.output)
 
-        for name in self.get_parameter("topics").value:
+        for name in self.get_parameter('topics').value:
             resolved = self.resolve_topic_name(name)
             type_name = TOPIC_TYPES.get(name) or _fixed_type_for(resolved, self)
             if type_name:
@@ -130,15 +129,15 @@ class RecorderNode(Node):
             else:
                 self._pending[resolved] = name
 
-        self._state_topic = self.resolve_topic_name("state")
+        self._state_topic = self.resolve_topic_name('state')
         self._plant_seen = False
         self._plant_last_seen = 0.0
-        self.create_timer(float(self.get_parameter("flush_period").value), self._flush)
+        self.create_timer(float(self.get_parameter('flush_period').value), self._flush)
         self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
         self.get_logger().info(
-            f"recording {sorted(self._unmatched)} to {self.output}"
-            + (f"; waiting for the types of {sorted(self._pending)}" if self._pending else ""))
+            f'recording {sorted(self._unmatched)} to {self.output}'
+            + (f'; waiting for the types of {sorted(self._pending)}' if self._pending else ''))
         self._subscribe_published()
 
     # ----------------------------------------------------------------- subscriptions
@@ -173,7 +172,7 @@ class RecorderNode(Node):
         hashes = sorted({str(info.topic_type_hash) for info in infos
                          if info.topic_type_hash.version > 0})
         self._writer.add_channel(topic, type_name, qos_profiles_yaml(profiles),
-                                 hashes[0] if len(hashes) == 1 else "")
+                                 hashes[0] if len(hashes) == 1 else '')
 
     def _record(self, topic: str, type_name: str, data: bytes) -> None:
         if self._failed or self._writer.finished:
@@ -183,7 +182,7 @@ class RecorderNode(Node):
             if not self._writer.has_channel(topic):
                 self._register(topic, type_name)
             self._writer.write(topic, data, now, now)
-            if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit("/", 1)[-1] == DESIGN:
+            if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit('/', 1)[-1] == DESIGN:
                 self._record_design(data, now)
         except OSError as exc:
             self._fail(exc)
@@ -193,15 +192,15 @@ class RecorderNode(Node):
         try:
             design = json.loads(decode_string(data))
         except (ValueError, UnicodeDecodeError) as exc:
-            self.get_logger().warning(f"design message is not JSON ({exc}); no design record")
+            self.get_logger().warning(f'design message is not JSON ({exc}); no design record')
             return
         if not isinstance(design, dict):
-            self.get_logger().warning("design message is not a JSON object; no design record")
+            self.get_logger().warning('design message is not a JSON object; no design record')
             return
         try:
             DesignRecord.from_dict(design)
         except DesignRecordError as exc:
-            self.get_logger().warning(f"design message stored, but {exc}",
+            self.get_logger().warning(f'design message stored, but {exc}',
                                       throttle_duration_sec=10.0)
         self._writer.add_design(design, log_time_ns)
         self.get_logger().info(
@@ -225,7 +224,7 @@ class RecorderNode(Node):
                 type_name = known[topic][0]
                 self._unmatched[topic] = type_name
                 del self._pending[topic]
-                self.get_logger().info(f"recording {topic} ({type_name})")
+                self.get_logger().info(f'recording {topic} ({type_name})')
         if self._unmatched:
             self._subscribe_published()
         if not self.stop_on_plant_exit or self.finished.done():
@@ -235,7 +234,7 @@ class RecorderNode(Node):
             self._plant_seen = True
             self._plant_last_seen = now
         elif self._plant_seen and now - self._plant_last_seen > _PLANT_GONE_S:
-            self.get_logger().info(f"{self._state_topic} has no publisher any more: finishing")
+            self.get_logger().info(f'{self._state_topic} has no publisher any more: finishing')
             self.finished.set_result(True)
 
     # ----------------------------------------------------------------- end of run
@@ -244,7 +243,7 @@ class RecorderNode(Node):
         self._failed = True
         self.exit_code = 1
         self._writer.abort()
-        self.get_logger().error(_os_error_text(self.output, exc) + "; recording stopped")
+        self.get_logger().error(_os_error_text(self.output, exc) + '; recording stopped')
 
     def finish(self) -> None:
         """Write the summary and close the file (idempotent), then log a summary."""
@@ -253,10 +252,10 @@ class RecorderNode(Node):
                 self._size = self._writer.finish()
             except OSError as exc:
                 self._fail(exc)
-        counts = ", ".join(f"{t} {n}" for t, n in sorted(self._writer.counts.items())) or "none"
+        counts = ', '.join(f'{t} {n}' for t, n in sorted(self._writer.counts.items())) or 'none'
         size = self.output.stat().st_size if self.output.exists() else 0
         print(f"recorder: {'wrote' if not self._failed else 'FAILED, partial'} {self.output} "
-              f"({size} bytes, {self._writer.design_count} design records); messages: {counts}",
+              f'({size} bytes, {self._writer.design_count} design records); messages: {counts}',
               file=sys.stderr, flush=True)
 
 
@@ -279,10 +278,10 @@ def _open_writer(path: Path) -> McapRunWriter:
         path.parent.mkdir(parents=True, exist_ok=True)
     except FileExistsError as exc:
         raise RecorderError(
-            f"cannot write {path}: {exc.filename} exists and is not a directory") from exc
+            f'cannot write {path}: {exc.filename} exists and is not a directory') from exc
     except OSError as exc:
         raise RecorderError(
-            f"cannot write {path}: cannot create directory {exc.filename}: {exc.strerror}"
+            f'cannot write {path}: cannot create directory {exc.filename}: {exc.strerror}'
         ) from exc
     try:
         return McapRunWriter(path)
@@ -291,7 +290,7 @@ def _open_writer(path: Path) -> McapRunWriter:
 
 
 def _os_error_text(path: Path, exc: OSError) -> str:
-    return f"cannot write {path}: {exc.strerror or exc}"
+    return f'cannot write {path}: {exc.strerror or exc}'
 
 
 def main(args: list[str] | None = None) -> int:
@@ -303,7 +302,7 @@ def main(args: list[str] | None = None) -> int:
         node = RecorderNode()
         spinning.spin(node, node.finished.done)
     except RecorderError as exc:
-        print(f"recorder: {exc}", file=sys.stderr, flush=True)
+        print(f'recorder: {exc}', file=sys.stderr, flush=True)
         return 2
     finally:
         if node is not None:
@@ -320,5 +319,5 @@ def main(args: list[str] | None = None) -> int:
     return exit_code
 
 
-if __name__ == "__main__":
+if __name__ == '__main__':
     sys.exit(main())

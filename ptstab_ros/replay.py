@@ -3,23 +3,23 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-import warnings
-from pathlib import Path
 from typing import Any, Mapping, Sequence
+import warnings
 
 import numpy as np
 
 from .core.params import DESIGN_PARAMETERS, params_from_spec, parse_value
 from .mcap_reader import TruncatedRunWarning
 from .processes import allocate_domain, executable_command, node_env, stop
-from .protocol import (CLOCK, INPUT, NS_PER_S, STATE, split_ns, stamp_ns, state_names)
-from .run_loader import LoadedRun, RunRecord, load_run
+from .protocol import CLOCK, INPUT, NS_PER_S, split_ns, stamp_ns, STATE, state_names
+from .run_loader import load_run, LoadedRun, RunRecord
 
-__all__ = ["IDENTICAL_TOL", "REPLAY_DOMAIN_IDS", "replay_run"]
+__all__ = ['IDENTICAL_TOL', 'REPLAY_DOMAIN_IDS', 'replay_run']
 
 # Same code, same doubles, same maneuver time: a replay without overrides must give the
 # recorded inputs up to rounding noise of the order of one ulp of |u| <= u_max.
@@ -35,18 +35,18 @@ STOP_TIMEOUT = 10.0
 def _overrides(params: Sequence[str]) -> dict[str, Any]:
     out = {}
     for item in params:
-        name, sep, value = item.partition("=")
+        name, sep, value = item.partition('=')
         if not sep or not name.strip():
-            raise ValueError(f"--param expects NAME=VALUE, got {item!r}")
+            raise ValueError(f'--param expects NAME=VALUE, got {item!r}')
         out[name.strip()] = parse_value(value)
     return out
 
 
 def _yaml_scalar(value: Any) -> str:
     if isinstance(value, bool):
-        return "true" if value else "false"
+        return 'true' if value else 'false'
     if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_yaml_scalar(v) for v in value) + "]"
+        return '[' + ', '.join(_yaml_scalar(v) for v in value) + ']'
     if isinstance(value, float):
         return repr(value)
     if isinstance(value, int):
@@ -62,11 +62,11 @@ def controller_parameters(run: LoadedRun, overrides: Mapping[str, Any]) -> dict[
     """Parameters that rebuild the controller of the run's first governing design record."""
     rec = _first_record(run)
     p = params_from_spec(rec.record.spec)
-    p["eta"] = float(rec.eta)
-    p["maneuver_start"] = rec.start_ns / NS_PER_S
-    p["use_sim_time"] = True
+    p['eta'] = float(rec.eta)
+    p['maneuver_start'] = rec.start_ns / NS_PER_S
+    p['use_sim_time'] = True
     # A replay is paced by this process: a wall-time gap must not turn the controller stale.
-    p["stale_timeout"] = 3600.0
+    p['stale_timeout'] = 3600.0
     p.update(_typed(overrides))
     return p
 
@@ -75,19 +75,19 @@ def _typed(overrides: Mapping[str, Any]) -> dict[str, Any]:
     p = {}
     for name, value in overrides.items():
         # '--param eta=2' parses as an int; rcl refuses an integer for a double parameter.
-        kind = DESIGN_PARAMETERS.get(name, ("",))[0]
-        if kind == "double" and isinstance(value, int) and not isinstance(value, bool):
+        kind = DESIGN_PARAMETERS.get(name, ('',))[0]
+        if kind == 'double' and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
-        elif kind == "double_array" and isinstance(value, list):
+        elif kind == 'double_array' and isinstance(value, list):
             value = [float(v) for v in value]
         p[name] = value
     return p
 
 
 def _write_params(path: Path, params: Mapping[str, Any]) -> None:
-    lines = ["/**:", "  ros__parameters:"]
-    lines += [f"    {k}: {_yaml_scalar(v)}" for k, v in params.items()]
-    path.write_text("\n".join(lines) + "\n")
+    lines = ['/**:', '  ros__parameters:']
+    lines += [f'    {k}: {_yaml_scalar(v)}' for k, v in params.items()]
+    path.write_text('\n'.join(lines) + '\n')
 
 
 def transition(prev: RunRecord, rec: RunRecord, overrides: Mapping[str, Any]
@@ -100,25 +100,25 @@ def transition(prev: RunRecord, rec: RunRecord, overrides: Mapping[str, Any]
     """
     steps: list[tuple[str, Any]] = []
     old, new = params_from_spec(prev.record.spec), params_from_spec(rec.record.spec)
-    changed = {k: v for k, v in new.items() if k not in ("eta", "n") and old.get(k) != v
+    changed = {k: v for k, v in new.items() if k not in ('eta', 'n') and old.get(k) != v
                and k not in overrides}
     if changed:
-        steps.append(("set", changed))
+        steps.append(('set', changed))
     if rec.record.zero_input and not prev.record.zero_input:
-        steps.append(("stop", None))
+        steps.append(('stop', None))
     restart = bool(changed) or (rec.start_ns == rec.effective_from_ns
                                 and rec.start_ns != prev.start_ns)
     if not rec.record.zero_input and (restart or prev.record.zero_input):
-        steps.append(("start", None))
+        steps.append(('start', None))
         restart = True
     params: dict[str, Any] = {}
-    if rec.eta != prev.eta and "eta" not in overrides:
-        params["eta"] = float(rec.eta)
+    if rec.eta != prev.eta and 'eta' not in overrides:
+        params['eta'] = float(rec.eta)
     expected_start = rec.effective_from_ns if restart else prev.start_ns
-    if rec.start_ns != expected_start and "maneuver_start" not in overrides:
-        params["maneuver_start"] = rec.start_ns / NS_PER_S
+    if rec.start_ns != expected_start and 'maneuver_start' not in overrides:
+        params['maneuver_start'] = rec.start_ns / NS_PER_S
     if params:
-        steps.append(("set", params))
+        steps.append(('set', params))
     return steps
 
 
@@ -126,11 +126,11 @@ class _Replayer:
     """The replay's own node: /clock and state out, input in, the controller's services."""
 
     def __init__(self, domain: int) -> None:
+        from rcl_interfaces.srv import SetParametersAtomically
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
-        from rcl_interfaces.srv import SetParametersAtomically
         from rosgraph_msgs.msg import Clock
         from sensor_msgs.msg import JointState
         from std_srvs.srv import Trigger
@@ -140,7 +140,7 @@ class _Replayer:
         self._rclpy = rclpy
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain)
-        self.node = Node("ptstab_replay", context=self.context)
+        self.node = Node('ptstab_replay', context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.clock_pub = self.node.create_publisher(Clock, CLOCK, PEER_QOS)
@@ -149,10 +149,10 @@ class _Replayer:
         self.node.create_subscription(JointState, INPUT, self._on_input, PEER_QOS)
         self.Clock, self.JointState = Clock, JointState
         self.clients = {
-            "set": self.node.create_client(SetParametersAtomically,
-                                           "controller/set_parameters_atomically"),
-            "start": self.node.create_client(Trigger, "controller/start"),
-            "stop": self.node.create_client(Trigger, "controller/stop")}
+            'set': self.node.create_client(SetParametersAtomically,
+                                           'controller/set_parameters_atomically'),
+            'start': self.node.create_client(Trigger, 'controller/start'),
+            'stop': self.node.create_client(Trigger, 'controller/stop')}
 
     def _on_input(self, msg) -> None:
         self.inputs.setdefault(stamp_ns(msg.header.stamp), np.array(msg.effort, dtype=float))
@@ -168,16 +168,16 @@ class _Replayer:
         """One transition step (see :func:`transition`); ValueError if it is refused."""
         client = self.clients[kind]
         request = client.srv_type.Request()
-        if kind == "set":
+        if kind == 'set':
             from rclpy.parameter import Parameter
             request.parameters = [Parameter(k, value=v).to_parameter_msg()
                                   for k, v in params.items()]
         future = client.call_async(request)
         if not self.spin_until(future.done, STEP_TIMEOUT, proc):
             raise ValueError(f"controller did not answer {kind} {params or ''} within "
-                             f"{STEP_TIMEOUT:g} s")
+                             f'{STEP_TIMEOUT:g} s')
         result = future.result()
-        if kind == "set":
+        if kind == 'set':
             ok, reason = result.result.successful, result.result.reason
         else:
             ok, reason = result.success, result.message
@@ -210,10 +210,10 @@ class _Replayer:
 
 def _tail(path: Path, lines: int = 5) -> str:
     try:
-        text = path.read_text(errors="replace").strip().splitlines()
+        text = path.read_text(errors='replace').strip().splitlines()
     except OSError:
-        return ""
-    return " | ".join(text[-lines:])
+        return ''
+    return ' | '.join(text[-lines:])
 
 
 def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
@@ -236,7 +236,7 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         input that does not come within STEP_TIMEOUT s.
     """
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", TruncatedRunWarning)
+        warnings.simplefilter('ignore', TruncatedRunWarning)
         run = load_run(path)
     if run.log.truncated:
         print(f"ptstab replay: warning: {' '.join(run.log.warning.split())}", file=sys.stderr)
@@ -249,25 +249,25 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
     names = state_names(run.n)
     domain, lock = (domain_id, None) if domain_id is not None else allocate_domain(REPLAY_DOMAIN_IDS)
     started = time.monotonic()
-    with tempfile.TemporaryDirectory(prefix="ptstab_replay_") as tmp:
+    with tempfile.TemporaryDirectory(prefix='ptstab_replay_') as tmp:
         tmp_path = Path(tmp)
-        params_file = tmp_path / "params.yaml"
+        params_file = tmp_path / 'params.yaml'
         _write_params(params_file, params)
-        env = node_env(domain, {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"})
-        env.setdefault("ROS_LOG_DIR", str(tmp_path / "log"))
-        err_path = tmp_path / "controller.err"
-        cmd = executable_command("controller", env) + ["--ros-args", "--params-file", str(params_file)]
+        env = node_env(domain, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
+        env.setdefault('ROS_LOG_DIR', str(tmp_path / 'log'))
+        err_path = tmp_path / 'controller.err'
+        cmd = executable_command('controller', env) + ['--ros-args', '--params-file', str(params_file)]
         replayer = None
-        with open(err_path, "wb") as err:
+        with open(err_path, 'wb') as err:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,
                                     stdout=subprocess.DEVNULL, stderr=err)
         try:
             replayer = _Replayer(domain)
             if not replayer.spin_until(replayer.matched, timeout, proc):
                 if proc.poll() is not None:
-                    raise ValueError(f"controller exited with code {proc.returncode}: "
-                                     f"{_tail(err_path)}")
-                raise ValueError(f"controller did not come up within {timeout:g} s")
+                    raise ValueError(f'controller exited with code {proc.returncode}: '
+                                     f'{_tail(err_path)}')
+                raise ValueError(f'controller did not come up within {timeout:g} s')
             ready = time.monotonic()
             diffs = np.full(len(run.state_ns), np.nan)
             next_progress = ready + PROGRESS_PERIOD
@@ -279,10 +279,10 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
                 replayer.publish(stamp, x, names)
                 if not replayer.spin_until(lambda: stamp in replayer.inputs, STEP_TIMEOUT, proc):
                     raise ValueError(
-                        f"no input for the state stamped {stamp / NS_PER_S:.9f} s "
-                        f"({k + 1} of {len(run.state_ns)}) within {STEP_TIMEOUT:g} s"
-                        + (f"; controller exited with {proc.returncode}: {_tail(err_path)}"
-                           if proc.poll() is not None else ""))
+                        f'no input for the state stamped {stamp / NS_PER_S:.9f} s '
+                        f'({k + 1} of {len(run.state_ns)}) within {STEP_TIMEOUT:g} s'
+                        + (f'; controller exited with {proc.returncode}: {_tail(err_path)}'
+                           if proc.poll() is not None else ''))
                 if stamp in recorded:
                     diffs[k] = float(np.max(np.abs(replayer.inputs[stamp] - recorded[stamp])))
                 if progress is not None and time.monotonic() >= next_progress:
@@ -299,15 +299,15 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
     t = (run.state_ns - run.last.start_ns) / NS_PER_S
     worst = int(np.nanargmax(diffs)) if compared.any() else None
     return {
-        "file": str(run.log.path), "overrides": dict(overrides), "domain_id": domain,
-        "states": len(run.state_ns), "compared": int(compared.sum()),
-        "records": len(run.governing),
-        "max_difference": float(diffs[worst]) if worst is not None else None,
-        "at_t": float(t[worst]) if worst is not None else None,
-        "nonzero": int(np.sum(diffs[compared] > 0)),
-        "startup_s": ready - started, "replay_s": finished - ready,
-        "steps_per_s": len(run.state_ns) / max(finished - ready, 1e-9),
-        "controller_exit": code,
+        'file': str(run.log.path), 'overrides': dict(overrides), 'domain_id': domain,
+        'states': len(run.state_ns), 'compared': int(compared.sum()),
+        'records': len(run.governing),
+        'max_difference': float(diffs[worst]) if worst is not None else None,
+        'at_t': float(t[worst]) if worst is not None else None,
+        'nonzero': int(np.sum(diffs[compared] > 0)),
+        'startup_s': ready - started, 'replay_s': finished - ready,
+        'steps_per_s': len(run.state_ns) / max(finished - ready, 1e-9),
+        'controller_exit': code,
     }
 
 
@@ -339,23 +339,23 @@ def replay_run(path: str | Path, params: list[str], timeout: float) -> int:
     overrides = _overrides(params)
 
     def progress(done: int, total: int) -> None:
-        print(f"ptstab replay: {done}/{total} states", file=sys.stderr)
+        print(f'ptstab replay: {done}/{total} states', file=sys.stderr)
 
-    print(f"ptstab replay: {path}: starting the controller"
-          + (f" with {', '.join(params)}" if params else ""), file=sys.stderr)
+    print(f'ptstab replay: {path}: starting the controller'
+          + (f" with {', '.join(params)}" if params else ''), file=sys.stderr)
     result = replay(path, overrides, timeout, progress)
-    where = ("" if result["at_t"] is None
+    where = ('' if result['at_t'] is None
              else f" at t = {result['at_t']:.6g} s")
     print(f"replayed {result['states']} states in {result['replay_s']:.2f} s "
           f"({result['steps_per_s']:.0f} steps/s; controller start-up "
           f"{result['startup_s']:.1f} s, exit code {result['controller_exit']})")
-    max_diff = result["max_difference"]
+    max_diff = result['max_difference']
     print(f"compared {result['compared']} inputs: max |u_replay - u_recorded| = "
           f"{'-' if max_diff is None else f'{max_diff:.3g}'}{where}; "
           f"{result['nonzero']} differ")
     if overrides:
         print(f"overrides {', '.join(params)}: differences reported, no claim")
         return 0
-    holds = result["compared"] > 0 and max_diff <= IDENTICAL_TOL
+    holds = result['compared'] > 0 and max_diff <= IDENTICAL_TOL
     print(f"claim: identical within {IDENTICAL_TOL:g}: {'holds' if holds else 'FAILS'}")
     return 0 if holds else 1

@@ -10,10 +10,10 @@ after them, the only attribution such a file allows.
 """
 from __future__ import annotations
 
-import json
-import math
 from bisect import bisect_right
 from dataclasses import dataclass
+import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +23,8 @@ from numpy.typing import NDArray
 from .core.design import Design
 from .core.laws import make_law
 from .core.system import DesignError
-from .mcap_reader import JointSeries, RunLog, read_run
-from .protocol import INPUT, STATE, DesignRecord, DesignRecordError, cdr_stamp_ns
+from .mcap_reader import JointSeries, read_run, RunLog
+from .protocol import cdr_stamp_ns, DesignRecord, DesignRecordError, INPUT, STATE
 
 __all__ = ['LoadedRun', 'RunRecord', 'load_run', 'run_error', 'stamps_ns']
 

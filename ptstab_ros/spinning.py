@@ -25,7 +25,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-__all__ = ["StopSignals", "drop_parameter_events_handlers", "init", "spin"]
+__all__ = ['StopSignals', 'drop_parameter_events_handlers', 'init', 'spin']
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -54,7 +54,7 @@ class StopSignals:
         self._previous_wakeup_fd = signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
         for signum in STOP_SIGNALS:
             signal.signal(signum, self._handler)
-        self._watcher = threading.Thread(target=self._watch, name="stop-signals", daemon=True)
+        self._watcher = threading.Thread(target=self._watch, name='stop-signals', daemon=True)
         self._watcher.start()
 
     def _handler(self, signum: int, _frame: object) -> None:
@@ -96,7 +96,7 @@ def drop_parameter_events_handlers(node: Node) -> int:
     """
     dropped = 0
     for publisher in node.publishers:
-        if publisher.topic_name != "/parameter_events":
+        if publisher.topic_name != '/parameter_events':
             continue
         handlers, publisher.event_handlers = publisher.event_handlers, []
         for handler in handlers:

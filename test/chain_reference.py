@@ -13,10 +13,9 @@ The subtraction P = Y - X is harmless at that precision.
 from functools import lru_cache
 from math import comb
 
+from mp_reference import _lyap
 import mpmath as mp
 import numpy as np
-
-from mp_reference import _lyap
 
 DIGITS = 80
 
@@ -35,7 +34,7 @@ def _unit(n: int):
         F = mp.matrix(n, n)
         for i in range(n - 1):
             F[i, i + 1] = 1
-        F = F + BB * X + mp.eye(n) * mp.mpf("0.5")
+        F = F + BB * X + mp.eye(n) * mp.mpf('0.5')
         Y = _lyap(F, BB) ** -1
         P = Y - X
         return np.array([[float(P[i, j]) for j in range(n)] for i in range(n)])

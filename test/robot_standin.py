@@ -19,12 +19,11 @@ import numpy as np
 
 
 def main() -> int:
+    from plant_sim.integrator import zoh_matrices
+    from ptstab_ros import spinning
     import rclpy.node
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-
-    from plant_sim.integrator import zoh_matrices
-    from ptstab_ros import spinning
 
     spinning.init(sys.argv)
     node = rclpy.node.Node('robot')

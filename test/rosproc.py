@@ -17,16 +17,16 @@ Starting processes is the package's own :mod:`ptstab_ros.processes` (what the de
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 from ptstab_ros import processes
-from ptstab_ros.processes import PACKAGE, package_prefix
 from ptstab_ros.processes import executable_command as resolve_executable
+from ptstab_ros.processes import PACKAGE, package_prefix
 
 __all__ = ['PACKAGE', 'NodeProcess', 'RosContext', 'allocate_domain_id', 'child_env',
            'package_prefix', 'release_domain_id', 'require_ros2_tools', 'resolve_executable',

@@ -5,13 +5,11 @@ import math
 
 import mpmath as mp
 import numpy as np
-import pytest
-from scipy.integrate import quad
-
 from ptstab_ros.core import certificate as C
 from ptstab_ros.core.design import Ball, Design, DesignSpec
-from ptstab_ros.core.system import zoh
-from ptstab_ros.core.system import DesignError
+from ptstab_ros.core.system import DesignError, zoh
+import pytest
+from scipy.integrate import quad
 
 A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -2, -2.0]])
 B = np.array([[0.0], [0.0], [0.0], [1.0]])

@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import json
 
+from conftest import PAPER_EXAMPLE
 import pytest
 import yaml
-
-from conftest import PAPER_EXAMPLE
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

@@ -14,28 +14,28 @@ import math
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-from scipy.optimize import brentq
-
 from conftest import REPO
-sys.path.insert(0, str(REPO / "bench"))
-import chain_reference as cref  # noqa: E402
-import mp_reference  # noqa: E402
-import paper_reference as paper  # noqa: E402
-import systems  # noqa: E402
 
+sys.path.insert(0, str(REPO / 'bench'))
+# After conftest on purpose: REPO is needed to find bench/ (systems).
+import chain_reference as cref  # noqa: E402, I100
+import mp_reference  # noqa: E402
+import numpy as np  # noqa: E402
+import paper_reference as paper  # noqa: E402
 from ptstab_ros.core import ple as ple_mod  # noqa: E402
-from ptstab_ros.core.design import Ball, Ellipsoid, design  # noqa: E402
+from ptstab_ros.core.design import Ball, design, Ellipsoid  # noqa: E402
 from ptstab_ros.core.ple import NestedPLE  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 from ptstab_ros.core.system import DesignError, LinearSystem  # noqa: E402
+import pytest  # noqa: E402
+from scipy.optimize import brentq  # noqa: E402
+import systems  # noqa: E402
 
 GAMMAS = np.logspace(-6, 6, 7)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n", range(2, 13))
+@pytest.mark.parametrize('n', range(2, 13))
 def test_chain_P_and_dP_in_the_proof_metric(n):
     """||P^-1/2 (P_computed - P) P^-1/2|| <= 1e-10 for P and dP/dgamma, gamma in [1e-6, 1e6]."""
     p = NestedPLE(LinearSystem(*systems.chain(n)))
@@ -61,7 +61,7 @@ def _chain_closed_form(n, D=1.0):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("n", [2, 3, 5, 8, 10, 12])
+@pytest.mark.parametrize('n', [2, 3, 5, 8, 10, 12])
 def test_chain_design_against_the_closed_form(n):
     d = design(A=systems.chain(n)[0], B=systems.chain(n)[1], omega=Ball(1.0))
     delta, gamma0 = _chain_closed_form(n)
@@ -80,7 +80,7 @@ def test_paper_example_in_the_metric_on_the_design_range():
         assert mp_reference.metric(dP, paper.dP_exact(g)) <= 1e-10, g
 
 
-@pytest.mark.parametrize("lengths", [(3, 1), (4, 2)])
+@pytest.mark.parametrize('lengths', [(3, 1), (4, 2)])
 def test_decoupled_chains_give_each_chains_own_P(lengths):
     A, B = systems.chains(*lengths)
     p = NestedPLE(LinearSystem(A, B))
@@ -112,17 +112,17 @@ def test_multi_input_gain_up_to_1e6():
 
 
 COPIES = {
-    "chains 3+1": lambda: systems.chains(3, 1),
-    "chains 4+2": lambda: systems.chains(4, 2),
-    "Jordan +-1.5i, 2": lambda: systems.oscillator_jordan(1.5, 2),
-    "mixed spectrum (n = 6)": systems.mixed_single,
+    'chains 3+1': lambda: systems.chains(3, 1),
+    'chains 4+2': lambda: systems.chains(4, 2),
+    'Jordan +-1.5i, 2': lambda: systems.oscillator_jordan(1.5, 2),
+    'mixed spectrum (n = 6)': systems.mixed_single,
 }
 
 
-@pytest.mark.parametrize("name,make", [
-    ("mixed spectrum (n = 6)", systems.mixed_single),
-    ("Jordan +-1.5i, 3", lambda: systems.oscillator_jordan(1.5, 3)),
-    ("mixed, n = 20, m = 3", lambda: systems.mixed_multi(20, 3)),
+@pytest.mark.parametrize('name,make', [
+    ('mixed spectrum (n = 6)', systems.mixed_single),
+    ('Jordan +-1.5i, 3', lambda: systems.oscillator_jordan(1.5, 3)),
+    ('mixed, n = 20, m = 3', lambda: systems.mixed_multi(20, 3)),
 ])
 @pytest.mark.slow
 def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make):
@@ -151,13 +151,13 @@ def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
         stable = f.levels.size - 2           # the stable pair comes last in the frame
         Ahat[stable:, stable:] -= 0.1 * np.eye(2)
         return dataclasses.replace(f, Ahat=Ahat)
-    monkeypatch.setattr(ple_mod._CriticalFrame, "build", classmethod(moved))
-    with pytest.raises(DesignError, match="frame disagree"):
+    monkeypatch.setattr(ple_mod._CriticalFrame, 'build', classmethod(moved))
+    with pytest.raises(DesignError, match='frame disagree'):
         NestedPLE(LinearSystem(A, B))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", COPIES)
+@pytest.mark.parametrize('name', COPIES)
 def test_rotated_and_scaled_copies_give_the_same_design(name):
     """Orthogonal Q (the ball maps to itself) and cond(S) = 1e4 (the ball maps to an
     ellipsoid): gamma0, delta_c, T_f to 1e-9 relative."""
@@ -168,7 +168,7 @@ def test_rotated_and_scaled_copies_give_the_same_design(name):
     Si = np.linalg.inv(S)
     for d in (design(A=Ar, B=Br, omega=Ball(1.0)),
               design(A=As, B=Bs, omega=Ellipsoid(Si.T @ Si))):
-        for key in ("gamma0", "delta_c", "T_f"):
+        for key in ('gamma0', 'delta_c', 'T_f'):
             assert getattr(d, key) == pytest.approx(getattr(base, key), rel=1e-9), (name, key)
 
 
@@ -181,11 +181,11 @@ def test_orthogonal_change_of_coordinates_P_Q_is_Q_P_Q_T():
         assert np.linalg.norm(Pr - Q @ P @ Q.T) <= 1e-10 * np.linalg.norm(P), g
 
 
-@pytest.mark.parametrize("name,make,eta", [
-    ("chain 5", lambda: systems.chain(5), 5.0),
-    ("chains 3+1", lambda: systems.chains(3, 1), 5.0),
-    ("Jordan +-1.5i, 2", lambda: systems.oscillator_jordan(1.5, 2), 5.0),
-    ("mixed spectrum (n = 6)", systems.mixed_single, 5.0),
+@pytest.mark.parametrize('name,make,eta', [
+    ('chain 5', lambda: systems.chain(5), 5.0),
+    ('chains 3+1', lambda: systems.chains(3, 1), 5.0),
+    ('Jordan +-1.5i, 2', lambda: systems.oscillator_jordan(1.5, 2), 5.0),
+    ('mixed spectrum (n = 6)', systems.mixed_single, 5.0),
 ])
 @pytest.mark.slow
 def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
@@ -198,35 +198,35 @@ def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
     assert 2 * d.n * d.gamma0 * points[0] @ d.ple.P(d.gamma0) @ points[0] == pytest.approx(4.0, rel=1e-9)
     for x0 in points:
         m = simulate(d, x0).metrics
-        assert m["x_norm_T_rel"] <= 1e-6, (name, x0)
-        assert m["u_max"] <= d.system.u_max * (1 + 1e-12), (name, x0)
+        assert m['x_norm_T_rel'] <= 1e-6, (name, x0)
+        assert m['u_max'] <= d.system.u_max * (1 + 1e-12), (name, x0)
 
 
 def test_a_failed_numerical_step_is_a_design_error_naming_it(monkeypatch):
     def broken(*args, **kwargs):
-        raise np.linalg.LinAlgError("Matrix is not positive definite")
+        raise np.linalg.LinAlgError('Matrix is not positive definite')
     A, B = systems.mixed_single()
-    monkeypatch.setattr(ple_mod, "_solve_unit", broken)
-    with pytest.raises(DesignError, match=r"the design failed computing gamma0 .*not positive"):
+    monkeypatch.setattr(ple_mod, '_solve_unit', broken)
+    with pytest.raises(DesignError, match=r'the design failed computing gamma0 .*not positive'):
         design(A=A, B=B, omega=Ball(1.0))
 
 
 @pytest.mark.integration  # runs the ptstab command line
 def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
     A, B = systems.chain(3)
-    f = tmp_path / "chain3.yaml"
-    f.write_text("/**:\n  ros__parameters:\n"
-                 f"    A: {A.ravel().tolist()}\n    B: {B.ravel().tolist()}\n    D: 1.0\n")
-    run = subprocess.run([sys.executable, "-m", "ptstab_ros.cli", "simulate", "--params-file",
-                          str(f), "--json"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    f = tmp_path / 'chain3.yaml'
+    f.write_text('/**:\n  ros__parameters:\n'
+                 f'    A: {A.ravel().tolist()}\n    B: {B.ravel().tolist()}\n    D: 1.0\n')
+    run = subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'simulate', '--params-file',
+                          str(f), '--json'], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     out = json.loads(run.stdout)
-    assert out["x0_source"] == "the point where Omega touches E(gamma0)"
-    assert np.linalg.norm(out["x0"]) == pytest.approx(1.0, rel=1e-12)
-    assert out["x_norm_T_rel"] <= 1e-6 and out["u_max"] <= 1.0
-    text = subprocess.run([sys.executable, "-m", "ptstab_ros.cli", "simulate", "--params-file",
+    assert out['x0_source'] == 'the point where Omega touches E(gamma0)'
+    assert np.linalg.norm(out['x0']) == pytest.approx(1.0, rel=1e-12)
+    assert out['x_norm_T_rel'] <= 1e-6 and out['u_max'] <= 1.0
+    text = subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'simulate', '--params-file',
                            str(f)], cwd=REPO, capture_output=True, text=True, timeout=300)
-    assert text.returncode == 0 and "no x0 given" in text.stderr
+    assert text.returncode == 0 and 'no x0 given' in text.stderr
 
 
 @pytest.mark.slow
@@ -238,5 +238,5 @@ def test_twenty_state_three_input_design_is_invariant_under_rotation():
     Ar, Br, _ = systems.rotated(A, B, seed=7)
     base = design(A=A, B=B, omega=Ball(1.0))
     rot = design(A=Ar, B=Br, omega=Ball(1.0))
-    for key in ("gamma0", "delta_c", "T_f"):
+    for key in ('gamma0', 'delta_c', 'T_f'):
         assert getattr(rot, key) == pytest.approx(getattr(base, key), rel=1e-9), key

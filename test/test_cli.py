@@ -4,141 +4,140 @@ import json
 import subprocess
 import sys
 
-import pytest
-
 from conftest import PAPER_EXAMPLE, REPO
+import pytest
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
 
 
 def ptstab(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "ptstab_ros.cli", *args], cwd=REPO,
+    return subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout)
 
 
 def test_design_json_keys_exactly():
-    r = ptstab("design", "--params-file", str(PAPER_EXAMPLE), "--json")
+    r = ptstab('design', '--params-file', str(PAPER_EXAMPLE), '--json')
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["n", "m", "gamma0", "T_f", "T_theorem2", "T", "T_c", "gamma_c", "delta_c",
-                         "sample_time", "epsilon", "epsilon_certified", "eta", "eta_max",
-                         "x_Tc_bound"]
+    assert list(out) == ['n', 'm', 'gamma0', 'T_f', 'T_theorem2', 'T', 'T_c', 'gamma_c', 'delta_c',
+                         'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max',
+                         'x_Tc_bound']
     # continuous-time certificate of the proof (Theorem 2, Remark 2) for T_c = T - 0.2 s
-    assert out["sample_time"] == 0.0 and out["epsilon"] is None
-    assert 5e-5 < out["epsilon_certified"] < 2e-4 and out["eta_max"] is None
+    assert out['sample_time'] == 0.0 and out['epsilon'] is None
+    assert 5e-5 < out['epsilon_certified'] < 2e-4 and out['eta_max'] is None
     # gamma0: 0 in the file = the largest admissible, 0.085693 (the paper prints 0.0856)
-    assert int(out["gamma0"] * 1e4) == 856 and out["T"] == 64.0 and out["T_f"] < 63.74
+    assert int(out['gamma0'] * 1e4) == 856 and out['T'] == 64.0 and out['T_f'] < 63.74
 
 
 def test_design_overrides():
-    r = ptstab("design", "--params-file", str(PAPER_EXAMPLE), "--json", "--D", "2", "--gamma0", "0.0466")
+    r = ptstab('design', '--params-file', str(PAPER_EXAMPLE), '--json', '--D', '2', '--gamma0', '0.0466')
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["T"] == 108.0
-    r = ptstab("design", "--json", "--param", "schedule=reciprocal")
+    assert json.loads(r.stdout)['T'] == 108.0
+    r = ptstab('design', '--json', '--param', 'schedule=reciprocal')
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["T"] == 101.0   # Theorem 2: (2n + delta_c)/(2n gamma0) = 100.6
+    assert json.loads(r.stdout)['T'] == 101.0   # Theorem 2: (2n + delta_c)/(2n gamma0) = 100.6
 
 
 def test_simulate_json_and_plot(tmp_path):
-    png = tmp_path / "run.png"
-    r = ptstab("simulate", "--params-file", str(PAPER_EXAMPLE), "--json", "--plot", str(png))
+    png = tmp_path / 'run.png'
+    r = ptstab('simulate', '--params-file', str(PAPER_EXAMPLE), '--json', '--plot', str(png))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source",
-                         "sample_time", "epsilon", "epsilon_certified", "eta", "eta_max",
-                         "x_Tc_bound", "T", "T_c", "gamma_c"]
-    assert out["x0"] == [0.5, -0.5, 0.5, -0.5] and out["x0_source"] == "given"
-    assert out["u_max"] <= 1.0 and out["x_norm_T"] <= 1e-8
+    assert list(out) == ['u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source',
+                         'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max',
+                         'x_Tc_bound', 'T', 'T_c', 'gamma_c']
+    assert out['x0'] == [0.5, -0.5, 0.5, -0.5] and out['x0_source'] == 'given'
+    assert out['u_max'] <= 1.0 and out['x_norm_T'] <= 1e-8
     assert png.stat().st_size > 10_000
-    r = ptstab("simulate", "--json", "--law", "song2017", "--x0", "1.5,-1.5,1.5,-1.5",
-               "--D", "3", "--gamma0", "0.032")
+    r = ptstab('simulate', '--json', '--law', 'song2017', '--x0', '1.5,-1.5,1.5,-1.5',
+               '--D', '3', '--gamma0', '0.032')
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert set(out) == {"u_max", "E_u", "x_norm_T", "x_norm_T_rel", "x0", "x0_source", "U_max",
-                        "E_U", "sample_time", "epsilon", "epsilon_certified", "eta", "T", "T_c",
-                        "gamma_c"} and out["U_max"] > 1.0
-    assert out["epsilon_certified"] is None   # no certificate for song2017
+    assert set(out) == {'u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source', 'U_max',
+                        'E_U', 'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'T', 'T_c',
+                        'gamma_c'} and out['U_max'] > 1.0
+    assert out['epsilon_certified'] is None   # no certificate for song2017
 
 
 def test_design_sample_time_and_epsilon():
-    r = ptstab("design", "--sample-time", "0.02", "--epsilon", "1e-5", "--json")
+    r = ptstab('design', '--sample-time', '0.02', '--epsilon', '1e-5', '--json')
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["sample_time"] == 0.02 and out["epsilon"] == 1e-5
-    assert out["epsilon_certified"] <= 1e-5 and 0 <= out["eta"] <= out["eta_max"]
-    assert out["T"] == int(out["T"]) and out["T_c"] < out["T"]
+    assert out['sample_time'] == 0.02 and out['epsilon'] == 1e-5
+    assert out['epsilon_certified'] <= 1e-5 and 0 <= out['eta'] <= out['eta_max']
+    assert out['T'] == int(out['T']) and out['T_c'] < out['T']
 
 
 def test_simulate_dt_alone_designs_for_the_rate():
-    r = ptstab("simulate", "--dt", "0.02", "--json")
+    r = ptstab('simulate', '--dt', '0.02', '--json')
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["sample_time"] == 0.02
-    assert out["x_norm_T_rel"] <= out["epsilon_certified"] < 1e-2
+    assert out['sample_time'] == 0.02
+    assert out['x_norm_T_rel'] <= out['epsilon_certified'] < 1e-2
 
 
 def test_impossible_request_exit_2_names_what_would_work():
-    r = ptstab("design", "--sample-time", "0.02", "--epsilon", "1e-6", "--eta", "5", "--T", "64")
+    r = ptstab('design', '--sample-time', '0.02', '--epsilon', '1e-6', '--eta', '5', '--T', '64')
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "epsilon = 1e-06 needs T >= " in lines[0], r.stderr
+    assert len(lines) == 1 and 'epsilon = 1e-06 needs T >= ' in lines[0], r.stderr
 
 
-@pytest.mark.parametrize("args,message", [
-    (["design", "--param", "T=10"], "T = 10 is below the certified bound"),
-    (["design", "--D", "-1"], "D (radius of the initial ball) must be a finite number > 0"),
-    (["design", "--param", "A=[0,0,0,0]", "--param", "n=2", "--param", "B=[1,1]"], "not controllable"),
-    (["design", "--param", "law=pid"], "unknown law 'pid'"),
-    (["design", "--params-file", "/nonexistent/file.yaml"], "cannot read parameter file"),
-    (["simulate", "--x0", "1,2"], "x0 must have n = 4 entries, got 2"),
-    (["design", "--eta", "-2"], "eta must be >= 0"),
-    (["design", "--epsilon", "2"], "epsilon must satisfy 0 < epsilon < 1"),
-    (["design", "--sample-time", "-1"], "sample_time must be >= 0"),
+@pytest.mark.parametrize('args,message', [
+    (['design', '--param', 'T=10'], 'T = 10 is below the certified bound'),
+    (['design', '--D', '-1'], 'D (radius of the initial ball) must be a finite number > 0'),
+    (['design', '--param', 'A=[0,0,0,0]', '--param', 'n=2', '--param', 'B=[1,1]'], 'not controllable'),
+    (['design', '--param', 'law=pid'], "unknown law 'pid'"),
+    (['design', '--params-file', '/nonexistent/file.yaml'], 'cannot read parameter file'),
+    (['simulate', '--x0', '1,2'], 'x0 must have n = 4 entries, got 2'),
+    (['design', '--eta', '-2'], 'eta must be >= 0'),
+    (['design', '--epsilon', '2'], 'epsilon must satisfy 0 < epsilon < 1'),
+    (['design', '--sample-time', '-1'], 'sample_time must be >= 0'),
 ])
 def test_bad_input_exit_2_one_line(args, message):
     r = ptstab(*args)
     assert r.returncode == 2
     lines = [l for l in r.stderr.splitlines() if l.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr
-    assert "Traceback" not in r.stderr
+    assert 'Traceback' not in r.stderr
 
 
 def test_reproduce_json_and_files(tmp_path):
-    r = ptstab("reproduce", "--out", str(tmp_path), "--json", timeout=600)
+    r = ptstab('reproduce', '--out', str(tmp_path), '--json', timeout=600)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["D", "gamma0", "T_f", "T", "T_c", "gamma_c", "delta_c", "u_max", "E_u",
-                         "U2_max", "E_U2"]
-    assert out["T"] == [64.0, 108.0, 150.0, 192.0]
-    assert all(abs(a - b) <= 0.01 for a, b in zip(out["T_f"], [63.74, 107.38, 149.97, 191.85]))
-    assert all(u <= 1.0 for u in out["u_max"])
+    assert list(out) == ['D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
+                         'U2_max', 'E_U2']
+    assert out['T'] == [64.0, 108.0, 150.0, 192.0]
+    assert all(abs(a - b) <= 0.01 for a, b in zip(out['T_f'], [63.74, 107.38, 149.97, 191.85]))
+    assert all(u <= 1.0 for u in out['u_max'])
     # the paper's text on Table 2: U2_max < u_max for D = 1, above 1 for D = 3 and 4, and
     # E_U2 > E_u for D = 3 and 4
-    assert out["U2_max"][0] < out["u_max"][0]
-    assert out["U2_max"][2] > 1.0 and out["U2_max"][3] > 1.0
-    assert out["E_U2"][2] > out["E_u"][2] and out["E_U2"][3] > out["E_u"][3]
-    for name in ("tables.md", "fig1_delta.png", "fig2_xie_zhou.png", "fig3_song.png", "reproduce.json"):
+    assert out['U2_max'][0] < out['u_max'][0]
+    assert out['U2_max'][2] > 1.0 and out['U2_max'][3] > 1.0
+    assert out['E_U2'][2] > out['E_u'][2] and out['E_U2'][3] > out['E_u'][3]
+    for name in ('tables.md', 'fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png', 'reproduce.json'):
         assert (tmp_path / name).stat().st_size > 500
-    text = (tmp_path / "tables.md").read_text()
-    assert "63.74 \\| 63.735" in text
+    text = (tmp_path / 'tables.md').read_text()
+    assert '63.74 \\| 63.735' in text
 
 
 def test_readme_certificate_block_runs():
     """README's `ptstab design --sample-time` block: every command runs, the first as quoted."""
     import re
-    readme = (REPO / "README.md").read_text()
-    blocks = [b for b in re.findall(r"^```[a-z]*\n(.*?)^```", readme, re.S | re.M)
-              if "ptstab design --sample-time" in b]
+    readme = (REPO / 'README.md').read_text()
+    blocks = [b for b in re.findall(r'^```[a-z]*\n(.*?)^```', readme, re.S | re.M)
+              if 'ptstab design --sample-time' in b]
     assert len(blocks) == 1
-    lines = [line.split("#", 1)[0].split() for line in blocks[0].strip().splitlines()]
+    lines = [line.split('#', 1)[0].split() for line in blocks[0].strip().splitlines()]
     outputs = []
     for words in lines:
-        assert words[0] == "ptstab"
+        assert words[0] == 'ptstab'
         r = ptstab(*words[1:])
         assert r.returncode == 0, r.stderr
         outputs.append(json.loads(r.stdout))
     first = outputs[0]
-    assert first["T_c"] == 61.7 and f"{first['epsilon_certified']:.2g}" == "0.00027"
-    assert outputs[1]["epsilon_certified"] <= 1e-5
-    assert outputs[2]["x_norm_T_rel"] <= outputs[2]["epsilon_certified"]
+    assert first['T_c'] == 61.7 and f"{first['epsilon_certified']:.2g}" == '0.00027'
+    assert outputs[1]['epsilon_certified'] <= 1e-5
+    assert outputs[2]['x_norm_T_rel'] <= outputs[2]['epsilon_certified']

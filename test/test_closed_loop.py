@@ -11,10 +11,9 @@ import sys
 import textwrap
 import time
 
+from conftest import PAPER_EXAMPLE
 import numpy as np
 import pytest
-
-from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
@@ -28,7 +27,7 @@ PINGPONG_ROUND_TRIPS = 3000
 
 # A bare rclpy ping-pong between two processes with the loop's message types and QoS: the
 # ceiling for a lockstep loop on this machine, measured in the same run for comparison.
-_PINGPONG = textwrap.dedent('''
+_PINGPONG = textwrap.dedent("""
     import array, sys, time
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -66,7 +65,7 @@ _PINGPONG = textwrap.dedent('''
         while done[0] <= count:
             rclpy.spin_once(node, timeout_sec=1.0)
         print(count / (time.monotonic() - done[1]))
-''')
+""")
 
 
 def pingpong_rate(env: dict[str, str]) -> float:

@@ -7,10 +7,9 @@ import json
 import math
 import re
 
+from conftest import PAPER_EXAMPLE
 import numpy as np
 import pytest
-
-from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess, run_node
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
@@ -70,12 +69,12 @@ class Peer:
 
     def __init__(self, ros) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
+        from ptstab_ros.protocol import DESIGN_QOS
+        from ptstab_ros.protocol import PEER_QOS as QOS
         from rcl_interfaces.srv import SetParameters
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
-
-        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS as QOS
         self.ros = ros
         self.JointState = JointState
         self.node = ros.node('controller_peer')

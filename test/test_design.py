@@ -4,20 +4,19 @@ import json
 import math
 
 import numpy as np
+from paper_reference import A, B, H_eigenvalues, P_exact, TABLE1
+from ptstab_ros.core.design import Ball, Design, design, Ellipsoid, PointSet
+from ptstab_ros.core.system import AssumptionError, DesignError
 import pytest
 from scipy.integrate import quad
 
-from ptstab_ros.core.design import Ball, Design, Ellipsoid, PointSet, design
-from ptstab_ros.core.system import AssumptionError, DesignError
-from paper_reference import A, B, TABLE1, H_eigenvalues, P_exact
 
-
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def paper_designs():
-    return [design(A=A, B=B, omega=Ball(D), gamma0=g0) for D, g0 in zip(TABLE1["D"], TABLE1["gamma0"])]
+    return [design(A=A, B=B, omega=Ball(D), gamma0=g0) for D, g0 in zip(TABLE1['D'], TABLE1['gamma0'])]
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def d1(paper_designs):
     return paper_designs[0]
 
@@ -29,7 +28,7 @@ def level(g, D):
 
 @pytest.mark.slow
 def test_table1_gamma0_admissible_and_to_the_printed_digits(paper_designs):
-    for d, D, g0 in zip(paper_designs, TABLE1["D"], TABLE1["gamma0"]):
+    for d, D, g0 in zip(paper_designs, TABLE1['D'], TABLE1['gamma0']):
         assert level(g0, D) <= 4.0                  # the printed gamma0: Omega(D) in E(gamma0)
         # the largest admissible: on the boundary of E, and Table 1 prints it truncated
         assert level(d.gamma0_max, D) == pytest.approx(4.0, rel=1e-10)
@@ -37,7 +36,7 @@ def test_table1_gamma0_admissible_and_to_the_printed_digits(paper_designs):
 
 
 def test_table1_T_f_and_T(paper_designs):
-    for d, T_f, T in zip(paper_designs, TABLE1["T_f"], TABLE1["T"]):
+    for d, T_f, T in zip(paper_designs, TABLE1['T_f'], TABLE1['T']):
         assert abs(d.T_f - T_f) <= 0.01
         assert d.T == T
         assert d.T_c == pytest.approx(T - 0.2)
@@ -92,7 +91,7 @@ def test_truncation_and_run_table(d1):
 
 @pytest.mark.slow
 def test_reciprocal_schedule_theorem2():
-    d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, schedule="reciprocal")
+    d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, schedule='reciprocal')
     assert d.bound == pytest.approx((8 + d.delta_c) / (8 * 0.0856))
     assert d.T == math.floor(d.bound) + 1
     for t in (0.0, 10.0, d.T_c - 1e-3):
@@ -130,40 +129,40 @@ def test_serialization_round_trip(d1):
     again = Design.from_dict(rec)
     for k, v in d1.summary().items():
         assert again.summary()[k] == v
-    assert set(rec) >= {"A", "B", "u_max", "omega", "gamma0", "T", "T_c", "eta", "delta_c",
-                        "schedule", "law", "version", "spec"}
+    assert set(rec) >= {'A', 'B', 'u_max', 'omega', 'gamma0', 'T', 'T_c', 'eta', 'delta_c',
+                        'schedule', 'law', 'version', 'spec'}
 
 
-@pytest.mark.parametrize("kwargs,exc,match", [
-    (dict(A=np.diag([0.0, -1.0]), B=[[1.0], [0.0]]), AssumptionError, "not controllable"),
-    (dict(A=[[0.3, 1], [0, 0]], B=[[0.0], [1.0]]), AssumptionError, "positive real part"),
-    (dict(A=A, B=np.ones((3, 1))), DesignError, "B must be 4x"),
-    (dict(A=A, B=[[0], [0], [np.nan], [1]]), DesignError, "non-finite"),
+@pytest.mark.parametrize('kwargs,exc,match', [
+    (dict(A=np.diag([0.0, -1.0]), B=[[1.0], [0.0]]), AssumptionError, 'not controllable'),
+    (dict(A=[[0.3, 1], [0, 0]], B=[[0.0], [1.0]]), AssumptionError, 'positive real part'),
+    (dict(A=A, B=np.ones((3, 1))), DesignError, 'B must be 4x'),
+    (dict(A=A, B=[[0], [0], [np.nan], [1]]), DesignError, 'non-finite'),
     (dict(A=A, B=B, omega=None), DesignError,
-     "omega must be an initial set .Ball, Ellipsoid or PointSet., got None"),
-    (dict(A=A, B=B, omega=1.0), DesignError, "omega must be an initial set"),
+     'omega must be an initial set .Ball, Ellipsoid or PointSet., got None'),
+    (dict(A=A, B=B, omega=1.0), DesignError, 'omega must be an initial set'),
 ])
 def test_bad_design_inputs(kwargs, exc, match):
     with pytest.raises(exc, match=match):
         design(**kwargs)
 
 
-@pytest.mark.parametrize("D", [0.0, -1.0, math.nan, math.inf])
+@pytest.mark.parametrize('D', [0.0, -1.0, math.nan, math.inf])
 def test_bad_ball_radius(D):
-    with pytest.raises(DesignError, match=r"D \(radius of the initial ball\) must be a finite"
-                                          r" number > 0, got"):
+    with pytest.raises(DesignError, match=r'D \(radius of the initial ball\) must be a finite'
+                                          r' number > 0, got'):
         Ball(D)
 
 
-@pytest.mark.parametrize("kwargs,match", [
-    (dict(gamma0=0.09), r"gamma0 = 0.09 is not admissible.*largest admissible gamma0 is 0.0856"),
-    (dict(T=10.0), r"T = 10 is below the certified bound.*T_f\(gamma0\) of Remark 1 = 63.6"),
-    (dict(T=64.0, T_c=64.0), r"T_c must satisfy 0 < T_c < T = 64"),
-    (dict(eta=-1.0), "eta must be a finite number >= 0"),
-    (dict(u_max=0.0), "u_max must be a finite number > 0"),
-    (dict(law="lqr"), "unknown law 'lqr'; expected one of: xie_zhou, zhou2020, song2017"),
-    (dict(schedule="linear"), "unknown schedule 'linear'; expected one of: refined, reciprocal"),
-    (dict(law="zhou2020"), "zhou2020 needs Assumption 2"),
+@pytest.mark.parametrize('kwargs,match', [
+    (dict(gamma0=0.09), r'gamma0 = 0.09 is not admissible.*largest admissible gamma0 is 0.0856'),
+    (dict(T=10.0), r'T = 10 is below the certified bound.*T_f\(gamma0\) of Remark 1 = 63.6'),
+    (dict(T=64.0, T_c=64.0), r'T_c must satisfy 0 < T_c < T = 64'),
+    (dict(eta=-1.0), 'eta must be a finite number >= 0'),
+    (dict(u_max=0.0), 'u_max must be a finite number > 0'),
+    (dict(law='lqr'), "unknown law 'lqr'; expected one of: xie_zhou, zhou2020, song2017"),
+    (dict(schedule='linear'), "unknown schedule 'linear'; expected one of: refined, reciprocal"),
+    (dict(law='zhou2020'), 'zhou2020 needs Assumption 2'),
 ])
 @pytest.mark.slow
 def test_bad_design_parameters(kwargs, match):

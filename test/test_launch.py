@@ -9,23 +9,23 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-
 import rosproc
 
 rosproc.require_ros2_tools()
 
-import launch  # noqa: E402
-import launch_pytest  # noqa: E402
+# The launch imports come after rosproc on purpose: they need the check above.
+import launch  # noqa: E402, I100
 from launch.actions import IncludeLaunchDescription, RegisterEventHandler  # noqa: E402
 from launch.event_handlers import OnProcessExit  # noqa: E402
 from launch.launch_description_sources import PythonLaunchDescriptionSource  # noqa: E402
+import launch_pytest  # noqa: E402
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

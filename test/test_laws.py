@@ -3,15 +3,14 @@
 import math
 
 import numpy as np
+from paper_reference import A, B, P_exact
+from ptstab_ros.core.design import Ball, design, LAWS
+from ptstab_ros.core.laws import make_law, naive_law, XieZhouLaw, Zhou2020Law
+from ptstab_ros.core.system import DesignError
 import pytest
 
-from ptstab_ros.core.design import LAWS, Ball, design
-from ptstab_ros.core.laws import XieZhouLaw, Zhou2020Law, make_law, naive_law
-from ptstab_ros.core.system import DesignError
-from paper_reference import A, B, P_exact
 
-
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def d1():
     return design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
 
@@ -55,8 +54,8 @@ def test_eta_of_the_law_and_checked(d1):
     _, U0 = law0(1.0, x)
     assert d1.eta == 5.0 and law0.eta == 0.0
     assert U0[0] == pytest.approx(U5[0] * 0.5 / 5.5, rel=1e-14)
-    for bad in (-0.1, math.nan, math.inf, "fast"):
-        with pytest.raises(DesignError, match="eta must be a finite number >= 0"):
+    for bad in (-0.1, math.nan, math.inf, 'fast'):
+        with pytest.raises(DesignError, match='eta must be a finite number >= 0'):
             make_law(d1, bad)
 
 
@@ -83,7 +82,7 @@ def test_naive_law_agrees(d1):
 def test_zhou2020_on_harmonic_oscillator():
     Ah = np.array([[0.0, 1.0], [-4.0, 0.0]])
     Bh = np.array([[0.0], [1.0]])
-    d = design(A=Ah, B=Bh, omega=Ball(1.0), law="zhou2020")
+    d = design(A=Ah, B=Bh, omega=Ball(1.0), law='zhou2020')
     law = make_law(d)
     assert isinstance(law, Zhou2020Law)
     # P0 solves A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 (paper eq. PLE)
@@ -96,12 +95,12 @@ def test_zhou2020_on_harmonic_oscillator():
     u, U = law(1.0, x)
     assert np.allclose(U, -Bh.T @ d.P(d.gamma_bar(1.0)) @ x, rtol=1e-9)
     assert np.array_equal(make_law(d, 0.0)(1.0, x)[1], U)      # eta does not enter
-    assert d.schedule == "reciprocal"                            # Zhou 2020's schedule
+    assert d.schedule == 'reciprocal'                            # Zhou 2020's schedule
 
 
 def test_zhou2020_refused_for_stable_poles():
-    with pytest.raises(DesignError, match=r"zhou2020 needs Assumption 2.*-1\+1j"):
-        design(A=A, B=B, omega=Ball(1.0), law="zhou2020")
+    with pytest.raises(DesignError, match=r'zhou2020 needs Assumption 2.*-1\+1j'):
+        design(A=A, B=B, omega=Ball(1.0), law='zhou2020')
 
 
 def song_appendix_c(t, x, T):
@@ -126,10 +125,10 @@ def song_appendix_c(t, x, T):
 
 @pytest.mark.slow
 def test_song2017_matches_appendix_c(d1):
-    song = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, law="song2017")
+    song = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856, law='song2017')
     assert (song.gamma0, song.T, song.T_c) == (d1.gamma0, d1.T, d1.T_c)   # the same design
     law = make_law(song)
-    assert law.name == "song2017" and not law.saturated
+    assert law.name == 'song2017' and not law.saturated
     rng = np.random.default_rng(2)
     for t in (0.0, 10.0, 40.0, 63.0, 63.7):
         x = rng.standard_normal(4)
@@ -139,11 +138,11 @@ def test_song2017_matches_appendix_c(d1):
 def test_song2017_refused_outside_controller_form():
     A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
     B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
-    with pytest.raises(DesignError, match="song2017 applies to single-input systems in controller canonical form"):
-        design(A=A2, B=B2, omega=Ball(1.0), law="song2017")
+    with pytest.raises(DesignError, match='song2017 applies to single-input systems in controller canonical form'):
+        design(A=A2, B=B2, omega=Ball(1.0), law='song2017')
 
 
-@pytest.mark.parametrize("name", LAWS)
+@pytest.mark.parametrize('name', LAWS)
 def test_every_law_name_gives_its_law(name):
     """make_law gives the class the design's law names, with the eta asked for."""
     d = design(A=[[0.0, 1.0], [0.0, 0.0]], B=[[0.0], [1.0]], omega=Ball(1.0), law=name)

@@ -4,10 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from rosproc import NodeProcess
-from test_controller import (NS, SERVICE_TIMEOUT, STARTUP_TIMEOUT, Peer, controller_args,
-                             expected, paper_design, paper_params)  # noqa: F401 (fixtures)
+from test_controller import (
+    controller_args,
+    expected,  # noqa: F401 (fixtures)
+    NS,
+    paper_design,
+    paper_params,
+    Peer,
+    SERVICE_TIMEOUT,
+    STARTUP_TIMEOUT,
+)
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

@@ -14,14 +14,13 @@ attribution is by stamp.
 """
 from __future__ import annotations
 
+from pathlib import Path
 import random
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
 import rosproc
 from rosproc import NodeProcess
 
@@ -51,12 +50,11 @@ class Client:
     """The external parameter client: /clock in, the controller's parameter and services."""
 
     def __init__(self, ros) -> None:
+        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS
         from rcl_interfaces.srv import SetParameters
         from rosgraph_msgs.msg import Clock
         from std_msgs.msg import String
         from std_srvs.srv import Trigger
-
-        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS
         self.ros = ros
         self.node = ros.node('live_parameter_client')
         self.now = -1.0

@@ -10,14 +10,13 @@ answer latency seen by the test-side publisher. Run with ``-s`` to see the figur
 from __future__ import annotations
 
 import array
+from pathlib import Path
 import struct
 import time
-from pathlib import Path
-
-import numpy as np
-import pytest
 
 from conftest import PAPER_EXAMPLE
+import numpy as np
+import pytest
 from rosproc import NodeProcess
 from test_robustness import NS, Peer, ros_args, wall_stamp_ns
 

@@ -6,17 +6,21 @@ import math
 import subprocess
 import sys
 
-import numpy as np
-import pytest
-
 from conftest import REPO
+import numpy as np
 from paper_reference import A, B, P_exact
-from ptstab_ros.core.design import Ball, Ellipsoid, PointSet, design
+from ptstab_ros.core.design import Ball, design, Ellipsoid, PointSet
 from ptstab_ros.core.laws import make_law
-from ptstab_ros.core.margin import (StretchedLaw, boundary_directions, boundary_map, final_ratios,
-                                    observed_time, time_optimal)
-from ptstab_ros.core.system import zoh
-from ptstab_ros.core.system import DesignError
+from ptstab_ros.core.margin import (
+    boundary_directions,
+    boundary_map,
+    final_ratios,
+    observed_time,
+    StretchedLaw,
+    time_optimal,
+)
+from ptstab_ros.core.system import DesignError, zoh
+import pytest
 
 A2 = np.array([[0.0, 1.0], [0.0, 0.0]])    # the double integrator x1' = x2, x2' = u
 B2 = np.array([[0.0], [1.0]])
@@ -36,22 +40,22 @@ def double_integrator_time(x1: float, x2: float) -> float:
     return -x2 + 2.0 * math.sqrt(x2 ** 2 / 2.0 - x1)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def paper():
     return design(A=A, B=B, omega=Ball(1.0))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def paper_reciprocal():
-    return design(A=A, B=B, omega=Ball(1.0), schedule="reciprocal")
+    return design(A=A, B=B, omega=Ball(1.0), schedule='reciprocal')
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def di():
     return design(A=A2, B=B2, omega=Ball(1.0))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def di_observed(di):
     return observed_time(di, points=16)
 
@@ -107,8 +111,8 @@ def test_stretched_law_range_and_laws(paper):
         StretchedLaw(paper, paper.T + 1.0)
     with pytest.raises(ValueError, match="T' must satisfy"):
         StretchedLaw(paper, 0.1)
-    song = design(A=A, B=B, omega=Ball(1.0), law="song2017")
-    with pytest.raises(DesignError, match="saturated laws"):
+    song = design(A=A, B=B, omega=Ball(1.0), law='song2017')
+    with pytest.raises(DesignError, match='saturated laws'):
         StretchedLaw(song, 30.0)
 
 
@@ -132,8 +136,8 @@ def test_boundary_directions_and_ellipsoid():
     assert np.all(Z[np.arange(50), np.argmax(np.abs(Z), axis=1)] > 0)   # folded: x0 ~ -x0
     assert len({tuple(z) for z in np.round(Z, 12)}) == 50
     X = Z @ boundary_map(d).T
-    assert np.allclose(np.einsum("ij,jk,ik->i", X, Q, X), 1.0)
-    with pytest.raises(DesignError, match="no smooth boundary"):
+    assert np.allclose(np.einsum('ij,jk,ik->i', X, Q, X), 1.0)
+    with pytest.raises(DesignError, match='no smooth boundary'):
         boundary_map(design(A=A2, B=B2, omega=PointSet([[1.0, 0.0], [0.0, 1.0]])))
 
 
@@ -164,7 +168,7 @@ def test_observed_time_looser_epsilon_needs_less_time(di, di_observed):
 
 # --- T_optimal ----------------------------------------------------------------------------------
 @pytest.mark.slow
-@pytest.mark.parametrize("x0", [(1.0, 0.0), (0.0, 1.0), (0.3, -0.5), (2.0, -1.9), (-1.0, 0.4)])
+@pytest.mark.parametrize('x0', [(1.0, 0.0), (0.0, 1.0), (0.3, -0.5), (2.0, -1.9), (-1.0, 0.4)])
 def test_lp_brackets_the_double_integrator_closed_form(x0):
     """lower <= T* <= upper with T* = x2 + 2 sqrt(x2^2/2 + x1) (above the switching curve; the
     mirror formula below it), bracket width 1e-5 with 1000 steps. The target ||x(T)|| <= 1e-12
@@ -205,42 +209,42 @@ def test_lp_input_reaches_the_target_paper_x0():
 
 
 # --- `ptstab margin` ----------------------------------------------------------------------------
-DI_ARGS = ["--param", "A=[0,1,0,0]", "--param", "n=2", "--param", "B=[0,1]", "--x0", "1,0"]
+DI_ARGS = ['--param', 'A=[0,1,0,0]', '--param', 'n=2', '--param', 'B=[0,1]', '--x0', '1,0']
 
 
 def ptstab(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "ptstab_ros.cli", *args], cwd=REPO,
+    return subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', *args], cwd=REPO,
                           capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.mark.integration  # runs the ptstab command line
 def test_margin_cli_json_and_plot(tmp_path):
-    png = tmp_path / "margin.png"
-    r = ptstab("margin", *DI_ARGS, "--points", "12", "--json", "--plot", str(png))
+    png = tmp_path / 'margin.png'
+    r = ptstab('margin', *DI_ARGS, '--points', '12', '--json', '--plot', str(png))
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ["T_certified", "T_theorem2", "T_observed", "T_optimal", "T_optimal_x0",
-                         "worst_point", "epsilon", "points", "T", "T_observed_fail", "worst_ratio",
-                         "T_optimal_upper", "T_optimal_x0_upper", "optimal_steps", "ratios"]
-    assert out["epsilon"] == 1e-6 and out["points"] >= 12 and len(out["worst_point"]) == 2
-    assert out["T_optimal_x0"] <= 2.0 <= out["T_optimal_x0_upper"] + 1e-3   # T* = 2 for (1, 0)
-    assert out["T_optimal"] < out["T_observed"] < out["T_certified"] <= out["T"]
-    assert out["ratios"]["certified_observed"] == pytest.approx(out["T_certified"] / out["T_observed"])
+    assert list(out) == ['T_certified', 'T_theorem2', 'T_observed', 'T_optimal', 'T_optimal_x0',
+                         'worst_point', 'epsilon', 'points', 'T', 'T_observed_fail', 'worst_ratio',
+                         'T_optimal_upper', 'T_optimal_x0_upper', 'optimal_steps', 'ratios']
+    assert out['epsilon'] == 1e-6 and out['points'] >= 12 and len(out['worst_point']) == 2
+    assert out['T_optimal_x0'] <= 2.0 <= out['T_optimal_x0_upper'] + 1e-3   # T* = 2 for (1, 0)
+    assert out['T_optimal'] < out['T_observed'] < out['T_certified'] <= out['T']
+    assert out['ratios']['certified_observed'] == pytest.approx(out['T_certified'] / out['T_observed'])
     assert png.stat().st_size > 10_000
-    r = ptstab("margin", *DI_ARGS, "--points", "12")
+    r = ptstab('margin', *DI_ARGS, '--points', '12')
     assert r.returncode == 0, r.stderr
-    assert "T_observed" in r.stdout and "ratios" in r.stdout
+    assert 'T_observed' in r.stdout and 'ratios' in r.stdout
 
 
-@pytest.mark.parametrize("args,message", [
-    (["--points", "0"], "--points and --steps must be >= 1"),
-    (["--param", "omega=points", "--param", "omega_points=[1,0,0,1]"], "no smooth boundary"),
-    (["--param", "law=song2017"], "saturated laws"),
-    (["--epsilon", "2"], "epsilon must be in (0, 1)"),
+@pytest.mark.parametrize('args,message', [
+    (['--points', '0'], '--points and --steps must be >= 1'),
+    (['--param', 'omega=points', '--param', 'omega_points=[1,0,0,1]'], 'no smooth boundary'),
+    (['--param', 'law=song2017'], 'saturated laws'),
+    (['--epsilon', '2'], 'epsilon must be in (0, 1)'),
 ])
 @pytest.mark.integration  # runs the ptstab command line
 def test_margin_cli_bad_input_exit_2_one_line(args, message):
-    r = ptstab("margin", *DI_ARGS, *args)
+    r = ptstab('margin', *DI_ARGS, *args)
     assert r.returncode == 2
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr

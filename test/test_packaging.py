@@ -2,16 +2,15 @@
 """Packaging: colcon builds the package; executables resolve as `ros2 run` resolves them."""
 from __future__ import annotations
 
+from importlib.metadata import distribution, PackageNotFoundError
 import os
+from pathlib import Path
 import subprocess
 import sys
-from importlib.metadata import PackageNotFoundError, distribution
-from pathlib import Path
-
-import pytest
 
 from conftest import PAPER_EXAMPLE, REPO
-from rosproc import PACKAGE, child_env, package_prefix, resolve_executable, run_node
+import pytest
+from rosproc import child_env, PACKAGE, package_prefix, resolve_executable, run_node
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 import re
 
-import numpy as np
-import pytest
-from scipy.linalg import expm
-
 from conftest import PAPER_EXAMPLE
-from plant_sim.integrator import ZOHPlant, as_matrix, infer_dimensions, zoh_matrices
+import numpy as np
+from plant_sim.integrator import as_matrix, infer_dimensions, zoh_matrices, ZOHPlant
+import pytest
 from rosproc import NodeProcess, run_node
+from scipy.linalg import expm
 
 A_PAPER = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -2, -2]], dtype=float)
 B_PAPER = np.array([[0.0], [0.0], [0.0], [1.0]])

@@ -1,18 +1,17 @@
 # SPDX-License-Identifier: Apache-2.0
 """Nested PLEs (Theorem 1) against the paper's explicit polynomial P(gamma) of Section 4."""
 import numpy as np
-import pytest
-
-from ptstab_ros.core.ple import NestedPLE, naive_P
+from paper_reference import A, B, dP_central, dP_exact, P_exact
+from ptstab_ros.core.ple import naive_P, NestedPLE
 from ptstab_ros.core.system import LinearSystem
-from paper_reference import A, B, P_exact, dP_central, dP_exact
+import pytest
 
 
 def rel(M, E):
     return np.linalg.norm(M - E) / np.linalg.norm(E)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def ple():
     return NestedPLE(LinearSystem(A, B))
 
@@ -45,7 +44,7 @@ def test_naive_solve_is_what_the_care_is_for():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+@pytest.mark.parametrize('seed', [0, 1, 2, 3, 4])
 def test_similarity_transformed_example(seed):
     """x = S^-1 x': A' = S A S^-1, B' = S B, exact answer S^-T P S^-1."""
     S = random_similarity(seed)

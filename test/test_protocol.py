@@ -6,13 +6,16 @@ independent ``rosbags`` CDR deserializer read the bytes back into the fields tha
 """
 
 import numpy as np
+from ptstab_ros.protocol import (
+    DesignRecord,
+    DesignRecordError,
+    JointStateReader,
+    SerializedJointState,
+)
 import pytest
 from rclpy.serialization import deserialize_message
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import JointState
-
-from ptstab_ros.protocol import (DesignRecord, DesignRecordError, JointStateReader,
-                                 SerializedJointState)
 
 TYPESTORE = get_typestore(Stores.ROS2_JAZZY)
 RNG = np.random.default_rng(7)

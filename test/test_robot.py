@@ -8,13 +8,12 @@ the recording must pass ``ptstab check``.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
-
 import rosproc
 from rosproc import NodeProcess, run_node
 

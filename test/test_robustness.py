@@ -10,19 +10,18 @@ from __future__ import annotations
 import array
 import json
 import math
+from pathlib import Path
 import re
 import signal
 import subprocess
 import time
-import warnings
-from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
+import warnings
 
+from conftest import PAPER_EXAMPLE
 import numpy as np
 import pytest
-
 import rosproc
-from conftest import PAPER_EXAMPLE
 from rosproc import NodeProcess
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
@@ -92,11 +91,11 @@ class Peer:
     def __init__(self, ros: rosproc.RosContext, namespace: str = '', status: bool = True,
                  name: str = 'robustness_peer') -> None:
         from diagnostic_msgs.msg import DiagnosticArray
+        from ptstab_ros.protocol import DESIGN_QOS
+        from ptstab_ros.protocol import PEER_QOS as QOS
         from rcl_interfaces.srv import GetParameters, SetParameters
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
-
-        from ptstab_ros.protocol import DESIGN_QOS, PEER_QOS as QOS
         self.ros = ros
         self.JointState = JointState
         self.node = ros.node(name, namespace=namespace)
@@ -631,9 +630,8 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig,
     The burst is what broke rclpy's own handling: a KeyboardInterrupt raised inside the
     shutdown work, or inside rclpy's Task constructor (a traceback from Task.__del__).
     """
-    from rosbags.highlevel import AnyReader
-
     from ptstab_ros.mcap_reader import read_run
+    from rosbags.highlevel import AnyReader
     params = realtime_params(tmp_path)
     output = tmp_path / 'run.mcap'
     peer = Peer(ros, status=False)

@@ -10,16 +10,15 @@ Each test's daemon (one per ROS_DOMAIN_ID) is stopped at its end.
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import shlex
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
-
 import rosproc
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).

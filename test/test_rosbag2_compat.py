@@ -6,14 +6,13 @@ of ros2/rosbag2): profile, schemas, channel metadata, the ``rosbag2`` metadata r
 from __future__ import annotations
 
 import json
+from pathlib import Path
 import re
 import sys
-from pathlib import Path
 
 import pytest
-import yaml
-
 from rosproc import NodeProcess, run_node
+import yaml
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

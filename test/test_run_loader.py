@@ -9,18 +9,17 @@ version 1 (no stamp) leaves only the arrival order.
 """
 from pathlib import Path
 
-import numpy as np
-import pytest
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import JointState
-
 from conftest import copy_messages
-from ptstab_ros.check import RECOMPUTE_TOL, analyze_run
+import numpy as np
+from ptstab_ros.check import analyze_run, RECOMPUTE_TOL
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.mcap_reader import read_run
 from ptstab_ros.mcap_writer import McapRunWriter
-from ptstab_ros.protocol import DesignRecord, cdr_stamp_ns, maneuver_time
+from ptstab_ros.protocol import cdr_stamp_ns, DesignRecord, maneuver_time
 from ptstab_ros.run_loader import load_run
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
 
 FIXTURE = Path(__file__).resolve().parent / 'data' / 'two_di_dt0.02.mcap'
 K = 300

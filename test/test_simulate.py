@@ -1,16 +1,15 @@
 # SPDX-License-Identifier: Apache-2.0
 """Offline closed loop: the paper's claims on its example and on systems beyond it."""
 import numpy as np
-import pytest
-
-from ptstab_ros.core.design import Ball, Ellipsoid, design
-from ptstab_ros.core.simulate import simulate, zoh
 from paper_reference import A, B
+from ptstab_ros.core.design import Ball, design, Ellipsoid
+from ptstab_ros.core.simulate import simulate, zoh
+import pytest
 
 X0 = 0.5 * np.array([1.0, -1.0, 1.0, -1.0])
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope='module')
 def paper_run():
     d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
     return d, simulate(d, X0)
@@ -21,7 +20,7 @@ def test_paper_example_claims(paper_run):
     d, r = paper_run
     assert np.all(np.abs(r.u) <= 1.0)
     m = r.metrics
-    assert m["x_norm_T_rel"] <= 1e-8                       # converged at T
+    assert m['x_norm_T_rel'] <= 1e-8                       # converged at T
     before = r.t < d.T
     assert np.all(np.linalg.norm(r.x[before], axis=1) > 0)  # exact: not zero before T
     after = r.t >= d.T_c
@@ -33,9 +32,9 @@ def test_paper_example_claims(paper_run):
 def test_sampled_loop_agrees_with_continuous(paper_run):
     d, r = paper_run
     s = simulate(d, X0, dt=1e-3)
-    assert s.metrics["E_u"] == pytest.approx(r.metrics["E_u"], rel=1e-2)
-    assert s.metrics["u_max"] == pytest.approx(r.metrics["u_max"], rel=1e-2)
-    assert s.metrics["x_norm_T_rel"] <= 1e-8
+    assert s.metrics['E_u'] == pytest.approx(r.metrics['E_u'], rel=1e-2)
+    assert s.metrics['u_max'] == pytest.approx(r.metrics['u_max'], rel=1e-2)
+    assert s.metrics['x_norm_T_rel'] <= 1e-8
 
 
 @pytest.mark.slow
@@ -45,11 +44,11 @@ def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_run):
     assert d.eta == 5.0
     assert d.sampled_spectral_radius(1e-3) < 1.0 < d.sampled_spectral_radius(2e-3)
     bad = simulate(d, X0, dt=2e-3)
-    assert bad.metrics["x_norm_T_rel"] > 1e-6           # radius > 1: no convergence
+    assert bad.metrics['x_norm_T_rel'] > 1e-6           # radius > 1: no convergence
     # eta = 0: a smaller frozen gain, stable at 10 ms (radius < 1), and the run converges
     assert d.sampled_spectral_radius(1e-2, eta=0.0) < 1.0 and d.max_sample_time(0.0) > 1e-2
     good = simulate(d, X0, dt=1e-2, eta=0.0)
-    assert good.metrics["x_norm_T_rel"] <= 1e-8 and np.all(np.abs(good.u) <= 1.0)
+    assert good.metrics['x_norm_T_rel'] <= 1e-8 and np.all(np.abs(good.u) <= 1.0)
     assert np.linalg.norm(good.x[-1]) < np.linalg.norm(good.x[np.argmin(abs(good.t - d.T_c))])
 
 
@@ -67,27 +66,27 @@ def transformed_paper(seed=5):
 
 
 SYSTEMS = {
-    "double_integrator": (np.array([[0, 1], [0, 0.0]]), np.array([[0], [1.0]]), np.array([1.0, -0.5]), ["xie_zhou", "zhou2020"]),
-    "harmonic_oscillator": (np.array([[0, 1], [-4, 0.0]]), np.array([[0], [1.0]]), np.array([0.6, 0.5]), ["xie_zhou", "zhou2020"]),
-    "two_input": (np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]]),
-                  np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]]), np.array([0.5, 0.3, -0.4, 0.2]), ["xie_zhou"]),
-    "stable_real_pole": (np.array([[-1, 1, 0], [0, 0, 1], [0, 0, 0.0]]), np.array([[0], [0], [1.0]]),
-                         np.array([0.5, -0.5, 0.5]), ["xie_zhou"]),
-    "transformed_paper": (*transformed_paper(), ["xie_zhou"]),
+    'double_integrator': (np.array([[0, 1], [0, 0.0]]), np.array([[0], [1.0]]), np.array([1.0, -0.5]), ['xie_zhou', 'zhou2020']),
+    'harmonic_oscillator': (np.array([[0, 1], [-4, 0.0]]), np.array([[0], [1.0]]), np.array([0.6, 0.5]), ['xie_zhou', 'zhou2020']),
+    'two_input': (np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]]),
+                  np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]]), np.array([0.5, 0.3, -0.4, 0.2]), ['xie_zhou']),
+    'stable_real_pole': (np.array([[-1, 1, 0], [0, 0, 1], [0, 0, 0.0]]), np.array([[0], [0], [1.0]]),
+                         np.array([0.5, -0.5, 0.5]), ['xie_zhou']),
+    'transformed_paper': (*transformed_paper(), ['xie_zhou']),
 }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(SYSTEMS))
+@pytest.mark.parametrize('name', sorted(SYSTEMS))
 def test_beyond_the_paper_converges_by_T(name):
     Am, Bm, x0, laws = SYSTEMS[name]
-    omega = Ball(1.0) if name != "transformed_paper" else Ball(float(np.linalg.norm(x0)))
+    omega = Ball(1.0) if name != 'transformed_paper' else Ball(float(np.linalg.norm(x0)))
     for law in laws:
         d = design(A=Am, B=Bm, omega=omega, law=law)
         r = simulate(d, x0)
         assert np.all(np.abs(r.u) <= 1.0 + 1e-15), (name, law)
-        assert r.metrics["x_norm_T_rel"] <= 1e-5, (name, law, r.metrics)
-        assert r.metrics["min_x_norm_before_T"] > 0
+        assert r.metrics['x_norm_T_rel'] <= 1e-5, (name, law, r.metrics)
+        assert r.metrics['min_x_norm_before_T'] > 0
 
 
 @pytest.mark.slow
@@ -96,4 +95,4 @@ def test_ellipsoid_initial_set_other_than_a_ball():
     d = design(A=A, B=B, omega=Ellipsoid(Q))
     x0 = np.array([0.0, 0.0, 0.0, 0.25])      # on the boundary x^T Q x = 1
     r = simulate(d, x0)
-    assert r.metrics["x_norm_T_rel"] <= 1e-8 and np.all(np.abs(r.u) <= 1.0)
+    assert r.metrics['x_norm_T_rel'] <= 1e-8 and np.all(np.abs(r.u) <= 1.0)

@@ -40,10 +40,9 @@ def test_stop_signal_is_recorded_and_wakes_without_an_exception(saved_signal_han
 
 
 def test_only_parameter_events_handlers_are_dropped(ros):
+    from ptstab_ros.spinning import drop_parameter_events_handlers
     from rclpy.event_handler import PublisherEventCallbacks
     from std_msgs.msg import String
-
-    from ptstab_ros.spinning import drop_parameter_events_handlers
     node = ros.node('spinning_test')
     matched = PublisherEventCallbacks(matched=lambda _info: None, use_default_callbacks=False)
     mine = node.create_publisher(String, 'mine', 10, event_callbacks=matched)

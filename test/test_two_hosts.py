@@ -14,19 +14,18 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import time
-from pathlib import Path
 from typing import Iterator
 
 import numpy as np
 import pytest
-
 import rosproc
 from rosproc import NodeProcess
-from test_robustness import DOUBLE_INTEGRATOR, NS, make_design, ros_args, write_params
+from test_robustness import DOUBLE_INTEGRATOR, make_design, NS, ros_args, write_params
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
@@ -36,7 +35,7 @@ ADDRESSES = ('10.213.0.1/24', '10.213.0.2/24')
 
 # Runs inside namespace A: prints one JSON line per diagnostics status, design record and
 # every 10th state, so the test (in the root namespace) can read them.
-READER = r'''
+READER = r"""
 import json, sys, time
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -76,7 +75,7 @@ try:
     rclpy.spin(node)
 except (KeyboardInterrupt, ExternalShutdownException):
     pass
-'''
+"""
 
 
 def _ip(*args: str) -> None:

@@ -17,8 +17,8 @@ eta when it is not given.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field, replace
+import math
 from typing import Any
 
 import numpy as np

@@ -8,7 +8,7 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["PiecewiseChebyshev"]
+__all__ = ['PiecewiseChebyshev']
 
 
 def _cheb_points(degree: int) -> NDArray:
@@ -54,7 +54,7 @@ class PiecewiseChebyshev:
             tol: float = 1e-13, groups: Sequence[slice] | None = None, max_segments: int = 4096,
             min_width: float = 0.0, initial: Sequence[float] | None = None,
             noise_floor: float = 1e-9,
-            column_scale: Callable[[NDArray], NDArray] | None = None) -> "PiecewiseChebyshev":
+            column_scale: Callable[[NDArray], NDArray] | None = None) -> 'PiecewiseChebyshev':
         x = _cheb_points(degree)
         pending = [(lo, hi, np.inf) for lo, hi in
                    (zip(initial[:-1], initial[1:]) if initial else [(a, b)])]
@@ -68,7 +68,7 @@ class PiecewiseChebyshev:
             tail = 0.0
             if column_scale is not None:
                 scale = np.max(column_scale(vals), axis=0)
-                with np.errstate(divide="ignore", invalid="ignore"):
+                with np.errstate(divide='ignore', invalid='ignore'):
                     rel = np.where(scale > 0, np.max(np.abs(c[-3:]), axis=0) / scale, 0.0)
                 tail = float(np.max(rel))
             else:
@@ -121,7 +121,7 @@ class PiecewiseChebyshev:
     def many(self, s: NDArray) -> NDArray:
         """Vectorized evaluation at many points (for plots and tables)."""
         s = np.clip(np.asarray(s, float), self._lo, self._hi)
-        idx = np.clip(np.searchsorted(self.breaks, s, side="right") - 1, 0, self.segments - 1)
+        idx = np.clip(np.searchsorted(self.breaks, s, side='right') - 1, 0, self.segments - 1)
         lo = np.array(self.breaks)[idx]
         hi = np.array(self.breaks)[idx + 1]
         x = (2.0 * s - lo - hi) / (hi - lo)
@@ -131,9 +131,9 @@ class PiecewiseChebyshev:
             T[1] = x
         for j in range(2, self.degree + 1):
             T[j] = 2.0 * x * T[j - 1] - T[j - 2]
-        return np.einsum("j...,...jc->...c", T, self.coefs[idx])
+        return np.einsum('j...,...jc->...c', T, self.coefs[idx])
 
-    def integral(self) -> "PiecewiseChebyshev":
+    def integral(self) -> 'PiecewiseChebyshev':
         """The antiderivative F(s) = integral from a to s, again piecewise Chebyshev."""
         from numpy.polynomial import chebyshev as C
         out = []

@@ -2,35 +2,35 @@
 """The certified design: gamma0 from the initial set, delta_c, f(gamma), T_f, T, T_c, gamma_c."""
 from __future__ import annotations
 
+from dataclasses import dataclass, field, replace
 import json
 import math
-from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
+import scipy.linalg as sla
 from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
-from .laws import Law, Song2017Law, XieZhouLaw, Zhou2020Law, check_eta
-from .ple import NestedPLE, delta_bar
-from .system import DesignError, LinearSystem, as_matrix, check_names, zoh
+from .laws import check_eta, Law, Song2017Law, XieZhouLaw, Zhou2020Law
+from .ple import delta_bar, NestedPLE
+from .system import as_matrix, check_names, DesignError, LinearSystem, zoh
 
 __all__ = [
-    "Omega", "Ball", "Ellipsoid", "PointSet", "omega_from_dict",
-    "DesignSpec", "Design", "design", "SCHEDULES", "LAWS", "LawDesign", "NestedPLEDesign",
-    "Song2017Design", "Zhou2020Design", "LAW_DESIGNS",
+    'Omega', 'Ball', 'Ellipsoid', 'PointSet', 'omega_from_dict',
+    'DesignSpec', 'Design', 'design', 'SCHEDULES', 'LAWS', 'LawDesign', 'NestedPLEDesign',
+    'Song2017Design', 'Zhou2020Design', 'LAW_DESIGNS',
 ]
 
-SCHEDULES = ("refined", "reciprocal")
+SCHEDULES = ('refined', 'reciprocal')
 
 
 # --- initial sets ----------------------------------------------------------------------------
 class Omega:
     """A bounded initial set; `level(M)` = max over the set of x^T M x."""
 
-    kind = ""
+    kind = ''
 
     def level(self, M: NDArray) -> float:
         raise NotImplementedError
@@ -49,11 +49,11 @@ class Ball(Omega):
     """{x : ||x|| <= D} (the paper's Omega(D))."""
 
     D: float
-    kind = "ball"
+    kind = 'ball'
 
     def __post_init__(self):
         if not (np.isfinite(self.D) and self.D > 0):
-            raise DesignError(f"D (radius of the initial ball) must be a finite number > 0, got {self.D}")
+            raise DesignError(f'D (radius of the initial ball) must be a finite number > 0, got {self.D}')
 
     def level(self, M):
         return float(self.D ** 2 * np.linalg.eigvalsh(M)[-1])
@@ -63,7 +63,7 @@ class Ball(Omega):
         return self.D * v * (1.0 if v[np.argmax(np.abs(v))] > 0 else -1.0)
 
     def to_dict(self):
-        return {"kind": "ball", "D": float(self.D)}
+        return {'kind': 'ball', 'D': float(self.D)}
 
 
 @dataclass(frozen=True)
@@ -71,17 +71,17 @@ class Ellipsoid(Omega):
     """{x : x^T Q x <= 1}, Q symmetric positive definite."""
 
     Q: NDArray
-    kind = "ellipsoid"
+    kind = 'ellipsoid'
 
     def __post_init__(self):
-        Q = as_matrix(self.Q, "omega Q")
+        Q = as_matrix(self.Q, 'omega Q')
         if Q.shape[0] != Q.shape[1]:
-            raise DesignError(f"omega Q must be square, got {Q.shape[0]}x{Q.shape[1]}")
+            raise DesignError(f'omega Q must be square, got {Q.shape[0]}x{Q.shape[1]}')
         if not np.allclose(Q, Q.T, rtol=1e-10, atol=1e-12 * np.abs(Q).max()):
-            raise DesignError("omega Q must be symmetric")
+            raise DesignError('omega Q must be symmetric')
         if np.linalg.eigvalsh(Q)[0] <= 0:
-            raise DesignError("omega Q must be positive definite (a bounded ellipsoid)")
-        object.__setattr__(self, "Q", 0.5 * (Q + Q.T))
+            raise DesignError('omega Q must be positive definite (a bounded ellipsoid)')
+        object.__setattr__(self, 'Q', 0.5 * (Q + Q.T))
 
     def level(self, M):
         C = np.linalg.cholesky(self.Q)
@@ -96,7 +96,7 @@ class Ellipsoid(Omega):
         return x * (1.0 if x[np.argmax(np.abs(x))] > 0 else -1.0)
 
     def to_dict(self):
-        return {"kind": "ellipsoid", "Q": self.Q.tolist()}
+        return {'kind': 'ellipsoid', 'Q': self.Q.tolist()}
 
 
 @dataclass(frozen=True)
@@ -107,35 +107,35 @@ class PointSet(Omega):
     """
 
     points: NDArray
-    kind = "points"
+    kind = 'points'
 
     def __post_init__(self):
         pts = np.atleast_2d(np.array(self.points, dtype=float))
         if pts.size == 0 or not np.all(np.isfinite(pts)):
-            raise DesignError("omega points must be a non-empty list of finite vectors")
+            raise DesignError('omega points must be a non-empty list of finite vectors')
         if not np.any(np.abs(pts) > 0):
-            raise DesignError("omega points must not all be the origin")
-        object.__setattr__(self, "points", pts)
+            raise DesignError('omega points must not all be the origin')
+        object.__setattr__(self, 'points', pts)
 
     def level(self, M):
-        return float(np.max(np.einsum("ij,jk,ik->i", self.points, M, self.points)))
+        return float(np.max(np.einsum('ij,jk,ik->i', self.points, M, self.points)))
 
     def touching_point(self, M):
-        return self.points[int(np.argmax(np.einsum("ij,jk,ik->i", self.points, M, self.points)))].copy()
+        return self.points[int(np.argmax(np.einsum('ij,jk,ik->i', self.points, M, self.points)))].copy()
 
     def to_dict(self):
-        return {"kind": "points", "points": self.points.tolist()}
+        return {'kind': 'points', 'points': self.points.tolist()}
 
 
 def omega_from_dict(d: dict) -> Omega:
-    kind = d.get("kind")
-    if kind == "ball":
-        return Ball(float(d["D"]))
-    if kind == "ellipsoid":
-        return Ellipsoid(np.array(d["Q"], float))
-    if kind == "points":
-        return PointSet(np.array(d["points"], float))
-    raise DesignError(f"unknown omega kind {kind!r}; expected ball, ellipsoid or points")
+    kind = d.get('kind')
+    if kind == 'ball':
+        return Ball(float(d['D']))
+    if kind == 'ellipsoid':
+        return Ellipsoid(np.array(d['Q'], float))
+    if kind == 'points':
+        return PointSet(np.array(d['points'], float))
+    raise DesignError(f'unknown omega kind {kind!r}; expected ball, ellipsoid or points')
 
 
 # --- inputs ----------------------------------------------------------------------------------
@@ -156,23 +156,23 @@ class DesignSpec:
     T_c: float | None = None
     margin: float = 0.2
     eta: float = 5.0
-    schedule: str = "refined"
-    law: str = "xie_zhou"
+    schedule: str = 'refined'
+    law: str = 'xie_zhou'
 
     def to_dict(self) -> dict:
         sysd = LinearSystem(self.A, self.B, self.u_max, check=False)
-        return {"A": sysd.A.tolist(), "B": sysd.B.tolist(), "u_max": float(self.u_max),
-                "omega": self.omega.to_dict(), "gamma0": self.gamma0, "T": self.T,
-                "T_c": self.T_c, "margin": self.margin, "eta": self.eta,
-                "schedule": self.schedule, "law": self.law}
+        return {'A': sysd.A.tolist(), 'B': sysd.B.tolist(), 'u_max': float(self.u_max),
+                'omega': self.omega.to_dict(), 'gamma0': self.gamma0, 'T': self.T,
+                'T_c': self.T_c, 'margin': self.margin, 'eta': self.eta,
+                'schedule': self.schedule, 'law': self.law}
 
     @classmethod
-    def from_dict(cls, d: dict) -> "DesignSpec":
-        return cls(A=np.array(d["A"], float), B=np.array(d["B"], float), u_max=float(d["u_max"]),
-                   omega=omega_from_dict(d["omega"]), gamma0=d.get("gamma0"), T=d.get("T"),
-                   T_c=d.get("T_c"), margin=float(d.get("margin", 0.2)),
-                   eta=float(d.get("eta", 5.0)), schedule=d.get("schedule", "refined"),
-                   law=d.get("law", "xie_zhou"))
+    def from_dict(cls, d: dict) -> 'DesignSpec':
+        return cls(A=np.array(d['A'], float), B=np.array(d['B'], float), u_max=float(d['u_max']),
+                   omega=omega_from_dict(d['omega']), gamma0=d.get('gamma0'), T=d.get('T'),
+                   T_c=d.get('T_c'), margin=float(d.get('margin', 0.2)),
+                   eta=float(d.get('eta', 5.0)), schedule=d.get('schedule', 'refined'),
+                   law=d.get('law', 'xie_zhou'))
 
 
 # --- tuning ----------------------------------------------------------------------------------
@@ -787,7 +787,7 @@ class Design:
             lo, hi = (mid, hi) if self.sampled_spectral_radius(mid, eta) < 1.0 else (lo, mid)
         return lo
 
-    def retimed(self, T: float, T_c: float, eta: float | None = None) -> "Design":
+    def retimed(self, T: float, T_c: float, eta: float | None = None) -> 'Design':
         """This design with another T, T_c (and eta): only the schedule's run table is rebuilt.
 
         P(gamma), gamma0, delta_c, f and T_f do not depend on T, so the result equals
@@ -798,9 +798,9 @@ class Design:
         spec = replace(self.spec, T=float(T), T_c=float(T_c),
                        eta=self.eta if eta is None else check_eta(eta))
         if not (np.isfinite(spec.T) and spec.T > self.bound):
-            raise DesignError(f"T = {spec.T:g} is below the certified bound {self.bound:.6g}")
+            raise DesignError(f'T = {spec.T:g} is below the certified bound {self.bound:.6g}')
         if not (np.isfinite(spec.T_c) and 0 < spec.T_c < spec.T):
-            raise DesignError(f"T_c must satisfy 0 < T_c < T = {spec.T:g}, got T_c = {spec.T_c:g}")
+            raise DesignError(f'T_c must satisfy 0 < T_c < T = {spec.T:g}, got T_c = {spec.T_c:g}')
         new = copy.copy(self)
         new.spec, new.T, new.T_c, new.eta = spec, spec.T, spec.T_c, float(spec.eta)
         new.gamma_c = new.gamma_of_t(new.T_c)

@@ -2,8 +2,8 @@
 """Control laws with one call, (t, x) -> (u, U): this paper's, Zhou 2020's and Song et al. 2017's."""
 from __future__ import annotations
 
-import math
 from bisect import bisect_right
+import math
 from math import comb, log
 from typing import TYPE_CHECKING
 

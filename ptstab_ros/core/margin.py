@@ -2,24 +2,24 @@
 """How conservative is the certificate: certified T vs the T the law needs vs the time-optimal limit."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
+import math
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
+import scipy.linalg as sla
 from scipy.optimize import linprog
 
-from .design import LAW_DESIGNS, Design
+from .design import Design, LAW_DESIGNS
 from .laws import make_law
-from .system import DesignError, as_vector, zoh
+from .system import as_vector, DesignError, zoh
 
 __all__ = [
-    "StretchedLaw", "stretched_design", "boundary_map", "touch_direction", "boundary_directions",
-    "final_ratios", "stretched_run", "ObservedTime", "observed_time", "TimeOptimal",
-    "time_optimal", "Margin", "margin",
+    'StretchedLaw', 'stretched_design', 'boundary_map', 'touch_direction', 'boundary_directions',
+    'final_ratios', 'stretched_run', 'ObservedTime', 'observed_time', 'TimeOptimal',
+    'time_optimal', 'Margin', 'margin',
 ]
 
 EPSILON = 1e-6          # ||x(T')|| <= EPSILON ||x(0)||: the target of `ptstab check`
@@ -55,13 +55,13 @@ class StretchedLaw:
     def __init__(self, design: Design, T_prime: float):
         law = make_law(design)
         if not law.saturated:
-            raise DesignError(f"the margin of the certificate is defined for the saturated laws"
+            raise DesignError(f'the margin of the certificate is defined for the saturated laws'
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
         lead = design.T - design.T_c      # the design's margin, kept for every T'
         T_prime = float(T_prime)
         if not (np.isfinite(T_prime) and lead <= T_prime <= design.T):
             raise ValueError(f"T' must satisfy T - T_c = {lead:g} <= T' <= T = {design.T:g},"
-                             f" got {T_prime:g}")
+                             f' got {T_prime:g}')
         self.design = design
         self.T = T_prime
         self.T_c = T_prime - lead
@@ -94,13 +94,13 @@ def stretched_design(design: Design, T_prime: float) -> Design:
 def boundary_map(design: Design) -> NDArray:
     """L with boundary(Omega) = {L z : ||z|| = 1}: D I for a ball, C^-T for Q = C C^T."""
     omega = design.spec.omega
-    if omega.kind == "ball":
+    if omega.kind == 'ball':
         return omega.D * np.eye(design.n)
-    if omega.kind == "ellipsoid":
+    if omega.kind == 'ellipsoid':
         C = np.linalg.cholesky(omega.Q)
         return sla.solve_triangular(C, np.eye(design.n), lower=True).T
-    raise DesignError(f"the margin of the certificate samples the boundary of a ball or an"
-                      f" ellipsoid; omega kind {omega.kind!r} has no smooth boundary to sample")
+    raise DesignError(f'the margin of the certificate samples the boundary of a ball or an'
+                      f' ellipsoid; omega kind {omega.kind!r} has no smooth boundary to sample')
 
 
 def touch_direction(design: Design) -> NDArray:
@@ -124,7 +124,7 @@ def boundary_directions(design: Design, count: int = 200, seed: int = 0) -> NDAr
     """
     from scipy.stats import norm, qmc
     if count < 1:
-        raise ValueError(f"count must be >= 1, got {count}")
+        raise ValueError(f'count must be >= 1, got {count}')
     n = design.n
     Z = [touch_direction(design)]
     if count > 1:
@@ -162,9 +162,9 @@ def _integrate(law: StretchedLaw, X0: NDArray, t_end: float, *, rtol: float, ato
     for a, b in ((0.0, min(law.T_c, t_end)), (law.T_c, t_end)):
         if b <= a:
             continue
-        sol = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=rtol, atol=atol, dense_output=dense)
+        sol = solve_ivp(rhs, (a, b), y, method='DOP853', rtol=rtol, atol=atol, dense_output=dense)
         if not sol.success:
-            raise RuntimeError(f"integration failed on [{a:g}, {b:g}]: {sol.message}")
+            raise RuntimeError(f'integration failed on [{a:g}, {b:g}]: {sol.message}')
         y = sol.y[:, -1]
         sols.append(sol)
     return y.reshape(p, n), sols
@@ -190,7 +190,7 @@ def final_ratios(design: Design, T_prime: float, X0: ArrayLike, *, epsilon: floa
 def stretched_run(design: Design, T_prime: float, x0: ArrayLike, *, samples: int = 2000,
                   t_end: float | None = None, rtol: float = 1e-10) -> tuple[NDArray, NDArray, NDArray]:
     """(t, x, u) of one run of the law stretched to T', sampled on [0, t_end] (default T')."""
-    x0 = as_vector(x0, "x0", design.n)
+    x0 = as_vector(x0, 'x0', design.n)
     ref = _reference(design, T_prime, {})
     law = StretchedLaw(ref, T_prime)
     t_end = float(T_prime) if t_end is None else float(t_end)
@@ -296,7 +296,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
     checked at T_observed as a whole, so the reported pass is a fact, not an assumption.
     """
     if not (np.isfinite(epsilon) and 0 < epsilon < 1):
-        raise DesignError(f"epsilon must be in (0, 1), got {epsilon}")
+        raise DesignError(f'epsilon must be in (0, 1), got {epsilon}')
     L = boundary_map(design)
     cache: dict = {}
     runs = 0
@@ -311,7 +311,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
     rho = ratios(hi, S)
     while rho.max() > epsilon:
         if hi >= 8 * design.T:
-            raise DesignError(f"the law does not bring every tested boundary point to epsilon ="
+            raise DesignError(f'the law does not bring every tested boundary point to epsilon ='
                               f" {epsilon:g} even with the schedule stretched to T' = {hi:g}")
         hi *= 1.5
         rho = ratios(hi, S)
@@ -346,13 +346,13 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
         lo, hi = hi, upper
         while ratios(hi, active).max() > epsilon:
             if hi >= 8 * design.T:
-                raise DesignError(f"the law does not bring a refined boundary point to epsilon ="
+                raise DesignError(f'the law does not bring a refined boundary point to epsilon ='
                                   f" {epsilon:g} even with the schedule stretched to T' = {hi:g}")
             lo, hi = hi, hi * 1.5
         upper = max(upper, hi)
     else:
-        raise DesignError(f"T_observed did not settle in {rounds} rounds of bisection and local"
-                          f" search (last bracket [{lo:g}, {hi:g}])")
+        raise DesignError(f'T_observed did not settle in {rounds} rounds of bisection and local'
+                          f' search (last bracket [{lo:g}, {hi:g}])')
     k = int(np.argmax(rho_all))
     return ObservedTime(float(hi), float(lo), S[k] @ L.T, float(rho_all[k]), epsilon, S @ L.T,
                         runs, done)
@@ -401,10 +401,10 @@ def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
     ones = np.ones((n, 1))
     res = linprog(np.r_[np.zeros(steps * m), 1.0],
                   A_ub=np.block([[G, -ones], [-G, -ones]]), b_ub=np.r_[-a, a],
-                  bounds=[(-1.0, 1.0)] * (steps * m) + [(0.0, None)], method="highs",
-                  options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10})
+                  bounds=[(-1.0, 1.0)] * (steps * m) + [(0.0, None)], method='highs',
+                  options={'primal_feasibility_tolerance': 1e-10, 'dual_feasibility_tolerance': 1e-10})
     if res.status != 0:
-        raise RuntimeError(f"time-optimal LP failed at T = {T:g}: {res.message}")
+        raise RuntimeError(f'time-optimal LP failed at T = {T:g}: {res.message}')
     v = np.clip(res.x[:-1], -1.0, 1.0)
     lam = -res.ineqlin.marginals
     return float(res.x[-1]), v.reshape(steps, m), a + G @ v, lam[:n] - lam[n:]
@@ -512,8 +512,8 @@ def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
     while not evaluate(hi)[0]:
         lo, hi = hi, 2.0 * hi
         if hi > T_max:
-            raise ValueError(f"x0 = {x0.tolist()} is not steered to epsilon = {epsilon:g} within"
-                             f" T = {T_max:g} with |u| <= {u_max:g}")
+            raise ValueError(f'x0 = {x0.tolist()} is not steered to epsilon = {epsilon:g} within'
+                             f' T = {T_max:g} with |u| <= {u_max:g}')
     while hi - lo > rtol * hi:
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if evaluate(mid)[0] else (mid, hi)
@@ -540,20 +540,20 @@ class Margin:
     def to_dict(self) -> dict:
         """The JSON of `ptstab margin --json`."""
         o, w = self.observed, self.optimal
-        out = {"T_certified": self.T_certified, "T_theorem2": self.T_theorem2,
-               "T_observed": o.T_observed, "T_optimal": w.lower}
+        out = {'T_certified': self.T_certified, 'T_theorem2': self.T_theorem2,
+               'T_observed': o.T_observed, 'T_optimal': w.lower}
         if self.optimal_x0 is not None:
-            out["T_optimal_x0"] = self.optimal_x0.lower
+            out['T_optimal_x0'] = self.optimal_x0.lower
         out.update({
-            "worst_point": o.worst_point.tolist(), "epsilon": o.epsilon, "points": o.points,
-            "T": self.T, "T_observed_fail": o.T_fail, "worst_ratio": o.worst_ratio,
-            "T_optimal_upper": w.upper})
+            'worst_point': o.worst_point.tolist(), 'epsilon': o.epsilon, 'points': o.points,
+            'T': self.T, 'T_observed_fail': o.T_fail, 'worst_ratio': o.worst_ratio,
+            'T_optimal_upper': w.upper})
         if self.optimal_x0 is not None:
-            out["T_optimal_x0_upper"] = self.optimal_x0.upper
-        out["optimal_steps"] = w.steps
-        out["ratios"] = {"certified_observed": self.T_certified / o.T_observed,
-                         "observed_optimal": o.T_observed / w.lower,
-                         "certified_optimal": self.T_certified / w.lower}
+            out['T_optimal_x0_upper'] = self.optimal_x0.upper
+        out['optimal_steps'] = w.steps
+        out['ratios'] = {'certified_observed': self.T_certified / o.T_observed,
+                         'observed_optimal': o.T_observed / w.lower,
+                         'certified_optimal': self.T_certified / w.lower}
         return out
 
 
@@ -581,6 +581,6 @@ def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSI
     optimal = time_optimal(A, B, u_max, observed.worst_point, epsilon=epsilon, steps=steps)
     optimal_x0 = None
     if x0 is not None:
-        optimal_x0 = time_optimal(A, B, u_max, as_vector(x0, "x0", design.n),
+        optimal_x0 = time_optimal(A, B, u_max, as_vector(x0, 'x0', design.n),
                                   epsilon=epsilon, steps=steps)
     return Margin(design.bound, design.T_theorem2, design.T, observed, optimal, optimal_x0)

@@ -2,17 +2,17 @@
 """Nested parametric Lyapunov equations (paper eqs. ple0/ple1): X, Y, P = Y - X and dP/dgamma."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 
 import numpy as np
+from numpy.typing import NDArray
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
-from numpy.typing import NDArray
 
 from .system import DesignError, LinearSystem
 
-__all__ = ["PLESolution", "HStats", "NestedPLE", "naive_P", "delta_bar"]
+__all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar']
 
 # Entries of the staircase form outside the block subdiagonal below this (relative to
 # max(||A||, ||B||)) are rounding noise of a homogeneous pair (integrator chains in any
@@ -114,7 +114,7 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
 def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | None:
     """NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P; None unless the
     result is positive definite, stabilizing, with a residual at rounding level."""
-    with np.errstate(all="ignore"):
+    with np.errstate(all='ignore'):
         for _ in range(NEWTON_STEPS):
             R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
             P = _sym(P + sla.solve_continuous_lyapunov((F - BB @ P).T, -R))
@@ -327,7 +327,7 @@ def _critical_groups(A: NDArray, ev: NDArray, scale: float) -> list[tuple[float,
 
 def _ordered_schur(A: NDArray, pick) -> tuple[NDArray, int]:
     """Real Schur vectors of A with the eigenvalues selected by pick(re, im) first."""
-    _, U, sdim = sla.schur(A, output="real", sort=pick)
+    _, U, sdim = sla.schur(A, output='real', sort=pick)
     return U, int(sdim)
 
 
@@ -342,11 +342,11 @@ def _stable_subspace(A: NDArray, picks: list, ncrit: int) -> NDArray:
         return np.eye(n)
     if ncrit == n:
         return np.zeros((n, 0))
-    T, U, sdim = sla.schur(A, output="real", sort=lambda x, y: any(p(x, y) for p in picks))
+    T, U, sdim = sla.schur(A, output='real', sort=lambda x, y: any(p(x, y) for p in picks))
     if sdim != ncrit:
         raise DesignError(
-            "the frame of the imaginary-axis modes of A could not be built: the ordered Schur"
-            f" form has {sdim} critical eigenvalues where the clusters have {ncrit}")
+            'the frame of the imaginary-axis modes of A could not be built: the ordered Schur'
+            f' form has {sdim} critical eigenvalues where the clusters have {ncrit}')
     R = sla.solve_sylvester(T[:sdim, :sdim], -T[sdim:, sdim:], -T[:sdim, sdim:])
     Q, _ = np.linalg.qr(U[:, :sdim] @ R + U[:, sdim:])
     return Q
@@ -379,7 +379,7 @@ class _CriticalFrame:
     nilpotent: bool      # every eigenvalue 0 and no stable part: the limit gamma -> 0 exists
 
     @classmethod
-    def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> "_CriticalFrame":
+    def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> '_CriticalFrame':
         """The frame of A; with graded=False every level is 0 (the fallback when the Jordan
         chains cannot be resolved in floating point, e.g. after a badly conditioned similarity:
         correct, but without the small-gamma accuracy of the grading)."""
@@ -456,9 +456,9 @@ class _CriticalFrame:
             return cls.build(A, B, scale, graded=False)
         if noise > 1e-6 * scale:
             raise DesignError(
-                "the frame of the imaginary-axis modes of A could not be built (an invariant"
-                f" subspace is off by {noise:.2g} relative to ||A|| = {scale:.3g}): A is too"
-                " close to a matrix with another Jordan structure")
+                'the frame of the imaginary-axis modes of A could not be built (an invariant'
+                f' subspace is off by {noise:.2g} relative to ||A|| = {scale:.3g}): A is too'
+                ' close to a matrix with another Jordan structure')
         Ahat = np.where(structural, 0.0, Ahat)
         # A diagonal similarity keeps the structural zeros and the grading; balancing makes a
         # block that a badly scaled basis left non-normal (a rotation as [[0, -8], [0.5, 0]])
@@ -519,7 +519,7 @@ class NestedPLE:
         scale = system.scale()
         Q, Ah, Bh, blocks = system.staircase()
         if sum(blocks) != self.n:
-            raise ValueError("NestedPLE needs a controllable pair; check the LinearSystem first")
+            raise ValueError('NestedPLE needs a controllable pair; check the LinearSystem first')
         self.Q, self.blocks = Q, blocks
         self.s = np.concatenate([np.full(r, k, float) for k, r in enumerate(blocks)])
         self.E = self.s[:, None] - self.s[None, :]
@@ -578,7 +578,7 @@ class NestedPLE:
     def _frame_size(self, gamma: float) -> tuple[float, float]:
         """||A~|| + ||B~|| of the staircase and the critical frame at gamma: the frame with the
         smaller scaled data is the better conditioned one (both tend to O(1) at their end)."""
-        with np.errstate(over="ignore"):
+        with np.errstate(over='ignore'):
             stair = np.linalg.norm(self._staircase_scaled(gamma, gamma)) + np.linalg.norm(self.Bh)
             At, Bt, _ = self.critical.scaled(gamma)
             crit = np.linalg.norm(At) + np.linalg.norm(Bt)
@@ -586,7 +586,7 @@ class NestedPLE:
 
     def _unit_pair(self, gamma: float, frame: str) -> tuple[NDArray, NDArray]:
         """(A~, B~) of the unit problem at gamma in the staircase or the critical frame."""
-        if frame == "staircase":
+        if frame == 'staircase':
             return self._staircase_scaled(gamma, gamma), self.Bh
         return self.critical.scaled(gamma)[:2]
 
@@ -597,7 +597,7 @@ class NestedPLE:
         if not (np.all(np.isfinite(At)) and np.all(np.isfinite(Bt))):
             return math.inf
         try:
-            with np.errstate(over="ignore", invalid="ignore"):
+            with np.errstate(over='ignore', invalid='ignore'):
                 ev = np.linalg.eigvalsh(_solve_unit(At, Bt, derivatives=False)[1])
         except (np.linalg.LinAlgError, ValueError):
             return math.inf
@@ -622,7 +622,7 @@ class NestedPLE:
             width, steps = 40.0, 60
         else:
             def staircase_better(g):
-                return self._unit_condition(g, "staircase") <= self._unit_condition(g, "critical")
+                return self._unit_condition(g, 'staircase') <= self._unit_condition(g, 'critical')
             width, steps = SWITCH_DECADES * math.log(10.0), SWITCH_BISECTIONS
         lo, hi = math.log(self.rho_ref) - width, math.log(self.rho_ref) + width
         for _ in range(steps):
@@ -636,7 +636,7 @@ class NestedPLE:
         that of A; the design then stops instead of being silently wrong."""
         g = self.gamma_switch
         deltas = []
-        for frame in ("critical", "staircase"):
+        for frame in ('critical', 'staircase'):
             try:
                 _, PiP, _, dP = _solve_unit(*self._unit_pair(g, frame))
                 deltas.append(self._stats(PiP, dP).delta)
@@ -646,10 +646,10 @@ class NestedPLE:
         self.frame_disagreement = abs(a - b) / max(abs(a), abs(b))
         if not self.frame_disagreement <= FRAME_AGREEMENT:
             raise DesignError(
-                f"the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ="
-                f" {a:.10g} vs {b:.10g}): the Jordan structure of the imaginary-axis"
-                " eigenvalues of A could not be resolved in floating point; a better scaled"
-                " state basis may help")
+                f'the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ='
+                f' {a:.10g} vs {b:.10g}): the Jordan structure of the imaginary-axis'
+                ' eigenvalues of A could not be resolved in floating point; a better scaled'
+                ' state basis may help')
 
     # --- frames -----------------------------------------------------------------------------
     def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
@@ -657,7 +657,7 @@ class NestedPLE:
         if np.isinf(gamma):
             return np.where(self.E == 1.0, self.Ah, 0.0)
         if rho == gamma:
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            with np.errstate(divide='ignore', invalid='ignore', over='ignore'):
                 factor = np.where(self.E <= 1.0, np.power(gamma, self.E - 1.0), 0.0)
             return self.Ah * factor
         return self.Ah * np.power(rho, self.E) / gamma
@@ -678,7 +678,7 @@ class NestedPLE:
     def _check_gamma(self, gamma) -> float:
         gamma = float(gamma)
         if not gamma > 0 or not np.isfinite(gamma):
-            raise ValueError(f"gamma must be a finite number > 0, got {gamma}")
+            raise ValueError(f'gamma must be a finite number > 0, got {gamma}')
         return gamma
 
     @staticmethod
@@ -760,8 +760,8 @@ class NestedPLE:
         try:
             C = np.linalg.cholesky(PiP)
         except np.linalg.LinAlgError as exc:
-            raise DesignError("P(gamma) is numerically singular in its scaled frame; the pair"
-                              " (A, B) is too close to an uncontrollable one") from exc
+            raise DesignError('P(gamma) is numerically singular in its scaled frame; the pair'
+                              ' (A, B) is too close to an uncontrollable one') from exc
         Ci = sla.solve_triangular(C, np.eye(self.n), lower=True)
         ev = np.linalg.eigvalsh(_sym(2.0 * self.n * (Ci @ dP @ Ci.T)))
         return HStats(float(ev[-1]), float(ev.sum()), float(np.sum(ev ** 2)))

@@ -5,15 +5,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+import scipy.linalg as sla
 
 from .design import Design
 from .laws import make_law
-from .system import DesignError, as_vector, zoh
+from .system import as_vector, DesignError, zoh
 
-__all__ = ["SimResult", "simulate", "metrics"]
+__all__ = ['SimResult', 'simulate', 'metrics']
 
 # Continuous-time integration pieces (see simulate) and the absolute tolerance of each, as a
 # fraction of rtol * ||x|| at the start of the piece.
@@ -73,12 +73,12 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
         sat_time = float(np.trapezoid(sat[:k], t[:k])) if k > 1 else 0.0
     x0n = float(np.linalg.norm(x[0]))
     norms = np.linalg.norm(x, axis=1)
-    return {"u_max": float(np.max(np.abs(u[inside]))) if inside.any() else 0.0,
-            "E_u": E_u, "U_max": float(np.max(np.abs(U[inside]))) if inside.any() else 0.0,
-            "E_U": E_U, "x_norm_T": float(np.linalg.norm(x_T)),
-            "x_norm_T_rel": float(np.linalg.norm(x_T)) / x0n if x0n else 0.0,
-            "min_x_norm_before_T": float(np.min(norms[inside])) if inside.any() else 0.0,
-            "time_saturated": sat_time}
+    return {'u_max': float(np.max(np.abs(u[inside]))) if inside.any() else 0.0,
+            'E_u': E_u, 'U_max': float(np.max(np.abs(U[inside]))) if inside.any() else 0.0,
+            'E_U': E_U, 'x_norm_T': float(np.linalg.norm(x_T)),
+            'x_norm_T_rel': float(np.linalg.norm(x_T)) / x0n if x0n else 0.0,
+            'min_x_norm_before_T': float(np.min(norms[inside])) if inside.any() else 0.0,
+            'time_saturated': sat_time}
 
 
 def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
@@ -92,17 +92,17 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     """
     law_obj = make_law(design, eta)
     n = design.n
-    x0 = as_vector(x0, "x0", n)
+    x0 = as_vector(x0, 'x0', n)
     T = design.T
     t_end = T + 1.0 if t_end is None else float(t_end)
     if not (np.isfinite(t_end) and t_end > 0):
-        raise DesignError(f"t_end must be a finite number > 0, got {t_end}")
+        raise DesignError(f't_end must be a finite number > 0, got {t_end}')
     A, B = design.system.A, design.system.B
     if not law_obj.saturated:
         t_end = min(t_end, T)  # an unconstrained command (Song et al.): compared on [0, T]
     if dt is not None:
         if not (np.isfinite(dt) and dt > 0):
-            raise DesignError(f"dt must be a finite number > 0, got {dt}")
+            raise DesignError(f'dt must be a finite number > 0, got {dt}')
         Ad, Bd = zoh(A, B, dt)
         steps = int(round(t_end / dt))
         ts = np.arange(steps + 1) * dt
@@ -142,7 +142,7 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     cuts = sorted(set(c for c in cuts if c <= t_end) | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
-    gain = getattr(law_obj, "gain", None)
+    gain = getattr(law_obj, 'gain', None)
     for a, b in zip(cuts[:-1], cuts[1:]):
         atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
         if gain is not None:
@@ -152,10 +152,10 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
             noise = np.finfo(float).eps * design.n * np.abs(B) @ (
                 abs(law_obj.factor * design.system.u_max) * (np.abs(gain(a)) @ np.abs(x)))
             atol = max(atol, INPUT_NOISE_C * float(np.linalg.norm(noise)) * (b - a))
-        sol = solve_ivp(rhs, (a, b), x, method="DOP853", rtol=rtol, atol=atol, dense_output=True,
+        sol = solve_ivp(rhs, (a, b), x, method='DOP853', rtol=rtol, atol=atol, dense_output=True,
                         max_step=max((b - a) / 4.0, 1e-3))
         if not sol.success:
-            raise DesignError(f"the offline integration failed on [{a:.6g}, {b:.6g}] s: {sol.message}")
+            raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s: {sol.message}')
         share = max(4, int(samples * (b - a) / t_end))
         grid = np.union1d(np.linspace(a, b, share), sol.t)
         if a <= T <= b:

@@ -6,18 +6,18 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
+import scipy.linalg as sla
 
 __all__ = [
-    "DesignError",
-    "AssumptionError",
-    "as_matrix",
-    "as_vector",
-    "LinearSystem",
-    "staircase",
-    "check_names",
-    "zoh",
+    'DesignError',
+    'AssumptionError',
+    'as_matrix',
+    'as_vector',
+    'LinearSystem',
+    'staircase',
+    'check_names',
+    'zoh',
 ]
 
 
@@ -44,7 +44,7 @@ def as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None] 
     try:
         arr = np.array(value, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise DesignError(f"{name} must be a numeric matrix, got {value!r}") from exc
+        raise DesignError(f'{name} must be a numeric matrix, got {value!r}') from exc
     if arr.ndim == 1 and shape is not None:
         rows, cols = shape
         if rows is not None and cols is None and arr.size % rows == 0 and rows > 0:
@@ -54,18 +54,18 @@ def as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None] 
         elif rows is not None and cols is not None and arr.size == rows * cols:
             arr = arr.reshape(rows, cols)
     if arr.ndim != 2:
-        expected = "x".join("?" if s is None else str(s) for s in shape) if shape else "2-D"
-        raise DesignError(f"{name} must be a {expected} matrix, got an array of shape {arr.shape}")
+        expected = 'x'.join('?' if s is None else str(s) for s in shape) if shape else '2-D'
+        raise DesignError(f'{name} must be a {expected} matrix, got an array of shape {arr.shape}')
     if shape is not None:
         for axis, want in enumerate(shape):
             if want is not None and arr.shape[axis] != want:
-                expected = "x".join("?" if s is None else str(s) for s in shape)
-                raise DesignError(f"{name} must be {expected}, got {arr.shape[0]}x{arr.shape[1]}")
+                expected = 'x'.join('?' if s is None else str(s) for s in shape)
+                raise DesignError(f'{name} must be {expected}, got {arr.shape[0]}x{arr.shape[1]}')
     if arr.size == 0:
-        raise DesignError(f"{name} is empty")
+        raise DesignError(f'{name} is empty')
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise DesignError(f"{name} has a non-finite entry {arr[tuple(bad)]} at {tuple(int(i) for i in bad)}")
+        raise DesignError(f'{name} has a non-finite entry {arr[tuple(bad)]} at {tuple(int(i) for i in bad)}')
     return arr
 
 
@@ -74,11 +74,11 @@ def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[n
     try:
         arr = np.array(value, dtype=float).ravel()
     except (TypeError, ValueError) as exc:
-        raise DesignError(f"{name} must be a numeric vector, got {value!r}") from exc
+        raise DesignError(f'{name} must be a numeric vector, got {value!r}') from exc
     if size is not None and arr.size != size:
-        raise DesignError(f"{name} must have {size} entries, got {arr.size}")
+        raise DesignError(f'{name} must have {size} entries, got {arr.size}')
     if not np.all(np.isfinite(arr)):
-        raise DesignError(f"{name} has a non-finite entry: {arr.tolist()}")
+        raise DesignError(f'{name} has a non-finite entry: {arr.tolist()}')
     return arr
 
 
@@ -143,8 +143,8 @@ def _clusters(values: NDArray, radius: float) -> list[NDArray]:
 def _fmt(z: complex) -> str:
     z = complex(z)
     if abs(z.imag) < 1e-12 * max(1.0, abs(z.real)):
-        return f"{z.real:.6g}"
-    return f"{z.real:.6g}{z.imag:+.6g}j"
+        return f'{z.real:.6g}'
+    return f'{z.real:.6g}{z.imag:+.6g}j'
 
 
 @dataclass(frozen=True)
@@ -176,20 +176,20 @@ class LinearSystem:
     eigenvalues: NDArray[np.complex128] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        A = as_matrix(self.A, "A")
+        A = as_matrix(self.A, 'A')
         if A.shape[0] != A.shape[1]:
-            raise DesignError(f"A must be square (n x n), got {A.shape[0]}x{A.shape[1]}")
+            raise DesignError(f'A must be square (n x n), got {A.shape[0]}x{A.shape[1]}')
         n = A.shape[0]
         B = self.B
         if np.ndim(B) == 1:
-            B = as_matrix(B, "B", (n, None))
-        B = as_matrix(B, "B", (n, None))
+            B = as_matrix(B, 'B', (n, None))
+        B = as_matrix(B, 'B', (n, None))
         if not np.isfinite(self.u_max) or self.u_max <= 0:
-            raise DesignError(f"u_max must be a finite number > 0, got {self.u_max}")
-        object.__setattr__(self, "A", A)
-        object.__setattr__(self, "B", B)
-        object.__setattr__(self, "u_max", float(self.u_max))
-        object.__setattr__(self, "eigenvalues", np.linalg.eigvals(A))
+            raise DesignError(f'u_max must be a finite number > 0, got {self.u_max}')
+        object.__setattr__(self, 'A', A)
+        object.__setattr__(self, 'B', B)
+        object.__setattr__(self, 'u_max', float(self.u_max))
+        object.__setattr__(self, 'eigenvalues', np.linalg.eigvals(A))
         if self.check:
             self.check_assumption1()
 
@@ -245,19 +245,19 @@ class LinearSystem:
         modes = self.uncontrollable_modes()
         if modes.size:
             raise AssumptionError(
-                "(A, B) is not controllable: uncontrollable mode(s) at eigenvalue "
-                + ", ".join(_fmt(z) for z in modes)
-                + "; Assumption 1 requires a controllable pair (PBH: rank [A - lambda I, B] = n)")
+                '(A, B) is not controllable: uncontrollable mode(s) at eigenvalue '
+                + ', '.join(_fmt(z) for z in modes)
+                + '; Assumption 1 requires a controllable pair (PBH: rank [A - lambda I, B] = n)')
         bad = self.unstable_eigenvalues()
         if bad:
             raise AssumptionError(
-                "A has eigenvalue(s) " + ", ".join(_fmt(z) for z in bad)
-                + " with positive real part; Assumption 1 requires every eigenvalue of A in the"
-                " closed left half plane (bounded inputs cannot stabilize an exponentially"
-                " unstable mode semi-globally)")
+                'A has eigenvalue(s) ' + ', '.join(_fmt(z) for z in bad)
+                + ' with positive real part; Assumption 1 requires every eigenvalue of A in the'
+                ' closed left half plane (bounded inputs cannot stabilize an exponentially'
+                ' unstable mode semi-globally)')
 
     def to_dict(self) -> dict:
-        return {"A": self.A.tolist(), "B": self.B.tolist(), "u_max": self.u_max}
+        return {'A': self.A.tolist(), 'B': self.B.tolist(), 'u_max': self.u_max}
 
 
 def check_names(value: str, allowed: Sequence[str], what: str) -> str:
