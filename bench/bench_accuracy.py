@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Accuracy of P(gamma) over gamma in [1e-6, 1e6]: this implementation vs the naive one.
+"""
+Accuracy of P(gamma) over gamma in [1e-6, 1e6]: this implementation vs the naive one.
 
 Reference: the paper's explicit polynomial P(gamma) (Section 4), and S^-T P S^-1 for the
 example after a random similarity S with cond(S) = 100. Max relative Frobenius error per

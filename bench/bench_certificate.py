@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Cost of the certificate on top of the design, and the certified loop per sample time.
+"""
+Cost of the certificate on top of the design, and the certified loop per sample time.
 
 Table 1 (always): the paper example (n = 4), the plain design (the baseline, measured in the
 same run, interleaved) against `certified_design` at each sample time (0: continuous time),
@@ -78,7 +79,7 @@ def loop_table(out: Path) -> str:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--repeat', type=int, default=3)
     parser.add_argument('--loop', action='store_true', help='also the ROS loop per dt')
     parser.add_argument('--out', type=Path, default=None,

@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Design time per class of plant (bench/systems.py), the n = 64 bench system, and
-`ptstab reproduce` wall time.
+"""
+Design time per class of plant, the n = 64 bench system, and `ptstab reproduce` wall time.
+
+Classes of plant: bench/systems.py.
 
 Run: .venv/bin/python bench/bench_design.py  (medians of 3 runs per class; n = 64 and
 reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s.
@@ -43,7 +45,7 @@ for _step, (_owner, _name) in TIMED.items():
 
 
 def timed_design(**kwargs):
-    """A design and the seconds of each of its STEPS."""
+    """Return a design and the seconds of each of its STEPS."""
     for step in spent:
         spent[step] = 0.0
     d = design(**kwargs)

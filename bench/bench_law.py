@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Per-step law evaluation (t, x) -> u: precomputed run stage vs solving the PLEs every step.
+"""
+Per-step law evaluation (t, x) -> u: precomputed run stage vs solving the PLEs every step.
 
 Run: make bench (or .venv/bin/python bench/bench_law.py). Prints a Markdown table.
 Both are timed in the same process, interleaved in batches, so machine noise hits both.

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Load at a fixed wall-clock rate: the controller fed states at 1 kHz for 60 s.
+"""
+Load at a fixed wall-clock rate: the controller fed states at 1 kHz for 60 s.
 
 The paper example's controller as a node process, a driver node in this process publishing
 states stamped with the wall clock at --rate Hz and reading the inputs raw (deep queues on
@@ -31,7 +32,7 @@ from test_load import drive, WARM  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--rate', type=float, default=1000.0, help='states per second')
     parser.add_argument('--seconds', type=float, default=60.0, help='duration')
     args = parser.parse_args(argv)

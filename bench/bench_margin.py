@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""`ptstab margin` for the paper example, D = 1..4: its results and wall times, and the LP part alone.
+"""
+`ptstab margin` for the paper example, D = 1..4: its results and wall times, and the LP part alone.
 
 Run: .venv/bin/python bench/bench_margin.py   (one run per D, sequential; targets: D = 1 in
 60 s, the LP part in 10 s)

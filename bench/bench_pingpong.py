@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Lock-step loop rate: bare rclpy ping-pong vs the plant against an echo controller.
+"""
+Lock-step loop rate: bare rclpy ping-pong vs the plant against an echo controller.
 
 Both use the plant's message types and QoS: sensor_msgs/JointState with n positions one way,
 JointState with one effort back, reliable keep-last 10, between two processes on
@@ -131,7 +132,7 @@ def plant_rate(round_trips: int, env: dict[str, str],
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--round-trips', type=int, default=5000)
     parser.add_argument('--runs', type=int, default=3)
     parser.add_argument('--controller', type=Path, metavar='PARAMS',

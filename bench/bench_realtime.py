@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Realtime mode at 500 Hz for 30 s: control-period jitter (p50/p99) and missed deadlines.
+"""
+Realtime mode at 500 Hz for 30 s: control-period jitter (p50/p99) and missed deadlines.
 
 Plant (realtime, dt = 2 ms, wall-clock timer), controller and recorder as three processes on
 the paper example; the recorded MCAP gives, per sample k,
@@ -106,7 +107,7 @@ def table(r: dict, seconds: float, dt: float) -> str:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--seconds', type=float, default=30.0)
     parser.add_argument('--dt', type=float, default=0.002)
     parser.add_argument('--certified', action='store_true',

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Plants meeting Assumption 1, one or more per class the package handles.
+"""
+Plants meeting Assumption 1, one or more per class the package handles.
 
 The paper's example and its n = 16, 64 relatives (chain_blocks), integrator chains, chains
 of unequal lengths, Jordan blocks at +-i w, mixed spectra (zero, imaginary, stable),
@@ -14,9 +15,13 @@ B_PAPER = np.array([[0], [0], [0], [1.0]])
 
 
 def chain_blocks(n: int, seed: int = 0):
-    """n/4 fourth-order blocks like the paper's (double integrator + a stable complex pair,
-    last row [0, 0, -c, -d] with random c, d in [1, 3]), one input each, mixed by a random
-    orthogonal change of coordinates: controllability index 4, m = n/4 inputs."""
+    """
+    Return n/4 fourth-order blocks like the paper's, one input each, randomly mixed.
+
+    Each block: a double integrator + a stable complex pair, last row [0, 0, -c, -d] with random
+    c, d in [1, 3]; the blocks are mixed by a random orthogonal change of coordinates:
+    controllability index 4, m = n/4 inputs.
+    """
     if n == 4:
         return A_PAPER.copy(), B_PAPER.copy()
     rng = np.random.default_rng(seed)
@@ -47,8 +52,11 @@ def chains(*lengths: int):
 
 
 def oscillator_jordan(w: float, k: int):
-    """A real Jordan block of size k at +-i w (repeated imaginary-axis modes), input on the
-    last state."""
+    """
+    Return a real Jordan block of size k at +-i w, input on the last state.
+
+    (Repeated imaginary-axis modes.)
+    """
     R = np.array([[0.0, w], [-w, 0.0]])
     A = np.kron(np.eye(k), R) + np.kron(np.eye(k, k=1), np.eye(2))
     B = np.zeros((2 * k, 1))
@@ -65,9 +73,12 @@ def mixed_single():
 
 
 def mixed_multi(n: int = 8, m: int = 2, seed: int = 3):
-    """Double integrator, oscillator, stable pair and stable reals (n = 8), random B (n x m);
-    for n > 8 more of the same blocks at scaled frequencies (n = 20 has three double
-    integrators, so it needs m >= 3 for controllability)."""
+    """
+    Double integrator, oscillator, stable pair and stable reals (n = 8), random B (n x m).
+
+    for n > 8 more of the same blocks at scaled frequencies (n = 20 has three double integrators,
+    so it needs m >= 3 for controllability).
+    """
     rng = np.random.default_rng(seed)
     base = [chain(2)[0], np.array([[0.0, 1.0], [-1.0, 0.0]]),
             np.array([[-0.5, 2.0], [-2.0, -0.5]]), np.diag([-1.0, -3.0])]
@@ -88,8 +99,12 @@ def rotated(A, B, seed: int = 0):
 
 
 def scaled(A, B, cond: float = 1e4, seed: int = 0):
-    """(S A S^-1, S B) for a random S with cond(S) = cond; returns S too. A ball of radius D
-    in the old coordinates is the ellipsoid {x : x^T S^-T S^-1 x <= D^2} in the new ones."""
+    """
+    (S A S^-1, S B) for a random S with cond(S) = cond; returns S too.
+
+    A ball of radius D in the old coordinates is the ellipsoid {x : x^T S^-T S^-1 x <= D^2} in the
+    new ones.
+    """
     n = A.shape[0]
     rng = np.random.default_rng(seed)
     U, _ = np.linalg.qr(rng.standard_normal((n, n)))

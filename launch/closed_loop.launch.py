@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Closed loop: plant, controller and recorder, all reading one parameter file.
+"""
+Closed loop: plant, controller and recorder, all reading one parameter file.
 
     ros2 launch ptstab_ros closed_loop.launch.py [params_file:=scenario.yaml]
         [output:=run.mcap] [mode:=lockstep|realtime]

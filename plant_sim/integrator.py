@@ -14,12 +14,14 @@ __all__ = ['ZOHPlant', 'zoh_matrices', 'as_matrix', 'as_vector', 'infer_dimensio
 
 
 def as_matrix(name: str, values: npt.ArrayLike, rows: int, cols: int) -> npt.NDArray[np.float64]:
-    """Return `values` (row-major flat or 2-D) as a finite float ``rows x cols`` array.
+    """
+    Return `values` (row-major flat or 2-D) as a finite float ``rows x cols`` array.
 
     Raises
     ------
     ValueError
         Naming the parameter, the expected shape and what was found.
+
     """
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 1:
@@ -53,7 +55,8 @@ def check_positive(name: str, value: float) -> float:
 
 
 def infer_dimensions(a_len: int, b_len: int, n: int = 0) -> tuple[int, int]:
-    """State and input dimensions (n, m) from flat lengths of A (n*n) and B (n*m).
+    """
+    State and input dimensions (n, m) from flat lengths of A (n*n) and B (n*m).
 
     ``n = 0`` means infer n from ``len(A)``.
     """
@@ -74,7 +77,8 @@ def infer_dimensions(a_len: int, b_len: int, n: int = 0) -> tuple[int, int]:
 
 def zoh_matrices(A: npt.ArrayLike, B: npt.ArrayLike, dt: float
                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Exact zero-order-hold discretization (Ad, Bd) of (A, B) over a step `dt` > 0.
+    """
+    Exact zero-order-hold discretization (Ad, Bd) of (A, B) over a step `dt` > 0.
 
     :func:`ptstab_ros.core.system.zoh` with the step checked (a ValueError naming dt).
     """
@@ -82,7 +86,8 @@ def zoh_matrices(A: npt.ArrayLike, B: npt.ArrayLike, dt: float
 
 
 class ZOHPlant:
-    """Linear plant dx/dt = A x + B u stepped exactly with u held over each step.
+    """
+    Linear plant dx/dt = A x + B u stepped exactly with u held over each step.
 
     Parameters
     ----------
@@ -92,6 +97,7 @@ class ZOHPlant:
         Step length in seconds (> 0).
     n : int, optional
         State dimension; 0 infers it from the size of `A`.
+
     """
 
     def __init__(self, A: npt.ArrayLike, B: npt.ArrayLike, dt: float, n: int = 0) -> None:

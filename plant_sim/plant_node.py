@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Plant simulator node: exact zero-order-hold integration of dx/dt = A x + B u.
+"""
+Plant simulator node: exact zero-order-hold integration of dx/dt = A x + B u.
 
 Topics (relative, so namespaces and remaps apply):
   state   sensor_msgs/JointState out: x_k in ``position``, ``header.stamp`` = t_k
@@ -336,7 +337,7 @@ class PlantNode(Node):
             self._finish()
 
     def _finish(self) -> None:
-        """The last state is out: stop stepping, exit once it was delivered (see _poll_final)."""
+        """Stop stepping: the last state is out; exit once it was delivered (see _poll_final)."""
         self._final_deadline = time.monotonic() + FINAL_ACK_TIMEOUT
 
     def _poll_final(self) -> None:
@@ -409,7 +410,8 @@ class PlantNode(Node):
         return response
 
     def summary(self) -> str:
-        """One line of counters for the exit log.
+        """
+        One line of counters for the exit log.
 
         ``wall`` runs from publishing x_1 to publishing the last state, so start-up and
         discovery do not count in ``steps_per_s``.

@@ -46,7 +46,8 @@ class RunCheck:
 
 
 def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]:
-    """Input bound and recomputation of every logged input; u aligned to the unique states.
+    """
+    Input bound and recomputation of every logged input; u aligned to the unique states.
 
     Each input is recomputed with the design record that governs its stamp.
     """
@@ -168,8 +169,11 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
 
 
 def _certificate(run: LoadedRun):
-    """The certificate of the last design record, recomputed from its design (None: no
-    certificate recorded, or a law without one)."""
+    """
+    Return the certificate of the last design record, recomputed from its design.
+
+    (None: no certificate recorded, or a law without one).
+    """
     from .core.certificate import certify
     rec = run.last
     recorded = rec.record.certificate
@@ -254,7 +258,7 @@ def _verdict(holds: bool | None) -> str:
 
 
 def format_report(report: dict[str, Any]) -> str:
-    """The claim | value | holds table of `ptstab check`."""
+    """Return the claim | value | holds table of `ptstab check`."""
     d, s = report['design'], report['samples']
     b, c, r = report['input_bound'], report['convergence'], report['recompute']
     rows = [
@@ -334,7 +338,8 @@ def plot_checked_run(path: str, run: LoadedRun, t: NDArray, u: NDArray) -> None:
 
 
 def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) -> int:
-    """Verify the paper's claims on a recorded run and print the result.
+    """
+    Verify the paper's claims on a recorded run and print the result.
 
     Parameters
     ----------
@@ -379,6 +384,7 @@ def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) 
 
     A truncated file (recorder killed) is checked on what it holds; its warning goes to
     stderr as one line.
+
     """
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', TruncatedRunWarning)

@@ -65,7 +65,7 @@ def _params(args) -> dict:
 
 
 def _progress(total: float, desc: str, enable: bool):
-    """A tqdm bar on stderr advanced to a time value; a no-op when not wanted."""
+    """Return a tqdm bar on stderr advanced to a time value; a no-op when not wanted."""
     if not enable:
         return None, lambda t: None
     from tqdm import tqdm
@@ -94,7 +94,7 @@ def _certified(args, p: dict):
 
 
 def _certificate_keys(d: Design, cert) -> dict:
-    """The JSON keys of the certificate (ptstab design and simulate)."""
+    """Return the JSON keys of the certificate (ptstab design and simulate)."""
     if cert is None:
         return {'sample_time': 0.0, 'epsilon': None, 'epsilon_certified': None, 'eta': d.eta}
     return {'sample_time': cert.sample_time, 'epsilon': cert.epsilon,

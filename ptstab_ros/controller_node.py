@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Controller node: u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x) answering every plant state.
+"""
+Controller node: u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x) answering every plant state.
 
 A managed (lifecycle) node. configure builds and validates the design from the parameters (a
 failure leaves the node unconfigured, the reason in the log and in /diagnostics) and creates the
@@ -134,14 +135,14 @@ class _Maneuver:
         return cls(design, make_law(design, eta), eta, certificate)
 
     def check_eta(self, eta: float) -> None:
-        """A sampled-data certificate covers 0 <= eta <= eta_max only."""
+        """Refuse eta above eta_max: a sampled-data certificate covers 0 <= eta <= eta_max only."""
         cert = self.certificate
         if cert is not None and cert.eta_max is not None and eta > cert.eta_max:
             raise DesignError(f'eta = {eta:g} is not certified at sample_time = '
                               f'{cert.sample_time:g} s: eta <= {cert.eta_max:g} is')
 
     def with_eta(self, eta: float) -> '_Maneuver':
-        """The same design and tables with the law at another eta."""
+        """Return the same design and tables with the law at another eta."""
         new = copy.copy(self)
         new.law, new.eta = make_law(self.design, eta), eta
         new.record = self.record.replace(eta=eta)
@@ -157,7 +158,8 @@ _KEEP = object()   # _Change.start_ns: the maneuver start stays
 
 
 class _Change:
-    """What the next accepted state puts in force before its input is computed.
+    """
+    What the next accepted state puts in force before its input is computed.
 
     Live parameters, ~/start, ~/stop and the lifecycle transitions only fill this in (later
     requests override earlier ones); the state path applies it at a state boundary and
@@ -314,8 +316,12 @@ class ControllerNode(LifecycleNode):
             return []
 
     def start_up(self) -> bool:
-        """autostart: configure and activate; False, logging nothing, if the design is invalid
-        (main prints ``configure_error`` as its one line)."""
+        """
+        autostart: configure and activate.
+
+        False, logging nothing, if the design is invalid (main prints ``configure_error`` as its
+        one line).
+        """
         self._report_configure_errors = False
         try:
             configured = self.trigger_configure() == TransitionCallbackReturn.SUCCESS
@@ -362,11 +368,11 @@ class ControllerNode(LifecycleNode):
         self.phase = 'unconfigured'
 
     def _start_from_parameter(self) -> int | None:
-        """The maneuver start the parameter sets, None for -1 (the next state)."""
+        """Return the maneuver start the parameter sets, None for -1 (the next state)."""
         return round(self._start_param * NS_PER_S) if self._start_param >= 0 else None
 
     def _queue(self) -> _Change:
-        """The change the next state applies (created on first use)."""
+        """Return the change the next state applies (created on first use)."""
         if self._change is None:
             self._change = _Change()
         return self._change
@@ -413,7 +419,8 @@ class ControllerNode(LifecycleNode):
                         'or ~/start. Lets a restarted controller resume a maneuver.'))
 
     def _bind_design_io(self) -> None:
-        """Sizes and input bound of the active design, and the prebuilt messages that carry them.
+        """
+        Sizes and input bound of the active design, and the prebuilt messages that carry them.
 
         The input and status messages are serialized once (ptstab_ros.protocol); a step writes
         the stamp and values into their buffers. ``_effort`` and ``_status`` are views on those
@@ -525,7 +532,7 @@ class ControllerNode(LifecycleNode):
             ' reach this controller; it needs reliable delivery', throttle_duration_sec=WARN_THROTTLE)
 
     def _on_state(self, data: bytes) -> None:
-        """A state as CDR bytes (a raw subscription: no Python message is built)."""
+        """Return a state as CDR bytes (a raw subscription: no Python message is built)."""
         try:
             stamp_ns, x = self._state_reader.read(data)
         except ValueError as exc:
@@ -540,7 +547,7 @@ class ControllerNode(LifecycleNode):
         self._answer(x, stamp_ns)
 
     def _on_joint_state(self, msg: JointState) -> None:
-        """A robot's JointState: x_i = msg.<state_fields[i]>[index of state_joints[i]]."""
+        """Return a robot's JointState: x_i = msg.<state_fields[i]>[index of state_joints[i]]."""
         names = msg.name
         if names != self._joint_names:
             index = {name: k for k, name in enumerate(names)}
@@ -572,7 +579,7 @@ class ControllerNode(LifecycleNode):
             self._state_record_pub.publish(self._state_record.data())
 
     def _send_input(self) -> None:
-        """The robot's command (if any) first, then the stamped input."""
+        """Return the robot's command (if any) first, then the stamped input."""
         if self._command_pub is not None:
             self._command.data = self._effort.tolist()
             self._command_pub.publish(self._command)
@@ -681,7 +688,8 @@ class ControllerNode(LifecycleNode):
 
     # ---------------------------------------------------------------- services
     def _restart(self, activating: bool) -> str:
-        """The maneuver restarts at the next state, with a pending design change if any.
+        """
+        Restart the maneuver at the next state, with a pending design change if any.
 
         ~/start restarts the maneuver clock at the next state; activate keeps a maneuver_start
         parameter >= 0 (a resumed maneuver).
@@ -734,14 +742,22 @@ class ControllerNode(LifecycleNode):
 
     # ---------------------------------------------------------------- outputs
     def _publish_design(self, effective_from_ns: int, start_ns: int | None) -> None:
-        """The record of the maneuver in force from the state stamped `effective_from_ns`."""
+        """
+        Return the record of the maneuver in force from a given state on.
+
+        That is, from the state stamped `effective_from_ns`.
+        """
         record = self._active.record.replace(
             maneuver_start_ns=-1 if start_ns is None else start_ns,
             effective_from_ns=effective_from_ns, zero_input=self._zero)
         self._design_pub.publish(String(data=record.to_json()))
 
     def diagnostic_status(self) -> DiagnosticStatus:
-        """The node's DiagnosticStatus; drops and non-finite inputs are since the last call."""
+        """
+        Return the node's DiagnosticStatus.
+
+        Drops and non-finite inputs are since the last call.
+        """
         c = self.counters
         since = {k: c[k] - self._reported[k] for k in COUNTERS}
         self._reported = dict(c)
@@ -802,8 +818,12 @@ _CLI_TYPES = {'double': (float,), 'integer': (int,), 'string': (str,), 'double_a
 
 
 def _check_command_line_types(args: Iterable[str] | None) -> None:
-    """`-p name:=value` of the wrong type for a parameter the file also sets is dropped by rcl
-    without a word (the file's value stays); refuse it the way rclpy refuses it alone."""
+    """
+    Refuse `-p name:=value` of the wrong type the way rclpy refuses it alone.
+
+    rcl drops such an override of a parameter the file also sets without a word (the file's
+    value stays).
+    """
     import yaml
     argv = list(sys.argv if args is None else args)
     kinds = {name: kind for name, (kind, _, _) in DESIGN_PARAMETERS.items()}

@@ -1,6 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""`make demo`: plant, controller and recorder as three ROS 2 processes on the paper example,
-then `ptstab check` on the recorded MCAP; leaves runs/<name>/ with the file, a summary and a figure."""
+"""
+`make demo`: plant, controller and recorder as three ROS 2 processes on the paper example.
+
+Then `ptstab check` on the recorded MCAP; leaves runs/<name>/ with the file, a summary and a
+figure.
+"""
 from __future__ import annotations
 
 import argparse
@@ -26,7 +30,7 @@ SETTLE_S = 1.5
 
 
 def _progress_node(domain: int, total: float):
-    """A /clock subscriber in this process: shows the simulated time reached."""
+    """Return a /clock subscriber in this process: shows the simulated time reached."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor

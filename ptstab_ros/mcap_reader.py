@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""MCAP run files, reading: a run offline, without rclpy or a ROS environment.
+"""
+MCAP run files, reading: a run offline, without rclpy or a ROS environment.
 
 One sequential pass over a file written by :class:`~ptstab_ros.mcap_writer.McapRunWriter` (or
 any ros2 MCAP file): the three JointState topics (``state``, ``input``, ``status``) are decoded
@@ -52,7 +53,8 @@ class TruncatedRunWarning(UserWarning):
 
 @dataclass(frozen=True)
 class JointSeries:
-    """Samples of one JointState topic of a run.
+    """
+    Samples of one JointState topic of a run.
 
     Attributes
     ----------
@@ -64,6 +66,7 @@ class JointSeries:
         Column names (``x1..xn``, ``u1..um``, ``t, gamma_bar, ...``), first-seen order.
     values : ndarray, shape (N, len(names))
         The topic's value array (position or effort); NaN where a message lacked a name.
+
     """
 
     t: NDArray[np.float64]
@@ -114,7 +117,8 @@ class LoggedDesign:
 
 @dataclass
 class RunLog:
-    """Contents of a run file, in file (= receive) order.
+    """
+    Contents of a run file, in file (= receive) order.
 
     Attributes
     ----------
@@ -132,6 +136,7 @@ class RunLog:
         its last complete record.
     warning : str
         Why the file counts as truncated and what was read; empty otherwise.
+
     """
 
     path: Path
@@ -146,7 +151,7 @@ class RunLog:
 
     @property
     def design(self) -> dict[str, Any]:
-        """The last design in force."""
+        """Return the last design in force."""
         return self.designs[-1].design
 
     def counts(self) -> dict[str, int]:
@@ -167,7 +172,11 @@ class RunLog:
         return matches[0]
 
     def joint_series(self, name: str, value_field: str | None = None) -> JointSeries:
-        """Decoded JointState topic; ``value_field`` defaults per run topic (state: position)."""
+        """
+        Decode a JointState topic.
+
+        ``value_field`` defaults per run topic (state: position).
+        """
         topic = self.topic(name)
         if self.types[topic] != 'sensor_msgs/msg/JointState':
             raise RunLogError(
@@ -225,11 +234,13 @@ def _complete_prefix(data: bytes) -> tuple[int, bool]:
 
 
 def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> RunLog:
-    """Read a run file written by the recorder (or any ros2 MCAP file).
+    """
+    Read a run file written by the recorder (or any ros2 MCAP file).
 
     Parameters
     ----------
     path : str or os.PathLike
+        The run file.
     require_design : bool
         Raise if the file has no ``ptstab_design`` metadata record.
 
@@ -255,6 +266,7 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     ``NonSeekingReader(log_time_order=False)`` does, which serves a complete and
     a truncated file alike; a truncated file is first cut back to its last
     complete top-level record, so no partial record is ever parsed.
+
     """
     path = Path(path)
     try:

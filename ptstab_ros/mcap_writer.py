@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""MCAP run files, writing: rosbag2-compatible files of raw CDR messages.
+"""
+MCAP run files, writing: rosbag2-compatible files of raw CDR messages.
 
 A run file holds the CDR bytes of every recorded message exactly as they came off the wire
 (profile ``ros2``, schema encoding ``ros2msg``, message encoding ``cdr``, channel metadata
@@ -99,7 +100,8 @@ def _msg_dependencies(text: str, package: str) -> list[str]:
 
 
 def ros2_schema_text(type_name: str) -> str:
-    """Return the ``ros2msg`` schema text of a message type, as rosbag2 stores it in MCAP.
+    """
+    Return the ``ros2msg`` schema text of a message type, as rosbag2 stores it in MCAP.
 
     Parameters
     ----------
@@ -128,6 +130,7 @@ def ros2_schema_text(type_name: str) -> str:
     --------
     >>> ros2_schema_text("std_msgs/msg/String").strip().splitlines()[-1]
     'string data'
+
     """
     package, name = split_type_name(type_name)
     root = f'{package}/msg/{name}'
@@ -153,7 +156,8 @@ _INFINITE_NS = 9_223_372_036_854_775_807
 
 
 def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
-    """Format offered QoS profiles as the YAML list rosbag2 (Jazzy) stores per channel.
+    """
+    Format offered QoS profiles as the YAML list rosbag2 (Jazzy) stores per channel.
 
     Parameters
     ----------
@@ -170,6 +174,7 @@ def qos_profiles_yaml(profiles: Sequence[Mapping[str, Any]]) -> str:
     str
         Block-style YAML, keys in rosbag2's order, durations as ``{sec, nsec}``;
         an empty string for no profiles (as rosbag2).
+
     """
     items = []
     for p in profiles:
@@ -214,7 +219,8 @@ def _design_metadata(design: Mapping[str, Any], log_time_ns: int | None) -> dict
 
 
 class McapRunWriter:
-    """Write a run as a rosbag2-compatible MCAP file from raw CDR messages.
+    """
+    Write a run as a rosbag2-compatible MCAP file from raw CDR messages.
 
     Parameters
     ----------
@@ -236,6 +242,7 @@ class McapRunWriter:
     ``rosbags``). Only complete chunks reach the file, so a process killed with
     SIGKILL loses what arrived since the last :meth:`flush`;
     :func:`read_run` reads such a file up to its last complete record.
+
     """
 
     def __init__(
@@ -279,7 +286,8 @@ class McapRunWriter:
 
     def add_channel(self, topic: str, type_name: str, qos_profiles_yaml: str = '',
                     type_hash: str = '') -> int:
-        """Register ``topic`` with its schema; idempotent for the same type. Returns the id.
+        """
+        Register ``topic`` with its schema; idempotent for the same type. Returns the id.
 
         ``type_hash`` is the type description hash the publishers announce (``RIHS01_<hex>``),
         stored as rosbag2 does in channel metadata ``topic_type_hash`` (empty: unknown).
@@ -332,7 +340,8 @@ class McapRunWriter:
             self._last_ns = int(log_time_ns)
 
     def add_design(self, design: Mapping[str, Any], log_time_ns: int | None = None) -> None:
-        """Write a ``ptstab_design`` metadata record: ``json`` plus the flat scalar keys.
+        """
+        Write a ``ptstab_design`` metadata record: ``json`` plus the flat scalar keys.
 
         The open chunk is closed first, so in file order the record follows the
         messages that arrived before it, and it is on disk at once.
@@ -347,7 +356,11 @@ class McapRunWriter:
         self._writer.flush()
 
     def bag_metadata(self) -> dict[str, Any]:
-        """The run as rosbag2's metadata.yaml describes a bag of this one file (version 9)."""
+        """
+        Return the run as rosbag2's metadata.yaml describes a bag of this one file.
+
+        (version 9).
+        """
         start = self._first_ns or 0
         duration = (self._last_ns or 0) - start
         topics = [{'topic_metadata': {'name': topic, 'type': type_name,
@@ -378,7 +391,8 @@ class McapRunWriter:
         }}
 
     def finish(self) -> int:
-        """Write the rosbag2 metadata record and the summary, close the file; idempotent.
+        """
+        Write the rosbag2 metadata record and the summary, close the file; idempotent.
 
         Returns the file size.
         """

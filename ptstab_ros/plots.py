@@ -106,7 +106,8 @@ def plot_song(path: str, runs: Sequence, labels: Sequence[str]) -> str:
 
 def plot_margin(path: str, runs: Sequence, optimal: Sequence, *, epsilon: float, u_max: float,
                 title: str = '') -> str:
-    """`ptstab margin`: ||x(t)||/||x(0)|| of runs (label, t, x, T') and time-optimal inputs.
+    """
+    `ptstab margin`: ||x(t)||/||x(0)|| of runs (label, t, x, T') and time-optimal inputs.
 
     optimal: (label, TimeOptimal) pairs, drawn as the piecewise-constant input of the LP.
     """

@@ -23,9 +23,12 @@ _LOCK_DIR = Path(tempfile.gettempdir()) / 'ptstab_ros_domain_locks'
 
 def node_env(domain_id: int, extra: Mapping[str, str] | None = None,
              prefixes: Sequence[str | os.PathLike[str]] = ()) -> dict[str, str]:
-    """Environment for a node: its own domain, discovery kept on this machine unless the user
-    chose otherwise, `prefixes` and then the venv as ament prefixes (a pip install puts the
-    index there); `extra` last."""
+    """
+    Environment for a node.
+
+    its own domain, discovery kept on this machine unless the user chose otherwise, `prefixes` and
+    then the venv as ament prefixes (a pip install puts the index there); `extra` last.
+    """
     env = dict(os.environ)
     env['ROS_DOMAIN_ID'] = str(domain_id)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -39,7 +42,7 @@ def node_env(domain_id: int, extra: Mapping[str, str] | None = None,
 
 
 def package_prefix(env: Mapping[str, str]) -> str | None:
-    """The ament index prefix of ptstab_ros under ``env['AMENT_PREFIX_PATH']``, or None."""
+    """Return the ament index prefix of ptstab_ros under ``env['AMENT_PREFIX_PATH']``, or None."""
     try:
         from ament_index_python.packages import get_package_prefix
         from ament_index_python.search_paths import AMENT_PREFIX_PATH_ENV_VAR
@@ -59,9 +62,12 @@ def package_prefix(env: Mapping[str, str]) -> str | None:
 
 
 def executable_command(exe: str, env: Mapping[str, str]) -> list[str]:
-    """What `ros2 run ptstab_ros <exe>` runs: ``<prefix>/lib/ptstab_ros/<exe>`` of the package
-    in the ament index; else ``<venv>/bin/<exe>`` (a plain pip install); else this interpreter
-    on the module (an uninstalled checkout)."""
+    """
+    Return what `ros2 run ptstab_ros <exe>` runs.
+
+    ``<prefix>/lib/ptstab_ros/<exe>`` of the package in the ament index; else ``<venv>/bin/<exe>``
+    (a plain pip install); else this interpreter on the module (an uninstalled checkout).
+    """
     prefix = package_prefix(env)
     candidates = [Path(prefix) / 'lib' / PACKAGE / exe] if prefix is not None else []
     candidates.append(Path(sys.prefix) / 'bin' / exe)
@@ -72,7 +78,11 @@ def executable_command(exe: str, env: Mapping[str, str]) -> list[str]:
 
 
 def allocate_domain(ids: Iterable[int]) -> tuple[int, int]:
-    """A ROS_DOMAIN_ID from `ids` that no other run holds, and its lock fd (keep it open)."""
+    """
+    Return a ROS_DOMAIN_ID from `ids` that no other run holds, and its lock fd.
+
+    (keep it open).
+    """
     _LOCK_DIR.mkdir(exist_ok=True)
     for domain in ids:
         fd = os.open(_LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The run protocol: topic names and types, QoS, stamps, CDR access and the design record.
+"""
+The run protocol: topic names and types, QoS, stamps, CDR access and the design record.
 
 Every node, the recorder, ``ptstab check`` and ``ptstab replay`` take these from here.
 
@@ -118,7 +119,7 @@ _qos_cache: dict[str, Any] = {}
 
 
 def __getattr__(name: str) -> Any:
-    """The QoS profiles, built with rclpy at first use (PEP 562)."""
+    """Return the QoS profiles, built with rclpy at first use (PEP 562)."""
     if name not in _QOS:
         raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
     if name not in _qos_cache:
@@ -133,12 +134,16 @@ def __getattr__(name: str) -> Any:
 
 # ----------------------------------------------------------------------------- stamps
 def stamp_ns(stamp: Any) -> int:
-    """A builtin_interfaces/Time (``sec``, ``nanosec``) in integer ns."""
+    """Return a builtin_interfaces/Time (``sec``, ``nanosec``) in integer ns."""
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
 def maneuver_time(stamp_ns: int, start_ns: int) -> float:
-    """t = stamp - maneuver start in s, from integer ns (the controller's and the checker's)."""
+    """
+    Return t = stamp - maneuver start in s, from integer ns.
+
+    As the controller and the checker compute it.
+    """
     return (stamp_ns - start_ns) * 1e-9
 
 
@@ -227,7 +232,8 @@ def decode_string(data: bytes) -> str:
 
 
 class JointStateReader:
-    """``header.stamp`` and one array of CDR JointState messages, fast for a repeating layout.
+    """
+    ``header.stamp`` and one array of CDR JointState messages, fast for a repeating layout.
 
     A loop's messages repeat everything between the stamp and the values (frame_id, names,
     the array's length), so after the first message one bytes comparison finds the values at
@@ -269,7 +275,8 @@ class JointStateReader:
 
 
 class SerializedJointState:
-    """A JointState with fixed ``names`` and one array ``field`` (position, velocity or effort).
+    """
+    A JointState with fixed ``names`` and one array ``field`` (position, velocity or effort).
 
     ``values`` is a writable float64 view on the field inside the CDR buffer; ``set_stamp``
     writes header.stamp; ``data()`` returns the bytes to publish.
@@ -317,7 +324,7 @@ class SerializedJointState:
         _STAMP.pack_into(self._buf, _STAMP_OFFSET, sec, nanosec)
 
     def data(self) -> bytes:
-        """The CDR bytes to publish (a copy)."""
+        """Return the CDR bytes to publish (a copy)."""
         return bytes(self._buf)
 
 
@@ -340,7 +347,8 @@ class DesignRecordError(ValueError):
 
 @dataclass(frozen=True)
 class DesignRecord:
-    """The design in force from one state stamp on: what the controller publishes on ``design``.
+    """
+    The design in force from one state stamp on: what the controller publishes on ``design``.
 
     Attributes
     ----------
@@ -362,6 +370,7 @@ class DesignRecord:
     results : dict
         The design's results (gamma0, T, T_c, gamma_c, ...), what a reader checks the design
         rebuilt from ``spec`` against.
+
     """
 
     spec: Mapping[str, Any]
@@ -376,7 +385,7 @@ class DesignRecord:
     def of_design(cls, design: Any, eta: float, maneuver_start_ns: int = -1,
                   effective_from_ns: int = -1, zero_input: bool = False,
                   certificate: Mapping[str, Any] | None = None) -> 'DesignRecord':
-        """The record of a :class:`~ptstab_ros.core.design.Design` at a given eta."""
+        """Return the record of a :class:`~ptstab_ros.core.design.Design` at a given eta."""
         results = design.to_dict()
         spec = dict(results.pop('spec'), eta=float(eta))
         for key in _OWN_KEYS:
@@ -385,7 +394,7 @@ class DesignRecord:
                    bool(zero_input), certificate, results)
 
     def replace(self, **changes: Any) -> 'DesignRecord':
-        """A copy with some fields changed (``eta`` also sets ``spec['eta']``)."""
+        """Return a copy with some fields changed (``eta`` also sets ``spec['eta']``)."""
         values = {k: getattr(self, k) for k in self.__dataclass_fields__}
         values.update(changes)
         if 'eta' in changes:
@@ -399,7 +408,7 @@ class DesignRecord:
         return -1.0 if self.maneuver_start_ns < 0 else self.maneuver_start_ns / NS_PER_S
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object: results, then the record's own keys (times also in s)."""
+        """Return the JSON object: results, then the record's own keys (times also in s)."""
         out = dict(self.results)
         out.update(record_version=RECORD_VERSION, spec=dict(self.spec), eta=self.eta,
                    maneuver_start=self.maneuver_start, maneuver_start_ns=self.maneuver_start_ns,
@@ -411,7 +420,7 @@ class DesignRecord:
         return out
 
     def to_json(self) -> str:
-        """The text published on ``design``."""
+        """Return the text published on ``design``."""
         return json.dumps(self.to_dict(), sort_keys=True)
 
     @classmethod

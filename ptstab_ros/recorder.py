@@ -52,9 +52,11 @@ def _qos_dict(qos: QoSProfile) -> dict[str, Any]:
 
 def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | None = None
                       ) -> QoSProfile:
-    """Reliable for every topic, /clock included, as the run's interfaces fix it; transient
-    local when every publisher known offers it (as rosbag2 adapts its durability), so that
-    the publishers' history reaches the file even if the recorder matched them late.
+    """
+    Reliable for every topic, /clock included, as the run's interfaces fix it.
+
+    transient local when every publisher known offers it (as rosbag2 adapts its durability), so
+    that the publishers' history reaches the file even if the recorder matched them late.
 
     A best-effort subscription would also match best-effort publishers, but it drops
     the first samples sent before it has matched the writer (seen with /clock here);
@@ -68,7 +70,8 @@ def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | No
 
 
 class RecorderNode(Node):
-    """Subscribe raw to the run's topics and write every message to an MCAP file.
+    """
+    Subscribe raw to the run's topics and write every message to an MCAP file.
 
     Parameters (all read only, set at start)
     ----------------------------------------
@@ -91,6 +94,7 @@ class RecorderNode(Node):
     log_time = publish_time = receive time (system clock, ns). A write error
     during the run is logged once; recording stops, the node keeps spinning
     and never blocks the publishers (they are separate processes).
+
     """
 
     def __init__(self, node_name: str = 'recorder', **kwargs: Any) -> None:
@@ -143,7 +147,8 @@ class RecorderNode(Node):
     # ----------------------------------------------------------------- subscriptions
 
     def _subscribe_published(self) -> None:
-        """Subscribe to each topic once it has a publisher, with QoS adapted to the offers.
+        """
+        Subscribe to each topic once it has a publisher, with QoS adapted to the offers.
 
         Like rosbag2's recorder. A publisher that keeps its history (transient local, as the
         plant's and the controller's do) delivers what it sent before the match, so a

@@ -92,7 +92,8 @@ def _write_params(path: Path, params: Mapping[str, Any]) -> None:
 
 def transition(prev: RunRecord, rec: RunRecord, overrides: Mapping[str, Any]
                ) -> list[tuple[str, Any]]:
-    """The requests that take a controller from record `prev` to `rec` at the next state.
+    """
+    Return the requests that take a controller from record `prev` to `rec` at the next state.
 
     ("set", {name: value}) sets parameters atomically, ("start", None) and ("stop", None)
     call ~/start and ~/stop; in this order, as the controller composes them (a later request
@@ -218,7 +219,8 @@ def _tail(path: Path, lines: int = 5) -> str:
 
 def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
            progress=None, domain_id: int | None = None) -> dict[str, Any]:
-    """Replay a run through a new controller process; the comparison as a dict.
+    """
+    Replay a run through a new controller process; the comparison as a dict.
 
     The recorded states (each stamp once, in file order) are published one at a time,
     /clock first, then the state, waiting for the input of the same stamp before the next.
@@ -234,6 +236,7 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         An unusable run file, a controller that exits (e.g. an override gives an invalid
         design: its message is quoted) or does not come up within ``timeout`` s, or an
         input that does not come within STEP_TIMEOUT s.
+
     """
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', TruncatedRunWarning)
@@ -312,7 +315,8 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
 
 
 def replay_run(path: str | Path, params: list[str], timeout: float) -> int:
-    """`ptstab replay`: print the comparison; the exit code of the claim.
+    """
+    `ptstab replay`: print the comparison; the exit code of the claim.
 
     Parameters
     ----------
@@ -335,6 +339,7 @@ def replay_run(path: str | Path, params: list[str], timeout: float) -> int:
     its ``eta`` and its resolved ``maneuver_start``, ``use_sim_time:=true``, then the
     overrides; it runs on a free ROS_DOMAIN_ID of REPLAY_DOMAIN_IDS with localhost-only
     discovery and is stopped with SIGINT at the end.
+
     """
     overrides = _overrides(params)
 

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""How the controller meets a robot: x from a sensor_msgs/JointState, u to a command topic.
+"""
+How the controller meets a robot: x from a sensor_msgs/JointState, u to a command topic.
 
 A robot running ros2_control publishes ``/joint_states`` (all its joints, position and velocity,
 in any order) and takes commands on a forward command controller's ``commands`` topic
@@ -19,7 +20,8 @@ FIELDS = ('position', 'velocity', 'effort')
 
 @dataclass(frozen=True)
 class RobotInterface:
-    """x_i = JointState.<fields[i]>[index of joints[i]]; u published on ``command_topic``.
+    """
+    x_i = JointState.<fields[i]>[index of joints[i]]; u published on ``command_topic``.
 
     Empty ``joints``: the package's own ``state`` topic (x = position, in order). Empty
     ``command_topic``: no command topic, only the stamped ``input``.
@@ -32,7 +34,8 @@ class RobotInterface:
     @classmethod
     def from_parameters(cls, joints: Sequence[str], fields: Sequence[str], command_topic: str,
                         n: int) -> 'RobotInterface':
-        """Check the parameters against the state dimension n; ValueError names the problem.
+        """
+        Check the parameters against the state dimension n; ValueError names the problem.
 
         :param joints: ``state_joints``: the joint of each state component (n names, a joint
             may appear once per field), or empty.

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""A recorded run validated against its design records, every input attributed by stamp.
+"""
+A recorded run validated against its design records, every input attributed by stamp.
 
 :func:`load_run` reads a run file (:mod:`ptstab_ros.mcap_reader`), parses each design record
 (:class:`~ptstab_ros.protocol.DesignRecord`), rebuilds its design and law and resolves which
@@ -34,7 +35,8 @@ _SUMMARY_RTOL = 1e-9
 
 
 def stamps_ns(records: list[tuple[int, bytes]]) -> NDArray[np.int64]:
-    """``header.stamp`` in integer ns of (log time, CDR) messages with a std_msgs/Header.
+    """
+    ``header.stamp`` in integer ns of (log time, CDR) messages with a std_msgs/Header.
 
     The controller computes the maneuver time from integer nanoseconds; the float seconds of
     :class:`~ptstab_ros.mcap_reader.JointSeries` would round the stamp.
@@ -44,7 +46,8 @@ def stamps_ns(records: list[tuple[int, bytes]]) -> NDArray[np.int64]:
 
 @dataclass
 class RunRecord:
-    """One design record of a run with its rebuilt design and law and what it governs.
+    """
+    One design record of a run with its rebuilt design and law and what it governs.
 
     Attributes
     ----------
@@ -62,6 +65,7 @@ class RunRecord:
         configure, superseded before any state).
     start_ns : int
         Maneuver start: t = stamp - start_ns.
+
     """
 
     index: int
@@ -74,13 +78,14 @@ class RunRecord:
 
     @property
     def eta(self) -> float:
-        """The record's eta."""
+        """Return the record's eta."""
         return self.record.eta
 
 
 @dataclass
 class LoadedRun:
-    """A run file validated against its design records, samples keyed by integer stamps.
+    """
+    A run file validated against its design records, samples keyed by integer stamps.
 
     Attributes
     ----------
@@ -96,6 +101,7 @@ class LoadedRun:
     state_repeated : int
         States whose stamp was seen before (a lockstep plant re-sends an unanswered state).
     input_ns, input_log, u : every logged input (file order)
+
     """
 
     log: RunLog
@@ -116,17 +122,21 @@ class LoadedRun:
 
     @property
     def last(self) -> RunRecord:
-        """The record in force at the end of the run (the last maneuver's design)."""
+        """Return the record in force at the end of the run (the last maneuver's design)."""
         return self.governing[-1] if self.governing else self.records[-1]
 
     def record_for(self, stamp_ns: int) -> RunRecord | None:
-        """The record governing the input of the state stamped `stamp_ns` (None: no record)."""
+        """
+        Return the record governing the input of the state stamped `stamp_ns`.
+
+        (None: no record).
+        """
         k = bisect_right(self._from, stamp_ns)
         return self.governing[k - 1] if k else None
 
 
 def run_error(log: RunLog, text: str) -> ValueError:
-    """A ValueError naming the run file."""
+    """Return a ValueError naming the run file."""
     return ValueError(f'{log.path}: {text}')
 
 
@@ -177,7 +187,8 @@ def _first_after(log_times: NDArray[np.int64], stamps: NDArray[np.int64],
 
 
 def load_run(path: str | Path) -> LoadedRun:
-    """Read and validate a run: design records rebuilt, state/input sizes against n and m.
+    """
+    Read and validate a run: design records rebuilt, state/input sizes against n and m.
 
     Raises
     ------
@@ -185,6 +196,7 @@ def load_run(path: str | Path) -> LoadedRun:
         Not a run file, no usable design record, or samples of another system (the message
         names the mismatch). A truncated file warns
         (:class:`~ptstab_ros.mcap_reader.TruncatedRunWarning`) and loads.
+
     """
     log = read_run(path)
     cache: dict[str, Design] = {}

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Spin a node until it is done or SIGINT/SIGTERM asks it to stop, with no asynchronous exception.
+"""
+Spin a node until it is done or SIGINT/SIGTERM asks it to stop, with no asynchronous exception.
 
 rclpy's own signal handling (``rclpy.init()`` with the default handler options) shuts the context
 down under whatever is running and lets Python raise KeyboardInterrupt at an arbitrary bytecode of
@@ -36,7 +37,8 @@ def init(args: Iterable[str] | None = None) -> None:
 
 
 class StopSignals:
-    """SIGINT and SIGTERM set ``received`` (the first signal number) and call ``wake``.
+    """
+    SIGINT and SIGTERM set ``received`` (the first signal number) and call ``wake``.
 
     Must be created in the main thread (Python delivers signals there). ``close()`` sets both
     signals to SIG_IGN: the process is ending, and a late signal may interrupt neither the
@@ -87,7 +89,8 @@ class StopSignals:
 
 
 def drop_parameter_events_handlers(node: Node) -> int:
-    """Take the QoS-event handlers of rclpy's /parameter_events publisher out of the wait set.
+    """
+    Take the QoS-event handlers of rclpy's /parameter_events publisher out of the wait set.
 
     rclpy gives that publisher its two default handlers (they log an incompatible QoS or type),
     and every executor wake-up walks each in Python. Its peers are rclpy and ros2cli with
@@ -107,7 +110,8 @@ def drop_parameter_events_handlers(node: Node) -> int:
 
 
 def spin(node: Node, done: Callable[[], bool] = lambda: False) -> int | None:
-    """Run the node's callbacks until ``done()`` or a stop signal; return that signal or None.
+    """
+    Run the node's callbacks until ``done()`` or a stop signal; return that signal or None.
 
     ``done`` is checked after every callback. Afterwards SIGINT and SIGTERM are ignored (see
     :class:`StopSignals`).

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Closed-form reference for integrator chains, independent of ptstab_ros.core.
+"""
+Closed-form reference for integrator chains, independent of ptstab_ros.core.
 
 For the chain x_1' = x_2, ..., x_n' = u (A = shift, B = e_n) the nested PLEs are homogeneous:
 P(gamma) = gamma L P(1) L with L = diag(gamma^(n-1), ..., gamma, 1), so every P(gamma), its
@@ -41,7 +42,7 @@ def _unit(n: int):
 
 
 def chain(n: int):
-    """(A, B) of the chain of n integrators."""
+    """Return (A, B) of the chain of n integrators."""
     A = np.eye(n, k=1)
     B = np.zeros((n, 1))
     B[-1, 0] = 1.0
@@ -58,14 +59,17 @@ def exponents(n: int) -> np.ndarray:
 
 
 def P_scaled_error(P: np.ndarray, gamma: float, n: int) -> float:
-    """||P(g)^-1/2 (P - P(g)) P(g)^-1/2|| for the n-chain, evaluated in the scaled frame
-    (P(g) = g L P(1) L, so the metric equals ||P1^-1/2 (P/(g L L) - P1) P1^-1/2||)."""
+    """
+    ||P(g)^-1/2 (P - P(g)) P(g)^-1/2|| for the n-chain, evaluated in the scaled frame.
+
+    (P(g) = g L P(1) L, so the metric equals ||P1^-1/2 (P/(g L L) - P1) P1^-1/2||).
+    """
     d = gamma ** exponents(n)
     return _metric(P / (gamma * np.outer(d, d)), P1(n))
 
 
 def dP_scaled_error(dP: np.ndarray, gamma: float, n: int) -> float:
-    """The same metric for dP/dgamma against the closed-form derivative of g L P(1) L."""
+    """Return the same metric for dP/dgamma against the closed-form derivative of g L P(1) L."""
     e = exponents(n)
     d = gamma ** e
     exact = (1.0 + e[:, None] + e[None, :]) * P1(n)

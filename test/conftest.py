@@ -26,7 +26,7 @@ PAPER_EXAMPLE = REPO / 'config' / 'paper_example.yaml'
 
 @pytest.fixture
 def domain_id() -> Iterator[int]:
-    """A ROS_DOMAIN_ID no other test (of this or a parallel run) is using."""
+    """Yield a ROS_DOMAIN_ID no other test (of this or a parallel run) is using."""
     domain = rosproc.allocate_domain_id()
     yield domain
     rosproc.release_domain_id(domain)
@@ -40,14 +40,17 @@ def node_env(domain_id: int, tmp_path: Path) -> dict[str, str]:
 
 @pytest.fixture
 def ros(domain_id: int) -> Iterator[rosproc.RosContext]:
-    """An initialized rclpy Context on this test's domain, with an executor."""
+    """Yield an initialized rclpy Context on this test's domain, with an executor."""
     with rosproc.RosContext(domain_id) as ctx:
         yield ctx
 
 
 def copy_messages(log, writer):
-    """Every channel and message of a read run (ptstab_ros.mcap_reader.read_run) into an
-    McapRunWriter, as logged; design records are the caller's."""
+    """
+    Copy every channel and message of a read run into an McapRunWriter, as logged.
+
+    The run as ptstab_ros.mcap_reader.read_run reads it; design records are the caller's.
+    """
     for topic, type_name in log.types.items():
         writer.add_channel(topic, type_name)
     for topic, records in log.raw.items():

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""P(gamma) for any small (A, B) in 60-digit arithmetic, independent of ptstab_ros.core.
+"""
+P(gamma) for any small (A, B) in 60-digit arithmetic, independent of ptstab_ros.core.
 
 The paper's own construction (eqs. lyap0, lyap00): W = X^-1 and W_Y = Y^-1 from two
 Lyapunov equations solved in Kronecker form, P = Y - X. In double precision this loses the

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Reference values from the paper (Section 4), independent of ptstab_ros.core.
+"""
+Reference values from the paper (Section 4), independent of ptstab_ros.core.
 
 P(gamma) of the example is the paper's explicit polynomial; its derivative and the scaled
 forms below are exact manipulations of that polynomial, so tests compare the solver with
@@ -63,8 +64,11 @@ S = np.array([3, 2, 1, 0])
 
 
 def _scaled_of_u(u: float, derivative: bool) -> np.ndarray:
-    """P_ij(g)/g^top (or g P_ij'(g)/g^top), top = 1 + s_i + s_j: a polynomial in u = 1/g,
-    since P_ij(g)/g^top = sum_k c_k g^(k - top) = sum_k c_k u^(top - k)."""
+    """
+    P_ij(g)/g^top (or g P_ij'(g)/g^top), top = 1 + s_i + s_j.
+
+    a polynomial in u = 1/g, since P_ij(g)/g^top = sum_k c_k g^(k - top) = sum_k c_k u^(top - k).
+    """
     out = np.empty((4, 4))
     for i in range(4):
         for j in range(4):
@@ -79,12 +83,13 @@ def Pi_of_u(u: float) -> np.ndarray:
 
 
 def gdP_scaled_of_u(u: float) -> np.ndarray:
-    """g dP/dg / g^(1 + s_i + s_j): also a polynomial in u."""
+    """Return g dP/dg / g^(1 + s_i + s_j): also a polynomial in u."""
     return _scaled_of_u(u, derivative=True)
 
 
 def H_eigenvalues(u: float) -> np.ndarray:
-    """Eigenvalues of H = 2 n g P^-1/2 P' P^-1/2 at g = 1/u from the exact polynomial.
+    """
+    Eigenvalues of H = 2 n g P^-1/2 P' P^-1/2 at g = 1/u from the exact polynomial.
 
     With P = g L Pi L (L = diag(g^s)) and g P' = g L G L, H is similar to 2n G Pi^-1.
     """

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""A stand-in for a ros2_control robot: two double-integrator joints and one joint nobody controls.
+"""
+A stand-in for a ros2_control robot: two double-integrator joints and one joint nobody controls.
 
 Publishes ``/joint_states`` (sensor_msgs/JointState: j2, wheel, j1 in that order, position and
 velocity, stamped with the wall clock) every ``dt`` s and takes effort commands for (j1, j2) as

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Helpers for tests that run real node processes over DDS (shared by all test modules).
+"""
+Helpers for tests that run real node processes over DDS (shared by all test modules).
 
 Starting processes is the package's own :mod:`ptstab_ros.processes` (what the demo and
 ``ptstab replay`` use); this module adds what only tests need:
@@ -41,7 +42,7 @@ _held_locks: dict[int, int] = {}
 
 
 def allocate_domain_id() -> int:
-    """A ROS_DOMAIN_ID held exclusively by this process until :func:`release_domain_id`."""
+    """Return a ROS_DOMAIN_ID held exclusively by this process until :func:`release_domain_id`."""
     start = os.getpid() % len(DOMAIN_IDS)
     order = DOMAIN_IDS[start:] + DOMAIN_IDS[:start]
     try:
@@ -53,7 +54,8 @@ def allocate_domain_id() -> int:
 
 
 def require_ros2_tools() -> None:
-    """Skip the calling test module unless ros2cli and launch are importable.
+    """
+    Skip the calling test module unless ros2cli and launch are importable.
 
     Where ``../shared/ros2-tools`` exists they must be installed (``make venv`` does it), so a
     missing install fails instead of skipping.
@@ -88,7 +90,8 @@ def release_domain_id(domain: int) -> None:
 
 def child_env(domain_id: int, extra: Mapping[str, str] | None = None,
               prefixes: Sequence[str | os.PathLike] = ()) -> dict[str, str]:
-    """Environment for a node process: own domain, localhost-only discovery, ament prefixes.
+    """
+    Environment for a node process: own domain, localhost-only discovery, ament prefixes.
 
     `prefixes` go first on AMENT_PREFIX_PATH; the venv (``sys.prefix``, where a pip
     install puts the ament index marker) always comes last.
@@ -100,7 +103,8 @@ def child_env(domain_id: int, extra: Mapping[str, str] | None = None,
 
 
 class NodeProcess:
-    """Context manager running a node process; SIGINT, wait, then SIGKILL on exit.
+    """
+    Context manager running a node process; SIGINT, wait, then SIGKILL on exit.
 
     Parameters
     ----------
@@ -111,6 +115,7 @@ class NodeProcess:
         Arguments, e.g. ``['--ros-args', '-p', 'dt:=0.01']``.
     env : mapping
         Child environment, normally from :func:`child_env`.
+
     """
 
     def __init__(self, exe: str | Sequence[str], args: Sequence[str] = (),
@@ -163,7 +168,7 @@ class NodeProcess:
         return self._read(self._err)
 
     def output(self) -> str:
-        """stdout and stderr, for assertion messages."""
+        """Return stdout and stderr, for assertion messages."""
         return f'--- stdout\n{self.stdout()}--- stderr\n{self.stderr()}'
 
 
@@ -192,7 +197,7 @@ class RosContext:
         return self
 
     def node(self, name: str, **kwargs: object):
-        """A node in this context, spun by :attr:`executor`."""
+        """Return a node in this context, spun by :attr:`executor`."""
         from rclpy.node import Node
         node = Node(name, context=self.context, **kwargs)
         self.executor.add_node(node)

@@ -1,6 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The certificate (ptstab_ros.core.certificate) against closed forms, 50-digit arithmetic and
-brute force (sampled runs from the boundary of Omega)."""
+"""
+The certificate (ptstab_ros.core.certificate) against closed forms, precision and brute force.
+
+Closed forms, 50-digit arithmetic and brute force (sampled runs from the boundary of Omega).
+"""
 import math
 
 import mpmath as mp
@@ -22,7 +25,7 @@ def paper():
 
 @pytest.fixture(scope='module')
 def at10ms():
-    """The paper example certified at dt = 10 ms (T_c and eta chosen for the rate)."""
+    """Return the paper example certified at dt = 10 ms (T_c and eta chosen for the rate)."""
     return C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), 0.01)
 
 
@@ -60,7 +63,11 @@ def test_continuous_bound_is_the_proof_inequality_chain(paper):
 
 
 def _mp_rho(design, seq, k, eta, nxt=None):
-    """max over the sector's vertices of lambda_max(V_next, V_now) in 50-digit arithmetic."""
+    """
+    Return the max over the sector's vertices of lambda_max(V_next, V_now).
+
+    In 50-digit arithmetic.
+    """
     mp.mp.dps = 50
     nxt = k + 1 if nxt is None else nxt
     g, K, P = C._tables_at(design, seq.ts[[k, nxt]])

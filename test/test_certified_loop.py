@@ -1,6 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The paper example through the ROS loop (plant, controller, recorder in lockstep) with the
-design certified for each sample time: every `ptstab check` claim holds, observed <= certified.
+"""
+The paper example through the ROS loop with the design certified for each sample time.
+
+Plant, controller, recorder in lockstep: every `ptstab check` claim holds, observed <= certified.
 """
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ SAMPLE_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02)
 
 
 def certified_params_file(tmp_path, dt: float):
-    """The paper example's file with dt = sample_time = dt (T_c chosen for the rate)."""
+    """Return the paper example's file with dt = sample_time = dt (T_c chosen for the rate)."""
     data = yaml.safe_load(PAPER_EXAMPLE.read_text())
     data['/**']['ros__parameters'].update(dt=dt, sample_time=dt)
     path = tmp_path / f'paper_dt{dt:g}.yaml'

@@ -103,7 +103,11 @@ def test_table_and_check_run(capsys):
 @pytest.mark.slow
 @pytest.mark.parametrize('name', FIXTURES)
 def test_offline_recomputation(name):
-    """The logged inputs from the logged states, the record's spec, eta and maneuver start."""
+    """
+    Recompute the logged inputs offline.
+
+    From the logged states, the record's spec, eta and maneuver start.
+    """
     log = read_run(fixture(name))
     record = log.designs[-1].design
     law = make_law(Design.from_dict(record), record['eta'])
@@ -144,8 +148,12 @@ def test_rosbags_reads_every_message(name):
 
 
 def rewrite(src, dst, design=None, tamper=None):
-    """Copy a run through McapRunWriter: its design records replaced by `design` (one record),
-    input number `tamper[0]` with effort tamper[1]."""
+    """
+    Copy a run through McapRunWriter.
+
+    its design records replaced by `design` (one record), input number `tamper[0]` with effort
+    tamper[1].
+    """
     log = read_run(src)
     messages = sorted((log_time, topic, data) for topic, records in log.raw.items()
                       for log_time, data in records)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The whole class of Assumption 1, not only the paper's example.
+"""
+The whole class of Assumption 1, not only the paper's example.
 
 Integrator chains, chains of unequal lengths, Jordan blocks at +-i w, mixed spectra,
 multi-input plants, and the same plants after an orthogonal change of coordinates or a
@@ -46,7 +47,7 @@ def test_chain_P_and_dP_in_the_proof_metric(n):
 
 
 def _chain_closed_form(n, D=1.0):
-    """delta (constant for a chain) and gamma0 for the ball of radius D, from P(1) alone."""
+    """Return delta (constant for a chain) and gamma0 for the ball of radius D, from P(1) alone."""
     P1 = cref.P1(n)
     e = cref.exponents(n)
     G = (1.0 + e[:, None] + e[None, :]) * P1   # dP/dgamma at gamma = 1
@@ -97,8 +98,12 @@ def test_decoupled_chains_give_each_chains_own_P(lengths):
 
 @pytest.mark.slow
 def test_multi_input_gain_up_to_1e6():
-    """B^T P to 1e-10 relative on a rotated 5-state, 2-input plant (double integrator,
-    oscillator, stable real mode) against the 60-digit nested Lyapunov solves."""
+    """
+    Check B^T P to 1e-10 relative on a rotated 5-state, 2-input plant.
+
+    The plant: double integrator, oscillator, stable real mode; the reference: the 60-digit
+    nested Lyapunov solves.
+    """
     A0 = np.zeros((5, 5))
     A0[0, 1] = 1.0
     A0[2:4, 2:4] = [[0.0, 1.0], [-1.0, 0.0]]
@@ -126,10 +131,14 @@ COPIES = {
 ])
 @pytest.mark.slow
 def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make):
-    """The critical frame's levels (the Jordan chains of the imaginary-axis eigenvalues) are
-    a similarity invariant; after cond(S) = 1e4 the double integrator's zero splits into
-    +-5e-6 (real or imaginary) and a simple imaginary pair moves off the axis by 5e-11, and
-    the frame must still see a Jordan block at 0 and a simple pair."""
+    """
+    Check that the critical frame's levels are a similarity invariant.
+
+    The levels: the Jordan chains of the imaginary-axis eigenvalues. After cond(S) = 1e4 the
+    double integrator's zero splits into +-5e-6 (real or imaginary) and a simple imaginary pair
+    moves off the axis by 5e-11, and the frame must still see a Jordan block at 0 and a simple
+    pair.
+    """
     A, B = make()
     want = sorted(NestedPLE(LinearSystem(A, B)).critical.levels)
     for seed in range(4):
@@ -138,10 +147,13 @@ def test_the_jordan_structure_survives_a_badly_conditioned_similarity(name, make
 
 
 def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
-    """The safety net behind the Jordan-structure decisions: a critical frame that is not an
-    exact similarity of A (here the stable pair -1 +- i moved to -1.1 +- i in it) makes the
-    frames' delta at the switch disagree (by 8e-3; right frames agree to 1e-13 here):
-    DesignError, not a silently wrong design."""
+    """
+    Test the safety net behind the Jordan-structure decisions.
+
+    a critical frame that is not an exact similarity of A (here the stable pair -1 +- i moved to
+    -1.1 +- i in it) makes the frames' delta at the switch disagree (by 8e-3; right frames agree to
+    1e-13 here): DesignError, not a silently wrong design.
+    """
     A, B = systems.mixed_single()
     build = ple_mod._CriticalFrame.build.__func__
 
@@ -159,8 +171,11 @@ def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
 @pytest.mark.slow
 @pytest.mark.parametrize('name', COPIES)
 def test_rotated_and_scaled_copies_give_the_same_design(name):
-    """Orthogonal Q (the ball maps to itself) and cond(S) = 1e4 (the ball maps to an
-    ellipsoid): gamma0, delta_c, T_f to 1e-9 relative."""
+    """
+    Orthogonal Q (the ball maps to itself) and cond(S) = 1e4 (the ball maps to an ellipsoid).
+
+    gamma0, delta_c, T_f to 1e-9 relative.
+    """
     A, B = COPIES[name]()
     base = design(A=A, B=B, omega=Ball(1.0))
     Ar, Br, Q = systems.rotated(A, B, seed=1)
@@ -189,7 +204,7 @@ def test_orthogonal_change_of_coordinates_P_Q_is_Q_P_Q_T():
 ])
 @pytest.mark.slow
 def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
-    """The touching point of Omega and E(gamma0) and two random points of the sphere."""
+    """Test the touching point of Omega and E(gamma0) and two random points of the sphere."""
     A, B = make()
     d = design(A=A, B=B, omega=Ball(1.0), eta=eta)
     rng = np.random.default_rng(0)
@@ -231,9 +246,12 @@ def test_simulate_without_x0_starts_at_the_touching_point(tmp_path):
 
 @pytest.mark.slow
 def test_twenty_state_three_input_design_is_invariant_under_rotation():
-    """n = 20, m = 3 (three double integrators, oscillators, stable pairs and reals; random B):
-    the design of a rotated copy (the ball maps to itself) has the same gamma0, delta_c, T_f
-    to 1e-9 relative: invariances exact in exact arithmetic."""
+    """
+    Check n = 20, m = 3 (three double integrators, oscillators, stable pairs and reals; random B).
+
+    The design of a rotated copy (the ball maps to itself) has the same gamma0, delta_c, T_f to
+    1e-9 relative: invariances exact in exact arithmetic.
+    """
     A, B = systems.mixed_multi(20, 3)
     Ar, Br, _ = systems.rotated(A, B, seed=7)
     base = design(A=A, B=B, omega=Ball(1.0))

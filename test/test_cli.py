@@ -124,7 +124,7 @@ def test_reproduce_json_and_files(tmp_path):
 
 
 def test_readme_certificate_block_runs():
-    """README's `ptstab design --sample-time` block: every command runs, the first as quoted."""
+    """Check README's `ptstab design --sample-time` block: every command runs, the first as quoted."""
     import re
     readme = (REPO / 'README.md').read_text()
     blocks = [b for b in re.findall(r'^```[a-z]*\n(.*?)^```', readme, re.S | re.M)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Closed loop over DDS: plant and controller processes on the paper example, lockstep, 1 ms.
+"""
+Closed loop over DDS: plant and controller processes on the paper example, lockstep, 1 ms.
 
 Every state, input and status is collected by a test-side subscriber and held against the
 offline sampled-loop simulation of the same design (ptstab_ros.core.simulate).
@@ -79,7 +80,8 @@ def pingpong_rate(env: dict[str, str]) -> float:
 
 
 class Collector:
-    """Raw (undecoded) copies of every state, input and status, decoded after the run.
+    """
+    Raw (undecoded) copies of every state, input and status, decoded after the run.
 
     The run's samples are taken straight from the subscriptions' queues in batches
     (:meth:`run_until`) instead of one executor callback each: a third busy process on this
@@ -128,7 +130,7 @@ class Collector:
         return predicate()
 
     def decoded(self, topic: str) -> dict[int, np.ndarray]:
-        """stamp (ns) -> position (state, status) or effort (input)."""
+        """Return stamp (ns) -> position (state, status) or effort (input)."""
         from rclpy.serialization import deserialize_message
         out = {}
         for data in self.raw[topic]:

@@ -179,7 +179,8 @@ def lyapunov(design, t: float, x) -> float:
 
 @pytest.fixture
 def controller(node_env, ros):
-    """A controller process on the paper example and a connected peer.
+    """
+    Yield a controller process on the paper example and a connected peer.
 
     The test sends states far apart in wall time; a long stale_timeout keeps the controller
     from going stale between them (the stale test shortens it).
@@ -332,7 +333,8 @@ def test_parameters_and_services(controller, paper_params, paper_design):
 
 
 def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_params):
-    """B of another width (m = 1 -> 2) and a new u_max, applied at ~/start.
+    """
+    B of another width (m = 1 -> 2) and a new u_max, applied at ~/start.
 
     Reference: the input computed offline by the law of the same design (make_design).
     """
@@ -362,8 +364,12 @@ def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_
 
 # ------------------------------------------------------------------ the sampled-data certificate
 def test_certified_sample_time_warns_on_slow_states_and_bounds_eta(node_env, ros):
-    """sample_time: the design certified for the rate (T_c chosen for it), the certificate in
-    the design record, WARN when a state interval exceeds it, eta beyond eta_max refused."""
+    """
+    Check sample_time: the design certified for the rate, WARN on slow states, eta bounded.
+
+    The design is certified for the rate (T_c chosen for it), the certificate is in the design
+    record, WARN when a state interval exceeds it, eta beyond eta_max refused.
+    """
     from ptstab_ros.core.params import certified_from_params, load_params_file
     dt = 0.02
     d, cert = certified_from_params({**load_params_file(str(PAPER_EXAMPLE)), 'sample_time': dt})

@@ -22,7 +22,11 @@ def d1(paper_designs):
 
 
 def level(g, D):
-    """max over ||x|| <= D of 2 n g x^T P(g) x, from the paper's exact polynomial P."""
+    """
+    Return the max over ||x|| <= D of 2 n g x^T P(g) x.
+
+    From the paper's exact polynomial P.
+    """
     return 2 * 4 * g * D ** 2 * np.linalg.eigvalsh(P_exact(g))[-1]
 
 

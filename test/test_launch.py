@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""launch/closed_loop.launch.py: the loop started by launch ends by itself, or on Ctrl-C, cleanly.
+"""
+launch/closed_loop.launch.py: the loop started by launch ends by itself, or on Ctrl-C, cleanly.
 
 A launch_pytest test includes the launch file (of the working tree) and checks every process's
 exit code and the recording; the others run ``ros2 launch`` as a user does.
@@ -55,7 +56,11 @@ def ptstab_check(mcap: Path, env: dict[str, str]) -> dict:
 # ------------------------------------------------------------------ launch_pytest
 @pytest.fixture
 def launch_env(domain_id: int, tmp_path: Path, monkeypatch) -> dict[str, str]:
-    """This process's environment as the launched nodes get it (launch passes os.environ)."""
+    """
+    Return this process's environment as the launched nodes get it.
+
+    (launch passes os.environ).
+    """
     env = rosproc.child_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
     for name in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR',
                  'AMENT_PREFIX_PATH', 'PYTHONUNBUFFERED'):

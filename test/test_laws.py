@@ -17,7 +17,11 @@ def d1():
 
 @pytest.mark.slow
 def test_run_stage_gain_matches_exact_polynomial(d1):
-    """What the run stage evaluates (Chebyshev table in ln(T - t)) within 1e-10 of the paper's P."""
+    """
+    Check what the run stage evaluates: within 1e-10 of the paper's P.
+
+    The run stage: the Chebyshev table in ln(T - t).
+    """
     law = make_law(d1)
     assert isinstance(law, XieZhouLaw)
     for t in np.linspace(0.0, d1.T_c, 301):
@@ -61,8 +65,12 @@ def test_eta_of_the_law_and_checked(d1):
 
 @pytest.mark.slow
 def test_u_max_other_than_one():
-    """|u| <= u_max is the paper's unit bound for B_n = u_max B: P_n = P/u_max^2 solves the
-    nested PLEs of (A, B_n), so U = -(1/2 + eta) u_max B_n^T P_n x = -(1/2 + eta) B^T P x."""
+    """
+    |u| <= u_max is the paper's unit bound for B_n = u_max B.
+
+    P_n = P/u_max^2 solves the nested PLEs of (A, B_n), so U = -(1/2 + eta) u_max B_n^T P_n x =
+    -(1/2 + eta) B^T P x.
+    """
     d = design(A=A, B=B, u_max=2.0, omega=Ball(1.0), gamma0=0.0856)
     law = make_law(d)
     for t in (0.0, 30.0, 63.0):

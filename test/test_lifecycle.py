@@ -32,9 +32,12 @@ class Lifecycle:
         self.get = peer.node.create_client(GetState, '/controller/get_state')
 
     def _call_read_only(self, client, request):
-        """A request that changes nothing, asked again if its response is lost: right after a
-        service is ready its response writer may not have matched this client yet (the DDS
-        race test_readme.py also meets)."""
+        """
+        Return a request that changes nothing, asked again if its response is lost.
+
+        right after a service is ready its response writer may not have matched this client yet
+        (the DDS race test_readme.py also meets).
+        """
         assert client.wait_for_service(timeout_sec=10.0)
         for _ in range(3):
             future = client.call_async(request)
@@ -47,7 +50,11 @@ class Lifecycle:
         return self._call_read_only(self.get, self.GetState.Request()).current_state.label
 
     def warm_up(self) -> None:
-        """A transition that does not exist: refused, changes nothing, matches the responses."""
+        """
+        Return a transition that does not exist.
+
+        Refused, changes nothing, matches the responses.
+        """
         request = self.ChangeState.Request()
         request.transition.label = 'no_such_transition'
         assert self._call_read_only(self.change, request).success is False

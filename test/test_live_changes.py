@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Live parameter changes during a lockstep run: the recording says which record governs
-which input.
+"""
+Live parameter changes during a lockstep run: the recording says which record governs which input.
 
 Plant, controller and recorder run as processes on the 14-s scenario (two double integrators,
 dt = 2 ms), stretched to 30 s. While the loop runs, a parameter client of this process changes
@@ -35,8 +35,12 @@ SEED = 11
 
 
 def events(rng: random.Random) -> list[tuple[float, str, float]]:
-    """(simulated time, kind, value), sorted: restarts in the first 14 s so that the last
-    maneuver reaches T = 13 s (D = 1) or 12 s (D = 0.9) before the plant stops at 30 s."""
+    """
+    Return (simulated time, kind, value), sorted.
+
+    Restarts in the first 14 s so that the last maneuver reaches T = 13 s (D = 1) or 12 s (D = 0.9)
+    before the plant stops at 30 s.
+    """
     out = [(rng.uniform(0.2, STOP_TIME - 1.0), 'eta', round(rng.uniform(0.0, 5.0), 6))
            for _ in range(ETA_CHANGES)]
     out += [(rng.uniform(1.0, 14.0), 'maneuver_start', rng.uniform(0.0, 0.05))
@@ -101,7 +105,7 @@ class Client:
 
 
 def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
-    """Recorder and controller, then the plant once the recorder has matched the controller."""
+    """Start recorder and controller, then the plant once the recorder has matched the controller."""
     common = ['--ros-args', '--params-file', str(SCENARIO)]
     recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
                            env=env)
@@ -194,7 +198,7 @@ def test_random_live_changes_keep_check_and_replay_exact(node_env, ros, domain_i
 
 
 def shifted(src: Path, dst: Path, shift_ns: int) -> Path:
-    """A copy of a run with every design record's effective_from_ns moved by shift_ns."""
+    """Return a copy of a run with every design record's effective_from_ns moved by shift_ns."""
     from conftest import copy_messages
     from ptstab_ros.mcap_reader import read_run
     from ptstab_ros.mcap_writer import McapRunWriter

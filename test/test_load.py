@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Load: the controller answers every one of 20,000 states, once, without growing.
+"""
+Load: the controller answers every one of 20,000 states, once, without growing.
 
 The states come as fast as the controller answers them, with at most WINDOW unanswered (below
 its 100-deep state queue), so the result does not depend on the host's speed. The same driver
@@ -53,8 +54,11 @@ def cdr_stamp_ns(data: bytes) -> int:
 
 def drive(node_env, ros, count: int, rate: float | None = None,
           window: int | None = None) -> dict:
-    """Feed the controller `count` states, paced at `rate` Hz (wall clock) or with at most
-    `window` unanswered; the figures of the run (see the keys)."""
+    """
+    Feed the controller `count` states; return the figures of the run (see the keys).
+
+    Paced at `rate` Hz (wall clock) or with at most `window` unanswered.
+    """
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     # stale_timeout well above any pause of this (shared, 2-core) machine: the run is about

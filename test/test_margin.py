@@ -1,6 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""ptstab_ros.core.margin and `ptstab margin`: the stretched schedule, T_observed's bisection, the
-time-optimal LP against the double integrator's closed form."""
+"""
+ptstab_ros.core.margin and `ptstab margin`.
+
+the stretched schedule, T_observed's bisection, the time-optimal LP against the double integrator's
+closed form.
+"""
 import json
 import math
 import subprocess
@@ -27,7 +31,8 @@ B2 = np.array([[0.0], [1.0]])
 
 
 def double_integrator_time(x1: float, x2: float) -> float:
-    """Minimum time to the origin of x1' = x2, x2' = u, |u| <= 1 (bang-bang, one switch).
+    """
+    Minimum time to the origin of x1' = x2, x2' = u, |u| <= 1 (bang-bang, one switch).
 
     Above the switching curve x1 = -x2 |x2| / 2 (x1 + x2 |x2| / 2 >= 0): u = -1 for t1, then
     u = +1 along the curve's branch x1 = x2^2 / 2, x2 < 0. Landing on the branch,
@@ -63,9 +68,12 @@ def di_observed(di):
 # --- the stretched schedule ---------------------------------------------------------------------
 @pytest.mark.slow
 def test_stretched_refined_schedule_solves_its_own_equation(paper):
-    """Remark 1's schedule for T': K(1/gamma'(t')) = T_f (T' - t')/T', checked through the
-    design's t_of_gamma (K(1/gamma) = T_f (1 - t_of_gamma/T)); the gain is B^T P(gamma') of a
-    direct PLE solve."""
+    """
+    Remark 1's schedule for T'.
+
+    K(1/gamma'(t')) = T_f (T' - t')/T', checked through the design's t_of_gamma (K(1/gamma) = T_f
+    (1 - t_of_gamma/T)); the gain is B^T P(gamma') of a direct PLE solve.
+    """
     Tp = 40.0
     law = StretchedLaw(paper, Tp)
     assert law.T_c == pytest.approx(Tp - 0.2)
@@ -97,8 +105,11 @@ def test_stretched_law_at_T_is_the_design_law(paper):
 
 
 def test_stretched_beyond_T_uses_a_longer_design(di):
-    """T' > T runs on a design with T = ceil(T') compressed to T': the same law as a design made
-    for T' itself (same gamma0, T_c = T' - margin)."""
+    """
+    T' > T runs on a design with T = ceil(T') compressed to T'.
+
+    the same law as a design made for T' itself (same gamma0, T_c = T' - margin).
+    """
     Tp = di.T + 2.5
     direct = design(A=A2, B=B2, omega=Ball(1.0), gamma0=di.gamma0, T=Tp, T_c=Tp - 0.2)
     x0 = [[0.6, 0.8], [1.0, 0.0]]
@@ -118,8 +129,12 @@ def test_stretched_law_range_and_laws(paper):
 
 # --- the boundary of Omega ----------------------------------------------------------------------
 def test_touch_point_is_on_the_boundary_of_E_gamma0(paper):
-    """The first direction is the top eigenvector of the paper's explicit P(gamma0), and with the
-    largest admissible gamma0 that point lies on the boundary of E(gamma0): 2 n gamma0 x^T P x = 4."""
+    """
+    Check that the first direction is the top eigenvector of the paper's explicit P(gamma0).
+
+    With the largest admissible gamma0 that point lies on the boundary of E(gamma0):
+    2 n gamma0 x^T P x = 4.
+    """
     x = boundary_directions(paper, 5)[0] @ boundary_map(paper).T
     P = P_exact(paper.gamma0)
     v = np.linalg.eigh(P)[1][:, -1]
@@ -170,9 +185,13 @@ def test_observed_time_looser_epsilon_needs_less_time(di, di_observed):
 @pytest.mark.slow
 @pytest.mark.parametrize('x0', [(1.0, 0.0), (0.0, 1.0), (0.3, -0.5), (2.0, -1.9), (-1.0, 0.4)])
 def test_lp_brackets_the_double_integrator_closed_form(x0):
-    """lower <= T* <= upper with T* = x2 + 2 sqrt(x2^2/2 + x1) (above the switching curve; the
-    mirror formula below it), bracket width 1e-5 with 1000 steps. The target ||x(T)|| <= 1e-12
-    ||x0|| is reached about 2 sqrt(1e-12) = 2e-6 before the origin is, hence the slack."""
+    """
+    Check lower <= T* <= upper, bracket width 1e-5 with 1000 steps.
+
+    T* = x2 + 2 sqrt(x2^2/2 + x1) above the switching curve; the mirror formula below it. The
+    target ||x(T)|| <= 1e-12 ||x0|| is reached about 2 sqrt(1e-12) = 2e-6 before the origin is,
+    hence the slack.
+    """
     T_star = double_integrator_time(*x0)
     opt = time_optimal(A2, B2, 1.0, x0, epsilon=1e-12, steps=1000)
     assert opt.lower <= T_star
@@ -192,9 +211,12 @@ def test_lp_bracket_narrows_with_the_step_like_h_squared():
 
 @pytest.mark.slow
 def test_lp_input_reaches_the_target_paper_x0():
-    """The returned input, applied with exact zero-order hold, brings the paper's x(0) to
-    ||x(upper)|| <= epsilon ||x0||, within the bound, bang-bang nearly everywhere; with u_max = 2
-    the same point takes less time."""
+    """
+    Check that the returned input brings the paper's x(0) to ||x(upper)|| <= epsilon ||x0||.
+
+    Applied with exact zero-order hold, within the bound, bang-bang nearly everywhere; with
+    u_max = 2 the same point takes less time.
+    """
     x0 = np.array([0.5, -0.5, 0.5, -0.5])
     opt = time_optimal(A, B, 1.0, x0, steps=400)
     Ad, Bd = zoh(A, B, opt.h)

@@ -1,6 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of ptstab_ros.mcap_writer and mcap_reader: schema text, rosbag2-compatible writing,
-offline reading."""
+"""
+Tests of ptstab_ros.mcap_writer and mcap_reader.
+
+schema text, rosbag2-compatible writing, offline reading.
+"""
 
 import json
 from pathlib import Path
@@ -30,7 +33,8 @@ N = 400
 
 
 def joint_state(t, prefix, values, field='position', fill=True):
-    """JointState with ``field`` = values; the other arrays zeros unless ``fill`` is False.
+    """
+    Return a JointState with ``field`` = values; the other arrays zeros unless ``fill`` is False.
 
     rmw_fastrtps's serialize_message over-estimates the size of an empty float64[] and
     returns up to 8 uninitialized trailing bytes, which rosbags rejects ("CDR message size
@@ -51,7 +55,11 @@ def x_of(k):
 
 
 def write_run(path, n=N, design=True, chunk_size=1024 * 1024, flush_every=None):
-    """A synthetic run: state, input, status at 1/DT, a design, clock; returns the writer."""
+    """
+    Return a synthetic run: state, input, status at 1/DT, a design, clock.
+
+    Returns the writer.
+    """
     writer = McapRunWriter(path, chunk_size=chunk_size)
     for topic, type_name, qos in [
         ('/state', 'sensor_msgs/msg/JointState', RELIABLE),

@@ -84,7 +84,8 @@ def exact_trajectory(x0: np.ndarray, u: float, times) -> np.ndarray:
 
 # ------------------------------------------------------------------ node over DDS
 class LockstepPeer:
-    """Test-side controller: answers every state with ``answers(stamp)``.
+    """
+    Test-side controller: answers every state with ``answers(stamp)``.
 
     ``answers`` returns a list of (stamp, effort) pairs, published in that order.
     """
@@ -195,7 +196,7 @@ def test_lockstep_clips_input_to_u_max(ros, node_env):
 
 
 def test_lockstep_drops_inputs_with_other_stamps(ros, node_env):
-    """An input stamped for another sample is dropped and counted; the loop goes on."""
+    """Check that an input stamped for another sample is dropped and counted; the loop goes on."""
     from builtin_interfaces.msg import Time
     LockstepPeer(ros, lambda stamp: [(Time(sec=7), 9.0), (stamp, 0.3)])
     with NodeProcess('plant', plant_args('stop_time:=0.2'), node_env) as plant:
@@ -293,7 +294,11 @@ def test_runtime_parameters_are_validated_and_reset_applies_x0(ros, node_env):
 
 
 def test_unanswered_state_is_resent_so_a_late_controller_resumes(ros, node_env):
-    """The first x_0 goes unanswered (controller not ready); the re-sent one restarts the loop."""
+    """
+    Check that the first x_0 goes unanswered (controller not ready).
+
+    the re-sent one restarts the loop.
+    """
     seen = []
 
     def answers(stamp):

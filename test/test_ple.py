@@ -38,7 +38,7 @@ def test_P_and_gain_within_1e8_on_1e6_1e6(ple):
 
 
 def test_naive_solve_is_what_the_care_is_for():
-    """The documented pitfall (DESIGN.md): plain solves and Y - X lose digits at both ends."""
+    """Show the documented pitfall (DESIGN.md): plain solves and Y - X lose digits at both ends."""
     assert rel(naive_P(A, B, 1e-3)[0], P_exact(1e-3)) > 1e-9
     assert rel(naive_P(A, B, 1e4)[0], P_exact(1e4)) > 1e-8
 
@@ -46,7 +46,7 @@ def test_naive_solve_is_what_the_care_is_for():
 @pytest.mark.slow
 @pytest.mark.parametrize('seed', [0, 1, 2, 3, 4])
 def test_similarity_transformed_example(seed):
-    """x = S^-1 x': A' = S A S^-1, B' = S B, exact answer S^-T P S^-1."""
+    """Test x = S^-1 x': A' = S A S^-1, B' = S B, exact answer S^-T P S^-1."""
     S = random_similarity(seed)
     assert np.linalg.cond(S) <= 100.0 + 1e-9
     Si = np.linalg.inv(S)

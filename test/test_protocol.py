@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of ptstab_ros.protocol: the prebuilt serialized JointState of the hot path.
+"""
+Tests of ptstab_ros.protocol: the prebuilt serialized JointState of the hot path.
 
 Reference: rclpy's own deserializer (``rclpy.serialization.deserialize_message``) and the
 independent ``rosbags`` CDR deserializer read the bytes back into the fields that were set.
@@ -90,7 +91,7 @@ def joint_state_bytes(names, stamp_ns, frame_id='', **arrays) -> bytes:
 
 
 def test_reader_returns_what_rclpy_serialized_across_layout_changes():
-    """Reference: the values and stamps put into rclpy's own serialization."""
+    """Compare with a reference: the values and stamps put into rclpy's own serialization."""
     reader = JointStateReader('position')
     layouts = [(['x1', 'x2', 'x3', 'x4'], ''), (['x1', 'x2', 'x3', 'x4'], ''),
                (['a', 'bb', 'ccc'], 'base'), (['x1', 'x2', 'x3', 'x4'], ''),

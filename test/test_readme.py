@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""README's parameter tables against what the running nodes declare (real processes over DDS).
+"""
+README's parameter tables against what the running nodes declare (real processes over DDS).
 
 `python test/test_readme.py` prints the tables from the live nodes (to paste into README).
 """

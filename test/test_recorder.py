@@ -153,7 +153,7 @@ class Publisher:
 
 @pytest.fixture
 def run(tmp_path, domain_id):
-    """Factory of (recorder, publisher) pairs, cleaned up afterwards."""
+    """Yield a factory of (recorder, publisher) pairs, cleaned up afterwards."""
     made = []
 
     def start(*params, output=None, publisher=True, max_file_size=None, namespace=''):
@@ -251,7 +251,7 @@ def test_unwritable_output_exits_2(run, tmp_path, where):
 
 
 def test_write_error_during_run_is_reported_once(run):
-    """A file size limit (RLIMIT_FSIZE, EFBIG) stands in for a disk filling up mid-run."""
+    """Let a file size limit (RLIMIT_FSIZE, EFBIG) stand in for a disk filling up mid-run."""
     rec, pub = run('stop_on_plant_exit:=false', max_file_size=40_000)
     pub.wait_matched()
     pub.publish_design()
@@ -288,7 +288,8 @@ def test_namespace_and_extra_topic_from_graph(run):
 
 
 def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domain_id):
-    """A recorder that matches after the loop began still records it from the first sample.
+    """
+    Check that a recorder that matches after the loop began still records it from the first sample.
 
     The state and status writers use the nodes' QoS (transient local, keep 1000); input and
     /clock stay volatile depth 10 here, so the recorder must adapt its durability per topic:

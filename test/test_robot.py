@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The controller on a robot's own interfaces: /joint_states in, Float64MultiArray commands out.
+"""
+The controller on a robot's own interfaces: /joint_states in, Float64MultiArray commands out.
 
 A stand-in robot (test/robot_standin.py: realtime, 100 Hz, joints j2, wheel, j1) against the
 controller with ``state_joints``/``state_fields``/``command_topic``, recorded by the recorder;
@@ -25,7 +26,7 @@ README = rosproc.REPO / 'README.md'
 
 
 def readme_robot_yaml() -> str:
-    """The parameter file of README's worked example (the yaml block with state_joints)."""
+    """Return the parameter file of README's worked example (the yaml block with state_joints)."""
     blocks = [b for b in re.findall(r'^```yaml\n(.*?)^```', README.read_text(), re.S | re.M)
               if 'state_joints' in b]
     assert len(blocks) == 1, 'README should have one yaml block with state_joints'
@@ -33,7 +34,7 @@ def readme_robot_yaml() -> str:
 
 
 def run_robot(env: dict[str, str]) -> subprocess.CompletedProcess:
-    """The stand-in robot at 100 Hz for 9 s of loop (T = 8 s), to its exit."""
+    """Return the stand-in robot at 100 Hz for 9 s of loop (T = 8 s), to its exit."""
     robot = subprocess.run(ROBOT + ['--ros-args', '-p', 'dt:=0.01', '-p', 'stop_time:=9.0'],
                            env=env, capture_output=True, text=True, timeout=120)
     assert robot.returncode == 0, robot.stderr

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Robustness: bad parameters, bad messages, stale state, process faults, the time after T.
+"""
+Robustness: bad parameters, bad messages, stale state, process faults, the time after T.
 
 Every test runs real node processes over DDS (localhost discovery, a private domain) and fails
 if the behaviour it pins regresses. Figures worth keeping (stale detection latency, convergence
@@ -40,7 +41,7 @@ DOUBLE_INTEGRATOR: dict[str, Any] = {
 # ------------------------------------------------------------------ helpers (shared by the
 # other robustness modules: test_two_hosts.py, test_load.py)
 def write_params(path: Path, **params: Any) -> Path:
-    """A ROS parameter file giving `params` to every node (the /** section)."""
+    """Return a ROS parameter file giving `params` to every node (the /** section)."""
     import yaml
     path.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False))
     return path
@@ -69,7 +70,7 @@ def stamp_of(msg) -> int:
 
 
 def values_of(status) -> dict:
-    """A DiagnosticStatus as a dict of its values plus _level and _message."""
+    """Return a DiagnosticStatus as a dict of its values plus _level and _message."""
     values = {kv.key: kv.value for kv in status.values}
     level = status.level
     values['_level'] = int.from_bytes(level, 'little') if isinstance(level, bytes) else int(level)
@@ -83,7 +84,8 @@ def no_traceback(proc: NodeProcess) -> None:
 
 
 class Peer:
-    """A test-side node: publishes states, collects inputs, status, design and diagnostics.
+    """
+    A test-side node: publishes states, collects inputs, status, design and diagnostics.
 
     Every received message is kept with its receive time (time.monotonic()).
     """
@@ -502,7 +504,7 @@ def realtime_params(tmp_path: Path, **changes: Any) -> Path:
 
 
 def phases(peer: Peer, since: float) -> list[str]:
-    """The controller's phases reported since `since`, without repeats."""
+    """Return the controller's phases reported since `since`, without repeats."""
     out: list[str] = []
     for t, v in peer.diagnostics:
         if t >= since and (not out or out[-1] != v['phase']):
@@ -554,7 +556,7 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
 
 
 def state_at(peer: Peer, stamp_ns: int):
-    """The received state whose stamp is nearest `stamp_ns`."""
+    """Return the received state whose stamp is nearest `stamp_ns`."""
     return min(peer.states, key=lambda m: abs(stamp_of(m) - stamp_ns))
 
 
@@ -625,7 +627,8 @@ def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node
                                           (signal.SIGINT, 20)],
                          ids=['SIGINT', 'SIGTERM', 'SIGINT-burst'])
 def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig, repeats):
-    """One signal, or a burst of 20 (Ctrl-C held down): a clean exit 0, no traceback.
+    """
+    One signal, or a burst of 20 (Ctrl-C held down): a clean exit 0, no traceback.
 
     The burst is what broke rclpy's own handling: a KeyboardInterrupt raised inside the
     shutdown work, or inside rclpy's Task constructor (a traceback from Task.__del__).
@@ -739,9 +742,12 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
 
 
 def test_maneuver_clock_past_T_answers_with_the_frozen_gain(node_env, ros, tmp_path):
-    """Documented behaviour: a maneuver_start far in the past is accepted; every state is
-    answered with u = sat(-(1/2 + eta) B^T P(gamma_c) x), the gain frozen at T_c, phase
-    'frozen', without a warning (the guarantee of the design no longer applies)."""
+    """
+    Documented behaviour: a maneuver_start far in the past is accepted.
+
+    every state is answered with u = sat(-(1/2 + eta) B^T P(gamma_c) x), the gain frozen at T_c,
+    phase 'frozen', without a warning (the guarantee of the design no longer applies).
+    """
     design = make_design(DOUBLE_INTEGRATOR)
     params = write_params(tmp_path / 'di.yaml', **DOUBLE_INTEGRATOR)
     eta = DOUBLE_INTEGRATOR['eta']

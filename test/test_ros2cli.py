@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Every ``ros2 ...`` command in README, run with the real ros2cli against real nodes.
+"""
+Every ``ros2 ...`` command in README, run with the real ros2cli against real nodes.
 
 The commands are read from README's code blocks. A command's comment may quote what it prints
 ("..."): each quoted text must be in its output. The commands run as a user types them, with
@@ -47,7 +48,7 @@ def readme_blocks() -> list[list[tuple[str, str]]]:
 
 
 def block(first: str) -> list[tuple[str, str]]:
-    """The README code block with a command that starts with `first`."""
+    """Return the README code block with a command that starts with `first`."""
     found = [b for b in readme_blocks() if any(c.startswith(first) for c, _ in b)]
     assert len(found) == 1, f'README should have one code block with {first!r}'
     return found[0]
@@ -120,7 +121,7 @@ def check_quoted(command: str, comment: str, output: str) -> None:
 
 
 def cfg_path(env: dict[str, str], scenario: str = SHORT_SCENARIO) -> str:
-    """README's CFG line, evaluated by bash, with `scenario` for the paper example."""
+    """Return README's CFG line, evaluated by bash, with `scenario` for the paper example."""
     line = next(line for line in README.read_text().splitlines() if line.startswith('CFG=$('))
     script = line.replace('paper_example.yaml', scenario) + '\necho "$CFG"'
     result = subprocess.run(['bash', '-c', script], env=env, capture_output=True, text=True,
@@ -193,7 +194,8 @@ def wait_for_recorder(env: dict[str, str], recorder: Session) -> None:
 
 def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session,
                   lister: str = 'ros2 node list', service: str = 'get_parameters') -> None:
-    """Until `lister` names the node and the daemon has discovered its `service`.
+    """
+    Until `lister` names the node and the daemon has discovered its `service`.
 
     A node is discovered before its services are: ``ros2 param``/``ros2 lifecycle`` verbs
     look the node up by its services (ros2lifecycle's get_node_names keeps only nodes with

@@ -1,7 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""The recorder's file, field by field, against what rosbag2 Jazzy's MCAP storage plugin writes
-and reads (rosbag2_storage_mcap/src/mcap_storage.cpp, rosbag2_storage/src/rosbag2_storage/qos.cpp
-of ros2/rosbag2): profile, schemas, channel metadata, the ``rosbag2`` metadata record.
+"""
+The recorder's file, field by field, against what rosbag2 Jazzy's MCAP storage plugin writes.
+
+Writes and reads (rosbag2_storage_mcap/src/mcap_storage.cpp,
+rosbag2_storage/src/rosbag2_storage/qos.cpp of ros2/rosbag2): profile, schemas, channel
+metadata, the ``rosbag2`` metadata record.
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ RUN_TOPICS = ('/state', '/input', '/status', '/clock')
 
 @pytest.fixture(scope='module')
 def recording(tmp_path_factory) -> Path:
-    """A 1-s lockstep run of the two double integrators, recorded by the recorder node."""
+    """Return a 1-s lockstep run of the two double integrators, recorded by the recorder node."""
     import rosproc
     tmp = tmp_path_factory.mktemp('rosbag2')
     domain = rosproc.allocate_domain_id()
@@ -67,7 +70,7 @@ def summary(recording):
 
 
 def type_hash(type_name: str) -> str:
-    """The hash rosidl generated for the type (share/<pkg>/msg/<Type>.json), not rclpy's."""
+    """Return the hash rosidl generated for the type (share/<pkg>/msg/<Type>.json), not rclpy's."""
     package, _, name = type_name.split('/')
     path = Path(sys.prefix) / 'share' / package / 'msg' / f'{name}.json'
     hashes = json.loads(path.read_text())['type_hashes']

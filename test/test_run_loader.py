@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of ptstab_ros.run_loader: inputs attributed to design records by stamp, not arrival.
+"""
+Tests of ptstab_ros.run_loader: inputs attributed to design records by stamp, not arrival.
 
 A recorded run (fixture two_di_dt0.02, eta = 5 throughout) is rewritten so that from state K on
 its inputs are those of eta = 2, computed offline with the law of the same design (the
@@ -27,8 +28,11 @@ NEW_ETA = 2.0
 
 
 def rewrite(dst: Path, late_record: dict, late_log_time: str) -> Path:
-    """The fixture with inputs of eta = 2 from state K on and `late_record` logged at the
-    start ('first') or after the last message ('last')."""
+    """
+    Return the fixture with inputs of eta = 2 from state K on and `late_record` logged late.
+
+    `late_record` is logged at the start ('first') or after the last message ('last').
+    """
     run = load_run(FIXTURE)
     log = read_run(FIXTURE)
     rec = run.last

@@ -39,7 +39,7 @@ def test_sampled_loop_agrees_with_continuous(paper_run):
 
 @pytest.mark.slow
 def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_run):
-    """The radius of the frozen-gain loop predicts which sampled runs converge."""
+    """Check that the radius of the frozen-gain loop predicts which sampled runs converge."""
     d, _ = paper_run
     assert d.eta == 5.0
     assert d.sampled_spectral_radius(1e-3) < 1.0 < d.sampled_spectral_radius(2e-3)

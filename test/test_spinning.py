@@ -1,6 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Tests of ptstab_ros.spinning in this process (the node processes are tested end to end in
-test_robustness.py::test_signal_to_every_node_ends_the_run_cleanly)."""
+"""
+Tests of ptstab_ros.spinning in this process.
+
+(the node processes are tested end to end in
+test_robustness.py::test_signal_to_every_node_ends_the_run_cleanly).
+"""
 
 import os
 import signal

@@ -33,7 +33,11 @@ def test_unstable_eigenvalue_named():
 
 
 def test_jordan_block_rounding_is_not_instability():
-    """A double eigenvalue at 0 splits by ~1e-8 after a similarity: still Assumption 1."""
+    """
+    Check that a double eigenvalue at 0 splits by ~1e-8 after a similarity.
+
+    Still Assumption 1.
+    """
     rng = np.random.default_rng(3)
     S = rng.standard_normal((4, 4))
     LinearSystem(S @ A_PAPER @ np.linalg.inv(S), S @ B_PAPER)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Two hosts: controller and realtime plant in two network namespaces joined by a veth pair.
+"""
+Two hosts: controller and realtime plant in two network namespaces joined by a veth pair.
 
 Topology (created and removed by the test, root only): namespace A holds the controller and
 a small diagnostics/state reader, namespace B the plant; veth A 10.213.0.1/24 <-> veth B
@@ -247,7 +248,7 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
 
 
 def test_namespaces_are_removed(namespaces):
-    """The fixture's own clean-up, checked from a second instance."""
+    """Test the fixture's own clean-up, checked from a second instance."""
     names = namespaces.names
     namespaces.close()
     listed = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Certified ||x(T)|| <= epsilon ||x(0)||: Theorem 2's envelopes and the sampled (ZOH) loop.
+"""
+Certified ||x(T)|| <= epsilon ||x(0)||: Theorem 2's envelopes and the sampled (ZOH) loop.
 
 Two certificates for the truncated law of Remark 2, u = sat(-(1/2 + eta) B^T P(gamma_bar) x),
 both for every x(0) in E(gamma0) (so for every x(0) in Omega):
@@ -55,7 +56,8 @@ PROFILE_SAFETY = 0.98
 
 # --- P along a schedule, in the well-conditioned diagonal scaling ------------------------------
 def _tables_at(design: Design, ts: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """(gamma_bar, B_n^T P, P) at maneuver times ts, as the controller evaluates them.
+    """
+    (gamma_bar, B_n^T P, P) at maneuver times ts, as the controller evaluates them.
 
     t < T_c: the run table (t <= 0 at s = ln T, like the law); t >= T_c: gamma_c, K_c, P_c.
     """
@@ -78,8 +80,12 @@ def _tables_at(design: Design, ts: NDArray) -> tuple[NDArray, NDArray, NDArray]:
 
 
 def _scaled(P: NDArray) -> tuple[NDArray, NDArray]:
-    """P = D Ps D with D = sqrt(diag P): a graded P (eigenvalues gamma .. gamma^(2 mu_c - 1))
-    becomes an O(1)-conditioned Ps (cond about 16 for the paper's example at any gamma)."""
+    """
+    P = D Ps D with D = sqrt(diag P).
+
+    a graded P (eigenvalues gamma .. gamma^(2 mu_c - 1)) becomes an O(1)-conditioned Ps (cond about
+    16 for the paper's example at any gamma).
+    """
     D = np.sqrt(np.einsum('...ii->...i', P))
     return D, P / D[..., :, None] / D[..., None, :]
 
@@ -94,7 +100,7 @@ def _extreme_eigs(P: NDArray) -> tuple[NDArray, NDArray]:
 
 
 def _vertex_sets(m: int) -> NDArray:
-    """The 2^m corners of the unit box as 0/1 rows."""
+    """Return the 2^m corners of the unit box as 0/1 rows."""
     if 2 ** m > MAX_VERTICES:
         raise DesignError(f'the sampled-data certificate enumerates 2^m sector vertices; m = {m}'
                           f' inputs gives {2 ** m} > {MAX_VERTICES}')
@@ -104,7 +110,8 @@ def _vertex_sets(m: int) -> NDArray:
 # --- the sampled loop ----------------------------------------------------------------------------
 @dataclass
 class SampledSequence:
-    """Per-sample data of the ZOH loop at the sample times ts, shared by every eta.
+    """
+    Per-sample data of the ZOH loop at the sample times ts, shared by every eta.
 
     For sample k with P_k, K_k (what the controller evaluates at t_k) and the sector factors
     a_i in [lo_ki, 1/2 + eta], x_(k+1) = (Phi - Gam diag(a) K_k) x_k, and V_(k+1)/V_k is at most
@@ -131,11 +138,12 @@ class SampledSequence:
     _cache: dict = field(default_factory=dict, repr=False)
 
     def hold_forms(self, idx: NDArray) -> tuple:
-        """The forms of the frozen loop at the samples idx."""
+        """Return the forms of the frozen loop at the samples idx."""
         return _forms(self, idx, idx)
 
     def factors(self, eta: float, which: str = 'step', idx: NDArray | None = None) -> NDArray:
-        """rho per sample: the largest V_next/V_now over the sector's vertices, inflated.
+        """
+        Return rho per sample: the largest V_next/V_now over the sector's vertices, inflated.
 
         The vertex with every input at its lower factor does not depend on eta and is cached.
         """
@@ -165,7 +173,8 @@ def _lambda_max(forms: tuple, a: NDArray) -> NDArray:
 
 
 def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """N0, N1_i, N2_ij of V_next / V_now for the pairs (now[j], nxt[j]) of samples.
+    """
+    N0, N1_i, N2_ij of V_next / V_now for the pairs (now[j], nxt[j]) of samples.
 
     With x = D0^-1 z, V_now = g0 z^T Ps0 z = |sqrt(g0) L^T z|^2 and V_next = y^T (g1 Ps1) y for
     y = D1 M D0^-1 z, so every product is formed from O(1) matrices: the 1 - rho_k of a
@@ -191,8 +200,11 @@ def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple[NDArray, N
 
 
 def sample_times(T: float, dt: float) -> NDArray:
-    """Maneuver times of the samples 0 .. T as the controller computes them from stamps
-    k * dt_ns (the lockstep plant rounds dt to whole ns)."""
+    """
+    Maneuver times of the samples 0 .. T as the controller computes them from stamps k * dt_ns.
+
+    (the lockstep plant rounds dt to whole ns).
+    """
     dt_ns = round(dt * 1e9)
     count = int(math.floor(T * 1e9 / dt_ns + 1e-9)) + 1
     return np.arange(count) * dt_ns * 1e-9
@@ -201,7 +213,8 @@ def sample_times(T: float, dt: float) -> NDArray:
 def sampled_sequence(design: Design, dt: float, ts: NDArray | None = None,
                      pairs: tuple[NDArray, NDArray] | None = None,
                      level: float = LEVEL) -> SampledSequence:
-    """The per-sample data of the design's ZOH loop at the sample times ts (default 0 .. T).
+    """
+    Return the per-sample data of the design's ZOH loop at the sample times ts (default 0 .. T).
 
     The steps pair each sample with the next one, or the index pairs given.
     """
@@ -240,7 +253,8 @@ def _eps_decay(design: Design, T: float) -> tuple[float, float]:
 
 
 def _psi_log_integral(design: Design, gammas: NDArray) -> NDArray:
-    """I(gamma) = int_gamma0^gamma psi(w)/w dw, psi = psi_f (refined) or 1 + delta_c/2n.
+    """
+    I(gamma) = int_gamma0^gamma psi(w)/w dw, psi = psi_f (refined) or 1 + delta_c/2n.
 
     Then int_0^t gamma = (T/T_bound) I(gamma(t)) along either schedule (dt = (T/T_bound)
     psi(gamma)/gamma^2 dgamma). Refined: 16-point Gauss-Legendre on pieces of 1/64 of a
@@ -271,7 +285,8 @@ def _remaining(design: Design, gammas: NDArray, T: float) -> NDArray:
 
 def continuous_bound(design: Design, gamma_c: NDArray | float, T: float | None = None
                      ) -> tuple[NDArray, NDArray]:
-    """Certified (||x(T_c)||, ||x(T)||)/||x(0)|| for the truncation at gamma_c, prescribed T.
+    """
+    Certified (||x(T_c)||, ||x(T)||)/||x(0)|| for the truncation at gamma_c, prescribed T.
 
     ||x(t)||^2 <= V(t)/(2 n gamma lambda_min(P(gamma))), V(0) <= 2 n gamma0 lambda_max(P0)
     ||x(0)||^2, V(T_c) <= V(0) exp(-eps int_0^T_c gamma) and V(T) <= V(T_c) exp(-gamma_c
@@ -292,7 +307,8 @@ def continuous_bound(design: Design, gamma_c: NDArray | float, T: float | None =
 # --- the certificate ------------------------------------------------------------------------
 @dataclass
 class Certificate:
-    """What is certified for one design at one sample time (0: continuous time).
+    """
+    What is certified for one design at one sample time (0: continuous time).
 
     epsilon_certified bounds ||x(T)||/||x(0)|| and x_Tc_bound ||x(T_c)||/||x(0)|| for every
     x(0) in E(gamma0), which contains Omega (omega_level = max over Omega of V(0) <= 4).
@@ -317,7 +333,8 @@ class Certificate:
     _continuous: Any = field(repr=False, default=None)
 
     def V_bound(self, t: NDArray | float, V0: float) -> NDArray:
-        """Certified upper envelope of V(t) for a run with V(0) = V0 (t in maneuver time).
+        """
+        Certified upper envelope of V(t) for a run with V(0) = V0 (t in maneuver time).
 
         Sampled: the bound at the last sample at or before t (samples k dt; after the last
         sample <= T the frozen factor rho_c per sample).
@@ -334,7 +351,7 @@ class Certificate:
         return V0 * np.exp(self._continuous(t))
 
     def to_dict(self) -> dict:
-        """The JSON the design record and `ptstab design --json` carry."""
+        """Return the JSON the design record and `ptstab design --json` carry."""
         return {'sample_time': self.sample_time, 'epsilon': self.epsilon,
                 'epsilon_certified': self.epsilon_certified, 'x_Tc_bound': self.x_Tc_bound,
                 'eta_max': self.eta_max, 'omega_level': self.omega_level,
@@ -342,7 +359,11 @@ class Certificate:
 
 
 def _omega_level(design: Design) -> float:
-    """max over Omega of V(0) = 2 n gamma0 x^T P x with the P the controller's table holds."""
+    """
+    Return the max over Omega of V(0) = 2 n gamma0 x^T P x.
+
+    With the P the controller's table holds.
+    """
     return 2 * design.n * design.gamma0 * design.spec.omega.level(design.P_bar(0.0))
 
 
@@ -352,7 +373,7 @@ def _check_law(design: Design) -> None:
 
 
 def certify_continuous(design: Design, epsilon: float | None = None) -> Certificate:
-    """The continuous-time certificate of the design as it is (its T and T_c)."""
+    """Return the continuous-time certificate of the design as it is (its T and T_c)."""
     _check_law(design)
     at_tc, at_t = continuous_bound(design, design.gamma_c)
     eps, bound = _eps_decay(design, design.T)
@@ -371,8 +392,10 @@ def certify_continuous(design: Design, epsilon: float | None = None) -> Certific
 def certify(design: Design, sample_time: float, epsilon: float | None = None,
             seq: SampledSequence | None = None, with_eta_max: bool = True,
             eta: float | None = None) -> Certificate:
-    """The certificate of the design as it is (its T, T_c; eta: the design's unless given),
-    at the sample time.
+    """
+    Return the certificate of the design as it is, at the sample time.
+
+    As it is: its T, T_c; eta: the design's unless given.
 
     sample_time 0: continuous time. Raises DesignError when the sampled loop is not
     certified: a sample before T_c without a verified decrease (rho_k > 1), or a frozen loop
@@ -432,8 +455,11 @@ def _evaluate(design: Design, seq: SampledSequence, eta: float):
 
 
 def _eta_max(design: Design, seq: SampledSequence, epsilon: float | None) -> float:
-    """Largest eta in [0, ETA_SEARCH_MAX] certified with the design's T_c (and epsilon);
-    -1 when none is. Monotone: the sector boxes [lo, 1/2 + eta] are nested in eta."""
+    """
+    Largest eta in [0, ETA_SEARCH_MAX] certified with the design's T_c (and epsilon).
+
+    -1 when none is. Monotone: the sector boxes [lo, 1/2 + eta] are nested in eta.
+    """
     def ok(eta: float) -> bool:
         res = _evaluate(design, seq, eta)
         if isinstance(res, str):
@@ -460,7 +486,8 @@ def _largest(ok, lo: float, hi: float) -> float:
 
 # --- choosing T_c, T and eta -------------------------------------------------------------------
 class _Profile:
-    """The schedule stretched to T on the design's tables, for choosing T_c and T.
+    """
+    The schedule stretched to T on the design's tables, for choosing T_c and T.
 
     Both schedules depend on t only through (T - t)/T, so the sample k dt of a design with
     prescribed time T is the time k dt T_design/T of this one (up to its gamma_c). Up to
@@ -480,8 +507,11 @@ class _Profile:
         self.k_t = self.ts.size - 1
 
     def truncation(self, eta: float, epsilon: float | None):
-        """(k, bound) of T_c = t_k: the first k meeting epsilon, else the best; None if no
-        k is certified at all."""
+        """
+        (k, bound) of T_c = t_k: the first k meeting epsilon, else the best.
+
+        None if no k is certified at all.
+        """
         seq, idx = self.seq, self.idx
         logs = np.log(seq.factors(eta))
         bad = np.nonzero(logs > 0.0)[0]
@@ -517,7 +547,7 @@ def _retimed(design: Design, T: float, T_c: float, eta: float) -> Design:
 
 
 def _continuous_truncation(design: Design, T: float, epsilon: float) -> float | None:
-    """The smallest gamma_c up to GAMMA_C_MAX whose certified bound meets epsilon."""
+    """Return the smallest gamma_c up to GAMMA_C_MAX whose certified bound meets epsilon."""
     grid = np.geomspace(design.gamma0 * 1.0001, GAMMA_C_MAX, 121)
     at_t = continuous_bound(design, grid, T)[1]
     meet = np.nonzero(at_t <= epsilon)[0]
@@ -553,7 +583,8 @@ def _smallest_T(ok, T: float, limit: float) -> float | None:
 
 def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float | None = None,
                      eta: float | None = None) -> tuple[Design, Certificate]:
-    """The design of spec with T_c (and T, eta) chosen for a certified epsilon at sample_time.
+    """
+    Return the design of spec with T_c (and T, eta) chosen for a certified epsilon at sample_time.
 
     - epsilon given, spec.T_c automatic: T_c is the earliest truncation whose certified
       ||x(T)||/||x(0)|| <= epsilon (Remark 2); when no T_c < T meets it, T is the smallest
@@ -658,9 +689,12 @@ def _sampled_design(base: Design, dt: float, epsilon, choose_eta: bool, fixed_tc
 
 def _verified(base: Design, dt: float, epsilon, choose_eta: bool, T: float, eta: float, k: int,
               profile: _Profile):
-    """The design at (T, T_c = t_k, eta) certified exactly; the profile's choice is moved to
-    later candidates (or a smaller eta, when the design chooses it) if the exact certificate
-    misses epsilon by the profile's approximation."""
+    """
+    Return the design at (T, T_c = t_k, eta) certified exactly.
+
+    the profile's choice is moved to later candidates (or a smaller eta, when the design chooses
+    it) if the exact certificate misses epsilon by the profile's approximation.
+    """
     dt_ns = round(dt * 1e9)
     last = None
     for _ in range(50):

@@ -30,7 +30,8 @@ def _coefficients(values: NDArray) -> NDArray:
 
 
 class PiecewiseChebyshev:
-    """f(s) ~ sum_j c_j^(i) T_j(x), x in [-1, 1] mapped onto segment i of [a, b].
+    """
+    f(s) ~ sum_j c_j^(i) T_j(x), x in [-1, 1] mapped onto segment i of [a, b].
 
     Built adaptively: a segment is accepted when the tail of its Chebyshev coefficients is
     below `tol` relative to the size of each column group (or to per-entry scales from
@@ -134,7 +135,7 @@ class PiecewiseChebyshev:
         return np.einsum('j...,...jc->...c', T, self.coefs[idx])
 
     def integral(self) -> 'PiecewiseChebyshev':
-        """The antiderivative F(s) = integral from a to s, again piecewise Chebyshev."""
+        """Return the antiderivative F(s) = integral from a to s, again piecewise Chebyshev."""
         from numpy.polynomial import chebyshev as C
         out = []
         offset = np.zeros(self.coefs.shape[2])

@@ -39,8 +39,12 @@ class Omega:
         raise NotImplementedError
 
     def touching_point(self, M: NDArray) -> NDArray:
-        """A point of the set where x^T M x is largest (where Omega touches E(gamma0) for
-        M = P(gamma0)): the hardest initial state the certificate covers."""
+        """
+        Return a point of the set where x^T M x is largest.
+
+        For M = P(gamma0), where Omega touches E(gamma0): the hardest initial state the
+        certificate covers.
+        """
         raise NotImplementedError
 
 
@@ -101,7 +105,8 @@ class Ellipsoid(Omega):
 
 @dataclass(frozen=True)
 class PointSet(Omega):
-    """The convex hull of finitely many points (e.g. the vertices of a polytope).
+    """
+    The convex hull of finitely many points (e.g. the vertices of a polytope).
 
     E(gamma) is convex, so the hull lies in it when every point does.
     """
@@ -141,7 +146,8 @@ def omega_from_dict(d: dict) -> Omega:
 # --- inputs ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class DesignSpec:
-    """Everything a design is made from (what the MCAP design record stores).
+    """
+    Everything a design is made from (what the MCAP design record stores).
 
     gamma0 = None: the largest admissible; T = None: automatic (smallest integer above the
     certified bound of the chosen schedule); T_c = None: T - margin.
@@ -272,7 +278,8 @@ def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count
 
 # --- the laws' designs (strategies) ----------------------------------------------------------
 class LawDesign:
-    """How a law is certified: its Lyapunov matrix P(gamma), level sets and bound on T.
+    """
+    How a law is certified: its Lyapunov matrix P(gamma), level sets and bound on T.
 
     One subclass per name in LAWS. A Design holds one as ``method``; `make_law` builds the
     run-stage law from ``method.law_class``. The level set of gamma is
@@ -298,11 +305,11 @@ class LawDesign:
         """Refuse a plant outside the law's own assumptions (beyond Assumption 1)."""
 
     def schedule(self, requested: str) -> str:
-        """The schedule the law runs, given the requested one."""
+        """Return the schedule the law runs, given the requested one."""
         return requested
 
     def P(self, gamma: float) -> NDArray:
-        """The Lyapunov matrix of the law at gamma."""
+        """Return the Lyapunov matrix of the law at gamma."""
         raise NotImplementedError
 
     def gain_row(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -325,16 +332,17 @@ class LawDesign:
         raise NotImplementedError
 
     def bound(self, schedule: str) -> tuple[float, str]:
-        """The certified bound T must exceed, and what it is."""
+        """Return the certified bound T must exceed, and what it is."""
         raise NotImplementedError
 
     def K(self, u: float) -> float:
-        """K(u) of the refined schedule (Remark 1)."""
+        """Return the K of the refined schedule at u (Remark 1)."""
         raise DesignError(f'law {self.name} has no refined schedule')
 
 
 class NestedPLEDesign(LawDesign):
-    """This paper's design: P from the nested PLEs (Theorem 1), Theorem 2 and Remark 1.
+    """
+    This paper's design: P from the nested PLEs (Theorem 1), Theorem 2 and Remark 1.
 
     V = 2 n gamma x^T P(gamma) x; E(gamma) = {V <= 4}; T > T_f(gamma0) (refined schedule) or
     T > (2n + delta_c)/(2n gamma0) (reciprocal schedule, eq. defT).
@@ -383,7 +391,8 @@ class NestedPLEDesign(LawDesign):
         self.T_f = self.K(1.0 / gamma0)
 
     def _delta_c(self) -> float:
-        """Sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits.
+        """
+        Sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits.
 
         delta(gamma) = lambda_max(H) has kinks where eigenvalues of H cross, so it is not
         interpolated; the smooth traces are: on [gamma0, inf) by the stats table in u = 1/gamma
@@ -435,7 +444,8 @@ class NestedPLEDesign(LawDesign):
         return float(max([best] + limits))
 
     def _psi_table(self, stats: PiecewiseChebyshev) -> PiecewiseChebyshev:
-        """psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0], f = min(delta_c, delta-bar_c).
+        """
+        psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0], f = min(delta_c, delta-bar_c).
 
         With u = 1/gamma, T_f(gamma0) = K(1/gamma0), K(u) = integral_0^u psi_f(1/w) dw, and the
         refined schedule (eq. refinedgamma) is K(1/gamma(t)) = T_f (T - t)/T: a bounded,
@@ -481,7 +491,8 @@ class NestedPLEDesign(LawDesign):
 
 
 class Song2017Design(NestedPLEDesign):
-    """Song et al. 2017 (Appendix C) compared on this paper's design: same gamma0, T, T_c.
+    """
+    Song et al. 2017 (Appendix C) compared on this paper's design: same gamma0, T, T_c.
 
     Its law is the unconstrained command of a single-input plant in controller canonical form.
     """
@@ -497,7 +508,8 @@ class Song2017Design(NestedPLEDesign):
 
 
 class Zhou2020Design(LawDesign):
-    """The single-PLE design of Zhou 2020 (the paper's 'Existing Solution').
+    """
+    The single-PLE design of Zhou 2020 (the paper's 'Existing Solution').
 
     A^T P0 + P0 A - P0 B B^T P0 = -gamma P0, V = n gamma x^T P0 x, E0(gamma) = {V <= 1}, the
     reciprocal schedule and T > (1 + delta_0)/gamma0 with delta_0 = sup over gamma >= gamma0 of
@@ -555,7 +567,8 @@ LAWS = tuple(LAW_DESIGNS)
 
 # --- the design ------------------------------------------------------------------------------
 class Design:
-    """A frozen, serializable design; everything the run stage evaluates is precomputed.
+    """
+    A frozen, serializable design; everything the run stage evaluates is precomputed.
 
     Attributes (paper names): n, m, gamma0, gamma0_max, delta_c, T_f (Remark 1),
     T_theorem2 = (2n + delta_c)/(2n gamma0) (eq. defT), T, T_c, gamma_c (Remark 2), eta,
@@ -655,12 +668,12 @@ class Design:
         return largest, g0
 
     def P(self, gamma: float) -> NDArray:
-        """The law's Lyapunov matrix at gamma: P of the nested PLEs, P0 for zhou2020."""
+        """Return the law's Lyapunov matrix at gamma: P of the nested PLEs, P0 for zhou2020."""
         return self.method.P(gamma)
 
     # --- schedules --------------------------------------------------------------------------
     def gamma_of_t(self, t: float) -> float:
-        """The schedule gamma(t) on [0, T) (not truncated): Theorem 2 or Remark 1."""
+        """Return the schedule gamma(t) on [0, T) (not truncated): Theorem 2 or Remark 1."""
         t = float(t)
         if not (0.0 <= t < self.T):
             raise ValueError(f'gamma(t) is defined for 0 <= t < T = {self.T}, got {t}')
@@ -681,7 +694,11 @@ class Design:
         return self.T * (1.0 - self.method.K(1.0 / gamma) / self.T_f)
 
     def gamma_bar(self, t: float) -> float:
-        """Truncated schedule of Remark 2: gamma(t) before T_c, gamma_c after (gamma0 before 0)."""
+        """
+        Return the truncated schedule of Remark 2.
+
+        gamma(t) before T_c, gamma_c after (gamma0 before 0).
+        """
         if t >= self.T_c:
             return self.gamma_c
         if t <= 0.0:
@@ -690,7 +707,8 @@ class Design:
 
     # --- the run-stage table ---------------------------------------------------------------
     def _gain_row(self, t: float) -> NDArray:
-        """Gamma, B^T P, upper P, then the rounding bounds of the same entries.
+        """
+        Gamma, B^T P, upper P, then the rounding bounds of the same entries.
 
         The bounds (see NestedPLE.gain_table_row) only set the table's per-entry accuracy.
         """
@@ -700,7 +718,8 @@ class Design:
         return np.concatenate([[g], K.ravel(), P[iu], Kb.ravel(), Pb[iu]])
 
     def _table_breaks(self, lo: float, hi: float, count: int) -> list[float]:
-        """Equal pieces in s, plus a break where P changes frame (NestedPLE: gamma_switch).
+        """
+        Equal pieces in s, plus a break where P changes frame (NestedPLE: gamma_switch).
 
         The two frames agree only to their rounding, which would stall the refinement there.
         """
@@ -711,7 +730,8 @@ class Design:
         return sorted(b for b in breaks if lo <= b <= hi)
 
     def _build_run_table(self) -> None:
-        """Gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
+        """
+        Gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
 
         Both schedules blow up like 1/(T - t) (Remark 1: K(u) ~ psi_f(inf) u near u = 0), so in
         s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1): segments of
@@ -766,7 +786,8 @@ class Design:
         return P + np.triu(P, 1).T
 
     def sampled_spectral_radius(self, dt: float, eta: float | None = None) -> float:
-        """Spectral radius of the sampled loop after T_c: x+ = (Ad - c Bd B^T P(gamma_c)) x.
+        """
+        Spectral radius of the sampled loop after T_c: x+ = (Ad - c Bd B^T P(gamma_c)) x.
 
         The paper's claims are for continuous time; a zero-order-hold loop with sample time dt
         keeps them near the origin only if this is < 1 (the frozen gain is the largest one).
@@ -788,7 +809,8 @@ class Design:
         return lo
 
     def retimed(self, T: float, T_c: float, eta: float | None = None) -> 'Design':
-        """This design with another T, T_c (and eta): only the schedule's run table is rebuilt.
+        """
+        Return this design with another T, T_c (and eta): only the schedule's run table is rebuilt.
 
         P(gamma), gamma0, delta_c, f and T_f do not depend on T, so the result equals
         Design(spec with T, T_c, eta) at a fraction of its cost (used by the certificate's
@@ -809,17 +831,21 @@ class Design:
 
     # --- output -----------------------------------------------------------------------------
     def touching_point(self) -> NDArray:
-        """The point of Omega on the boundary of E(gamma0) (Omega.touching_point of P(gamma0))."""
+        """
+        Return the point of Omega on the boundary of E(gamma0).
+
+        (Omega.touching_point of P(gamma0)).
+        """
         return self.spec.omega.touching_point(self.P(self.gamma0))
 
     def summary(self) -> dict:
-        """The JSON keys of `ptstab design --json`."""
+        """Return the JSON keys of `ptstab design --json`."""
         return {'n': self.n, 'm': self.m, 'gamma0': self.gamma0, 'T_f': self.T_f,
                 'T_theorem2': self.T_theorem2, 'T': self.T, 'T_c': self.T_c,
                 'gamma_c': self.gamma_c, 'delta_c': self.delta_c}
 
     def to_dict(self) -> dict:
-        """Inputs and results: what an MCAP design record holds."""
+        """Return the inputs and results: what an MCAP design record holds."""
         from .. import __version__
         d = {'spec': self.spec.to_dict(), 'version': __version__}
         d.update(self.summary())

@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Control laws with one call, (t, x) -> (u, U): this paper's, Zhou 2020's and Song et al. 2017's."""
+"""
+Control laws with one call, (t, x) -> (u, U).
+
+This paper's, Zhou 2020's and Song et al. 2017's.
+"""
 from __future__ import annotations
 
 from bisect import bisect_right
@@ -31,7 +35,8 @@ def check_eta(eta: float) -> float:
 
 
 def make_law(design: Design, eta: float | None = None) -> Law:
-    """The run-stage law of the design at `eta` (default: the design's eta).
+    """
+    Return the run-stage law of the design at `eta` (default: the design's eta).
 
     The only way to a law: the design's LawDesign names the class (design.method.law_class).
     eta enters the xie_zhou law only; it is checked and kept (``law.eta``) for every law.
@@ -40,7 +45,8 @@ def make_law(design: Design, eta: float | None = None) -> Law:
 
 
 class Law:
-    """A run-stage law: ``law(t, x) -> (u, U)``, t the maneuver time (0 at the start).
+    """
+    A run-stage law: ``law(t, x) -> (u, U)``, t the maneuver time (0 at the start).
 
     u is what the plant applies (within u_max), U the unsaturated command. ``saturated`` says
     whether u is U clipped to the bound (the laws the paper certifies) or U itself.
@@ -59,7 +65,8 @@ class Law:
 
 
 class _TableLaw(Law):
-    """u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
+    """
+    u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
 
     c = design.method.gain_factor(eta). For t >= T_c the gain is frozen at gamma_c (Remark 2
     of the paper), so the law is defined, finite and exponentially stabilizing for every
@@ -106,7 +113,8 @@ class _TableLaw(Law):
 
 
 class XieZhouLaw(_TableLaw):
-    """This paper's law, eq. defgamat with the truncation of Remark 2.
+    """
+    This paper's law, eq. defgamat with the truncation of Remark 2.
 
     u = sat(-(1/2 + eta) B^T P(gamma_bar(t)) x), P from the nested PLEs (Theorem 1).
     """
@@ -115,7 +123,8 @@ class XieZhouLaw(_TableLaw):
 
 
 class Zhou2020Law(_TableLaw):
-    """The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x).
+    """
+    The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x).
 
     P0 from the single PLE A^T P0 + P0 A - P0 B B^T P0 = -gamma P0 and
     gamma(t) = T gamma0/(T - t), truncated at T_c; eta does not enter. Needs Assumption 2
@@ -126,7 +135,8 @@ class Zhou2020Law(_TableLaw):
 
 
 class Song2017Law(Law):
-    """Song et al. 2017 as in Appendix C: the unconstrained command U2.
+    """
+    Song et al. 2017 as in Appendix C: the unconstrained command U2.
 
     No saturation: the paper compares its actuator demand. Defined for single-input systems in
     controller canonical form x_i' = x_(i+1), x_n' = a^T x + b u; parameters p = 2, k = 2 and
@@ -191,7 +201,11 @@ class Song2017Law(Law):
 
 
 def naive_law(design: Design):
-    """The baseline run stage of xie_zhou: both Lyapunov solves and inverses at every step."""
+    """
+    Return the baseline run stage of xie_zhou.
+
+    Both Lyapunov solves and inverses at every step.
+    """
     from .ple import naive_P
     A, Bn = design.normalized.A, design.normalized.B
     c = -(0.5 + design.eta) * design.system.u_max
@@ -205,7 +219,8 @@ def naive_law(design: Design):
 
 
 class StatusEvaluator:
-    """(gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
+    """
+    (gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
 
     V = level_factor n gamma x^T P(gamma) x of the design's LawDesign (Theorem 2's Lyapunov
     function 2 n gamma x^T P x; n gamma x^T P0 x for zhou2020). gamma and the upper triangle of P share one

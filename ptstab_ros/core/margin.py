@@ -1,5 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
-"""How conservative is the certificate: certified T vs the T the law needs vs the time-optimal limit."""
+"""
+How conservative is the certificate.
+
+Certified T vs the T the law needs vs the time-optimal limit.
+"""
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -35,7 +39,8 @@ SATURATED_LAWS = tuple(name for name, cls in LAW_DESIGNS.items() if cls.law_clas
 
 # --- the law with a stretched schedule ---------------------------------------------------------
 class StretchedLaw:
-    """The design's law with its schedule stretched (or compressed) from T to T' <= T.
+    """
+    The design's law with its schedule stretched (or compressed) from T to T' <= T.
 
     Same gamma0, same eta (same law factor), truncation at T_c' = T' - margin with
     margin = T - T_c of the design.
@@ -50,6 +55,7 @@ class StretchedLaw:
     min(t', T_c') T/T' <= T - margin T/T' <= T_c lies on the design's own run table, so this law
     evaluates that table (accuracy Design.GAIN_TOL) and needs no design of its own: the design
     refuses T' below its certified bound, which is the point of the comparison.
+
     """
 
     def __init__(self, design: Design, T_prime: float):
@@ -79,12 +85,16 @@ class StretchedLaw:
         return self._law.gain(min(t, self.T_c) * self.scale)
 
     def __call__(self, t: float, X: NDArray) -> NDArray:
-        """The saturated input u for a batch of states X (p x n): p x m."""
+        """Return the saturated input u for a batch of states X (p x n): p x m."""
         return np.clip(-self._c * (X @ self.gain(t).T), -self.u_max, self.u_max)
 
 
 def stretched_design(design: Design, T_prime: float) -> Design:
-    """The design's spec with T = T' (same gamma0, T_c = T' - margin): a reference for T' > T."""
+    """
+    Return the design's spec with T = T' (same gamma0, T_c = T' - margin).
+
+    A reference for T' > T.
+    """
     lead = design.T - design.T_c
     spec = replace(design.spec, gamma0=design.gamma0, T=float(T_prime), T_c=float(T_prime) - lead)
     return Design(spec)
@@ -104,7 +114,10 @@ def boundary_map(design: Design) -> NDArray:
 
 
 def touch_direction(design: Design) -> NDArray:
-    """z with x = L z the point where Omega touches E(gamma0): top eigenvector of L^T P(gamma0) L.
+    """
+    Return z with x = L z the point where Omega touches E(gamma0).
+
+    z is the top eigenvector of L^T P(gamma0) L.
 
     E(gamma0) = {x : 2 n gamma0 x^T P(gamma0) x <= 4} contains Omega (the choice of gamma0),
     and the boundary point of Omega with the largest x^T P(gamma0) x is where they touch for
@@ -116,7 +129,10 @@ def touch_direction(design: Design) -> NDArray:
 
 
 def boundary_directions(design: Design, count: int = 200, seed: int = 0) -> NDArray:
-    """count unit vectors z (rows): the touch direction first, then a scrambled Halton sequence.
+    """
+    Return `count` unit vectors z (rows).
+
+    The touch direction first, then a scrambled Halton sequence.
 
     The saturated law is odd (u(t, -x) = -u(t, x)) and the plant linear, so x0 and -x0 are
     equally hard: every z is folded onto the half-sphere whose largest entry is positive, and
@@ -138,7 +154,7 @@ def boundary_directions(design: Design, count: int = 200, seed: int = 0) -> NDAr
 
 # --- closed-loop runs ---------------------------------------------------------------------------
 def _reference(design: Design, T_prime: float, cache: dict) -> Design:
-    """The design whose run table covers T' (itself for T' <= T, else one with T = T')."""
+    """Return the design whose run table covers T' (itself for T' <= T, else one with T = T')."""
     if T_prime <= design.T:
         return design
     key = math.ceil(T_prime)
@@ -149,7 +165,11 @@ def _reference(design: Design, T_prime: float, cache: dict) -> Design:
 
 def _integrate(law: StretchedLaw, X0: NDArray, t_end: float, *, rtol: float, atol: float,
                dense: bool = False):
-    """x' = A x + B u(t, x) for a batch of initial states, split at T_c' (the gain freezes)."""
+    """
+    Integrate x' = A x + B u(t, x) for a batch of initial states.
+
+    Split at T_c' (the gain freezes).
+    """
     A, B = law.design.system.A, law.design.system.B
     p, n = X0.shape
 
@@ -172,7 +192,8 @@ def _integrate(law: StretchedLaw, X0: NDArray, t_end: float, *, rtol: float, ato
 
 def final_ratios(design: Design, T_prime: float, X0: ArrayLike, *, epsilon: float = EPSILON,
                  rtol: float = 1e-8, cache: dict | None = None) -> NDArray:
-    """||x(T')|| / ||x(0)|| of the law stretched to T' for each row of X0 (one batched run).
+    """
+    ||x(T')|| / ||x(0)|| of the law stretched to T' for each row of X0 (one batched run).
 
     The integrator (DOP853, relative tolerance rtol) keeps an absolute tolerance of
     1e-5 epsilon min ||x(0)||: ratios near epsilon come out to about 1e-5 relative (1e-3 gave
@@ -209,7 +230,8 @@ def stretched_run(design: Design, T_prime: float, x0: ArrayLike, *, samples: int
 # --- T_observed ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ObservedTime:
-    """The smallest T' for which the stretched law brings every tested point to epsilon.
+    """
+    The smallest T' for which the stretched law brings every tested point to epsilon.
 
     T_observed passes (every tested point has ||x(T')|| <= epsilon ||x(0)||), T_fail < T_observed
     does not (T_observed - T_fail <= rtol T_observed; both are T - T_c when even the gain frozen
@@ -236,9 +258,12 @@ class ObservedTime:
 def _local_search(f: Callable[[NDArray], NDArray], Z: NDArray, F: NDArray, *,
                   sigma: float = 0.25, sigma_min: float = 0.01, iterations: int = 12
                   ) -> tuple[NDArray, NDArray]:
-    """Maximize f over the unit sphere from each row of Z (values F): pattern search in the
-    tangent plane, steps +-sigma along an orthonormal tangent basis, sigma halved on no gain.
-    All starts share one batched evaluation per iteration."""
+    """
+    Maximize f over the unit sphere from each row of Z (values F).
+
+    pattern search in the tangent plane, steps +-sigma along an orthonormal tangent basis, sigma
+    halved on no gain. All starts share one batched evaluation per iteration.
+    """
     Z, F = Z.copy(), F.copy()
     k, n = Z.shape
     if n < 2:
@@ -266,7 +291,8 @@ def _local_search(f: Callable[[NDArray], NDArray], Z: NDArray, F: NDArray, *,
 def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200,
                   rtol: float = 1e-3, local_starts: int = 4, rounds: int = 4, seed: int = 0,
                   ode_rtol: float = 1e-8) -> ObservedTime:
-    """T_observed: bisection on T' over the boundary of Omega, worst points refined locally.
+    """
+    T_observed: bisection on T' over the boundary of Omega, worst points refined locally.
 
     Parameters
     ----------
@@ -283,6 +309,10 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
         that fails there raises the lower end, and the bisection goes on.
     rounds : int
         At most this many bisection + local-search rounds.
+    seed : int
+        Seed of the scrambled Halton sequence of boundary directions.
+    ode_rtol : float
+        Relative tolerance of the integration of each run.
 
     Returns
     -------
@@ -294,6 +324,7 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
     ratio. The bisection (geometric, T' in [T - T_c, T] first, extended above T when T itself
     fails) assumes that a point passing at T' passes at every larger T'; the final set is
     checked at T_observed as a whole, so the reported pass is a fact, not an assumption.
+
     """
     if not (np.isfinite(epsilon) and 0 < epsilon < 1):
         raise DesignError(f'epsilon must be in (0, 1), got {epsilon}')
@@ -361,7 +392,8 @@ def observed_time(design: Design, *, epsilon: float = EPSILON, points: int = 200
 # --- T_optimal ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TimeOptimal:
-    """Time-optimal control with |u_i| <= u_max to ||x(T)|| <= epsilon ||x0||: a bracket.
+    """
+    Time-optimal control with |u_i| <= u_max to ||x(T)|| <= epsilon ||x0||: a bracket.
 
     lower: certified, no measurable input with |u_i| <= u_max reaches the target before it (a
     dual certificate checked in continuous time); upper: reached by the piecewise-constant
@@ -384,7 +416,9 @@ class TimeOptimal:
 
 def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
             steps: int) -> tuple[float, NDArray, NDArray, NDArray]:
-    """min ||x(T)||_inf over piecewise-constant v in [-1, 1], x(T) = a + G v, a = e^(AT) x0
+    """
+    Solve min ||x(T)||_inf over piecewise-constant v in [-1, 1], x(T) = a + G v, a = e^(AT) x0.
+
     (x scaled by ||x0||).
 
     Returns (s*, v, x(T) from v, c): c from the LP duals, so that
@@ -411,7 +445,8 @@ def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
 
 
 def _reach_bound(A: NDArray, Bs: NDArray, c: NDArray, T: float, cells: int) -> float:
-    """An upper bound on integral_0^T ||Bs^T e^(A^T s) c||_1 ds.
+    """
+    Return an upper bound on integral_0^T ||Bs^T e^(A^T s) c||_1 ds.
 
     Trapezoid rule on |f|, f = Bs^T e^(A^T s) c on `cells` equal cells, plus the
     linear-interpolation error bound delta^2/8 max|f''| per unit length, with
@@ -435,7 +470,8 @@ def _reach_bound(A: NDArray, Bs: NDArray, c: NDArray, T: float, cells: int) -> f
 def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
                  epsilon: float = EPSILON, steps: int = 1000, rtol: float = 1e-6,
                  quadrature: int = 8, T_max: float = 1e4) -> TimeOptimal:
-    """The minimum time to ||x(T)|| <= epsilon ||x0|| with |u_i| <= u_max, bracketed.
+    """
+    Return the minimum time to ||x(T)|| <= epsilon ||x0|| with |u_i| <= u_max, bracketed.
 
     Parameters
     ----------
@@ -484,6 +520,7 @@ def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
     >>> opt = time_optimal([[0, 1], [0, 0]], [[0], [1]], 1.0, [1.0, 0.0], epsilon=1e-12)
     >>> bool(opt.lower <= 2.0 <= opt.upper + 1e-5 and opt.upper - opt.lower < 1e-5)
     True
+
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float)
@@ -538,7 +575,7 @@ class Margin:
     optimal_x0: TimeOptimal | None
 
     def to_dict(self) -> dict:
-        """The JSON of `ptstab margin --json`."""
+        """Return the JSON of `ptstab margin --json`."""
         o, w = self.observed, self.optimal
         out = {'T_certified': self.T_certified, 'T_theorem2': self.T_theorem2,
                'T_observed': o.T_observed, 'T_optimal': w.lower}
@@ -559,7 +596,8 @@ class Margin:
 
 def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSILON,
            points: int = 200, steps: int = 1000, rtol: float = 1e-3) -> Margin:
-    """The whole comparison for a design: T_certified, T_observed, T_optimal.
+    """
+    Return the whole comparison for a design: T_certified, T_observed, T_optimal.
 
     Parameters
     ----------
@@ -575,6 +613,7 @@ def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSI
     Returns
     -------
     Margin
+
     """
     observed = observed_time(design, epsilon=epsilon, points=points, rtol=rtol)
     A, B, u_max = design.system.A, design.system.B, design.system.u_max

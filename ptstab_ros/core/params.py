@@ -42,7 +42,7 @@ CERTIFICATE_PARAMETERS = ('sample_time', 'epsilon')
 
 
 def parse_value(text: str) -> Any:
-    """A command-line value: YAML scalars and lists, '1,-1,1,-1' as a list of floats."""
+    """Return a command-line value: YAML scalars and lists, '1,-1,1,-1' as a list of floats."""
     import yaml
     if ',' in text and not text.strip().startswith('['):
         text = '[' + text + ']'
@@ -53,7 +53,8 @@ def parse_value(text: str) -> Any:
 
 
 def load_params_file(path: str, node: str = 'controller') -> dict:
-    """Parameters for `node` from a ROS 2 parameter YAML file.
+    """
+    Parameters for `node` from a ROS 2 parameter YAML file.
 
     Sections '/**' (every node) and the node's own name (with or without a leading '/')
     are merged in that order, as rcl does for a node of that name.
@@ -110,7 +111,7 @@ def _matrices(p: Mapping) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def spec_from_params(p: Mapping) -> DesignSpec:
-    """The DesignSpec a parameter dict describes (errors name the parameter)."""
+    """Return the DesignSpec a parameter dict describes (errors name the parameter)."""
     A, B, n = _matrices(p)
     kind = check_names(str(p.get('omega', 'ball')), ('ball', 'ellipsoid', 'points'), 'omega')
     omega: Omega
@@ -142,8 +143,11 @@ def spec_from_params(p: Mapping) -> DesignSpec:
 
 
 def certified_from_params(p: Mapping, choose_eta: bool = False):
-    """(Design, Certificate) for a parameter dict: spec_from_params, then the certificate at
-    the parameters' sample_time and epsilon (ptstab_ros.core.certificate.certified_design).
+    """
+    (Design, Certificate) for a parameter dict.
+
+    spec_from_params, then the certificate at the parameters' sample_time and epsilon
+    (ptstab_ros.core.certificate.certified_design).
 
     choose_eta: eta is chosen (the largest certified up to the parameters' eta) instead of
     kept or refused.

@@ -82,13 +82,16 @@ class HStats:
     trace_sq: float   # tr(H^2)
 
     def delta_bar(self, n: int) -> float:
-        """The eigenvalue bound of Theorem 1 item 6 (delta-bar_c)."""
+        """Return the eigenvalue bound of Theorem 1 item 6 (delta-bar_c)."""
         return float(delta_bar(self.trace, self.trace_sq, n))
 
 
 def delta_bar(trace, trace_sq, n: int):
-    """delta-bar_c = tr H/n + sqrt((n-1)/n (tr H^2 - (tr H)^2/n)) (Theorem 1 item 6),
-    elementwise on arrays of traces."""
+    """
+    Return delta-bar_c of Theorem 1 item 6, elementwise on arrays of traces.
+
+    delta-bar_c = tr H/n + sqrt((n-1)/n (tr H^2 - (tr H)^2/n)).
+    """
     spread = np.maximum(0.0, trace_sq - trace ** 2 / n)
     return trace / n + np.sqrt((n - 1) / n * spread)
 
@@ -98,7 +101,8 @@ def _sym(M: NDArray) -> NDArray:
 
 
 def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
-    """P(gamma) the plain way: two Lyapunov solves (eqs. lyap0, lyap00), inverses, Y - X.
+    """
+    P(gamma) the plain way: two Lyapunov solves (eqs. lyap0, lyap00), inverses, Y - X.
 
     The baseline of the benchmarks and of the accuracy comparison; returns (P, B^T P).
     """
@@ -112,8 +116,11 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
 
 
 def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | None:
-    """NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P; None unless the
-    result is positive definite, stabilizing, with a residual at rounding level."""
+    """
+    NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P.
+
+    None unless the result is positive definite, stabilizing, with a residual at rounding level.
+    """
     with np.errstate(all='ignore'):
         for _ in range(NEWTON_STEPS):
             R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
@@ -140,7 +147,8 @@ def _inverse_spd(W: NDArray) -> NDArray:
 
 def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
                 ) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]:
-    """X, P, dX/dgamma, dP/dgamma of the nested PLEs at gamma = 1 for the pair (At, Bt).
+    """
+    X, P, dX/dgamma, dP/dgamma of the nested PLEs at gamma = 1 for the pair (At, Bt).
 
     X from eq. lyap0 (W = X^-1). P starts as Y - X (Y^-1 from eq. lyap00), which loses the
     digits that Y and X share (about log10(1/gamma) in the critical frame at small gamma),
@@ -173,9 +181,11 @@ def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
 
 
 def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDArray, NDArray]:
-    """Newton steps on the residuals of eq. ple0 (Riccati form) and eq. ARE at gamma = 1,
-    with the residuals in REFINE_DIGITS-digit arithmetic and the corrections from the
-    double-precision Lyapunov solves: X and P come out correctly rounded (for a chain of 12
+    """
+    Refine X and P by Newton steps on the residuals of eq. ple0 (Riccati form) and eq. ARE.
+
+    At gamma = 1, with the residuals in REFINE_DIGITS-digit arithmetic and the corrections from
+    the double-precision Lyapunov solves: X and P come out correctly rounded (for a chain of 12
     integrators the plain solve is 5e-11 off in the metric of P, refined 0).
 
     Used once per homogeneous pair, whose unit-gamma solution serves every gamma.
@@ -207,8 +217,10 @@ def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDAr
 
 
 def _homogenizing_similarity(Ah: NDArray, blocks: list[int], scale: float) -> NDArray | None:
-    """Block upper triangular T (identity diagonal blocks) with T^-1 A_h T block subdiagonal,
-    or None when there is none.
+    """
+    Return a block upper triangular T with T^-1 A_h T block subdiagonal, or None.
+
+    T has identity diagonal blocks; None when there is no such T.
 
     Such a T keeps the staircase flags and B_h, so the pair is then homogeneous in the new
     coordinates: integrator chains after any similarity (not only an orthogonal one). Column
@@ -238,9 +250,12 @@ def _homogenizing_similarity(Ah: NDArray, blocks: list[int], scale: float) -> ND
 
 
 class _Perturbed:
-    """Eigenvalues of A + E for a few random E with ||E|| = PERTURB eps ||A||, matched to
-    those of A: what rounding can do to each eigenvalue (a multiple eigenvalue splits by
-    about (PERTURB eps)^(1/k), a simple one moves by its condition number times eps)."""
+    """
+    Eigenvalues of A + E for a few random E with ||E|| = PERTURB eps ||A||, matched to those of A.
+
+    what rounding can do to each eigenvalue (a multiple eigenvalue splits by about (PERTURB
+    eps)^(1/k), a simple one moves by its condition number times eps).
+    """
 
     def __init__(self, A: NDArray, ev: NDArray, scale: float):
         rng = np.random.default_rng(PERTURB_SEED)
@@ -254,16 +269,19 @@ class _Perturbed:
             self.trials.append(evp[cols[np.argsort(rows)]])
 
     def joined(self, a: list[int], b: list[int]) -> bool:
-        """Whether groups a and b are parts of one split multiple eigenvalue: the perturbation
-        moves the difference of their means by SPLIT_SHIFT of itself (parts of a split
-        Jordan block rotate and regroup; distinct eigenvalues move by much less than their
-        distance)."""
+        """
+        Whether groups a and b are parts of one split multiple eigenvalue.
+
+        the perturbation moves the difference of their means by SPLIT_SHIFT of itself (parts of a
+        split Jordan block rotate and regroup; distinct eigenvalues move by much less than their
+        distance).
+        """
         d0 = np.mean(self.ev[a]) - np.mean(self.ev[b])
         return any(abs(np.mean(t[a]) - np.mean(t[b]) - d0) >= SPLIT_SHIFT * abs(d0)
                    for t in self.trials)
 
     def _mean_and_motion(self, members: list[int]) -> tuple[complex, float]:
-        """A cluster's mean and the most the perturbations move it."""
+        """Return a cluster's mean and the most the perturbations move it."""
         c = complex(np.mean(self.ev[members]))
         return c, max(abs(np.mean(t[members]) - c) for t in self.trials)
 
@@ -279,7 +297,8 @@ class _Perturbed:
 
 
 def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[int]], _Perturbed]:
-    """Group the eigenvalues ev of A (indices) into multiple eigenvalues split by rounding.
+    """
+    Group the eigenvalues ev of A (indices) into multiple eigenvalues split by rounding.
 
     Agglomerative: the closest two groups (distance of their means relative to the largest
     possible split, CLUSTER_C eps^(1/k) scale for k eigenvalues) merge when the perturbation
@@ -310,8 +329,12 @@ def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[in
 
 
 def _critical_groups(A: NDArray, ev: NDArray, scale: float) -> list[tuple[float, NDArray]]:
-    """(w, members) per critical frequency w >= 0: the clusters on the imaginary axis, a
-    cluster and its conjugate together, w = 0 for a cluster about the real axis."""
+    """
+    (w, members) per critical frequency w >= 0.
+
+    the clusters on the imaginary axis, a cluster and its conjugate together, w = 0 for a cluster
+    about the real axis.
+    """
     groups, pert = _eigen_clusters(A, ev, scale)
     out: list[tuple[float, NDArray]] = []
     for g in groups:
@@ -332,11 +355,14 @@ def _ordered_schur(A: NDArray, pick) -> tuple[NDArray, int]:
 
 
 def _stable_subspace(A: NDArray, picks: list, ncrit: int) -> NDArray:
-    """Orthonormal basis of the invariant subspace of A's eigenvalues off the imaginary axis
-    (not the orthogonal complement of the critical one: in a badly scaled basis the two are
-    far from orthogonal, and the complement would couple them by entries of order ||A||).
-    From the ordered Schur form A U = U T with the critical eigenvalues first: the columns
-    U_1 R + U_2 with T_11 R - R T_22 = -T_12."""
+    """
+    Orthonormal basis of the invariant subspace of A's eigenvalues off the imaginary axis.
+
+    (not the orthogonal complement of the critical one: in a badly scaled basis the two are far
+    from orthogonal, and the complement would couple them by entries of order ||A||). From the
+    ordered Schur form A U = U T with the critical eigenvalues first: the columns U_1 R + U_2 with
+    T_11 R - R T_22 = -T_12.
+    """
     n = A.shape[0]
     if ncrit == 0:
         return np.eye(n)
@@ -360,7 +386,8 @@ def _range_basis(M: NDArray, threshold: float) -> NDArray:
 
 @dataclass(frozen=True)
 class _CriticalFrame:
-    """Coordinates for small gamma: x = Z L^-1 w with L = diag(gamma^level).
+    """
+    Coordinates for small gamma: x = Z L^-1 w with L = diag(gamma^level).
 
     Z = [Z_c, Z_s]: for each critical frequency w (eigenvalues +-i w, w >= 0) an orthonormal
     basis of its generalized eigenspace E_w adapted to the flag range(q^j) of q = A (w = 0) or
@@ -380,9 +407,13 @@ class _CriticalFrame:
 
     @classmethod
     def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> '_CriticalFrame':
-        """The frame of A; with graded=False every level is 0 (the fallback when the Jordan
-        chains cannot be resolved in floating point, e.g. after a badly conditioned similarity:
-        correct, but without the small-gamma accuracy of the grading)."""
+        """
+        Return the frame of A.
+
+        with graded=False every level is 0 (the fallback when the Jordan chains cannot be resolved
+        in floating point, e.g. after a badly conditioned similarity: correct, but without the
+        small-gamma accuracy of the grading).
+        """
         n = A.shape[0]
         ev = np.linalg.eigvals(A)
         blocks, levels, zero_freq, picks = [], [], [], []
@@ -470,19 +501,24 @@ class _CriticalFrame:
         return cls(Zi, Ahat, Zi @ B, lv, nilpotent)
 
     def scaled(self, gamma: float) -> tuple[NDArray, NDArray, NDArray]:
-        """(A~, B~, D): the unit-gamma problem (L A^ L^-1 / gamma, L B^) and D = gamma^level."""
+        """
+        Return (A~, B~, D): the unit-gamma problem and D = gamma^level.
+
+        (A~, B~) = (L A^ L^-1 / gamma, L B^).
+        """
         D = np.power(gamma, self.levels)
         At = self.Ahat * np.power(gamma, self.levels[:, None] - self.levels[None, :] - 1.0)
         return At, D[:, None] * self.Bhat, D
 
     def limit(self) -> tuple[NDArray, NDArray]:
-        """(A~, B~) at gamma -> 0 (only when `nilpotent`): the level-adjacent couplings."""
+        """Return (A~, B~) at gamma -> 0 (only when `nilpotent`): the level-adjacent couplings."""
         E = self.levels[:, None] - self.levels[None, :]
         return np.where(E == 1.0, self.Ahat, 0.0), np.where(self.levels[:, None] == 0.0, self.Bhat, 0.0)
 
 
 class NestedPLE:
-    """P(gamma) of Theorem 1 for every gamma > 0, accurate at both ends of the range.
+    """
+    P(gamma) of Theorem 1 for every gamma > 0, accurate at both ends of the range.
 
     Notes
     -----
@@ -511,6 +547,7 @@ class NestedPLE:
     congruence-invariant metric ||P^-1/2 (P_computed - P) P^-1/2||, which the frames keep
     near machine precision; in system coordinates entries of P smaller than eps ||P|| are
     lost to rounding whatever the method.
+
     """
 
     def __init__(self, system: LinearSystem):
@@ -576,8 +613,12 @@ class NestedPLE:
             self._check_frames_agree()
 
     def _frame_size(self, gamma: float) -> tuple[float, float]:
-        """||A~|| + ||B~|| of the staircase and the critical frame at gamma: the frame with the
-        smaller scaled data is the better conditioned one (both tend to O(1) at their end)."""
+        """
+        Return ||A~|| + ||B~|| of the staircase and the critical frame at gamma.
+
+        the frame with the smaller scaled data is the better conditioned one (both tend to O(1) at
+        their end).
+        """
         with np.errstate(over='ignore'):
             stair = np.linalg.norm(self._staircase_scaled(gamma, gamma)) + np.linalg.norm(self.Bh)
             At, Bt, _ = self.critical.scaled(gamma)
@@ -585,14 +626,17 @@ class NestedPLE:
         return float(stair), float(crit)
 
     def _unit_pair(self, gamma: float, frame: str) -> tuple[NDArray, NDArray]:
-        """(A~, B~) of the unit problem at gamma in the staircase or the critical frame."""
+        """Return (A~, B~) of the unit problem at gamma in the staircase or the critical frame."""
         if frame == 'staircase':
             return self._staircase_scaled(gamma, gamma), self.Bh
         return self.critical.scaled(gamma)[:2]
 
     def _unit_condition(self, gamma: float, frame: str) -> float:
-        """cond(P~) of the unit problem at gamma in the staircase or the critical frame (inf
-        when it cannot be solved there)."""
+        """
+        cond(P~) of the unit problem at gamma in the staircase or the critical frame.
+
+        (inf when it cannot be solved there).
+        """
         At, Bt = self._unit_pair(gamma, frame)
         if not (np.all(np.isfinite(At)) and np.all(np.isfinite(Bt))):
             return math.inf
@@ -604,7 +648,8 @@ class NestedPLE:
         return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
 
     def _switch_point(self) -> float:
-        """Where the staircase frame takes over from the critical one.
+        """
+        Where the staircase frame takes over from the critical one.
 
         For a nilpotent A (every entry of the critical frame's scaled A~ grows with gamma, every
         entry of the staircase's falls) the gamma where the staircase's scaled data become the
@@ -631,9 +676,12 @@ class NestedPLE:
         return math.exp(hi)
 
     def _check_frames_agree(self) -> None:
-        """Both frames hold at gamma_switch: their delta must agree to FRAME_AGREEMENT. They
-        do not when the critical frame's Jordan structure (decided in floating point) is not
-        that of A; the design then stops instead of being silently wrong."""
+        """
+        Both frames hold at gamma_switch: their delta must agree to FRAME_AGREEMENT.
+
+        They do not when the critical frame's Jordan structure (decided in floating point) is not
+        that of A; the design then stops instead of being silently wrong.
+        """
         g = self.gamma_switch
         deltas = []
         for frame in ('critical', 'staircase'):
@@ -653,7 +701,11 @@ class NestedPLE:
 
     # --- frames -----------------------------------------------------------------------------
     def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
-        """A~ = (1/g) D A_h D^-1 with D = diag(rho^s); gamma = inf gives the limit block shift."""
+        """
+        Return A~ = (1/g) D A_h D^-1 with D = diag(rho^s).
+
+        gamma = inf gives the limit block shift.
+        """
         if np.isinf(gamma):
             return np.where(self.E == 1.0, self.Ah, 0.0)
         if rho == gamma:
@@ -663,8 +715,12 @@ class NestedPLE:
         return self.Ah * np.power(rho, self.E) / gamma
 
     def _frame(self, gamma: float, derivatives: bool = True):
-        """(X~, P~, X~', P~', Bw, D, M): P = gamma M^T (D D^T * P~) M, dP = M^T (D D^T * P~') M,
-        Bw = D * (M B) the input matrix in the frame (for the gain)."""
+        """
+        (X~, P~, X~', P~', Bw, D, M).
+
+        P = gamma M^T (D D^T * P~) M, dP = M^T (D D^T * P~') M, Bw = D * (M B) the input matrix in
+        the frame (for the gain).
+        """
         if self.homogeneous:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*self._unit, self.Bh, D, self._M)
@@ -696,7 +752,7 @@ class NestedPLE:
         return PLESolution(gamma, X, _sym(X + P), P, self._back(M, D, dX), self._back(M, D, dP))
 
     def P(self, gamma: float) -> NDArray:
-        """P(gamma) in system coordinates."""
+        """Return P at gamma in system coordinates."""
         gamma = self._check_gamma(gamma)
         _, PiP, _, _, _, D, M = self._frame(gamma, derivatives=False)
         return gamma * self._back(M, D, PiP)
@@ -707,7 +763,8 @@ class NestedPLE:
         return gamma * self._back(M, D, PiP), self._back(M, D, dP)
 
     def gain(self, gamma: float) -> NDArray:
-        """B^T P(gamma), the m x n gain of the control law (before the factor 1/2 + eta).
+        """
+        B^T P(gamma), the m x n gain of the control law (before the factor 1/2 + eta).
 
         Formed in the frame, B^T P = gamma Bw^T P~ (D * M), so it keeps the relative accuracy
         of P~ instead of that of the system-coordinate P.
@@ -717,7 +774,8 @@ class NestedPLE:
         return gamma * (Bw.T @ PiP) @ (D[:, None] * M)
 
     def gain_table_row(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """(P, B^T P, |P| bound, |B^T P| bound) for the run table.
+        """
+        (P, B^T P, |P| bound, |B^T P| bound) for the run table.
 
         The bounds (|DM|^T |P~| |DM| gamma and the like) are what rounding in the way back
         from the frame can reach in each entry: a graded P in its own coordinates (a chain,
@@ -734,7 +792,8 @@ class NestedPLE:
         return P, K, Pb, Kb
 
     def h_stats_at(self, gamma: float) -> HStats:
-        """delta, tr H, tr H^2 at gamma in [0, inf], both limits included.
+        """
+        delta, tr H, tr H^2 at gamma in [0, inf], both limits included.
 
         Similarity invariant, so computed in the frame: H is similar to 2 n P~' P~^-1, which
         stays O(1) for every gamma. gamma = inf is the exact limit (block shift); gamma = 0
@@ -781,10 +840,13 @@ class NestedPLE:
 
     # --- Zhou 2020's single PLE ---------------------------------------------------------------
     def single_ple(self, gamma: float) -> tuple[NDArray, float]:
-        """Zhou 2020's single PLE A^T P0 + P0 A - P0 B B^T P0 = -g P0 (paper eq. PLE) in the
-        staircase frame: P0 = W^-1 with (A + g/2) W + W (A + g/2)^T = B B^T, and
+        """
+        Solve Zhou 2020's single PLE A^T P0 + P0 A - P0 B B^T P0 = -g P0 (paper eq. PLE).
+
+        In the staircase frame: P0 = W^-1 with (A + g/2) W + W (A + g/2)^T = B B^T, and
         delta_0(g) = lambda_max(g dP0/dg P0^-1), which is lambda_max(W^-1 W2) with
-        (A~ + I/2) W2 + W2 (A~ + I/2)^T = W. Needs Assumption 2 (A + g/2 anti-stable)."""
+        (A~ + I/2) W2 + W2 (A~ + I/2)^T = W. Needs Assumption 2 (A + g/2 anti-stable).
+        """
         gamma = float(gamma)
         rho = max(gamma, self.rho_ref)
         At = self._staircase_scaled(gamma, rho)

@@ -51,7 +51,8 @@ def _result(design: Design, law: str, ts, xs, us, Us, sampled: bool, x_T) -> Sim
 
 def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: float,
             sampled: bool, x_T: NDArray) -> dict:
-    """The paper's definitions over [0, T]: u_max = max |u|, E_u = integral of u^2 (Section 4).
+    """
+    Return the paper's definitions over [0, T]: u_max = max |u|, E_u = integral of u^2 (Section 4).
 
     For a sampled (zero-order-hold) run, u is piecewise constant and the integral is exact;
     for a continuous run it is the trapezoid rule on the dense output.
@@ -83,7 +84,8 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
 
 def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
              eta: float | None = None, rtol: float = 1e-10, samples: int = 20001, progress=None) -> SimResult:
-    """Closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
+    """
+    Simulate the closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
 
     dt given: the sampled loop the ROS nodes run (input held over each sample, plant
     integrated exactly). dt None: continuous time with an adaptive DOP853 integrator, split

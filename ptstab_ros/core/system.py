@@ -36,7 +36,8 @@ class AssumptionError(DesignError):
 
 def as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None] | None = None,
               ) -> NDArray[np.float64]:
-    """Turn `value` into a finite 2-D float array, naming `name` in every error.
+    """
+    Turn `value` into a finite 2-D float array, naming `name` in every error.
 
     `shape` entries of None are free. A flat sequence is accepted when the shape
     fixes how to fold it (row-major, as ROS parameters carry matrices).
@@ -70,7 +71,7 @@ def as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None] 
 
 
 def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[np.float64]:
-    """A finite 1-D float array of the given size."""
+    """Return a finite 1-D float array of the given size."""
     try:
         arr = np.array(value, dtype=float).ravel()
     except (TypeError, ValueError) as exc:
@@ -83,7 +84,8 @@ def as_vector(value: ArrayLike, name: str, size: int | None = None) -> NDArray[n
 
 
 def staircase(A: NDArray, B: NDArray, tol: float) -> tuple[NDArray, NDArray, NDArray, list[int]]:
-    """Orthogonal controllability staircase form (Van Dooren): A_h = Q^T A Q, B_h = Q^T B.
+    """
+    Orthogonal controllability staircase form (Van Dooren): A_h = Q^T A Q, B_h = Q^T B.
 
     Block 1 holds the input directions, A_h[k+1, k] has full row rank and A_h is zero below
     the first block subdiagonal. Returns Q, A_h, B_h and the block sizes; when the sizes
@@ -149,7 +151,8 @@ def _fmt(z: complex) -> str:
 
 @dataclass(frozen=True)
 class LinearSystem:
-    """dx/dt = A x + B u, |u_i| <= u_max, checked against Assumption 1 of the paper.
+    """
+    dx/dt = A x + B u, |u_i| <= u_max, checked against Assumption 1 of the paper.
 
     Parameters
     ----------
@@ -165,6 +168,7 @@ class LinearSystem:
     tolerance `ctrb_tol` * max(||A||, ||B||); eigenvalues are clustered (a Jordan block of
     size k splits by about eps^(1/k) under rounding) and a cluster counts as unstable when
     its mean real part exceeds `eig_tol` * max(1, ||A||).
+
     """
 
     A: NDArray[np.float64]
@@ -216,7 +220,8 @@ class LinearSystem:
         return np.linalg.eigvals(Ah[nc:, nc:])
 
     def _cluster_radius(self) -> tuple[float, float]:
-        """(||A|| at least 1, the radius within which eigenvalues form one cluster).
+        """
+        Return (||A|| at least 1, the radius within which eigenvalues form one cluster).
 
         A defective eigenvalue of multiplicity k splits by about eps^(1/k) ||A|| in floating
         point: the radius allows that for k = n, CLUSTER_SLACK times over, and never less than
@@ -267,13 +272,15 @@ def check_names(value: str, allowed: Sequence[str], what: str) -> str:
 
 
 def zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt.
+    """
+    Exact zero-order-hold discretization: x+ = Ad x + Bd u over one sample dt.
 
     Notes
     -----
     ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`` with ``Ad = e^(A dt)`` and
     ``Bd = int_0^dt e^(A s) ds B``, so ``x(t + dt) = Ad x(t) + Bd u`` for u constant on
     [t, t + dt]. One expm avoids inverting A (which may be singular).
+
     """
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)

@@ -1,5 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
-"""Record the MCAP fixtures of test/data with real processes: plant + controller + recorder.
+"""
+Record the MCAP fixtures of test/data with real processes: plant + controller + recorder.
 
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST .venv/bin/python test/data/make_fixtures.py [NAME ...]
 
@@ -69,9 +70,12 @@ def write_params(path: Path, params: dict) -> None:
 
 
 def _wait_graph(domain: int, timeout: float, procs: list) -> None:
-    """Until the plant publishes /state and the recorder subscribes to it (the recorder
-    subscribes to a topic once it sees a publisher, like rosbag2, so /design only follows the
-    controller)."""
+    """
+    Until the plant publishes /state and the recorder subscribes to it.
+
+    (the recorder subscribes to a topic once it sees a publisher, like rosbag2, so /design only
+    follows the controller).
+    """
     with rosproc.RosContext(domain) as ros:
         probe = ros.node('fixture_probe')
 
@@ -132,7 +136,7 @@ def record(name: str, params: dict, out: Path, domain: int, workdir: Path) -> Pa
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('names', nargs='*', metavar='NAME',
                         help=f"scenarios to record (default: all of {', '.join(SCENARIOS)})")
     parser.add_argument('--out', type=Path, default=HERE, help='output directory')
