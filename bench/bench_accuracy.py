@@ -23,7 +23,9 @@ def riccati_unscaled(A, B, g):
     """DESIGN.md's intermediate step: P from the CARE with 2 g X, no scaling, no series."""
     n = A.shape[0]
     X = np.linalg.inv(sla.solve_continuous_lyapunov(A - 0.5 * g * np.eye(n), -B @ B.T))
-    return sla.solve_continuous_are(A + 0.5 * g * np.eye(n), B, 2 * g * 0.5 * (X + X.T), np.eye(B.shape[1]))
+    return sla.solve_continuous_are(
+        A + 0.5 * g * np.eye(n), B, 2 * g * 0.5 * (X + X.T), np.eye(B.shape[1])
+    )
 
 
 def rel(M, E):
@@ -38,14 +40,21 @@ def main():
     Si = np.linalg.inv(S)
     cases = {'paper coordinates': (A, B, lambda g: P_exact(g)),
              'transformed, cond(S) = 100': (S @ A @ Si, S @ B, lambda g: Si.T @ P_exact(g) @ Si)}
-    print('| coordinates | decade | this implementation | naive (2 Lyapunov + Y - X) | unscaled Riccati form |')
+    print(
+        '| coordinates | decade | this implementation | naive (2 Lyapunov + Y - X) | unscaled '
+        'Riccati form |'
+    )
     print('|---|---|---|---|---|')
     for name, (Am, Bm, exact) in cases.items():
         ple = NestedPLE(LinearSystem(Am, Bm))
         for lo in range(-6, 6):
             gs = np.logspace(lo, lo + 1, 9)
             errs = []
-            for method in (ple.P, lambda g: naive_P(Am, Bm, g)[0], lambda g: riccati_unscaled(Am, Bm, g)):
+            for method in (
+                ple.P,
+                lambda g: naive_P(Am, Bm, g)[0],
+                lambda g: riccati_unscaled(Am, Bm, g),
+            ):
                 e = 0.0
                 for g in gs:
                     try:
@@ -53,7 +62,10 @@ def main():
                     except (np.linalg.LinAlgError, ValueError):
                         e = np.inf
                 errs.append(e)
-            print(f'| {name} | [1e{lo}, 1e{lo + 1}] | {errs[0]:.1e} | {errs[1]:.1e} | {errs[2]:.1e} |')
+            print(
+                f'| {name} | [1e{lo}, 1e{lo + 1}] | {errs[0]:.1e} | {errs[1]:.1e} | {errs[2]:.1e} '
+                '|'
+            )
 
 
 if __name__ == '__main__':

@@ -70,13 +70,19 @@ def main():
               f'{d.T_f:.6g} | ' + ' | '.join(f'{v:.2f}' for v in med) + ' |', flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'reproduce', '--out', tmp, '--json'],
-                       check=True, capture_output=True)
+        subprocess.run(
+            [sys.executable, '-m', 'ptstab_ros.cli', 'reproduce', '--out', tmp, '--json'],
+            check=True,
+            capture_output=True,
+        )
         wall = time.perf_counter() - t0
     print()
     print('| command | wall time [s] | target [s] |')
     print('|---|---|---|')
-    print(f'| ptstab reproduce (D = 1..4: designs, continuous-time runs of both laws, 3 figures) | {wall:.1f} | 20 |')
+    print(
+        '| ptstab reproduce (D = 1..4: designs, continuous-time runs of both laws, 3 figures) | '
+        f'{wall:.1f} | 20 |'
+    )
 
 
 if __name__ == '__main__':

@@ -50,14 +50,28 @@ def main():
         for t in np.linspace(0.0, d.T_c, 41):
             exact = d.normalized.B.T @ d.ple.P(d.gamma_of_t(t))
             err = max(err, np.linalg.norm(law.gain(t) - exact) / np.linalg.norm(exact))
-        rows.append((n, d.m, np.median(f), np.percentile(f, 99), np.median(s), np.percentile(s, 99),
-                     np.median(s) / np.median(f), err, t_design))
+        rows.append(
+            (
+                n,
+                d.m,
+                np.median(f),
+                np.percentile(f, 99),
+                np.median(s),
+                np.percentile(s, 99),
+                np.median(s) / np.median(f),
+                err,
+                t_design,
+            )
+        )
     print('| n | m | run stage median [us] | p99 [us] | naive median [us] | naive p99 [us] |'
           ' speed-up (medians) | max rel. gain error vs fresh solve | design time [s] |')
     print('|---|---|---|---|---|---|---|---|---|')
     for r in rows:
-        print(f'| {r[0]} | {r[1]} | {r[2]:.1f} | {r[3]:.1f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f}x |'
-              f' {r[7]:.1e} | {r[8]:.1f} |')
+        print(
+            f'| {r[0]} | {r[1]} | {r[2]:.1f} | {r[3]:.1f} | {r[4]:.0f} | {r[5]:.0f} | {r[6]:.0f}x '
+            '|'
+            f' {r[7]:.1e} | {r[8]:.1f} |'
+        )
 
 
 if __name__ == '__main__':

@@ -42,11 +42,17 @@ def main():
               f"{o['ratios']['certified_observed']:.2f} | {o['ratios']['observed_optimal']:.2f} | "
               f'{wall:.1f} |')
     print()
-    print('| LP part (D = 1): time-optimal bracket, 1000 ZOH steps | wall time [s] | LPs | target [s] |')
+    print(
+        '| LP part (D = 1): time-optimal bracket, 1000 ZOH steps | wall time [s] | LPs | target '
+        '[s] |'
+    )
     print('|---|---|---|---|')
     o = rows[0][1]
     total = 0.0
-    for name, x in (('worst point', o['worst_point']), ('x0 = (0.5, -0.5, 0.5, -0.5)', [0.5, -0.5, 0.5, -0.5])):
+    for name, x in (
+        ('worst point', o['worst_point']),
+        ('x0 = (0.5, -0.5, 0.5, -0.5)', [0.5, -0.5, 0.5, -0.5]),
+    ):
         t0 = time.perf_counter()
         opt = time_optimal(A, B, 1.0, x, epsilon=o['epsilon'], steps=o['optimal_steps'])
         wall = time.perf_counter() - t0

@@ -82,14 +82,22 @@ def run(seconds: float, dt: float, run_dir: Path, sample_time: float = 0.0) -> d
         if got is not None:
             latency.append((got - state_log[k]) * 1e-3)
     latency = np.array(latency)
+
     def count(name: str) -> int:
         return int(plant_log.split(f' {name}=')[1].split()[0]) if f' {name}=' in plant_log else -1
     waiting, stale = count('waiting'), count('stale')
-    return {'samples': int(ks.size), 'period_p50_us': float(np.median(period) * 1e6),
-            'jitter_p50_us': float(np.median(jitter)), 'jitter_p99_us': float(np.percentile(jitter, 99)),
-            'jitter_max_us': float(np.max(jitter)),
-            'answer_p50_us': float(np.median(latency)), 'answer_p99_us': float(np.percentile(latency, 99)),
-            'missed': missed, 'plant_waiting_ticks': waiting, 'plant_stale_ticks': stale}
+    return {
+        'samples': int(ks.size),
+        'period_p50_us': float(np.median(period) * 1e6),
+        'jitter_p50_us': float(np.median(jitter)),
+        'jitter_p99_us': float(np.percentile(jitter, 99)),
+        'jitter_max_us': float(np.max(jitter)),
+        'answer_p50_us': float(np.median(latency)),
+        'answer_p99_us': float(np.percentile(latency, 99)),
+        'missed': missed,
+        'plant_waiting_ticks': waiting,
+        'plant_stale_ticks': stale,
+    }
 
 
 def table(r: dict, seconds: float, dt: float) -> str:

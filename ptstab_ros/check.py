@@ -110,7 +110,7 @@ def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
     in_maneuver = np.nonzero(t >= 0)[0]
     if in_maneuver.size == 0:
         raise run_error(run.log, f'no state at or after the maneuver start '
-                             f'{rec.start_ns / NS_PER_S:g} s')
+                        f'{rec.start_ns / NS_PER_S:g} s')
     k0 = in_maneuver[np.argmin(t[in_maneuver])]
     x0 = float(norms[k0])
     if x0 == 0.0:
@@ -184,7 +184,7 @@ def _certificate(run: LoadedRun):
                        recorded.get('epsilon'), with_eta_max=False, eta=rec.eta)
     except DesignError as exc:
         raise run_error(run.log, f'the recorded design is not certified at its sample time: '
-                             f'{exc}') from None
+                        f'{exc}') from None
 
 
 def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
@@ -262,7 +262,7 @@ def format_report(report: dict[str, Any]) -> str:
     d, s = report['design'], report['samples']
     b, c, r = report['input_bound'], report['convergence'], report['recompute']
     rows = [
-        (f'|u_i| <= u_max at every input', f"max |u| = {_fmt(b['max_abs_u'])}, "
+        ('|u_i| <= u_max at every input', f"max |u| = {_fmt(b['max_abs_u'])}, "
          f"u_max = {_fmt(b['u_max'])}", _verdict(b['holds'])),
         ('x(t) != 0 for 0 <= t < T', f"min ||x||/||x0|| = {_fmt(c['min_rel_before_T'])}",
          _verdict(c['nonzero_before_T'])),

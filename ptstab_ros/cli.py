@@ -112,7 +112,9 @@ def cmd_design(args) -> int:
         print(f'design for n = {d.n}, m = {d.m} ({d.law}, {d.schedule} schedule, eta = {d.eta:g})')
         for key, value in out.items():
             print(f'  {key:<11} {_fmt(value)}')
-        print(f'  certified bound T > {d.bound:.6g}; largest admissible gamma0 = {d.gamma0_max:.6g}')
+        print(
+            f'  certified bound T > {d.bound:.6g}; largest admissible gamma0 = {d.gamma0_max:.6g}'
+        )
         if cert is not None:
             rate = (f'sampled at dt = {cert.sample_time:g} s' if cert.sample_time
                     else 'continuous time')
@@ -149,12 +151,26 @@ def cmd_simulate(args) -> int:
         out.update(U_max=res.metrics['U_max'], E_U=res.metrics['E_U'])
     if args.plot:
         from .plots import plot_run
-        plot_run(args.plot, res.t, res.x, res.u, res.gamma_t, res.gamma_bar, T=d.T, T_c=d.T_c, U=res.U,
-                 u_max=d.system.u_max, title=f'{res.law}: n = {d.n}, T = {d.T:g}')
+
+        plot_run(
+            args.plot,
+            res.t,
+            res.x,
+            res.u,
+            res.gamma_t,
+            res.gamma_bar,
+            T=d.T,
+            T_c=d.T_c,
+            U=res.U,
+            u_max=d.system.u_max,
+            title=f'{res.law}: n = {d.n}, T = {d.T:g}',
+        )
     if args.json:
         print(json.dumps(out))
     else:
-        print(f'{res.law}: T = {d.T:g}, T_c = {d.T_c:g}, gamma0 = {d.gamma0:.6g}, x0 = {x0.tolist()}')
+        print(
+            f'{res.law}: T = {d.T:g}, T_c = {d.T_c:g}, gamma0 = {d.gamma0:.6g}, x0 = {x0.tolist()}'
+        )
         for key, value in out.items():
             if isinstance(value, float):
                 print(f'  {key:<9} {value:.6g}')
@@ -195,8 +211,10 @@ def cmd_reproduce(args) -> int:
     from tqdm import tqdm
     # The four cases are independent: one process per core (2 here), results in D order.
     workers = max(1, min(len(PAPER['D']), os.cpu_count() or 1))
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context('fork')) as pool, \
-            tqdm(total=len(PAPER['D']), desc='reproduce', file=sys.stderr, disable=not show) as bar:
+    with (
+        ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context('fork')) as pool,
+        tqdm(total=len(PAPER['D']), desc='reproduce', file=sys.stderr, disable=not show) as bar,
+    ):
         futures = [pool.submit(_reproduce_case, D, g0, A, B)
                    for D, g0 in zip(PAPER['D'], PAPER['gamma0'])]
         cases = []
@@ -238,27 +256,36 @@ FIGURES = ('fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png')
 def _write_tables(out_dir: Path, res: dict) -> None:
     cols = range(len(res['D']))
     row = lambda name, vals: f'| {name} | ' + ' | '.join(vals) + ' |'  # noqa: E731
-    lines = ['## Table 1: settings for each D (paper | this implementation)', '',
-             '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
-             '|---|' + '---|' * len(res['D']),
-             row('beta', [f'{D / 2:g}' for D in res['D']]),
-             row('gamma0 (paper, used)', [f'{g:.4f}' for g in PAPER['gamma0']]),
-             row('largest admissible gamma0', [f'{g:.6f}' for g in res['gamma0_max']]),
-             row('T_f(gamma0)', [f"{PAPER['T_f'][i]:.2f} \\| {res['T_f'][i]:.4f}" for i in cols]),
-             row('T', [f"{PAPER['T'][i]} \\| {res['T'][i]:g}" for i in cols]),
-             row('T_c', [f"{PAPER['T_c'][i]} \\| {res['T_c'][i]:g}" for i in cols]),
-             row('gamma_c', [f"withheld \\| {res['gamma_c'][i]:.4f}" for i in cols]),
-             '', f"delta_c = {res['delta_c']:.6f} (the paper withholds it; approached as gamma -> infinity)",
-             '', '## Table 2: saturated input of this paper vs the unconstrained command U2 of Song et al.',
-             '', '(the paper withholds these values; its text: U2_max < u_max for D = 1, comparable for'
-             ' D = 2, U2_max > 1 for D = 3, 4)', '',
-             '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
-             '|---|' + '---|' * len(res['D']),
-             row('u_max', [f'{v:.4f}' for v in res['u_max']]),
-             row('U2_max', [f'{v:.4f}' for v in res['U2_max']]),
-             row('E_u', [f'{v:.4f}' for v in res['E_u']]),
-             row('E_U2', [f'{v:.4f}' for v in res['E_U2']]),
-             row('\\|\\|x(T)\\|\\| / \\|\\|x(0)\\|\\|', [f'{v:.2e}' for v in res['x_norm_T_rel']]), '']
+    lines = [
+        '## Table 1: settings for each D (paper | this implementation)',
+        '',
+        '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
+        '|---|' + '---|' * len(res['D']),
+        row('beta', [f'{D / 2:g}' for D in res['D']]),
+        row('gamma0 (paper, used)', [f'{g:.4f}' for g in PAPER['gamma0']]),
+        row('largest admissible gamma0', [f'{g:.6f}' for g in res['gamma0_max']]),
+        row('T_f(gamma0)', [f'{PAPER["T_f"][i]:.2f} \\| {res["T_f"][i]:.4f}' for i in cols]),
+        row('T', [f'{PAPER["T"][i]} \\| {res["T"][i]:g}' for i in cols]),
+        row('T_c', [f'{PAPER["T_c"][i]} \\| {res["T_c"][i]:g}' for i in cols]),
+        row('gamma_c', [f'withheld \\| {res["gamma_c"][i]:.4f}' for i in cols]),
+        '',
+        f'delta_c = {res["delta_c"]:.6f} (the paper withholds it; approached as gamma -> '
+        'infinity)',
+        '',
+        '## Table 2: saturated input of this paper vs the unconstrained command U2 of Song et al.',
+        '',
+        '(the paper withholds these values; its text: U2_max < u_max for D = 1, comparable for'
+        ' D = 2, U2_max > 1 for D = 3, 4)',
+        '',
+        '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
+        '|---|' + '---|' * len(res['D']),
+        row('u_max', [f'{v:.4f}' for v in res['u_max']]),
+        row('U2_max', [f'{v:.4f}' for v in res['U2_max']]),
+        row('E_u', [f'{v:.4f}' for v in res['E_u']]),
+        row('E_U2', [f'{v:.4f}' for v in res['E_U2']]),
+        row('\\|\\|x(T)\\|\\| / \\|\\|x(0)\\|\\|', [f'{v:.2e}' for v in res['x_norm_T_rel']]),
+        '',
+    ]
     (out_dir / 'tables.md').write_text('\n'.join(lines))
 
 
@@ -305,15 +332,27 @@ def cmd_margin(args) -> int:
     law = f'{d.law}, {d.schedule} schedule, eta = {d.eta:g}'
     print(f'margin of the certificate for n = {d.n}, m = {d.m} ({law}), epsilon = {o.epsilon:g}')
     what = d.method.bound(d.schedule)[1]
-    print(f'  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = {d.T:g}')
+    print(
+        f'  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = '
+        f'{d.T:g}'
+    )
     print(f'  T_theorem2    {res.T_theorem2:<10.6g} Theorem 2 (reciprocal schedule)')
-    print(f"  T_observed    {o.T_observed:<10.6g} smallest stretched T' with ||x(T')|| <= epsilon ||x(0)||"
-          f' on {o.points} boundary points ({o.T_fail:.6g} fails)')
-    print(f'  T_optimal     {res.optimal.lower:<10.6g} time-optimal lower bound, worst point (achieved'
-          f' {res.optimal.upper:.6g} with {res.optimal.steps} ZOH steps)')
+    print(
+        f"  T_observed    {o.T_observed:<10.6g} smallest stretched T' with ||x(T')|| <= epsilon "
+        '||x(0)||'
+        f' on {o.points} boundary points ({o.T_fail:.6g} fails)'
+    )
+    print(
+        f'  T_optimal     {res.optimal.lower:<10.6g} time-optimal lower bound, worst point '
+        '(achieved'
+        f' {res.optimal.upper:.6g} with {res.optimal.steps} ZOH steps)'
+    )
     if res.optimal_x0 is not None:
-        print(f'  T_optimal_x0  {res.optimal_x0.lower:<10.6g} the same for x0 = {x0.tolist()} (achieved'
-              f' {res.optimal_x0.upper:.6g})')
+        print(
+            f'  T_optimal_x0  {res.optimal_x0.lower:<10.6g} the same for x0 = {x0.tolist()} '
+            '(achieved'
+            f' {res.optimal_x0.upper:.6g})'
+        )
     print(f"  worst point   [{', '.join(f'{v:.4f}' for v in o.worst_point)}]"
           f' (||x(T_observed)|| / ||x(0)|| = {o.worst_ratio:.3g})')
     print(f"  ratios        T_certified/T_observed = {r['certified_observed']:.3g},"
@@ -336,7 +375,9 @@ def cmd_replay(args) -> int:
 
 # --- parser ------------------------------------------------------------------------------------
 def _design_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument('--params-file', help='ROS 2 parameter YAML (ros__parameters); default: the paper example')
+    p.add_argument(
+        '--params-file', help='ROS 2 parameter YAML (ros__parameters); default: the paper example'
+    )
     p.add_argument('--D', type=float, help='radius of the initial ball')
     p.add_argument('--gamma0', type=float, help='gamma(0) (0: the largest admissible)')
     p.add_argument('--eta', type=float, help='feedback factor eta >= 0')
@@ -360,7 +401,9 @@ def _certificate_options(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='ptstab', description=__doc__)
     sub = parser.add_subparsers(dest='command', required=True)
-    p = sub.add_parser('design', help='the certified design (gamma0, delta_c, T_f, T, T_c, gamma_c)')
+    p = sub.add_parser(
+        'design', help='the certified design (gamma0, delta_c, T_f, T, T_c, gamma_c)'
+    )
     _design_options(p)
     p.add_argument('--law', help='|'.join(LAWS))
     _certificate_options(p)
@@ -381,27 +424,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--json', action='store_true')
     p.set_defaults(func=cmd_reproduce)
-    p = sub.add_parser('margin', help='certified T vs the T the law needs vs the time-optimal limit')
+    p = sub.add_parser(
+        'margin', help='certified T vs the T the law needs vs the time-optimal limit'
+    )
     _design_options(p)
-    p.add_argument('--epsilon', type=float,
-                   help="target ||x(T')|| <= epsilon ||x(0)|| (default: the file's epsilon, else 1e-6)")
-    p.add_argument('--points', type=int, default=200, help='boundary points of Omega to test (default 200)')
+    p.add_argument(
+        '--epsilon',
+        type=float,
+        help="target ||x(T')|| <= epsilon ||x(0)|| (default: the file's epsilon, else 1e-6)",
+    )
+    p.add_argument(
+        '--points', type=int, default=200, help='boundary points of Omega to test (default 200)'
+    )
     p.add_argument('--steps', type=int, default=1000,
                    help='piecewise-constant input intervals of the time-optimal LP (default 1000)')
     p.add_argument('--json', action='store_true', help='print one JSON object')
-    p.add_argument('--plot', metavar='FILE.png',
-                   help='figure: ||x|| of the worst point for T_certified and T_observed, time-optimal inputs')
+    p.add_argument(
+        '--plot',
+        metavar='FILE.png',
+        help='figure: ||x|| of the worst point for T_certified and T_observed, '
+        'time-optimal inputs',
+    )
     p.set_defaults(func=cmd_margin)
     p = sub.add_parser('check', help="verify the paper's claims on a recorded run (MCAP)")
     p.add_argument('run', help='RUN.mcap')
     p.add_argument('--json', action='store_true')
     p.add_argument('--plot', metavar='FILE.png')
     p.set_defaults(func=cmd_check)
-    p = sub.add_parser('replay', help='feed a recorded state stream to a live controller and compare inputs')
+    p = sub.add_parser(
+        'replay', help='feed a recorded state stream to a live controller and compare inputs'
+    )
     p.add_argument('run', help='RUN.mcap')
     p.add_argument('--param', action='append', metavar='NAME=VALUE',
                    help='override a controller parameter for the replay (repeatable)')
-    p.add_argument('--timeout', type=float, default=120.0, help='seconds to wait for the controller')
+    p.add_argument(
+        '--timeout', type=float, default=120.0, help='seconds to wait for the controller'
+    )
     p.set_defaults(func=cmd_replay)
     return parser
 

@@ -529,7 +529,9 @@ class ControllerNode(LifecycleNode):
     def _on_incompatible_qos(self, info) -> None:
         self.get_logger().warning(
             f'state: a publisher with incompatible QoS (policy {info.last_policy_kind}) cannot'
-            ' reach this controller; it needs reliable delivery', throttle_duration_sec=WARN_THROTTLE)
+            ' reach this controller; it needs reliable delivery',
+            throttle_duration_sec=WARN_THROTTLE,
+        )
 
     def _on_state(self, data: bytes) -> None:
         """Return a state as CDR bytes (a raw subscription: no Python message is built)."""

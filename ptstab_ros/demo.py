@@ -41,8 +41,12 @@ def _progress_node(domain: int, total: float):
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('ptstab_demo_progress', context=ctx)
     latest = [0.0]
-    node.create_subscription(Clock, '/clock', lambda m: latest.__setitem__(
-        0, m.clock.sec + m.clock.nanosec * 1e-9), QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+    node.create_subscription(
+        Clock,
+        '/clock',
+        lambda m: latest.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
+        QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT),
+    )
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(node)
     return ctx, node, executor, latest
@@ -81,7 +85,9 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
             # The plant steps once a controller answers, so the recorder must be matched with
             # the plant before the controller starts, or the file misses the first states.
             deadline = time.monotonic() + 60.0
-            while not (node.count_subscribers('/state') >= 1 and node.count_publishers('/state') >= 1):
+            while not (
+                node.count_subscribers('/state') >= 1 and node.count_publishers('/state') >= 1
+            ):
                 executor.spin_once(timeout_sec=0.1)
                 for exe in ('plant', 'recorder'):
                     if procs[exe].poll() is not None:
@@ -115,7 +121,9 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
             ctx.try_shutdown()
         print()
         if procs['plant'].returncode != 0:
-            raise RuntimeError(f"plant exited with code {procs['plant'].returncode}; see {run_dir / 'plant.log'}")
+            raise RuntimeError(
+                f'plant exited with code {procs["plant"].returncode}; see {run_dir / "plant.log"}'
+            )
         try:   # the recorder finishes by itself once the plant is gone
             procs['recorder'].wait(15.0)
         except subprocess.TimeoutExpired:
@@ -146,19 +154,41 @@ def _summarize(run_dir: Path, mcap: Path, design: Design, wall: float) -> tuple[
                'files': {'mcap': mcap.name, 'figure': png.name}}
     (run_dir / 'summary.json').write_text(json.dumps(summary, indent=1, default=float))
     d = design
-    lines = [f'# Run {run_dir.name}', '',
-             f'Paper example (Xie & Zhou, Section 4), law {d.law}, {d.schedule} schedule, eta = {d.eta:g}.', '',
-             '| design | value |', '|---|---|',
-             *[f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |' for k, v in d.summary().items()],
-             '', '| result | value |', '|---|---|',
-             f"| u_max = max \\|u\\| | {summary['u_max']:.6g} |",
-             f'| E_u = integral of u^2 over [0, T] | {E_u:.6g} |',
-             f"| \\|\\|x(T)\\|\\| | {summary['x_norm_T']:.3e} |",
-             f'| wall time | {wall:.1f} s |', '', '## ptstab check', '', '```',
-             format_report(rep), '```', '', f'![run]({png.name})', '']
+    lines = [
+        f'# Run {run_dir.name}',
+        '',
+        f'Paper example (Xie & Zhou, Section 4), law {d.law}, {d.schedule} schedule, eta = '
+        f'{d.eta:g}.',
+        '',
+        '| design | value |',
+        '|---|---|',
+        *[
+            f'| {k} | {v:.6g} |' if isinstance(v, float) else f'| {k} | {v} |'
+            for k, v in d.summary().items()
+        ],
+        '',
+        '| result | value |',
+        '|---|---|',
+        f'| u_max = max \\|u\\| | {summary["u_max"]:.6g} |',
+        f'| E_u = integral of u^2 over [0, T] | {E_u:.6g} |',
+        f'| \\|\\|x(T)\\|\\| | {summary["x_norm_T"]:.3e} |',
+        f'| wall time | {wall:.1f} s |',
+        '',
+        '## ptstab check',
+        '',
+        '```',
+        format_report(rep),
+        '```',
+        '',
+        f'![run]({png.name})',
+        '',
+    ]
     (run_dir / 'summary.md').write_text('\n'.join(lines))
     print(format_report(rep))
-    print(f"demo: {'all claims hold' if check.all_hold else 'A CLAIM FAILED'}; wall time {wall:.1f} s")
+    print(
+        f'demo: {"all claims hold" if check.all_hold else "A CLAIM FAILED"}; wall time {wall:.1f} '
+        's'
+    )
     print(f'demo: results in {run_dir}/ (run.mcap, summary.md, summary.json, run.png)')
     latest = run_dir.parent / 'latest'
     try:
@@ -177,7 +207,9 @@ def main(argv=None) -> int:
     parser.add_argument('--params-file', default=None, help='default: the installed paper example')
     args = parser.parse_args(argv)
     try:
-        _, all_hold = run_demo(Path(args.out), args.name, args.params_file or default_params_file())
+        _, all_hold = run_demo(
+            Path(args.out), args.name, args.params_file or default_params_file()
+        )
     except (DesignError, ValueError, RuntimeError) as exc:
         print(f'demo: error: {exc}', file=sys.stderr)
         return 2

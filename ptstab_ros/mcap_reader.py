@@ -50,7 +50,6 @@ class TruncatedRunWarning(UserWarning):
     """A run file ended before its summary (recorder killed); read up to the last record."""
 
 
-
 @dataclass(frozen=True)
 class JointSeries:
     """
@@ -195,7 +194,7 @@ class RunLog:
         return self.joint_series('state')
 
     @property
-    def input(self) -> JointSeries:
+    def input(self) -> JointSeries:  # noqa: A003  (public API: the run's input topic)
         """``input``: t = stamp of the state answered, values = u (effort)."""
         return self.joint_series('input')
 
@@ -229,7 +228,7 @@ def _complete_prefix(data: bytes) -> tuple[int, bool]:
             break
         pos = end
         if opcode == footer_opcode:
-            return pos, data[pos : pos + len(MCAP_MAGIC)] == MCAP_MAGIC
+            return pos, data[pos:pos + len(MCAP_MAGIC)] == MCAP_MAGIC
     return pos, False
 
 
@@ -285,7 +284,7 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     raw: dict[str, list[tuple[int, bytes]]] = {}
     designs: list[LoggedDesign] = []
     header = Header(profile='', library='')
-    reader = StreamReader(io.BytesIO(data[len(MCAP_MAGIC) : good_end]), skip_magic=True)
+    reader = StreamReader(io.BytesIO(data[len(MCAP_MAGIC):good_end]), skip_magic=True)
     try:
         for record in reader.records:
             if isinstance(record, Header):
@@ -356,4 +355,3 @@ def _design_record(path: Path, record: Metadata) -> LoggedDesign:
         log_time_ns=int(log_time) if log_time is not None else None,
         metadata=dict(record.metadata),
     )
-

@@ -415,4 +415,3 @@ class McapRunWriter:
             self._stream.close()
         except OSError:
             pass
-

@@ -124,8 +124,13 @@ def plot_margin(path: str, runs: Sequence, optimal: Sequence, *, epsilon: float,
     for (label, opt), color in zip(optimal, ('C2', 'C3')):
         edges = np.arange(opt.steps + 1) * opt.h
         for i in range(opt.u.shape[1]):
-            ax[1].stairs(opt.u[:, i], edges, lw=1.0, color=color,
-                         label=f'{label}: T in [{opt.lower:.4g}, {opt.upper:.4g}]' if i == 0 else None)
+            ax[1].stairs(
+                opt.u[:, i],
+                edges,
+                lw=1.0,
+                color=color,
+                label=f'{label}: T in [{opt.lower:.4g}, {opt.upper:.4g}]' if i == 0 else None,
+            )
     for s in (-1, 1):
         ax[1].axhline(s * u_max, color='k', lw=0.6, ls=':')
     ax[1].set_ylim(-1.3 * u_max, 1.3 * u_max)

@@ -250,7 +250,9 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         recorded.setdefault(int(stamp), u)
     params = controller_parameters(run, overrides)
     names = state_names(run.n)
-    domain, lock = (domain_id, None) if domain_id is not None else allocate_domain(REPLAY_DOMAIN_IDS)
+    domain, lock = (
+        (domain_id, None) if domain_id is not None else allocate_domain(REPLAY_DOMAIN_IDS)
+    )
     started = time.monotonic()
     with tempfile.TemporaryDirectory(prefix='ptstab_replay_') as tmp:
         tmp_path = Path(tmp)
@@ -259,7 +261,11 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
         env = node_env(domain, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'})
         env.setdefault('ROS_LOG_DIR', str(tmp_path / 'log'))
         err_path = tmp_path / 'controller.err'
-        cmd = executable_command('controller', env) + ['--ros-args', '--params-file', str(params_file)]
+        cmd = executable_command('controller', env) + [
+            '--ros-args',
+            '--params-file',
+            str(params_file),
+        ]
         replayer = None
         with open(err_path, 'wb') as err:
             proc = subprocess.Popen(cmd, env=env, stdin=subprocess.DEVNULL,

@@ -145,7 +145,7 @@ def _series(log: RunLog, name: str) -> JointSeries:
         return log.joint_series(name)
     except KeyError as exc:
         raise run_error(log, f"no {name!r} topic ({exc.args[0].split('; ', 1)[-1]}): "
-                         'not a closed-loop run of the ptstab_ros nodes') from None
+                        'not a closed-loop run of the ptstab_ros nodes') from None
 
 
 def _parse(log: RunLog, k: int, raw: dict[str, Any]) -> DesignRecord:
@@ -166,7 +166,7 @@ def _build(log: RunLog, k: int, record: DesignRecord, cache: dict[str, Design]) 
             design = Design.from_dict({'spec': dict(record.spec)})
         except (DesignError, KeyError, TypeError, ValueError) as exc:
             raise run_error(log, f"design record {k + 1}: cannot rebuild its design from 'spec': "
-                             f'{exc}') from None
+                            f'{exc}') from None
         for name in _SUMMARY_CHECK:
             recorded = record.results.get(name)
             if recorded is None:
@@ -174,7 +174,7 @@ def _build(log: RunLog, k: int, record: DesignRecord, cache: dict[str, Design]) 
             rebuilt = getattr(design, name)
             if not math.isclose(float(recorded), rebuilt, rel_tol=_SUMMARY_RTOL):
                 raise run_error(log, f'design record {k + 1}: recorded {name} = {recorded!r}, its '
-                                 f'spec gives {rebuilt!r}: the record does not match its spec')
+                                f'spec gives {rebuilt!r}: the record does not match its spec')
         cache[key] = design
     return cache[key]
 
@@ -229,15 +229,15 @@ def load_run(path: str | Path) -> LoadedRun:
     for rec in records[1:]:
         if (rec.design.n, rec.design.m) != (n, m):
             raise run_error(log, f'design record {rec.index + 1} is for n = {rec.design.n}, '
-                             f'm = {rec.design.m}, record 1 for n = {n}, m = {m}')
+                            f'm = {rec.design.m}, record 1 for n = {n}, m = {m}')
     for topic, series, size, letter, what in ((STATE, states, n, 'x', 'n'),
                                               (INPUT, inputs, m, 'u', 'm')):
         names = series.names
         if len(names) != size or np.isnan(series.values).any():
             raise run_error(log, f'{topic} messages carry '
-                             f"{len(names)} values ({', '.join(names)}), the design has "
-                             f'{what} = {size} ({letter}1..{letter}{size}): a run of another '
-                             'system, or a message with a missing entry')
+                            f"{len(names)} values ({', '.join(names)}), the design has "
+                            f'{what} = {size} ({letter}1..{letter}{size}): a run of another '
+                            'system, or a message with a missing entry')
     # sorted() is stable: among records of one stamp the later in the file governs.
     governing = sorted((rec for rec in records if rec.effective_from_ns is not None),
                        key=lambda rec: rec.effective_from_ns)
@@ -249,4 +249,3 @@ def load_run(path: str | Path) -> LoadedRun:
         state_ns=state_ns[first], state_log=states.log_time[first], x=states.values[first],
         state_repeated=len(state_ns) - len(first),
         input_ns=input_ns, input_log=inputs.log_time, u=inputs.values)
-

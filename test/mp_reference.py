@@ -22,9 +22,9 @@ def _lyap(F, C):
     rhs = mp.zeros(len(idx), 1)
     for k, (i, j) in enumerate(idx):
         rhs[k] = C[i, j]
-        for l in range(n):
-            M[k, pos[tuple(sorted((l, j)))]] += F[i, l]
-            M[k, pos[tuple(sorted((i, l)))]] += F[j, l]
+        for q in range(n):
+            M[k, pos[tuple(sorted((q, j)))]] += F[i, q]
+            M[k, pos[tuple(sorted((i, q)))]] += F[j, q]
     w = mp.lu_solve(M, rhs)
     W = mp.zeros(n, n)
     for k, (i, j) in enumerate(idx):

@@ -210,7 +210,9 @@ def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
     rng = np.random.default_rng(0)
     points = [d.touching_point()] + [v / np.linalg.norm(v) for v in rng.standard_normal((2, d.n))]
     assert np.linalg.norm(points[0]) == pytest.approx(1.0, rel=1e-12)
-    assert 2 * d.n * d.gamma0 * points[0] @ d.ple.P(d.gamma0) @ points[0] == pytest.approx(4.0, rel=1e-9)
+    assert 2 * d.n * d.gamma0 * points[0] @ d.ple.P(d.gamma0) @ points[0] == pytest.approx(
+        4.0, rel=1e-9
+    )
     for x0 in points:
         m = simulate(d, x0).metrics
         assert m['x_norm_T_rel'] <= 1e-6, (name, x0)

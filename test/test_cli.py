@@ -31,7 +31,9 @@ def test_design_json_keys_exactly():
 
 
 def test_design_overrides():
-    r = ptstab('design', '--params-file', str(PAPER_EXAMPLE), '--json', '--D', '2', '--gamma0', '0.0466')
+    r = ptstab(
+        'design', '--params-file', str(PAPER_EXAMPLE), '--json', '--D', '2', '--gamma0', '0.0466'
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)['T'] == 108.0
     r = ptstab('design', '--json', '--param', 'schedule=reciprocal')
@@ -84,21 +86,27 @@ def test_impossible_request_exit_2_names_what_would_work():
     assert len(lines) == 1 and 'epsilon = 1e-06 needs T >= ' in lines[0], r.stderr
 
 
-@pytest.mark.parametrize('args,message', [
-    (['design', '--param', 'T=10'], 'T = 10 is below the certified bound'),
-    (['design', '--D', '-1'], 'D (radius of the initial ball) must be a finite number > 0'),
-    (['design', '--param', 'A=[0,0,0,0]', '--param', 'n=2', '--param', 'B=[1,1]'], 'not controllable'),
-    (['design', '--param', 'law=pid'], "unknown law 'pid'"),
-    (['design', '--params-file', '/nonexistent/file.yaml'], 'cannot read parameter file'),
-    (['simulate', '--x0', '1,2'], 'x0 must have n = 4 entries, got 2'),
-    (['design', '--eta', '-2'], 'eta must be >= 0'),
-    (['design', '--epsilon', '2'], 'epsilon must satisfy 0 < epsilon < 1'),
-    (['design', '--sample-time', '-1'], 'sample_time must be >= 0'),
-])
+@pytest.mark.parametrize(
+    'args,message',
+    [
+        (['design', '--param', 'T=10'], 'T = 10 is below the certified bound'),
+        (['design', '--D', '-1'], 'D (radius of the initial ball) must be a finite number > 0'),
+        (
+            ['design', '--param', 'A=[0,0,0,0]', '--param', 'n=2', '--param', 'B=[1,1]'],
+            'not controllable',
+        ),
+        (['design', '--param', 'law=pid'], "unknown law 'pid'"),
+        (['design', '--params-file', '/nonexistent/file.yaml'], 'cannot read parameter file'),
+        (['simulate', '--x0', '1,2'], 'x0 must have n = 4 entries, got 2'),
+        (['design', '--eta', '-2'], 'eta must be >= 0'),
+        (['design', '--epsilon', '2'], 'epsilon must satisfy 0 < epsilon < 1'),
+        (['design', '--sample-time', '-1'], 'sample_time must be >= 0'),
+    ],
+)
 def test_bad_input_exit_2_one_line(args, message):
     r = ptstab(*args)
     assert r.returncode == 2
-    lines = [l for l in r.stderr.splitlines() if l.strip()]
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr
     assert 'Traceback' not in r.stderr
 
@@ -117,14 +125,24 @@ def test_reproduce_json_and_files(tmp_path):
     assert out['U2_max'][0] < out['u_max'][0]
     assert out['U2_max'][2] > 1.0 and out['U2_max'][3] > 1.0
     assert out['E_U2'][2] > out['E_u'][2] and out['E_U2'][3] > out['E_u'][3]
-    for name in ('tables.md', 'fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png', 'reproduce.json'):
+    for name in (
+        'tables.md',
+        'fig1_delta.png',
+        'fig2_xie_zhou.png',
+        'fig3_song.png',
+        'reproduce.json',
+    ):
         assert (tmp_path / name).stat().st_size > 500
     text = (tmp_path / 'tables.md').read_text()
     assert '63.74 \\| 63.735' in text
 
 
 def test_readme_certificate_block_runs():
-    """Check README's `ptstab design --sample-time` block: every command runs, the first as quoted."""
+    """
+    Check README's `ptstab design --sample-time` block.
+
+    Every command runs, the first as quoted.
+    """
     import re
     readme = (REPO / 'README.md').read_text()
     blocks = [b for b in re.findall(r'^```[a-z]*\n(.*?)^```', readme, re.S | re.M)

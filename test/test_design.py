@@ -13,7 +13,9 @@ from scipy.integrate import quad
 
 @pytest.fixture(scope='module')
 def paper_designs():
-    return [design(A=A, B=B, omega=Ball(D), gamma0=g0) for D, g0 in zip(TABLE1['D'], TABLE1['gamma0'])]
+    return [
+        design(A=A, B=B, omega=Ball(D), gamma0=g0) for D, g0 in zip(TABLE1['D'], TABLE1['gamma0'])
+    ]
 
 
 @pytest.fixture(scope='module')
@@ -138,13 +140,13 @@ def test_serialization_round_trip(d1):
 
 
 @pytest.mark.parametrize('kwargs,exc,match', [
-    (dict(A=np.diag([0.0, -1.0]), B=[[1.0], [0.0]]), AssumptionError, 'not controllable'),
-    (dict(A=[[0.3, 1], [0, 0]], B=[[0.0], [1.0]]), AssumptionError, 'positive real part'),
-    (dict(A=A, B=np.ones((3, 1))), DesignError, 'B must be 4x'),
-    (dict(A=A, B=[[0], [0], [np.nan], [1]]), DesignError, 'non-finite'),
-    (dict(A=A, B=B, omega=None), DesignError,
+    ({'A': np.diag([0.0, -1.0]), 'B': [[1.0], [0.0]]}, AssumptionError, 'not controllable'),
+    ({'A': [[0.3, 1], [0, 0]], 'B': [[0.0], [1.0]]}, AssumptionError, 'positive real part'),
+    ({'A': A, 'B': np.ones((3, 1))}, DesignError, 'B must be 4x'),
+    ({'A': A, 'B': [[0], [0], [np.nan], [1]]}, DesignError, 'non-finite'),
+    ({'A': A, 'B': B, 'omega': None}, DesignError,
      'omega must be an initial set .Ball, Ellipsoid or PointSet., got None'),
-    (dict(A=A, B=B, omega=1.0), DesignError, 'omega must be an initial set'),
+    ({'A': A, 'B': B, 'omega': 1.0}, DesignError, 'omega must be an initial set'),
 ])
 def test_bad_design_inputs(kwargs, exc, match):
     with pytest.raises(exc, match=match):
@@ -159,14 +161,14 @@ def test_bad_ball_radius(D):
 
 
 @pytest.mark.parametrize('kwargs,match', [
-    (dict(gamma0=0.09), r'gamma0 = 0.09 is not admissible.*largest admissible gamma0 is 0.0856'),
-    (dict(T=10.0), r'T = 10 is below the certified bound.*T_f\(gamma0\) of Remark 1 = 63.6'),
-    (dict(T=64.0, T_c=64.0), r'T_c must satisfy 0 < T_c < T = 64'),
-    (dict(eta=-1.0), 'eta must be a finite number >= 0'),
-    (dict(u_max=0.0), 'u_max must be a finite number > 0'),
-    (dict(law='lqr'), "unknown law 'lqr'; expected one of: xie_zhou, zhou2020, song2017"),
-    (dict(schedule='linear'), "unknown schedule 'linear'; expected one of: refined, reciprocal"),
-    (dict(law='zhou2020'), 'zhou2020 needs Assumption 2'),
+    ({'gamma0': 0.09}, r'gamma0 = 0.09 is not admissible.*largest admissible gamma0 is 0.0856'),
+    ({'T': 10.0}, r'T = 10 is below the certified bound.*T_f\(gamma0\) of Remark 1 = 63.6'),
+    ({'T': 64.0, 'T_c': 64.0}, r'T_c must satisfy 0 < T_c < T = 64'),
+    ({'eta': -1.0}, 'eta must be a finite number >= 0'),
+    ({'u_max': 0.0}, 'u_max must be a finite number > 0'),
+    ({'law': 'lqr'}, "unknown law 'lqr'; expected one of: xie_zhou, zhou2020, song2017"),
+    ({'schedule': 'linear'}, "unknown schedule 'linear'; expected one of: refined, reciprocal"),
+    ({'law': 'zhou2020'}, 'zhou2020 needs Assumption 2'),
 ])
 @pytest.mark.slow
 def test_bad_design_parameters(kwargs, match):

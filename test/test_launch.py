@@ -47,7 +47,7 @@ def params_file(tmp_path: Path) -> Path:
 
 def ptstab_check(mcap: Path, env: dict[str, str]) -> dict:
     result = subprocess.run(rosproc.resolve_executable('ptstab', env) + ['check', '--json',
-                                                                        str(mcap)],
+                                                                         str(mcap)],
                             env=env, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stdout + result.stderr
     return json.loads(result.stdout)

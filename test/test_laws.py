@@ -146,7 +146,9 @@ def test_song2017_matches_appendix_c(d1):
 def test_song2017_refused_outside_controller_form():
     A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
     B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
-    with pytest.raises(DesignError, match='song2017 applies to single-input systems in controller canonical form'):
+    with pytest.raises(
+        DesignError, match='song2017 applies to single-input systems in controller canonical form'
+    ):
         design(A=A2, B=B2, omega=Ball(1.0), law='song2017')
 
 
@@ -157,7 +159,9 @@ def test_every_law_name_gives_its_law(name):
     law = make_law(d, 2.0)
     assert d.law == law.name == name and law.eta == 2.0
     u, U = law(1.0, np.array([0.3, -0.2]))
-    assert np.all(np.isfinite(U)) and np.array_equal(u, np.clip(U, -1.0, 1.0) if law.saturated else U)
+    assert np.all(np.isfinite(U)) and np.array_equal(
+        u, np.clip(U, -1.0, 1.0) if law.saturated else U
+    )
 
 
 def test_status_evaluator_matches_design(d1):
@@ -168,4 +172,6 @@ def test_status_evaluator_matches_design(d1):
         x = rng.standard_normal(4)
         g, V = ev(t, x)
         assert g == pytest.approx(d1.gamma_bar(t), rel=1e-12)
-        assert V == pytest.approx(8 * d1.gamma_bar(t) * x @ P_exact(d1.gamma_bar(t)) @ x, rel=1e-10)
+        assert V == pytest.approx(
+            8 * d1.gamma_bar(t) * x @ P_exact(d1.gamma_bar(t)) @ x, rel=1e-10
+        )

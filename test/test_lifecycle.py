@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from rosproc import NodeProcess
-from test_controller import (
+# expected, paper_design, paper_params: fixtures, which pytest finds by name (noqa: F401 here,
+# F811 where a test takes one).
+from test_controller import (  # noqa: F401
     controller_args,
-    expected,  # noqa: F401 (fixtures)
+    expected,  # noqa: F401
     NS,
     paper_design,
     paper_params,
@@ -77,7 +79,7 @@ def input_publishers(peer: Peer) -> int:
     return peer.node.count_publishers('/input')
 
 
-def test_transitions_through_the_lifecycle_services(node_env, ros, paper_design):
+def test_transitions_through_the_lifecycle_services(node_env, ros, paper_design):  # noqa: F811
     d = paper_design
     x = np.array([0.2, -0.1, 0.3, -0.2])
     args = controller_args('autostart:=false', 'stale_timeout:=100.0')

@@ -20,7 +20,6 @@ import subprocess
 import sys
 
 import numpy as np
-import pytest
 import rosproc
 from rosproc import NodeProcess
 
@@ -90,7 +89,7 @@ class Client:
         assert self.ros.spin_until(future.done, 30.0), 'service call timed out'
         return future.result()
 
-    def set(self, name: str, value: float, node: str = 'controller') -> None:
+    def set(self, name: str, value: float, node: str = 'controller') -> None:  # noqa: A003
         from rclpy.parameter import Parameter
         request = self.SetParameters.Request()
         request.parameters = [Parameter(name, value=float(value)).to_parameter_msg()]
@@ -105,7 +104,7 @@ class Client:
 
 
 def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
-    """Start recorder and controller, then the plant once the recorder has matched the controller."""
+    """Start recorder, controller, then the plant once the recorder has matched the controller."""
     common = ['--ros-args', '--params-file', str(SCENARIO)]
     recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
                            env=env)

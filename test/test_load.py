@@ -145,13 +145,13 @@ def drive(node_env, ros, count: int, rate: float | None = None,
     # scheduling hiccup of the controller, not a message lost on its own.
     edges = np.flatnonzero(np.diff(np.concatenate([[0], lost.astype(int), [0]])))
     runs = edges[1::2] - edges[::2]
-    return dict(sent=len(sent), elapsed=elapsed, skipped=skipped, max_gap=max_gap,
-                answered=answered[0], missing=missing, extra=extra, duplicates=duplicates,
-                latency_median=float(np.median(latency)),
-                latency_p99=float(np.percentile(latency, 99)), latency_max=float(latency.max()),
-                cpu=cpu / elapsed, rss_ready=rss_ready, rss_warm=rss_warm, rss_end=rss_end,
-                diag=diag, lost_runs=len(runs), longest_lost_run=int(runs.max()) if len(runs)
-                else 0)
+    return {'sent': len(sent), 'elapsed': elapsed, 'skipped': skipped, 'max_gap': max_gap,
+            'answered': answered[0], 'missing': missing, 'extra': extra,
+            'duplicates': duplicates, 'latency_median': float(np.median(latency)),
+            'latency_p99': float(np.percentile(latency, 99)),
+            'latency_max': float(latency.max()), 'cpu': cpu / elapsed, 'rss_ready': rss_ready,
+            'rss_warm': rss_warm, 'rss_end': rss_end, 'diag': diag, 'lost_runs': len(runs),
+            'longest_lost_run': int(runs.max()) if len(runs) else 0}
 
 
 def describe(r: dict) -> str:

@@ -251,7 +251,9 @@ def test_margin_cli_json_and_plot(tmp_path):
     assert out['epsilon'] == 1e-6 and out['points'] >= 12 and len(out['worst_point']) == 2
     assert out['T_optimal_x0'] <= 2.0 <= out['T_optimal_x0_upper'] + 1e-3   # T* = 2 for (1, 0)
     assert out['T_optimal'] < out['T_observed'] < out['T_certified'] <= out['T']
-    assert out['ratios']['certified_observed'] == pytest.approx(out['T_certified'] / out['T_observed'])
+    assert out['ratios']['certified_observed'] == pytest.approx(
+        out['T_certified'] / out['T_observed']
+    )
     assert png.stat().st_size > 10_000
     r = ptstab('margin', *DI_ARGS, '--points', '12')
     assert r.returncode == 0, r.stderr

@@ -21,10 +21,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 RELIABLE = qos_profiles_yaml(
-    [dict(history='keep_last', depth=10, reliability='reliable', durability='volatile')]
+    [{'history': 'keep_last', 'depth': 10, 'reliability': 'reliable', 'durability': 'volatile'}]
 )
 LATCHED = qos_profiles_yaml(
-    [dict(history='keep_last', depth=1, reliability='reliable', durability='transient_local')]
+    [{'history': 'keep_last', 'depth': 1, 'reliability': 'reliable',
+      'durability': 'transient_local'}]
 )
 DESIGN = {'A': [[0.0, 1.0], [0.0, 0.0]], 'B': [[0.0], [1.0]], 'u_max': 1.0, 'T': 64.0,
           'law': 'bounded_pt', 'eta': 0.5}

@@ -27,7 +27,9 @@ def test_round_trip():
 
 def test_node_section_overrides_wildcard(tmp_path):
     f = tmp_path / 'p.yaml'
-    f.write_text('/**:\n  ros__parameters:\n    eta: 1.0\ncontroller:\n  ros__parameters:\n    eta: 2.0\n')
+    f.write_text(
+        '/**:\n  ros__parameters:\n    eta: 1.0\ncontroller:\n  ros__parameters:\n    eta: 2.0\n'
+    )
     assert load_params_file(str(f))['eta'] == 2.0
     assert load_params_file(str(f), node='plant')['eta'] == 1.0
 

@@ -109,8 +109,10 @@ def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
                          DescribeParameters.Request(names=names)).descriptors
             # one name a call: a parameter declared by type only (no default) makes rclpy
             # answer a request naming it with no values at all
-            values = [call(GetParameters, 'get_parameters', GetParameters.Request(names=[name])).values
-                      for name in names]
+            values = [
+                call(GetParameters, 'get_parameters', GetParameters.Request(names=[name])).values
+                for name in names
+            ]
     finally:
         rosproc.release_domain_id(domain)
     rows = []
@@ -123,8 +125,12 @@ def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
 
 
 def table(node: str, rows) -> str:
-    out = [f'#### {node}', '', '| parameter | type | default | range | takes effect | description |',
-           '|---|---|---|---|---|---|']
+    out = [
+        f'#### {node}',
+        '',
+        '| parameter | type | default | range | takes effect | description |',
+        '|---|---|---|---|---|---|',
+    ]
     out += ['| ' + ' | '.join(c.replace('|', '\\|') for c in row) + ' |' for row in rows]
     return '\n'.join(out)
 
@@ -141,7 +147,9 @@ def readme_rows(node: str) -> list[tuple[str, ...]]:
 @pytest.mark.parametrize('node', ['controller', 'plant', 'recorder'])
 def test_readme_parameter_table_matches_the_node(node):
     live = [tuple(c.replace('\\|', '|') for c in row) for row in declared(node)]
-    assert readme_rows(node) == live, 'README is out of date; regenerate with python test/test_readme.py'
+    assert readme_rows(node) == live, (
+        'README is out of date; regenerate with python test/test_readme.py'
+    )
 
 
 if __name__ == '__main__':

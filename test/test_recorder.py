@@ -27,6 +27,8 @@ pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parent.parent
 DESIGN = {'T': 64.0, 'u_max': 1.0, 'eta': 0.5, 'law': 'bounded_pt'}
+
+
 class Recorder:
     """The recorder as a child process, its output in files under tmp_path."""
 

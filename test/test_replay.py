@@ -13,7 +13,12 @@ pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / 'data'
-FIXTURES = {'paper_dt0.05': 1301, 'paper_eta0_dt0.01': 6501, 'two_di_dt0.02': 701, 'two_di_dt0.002': 7001}
+FIXTURES = {
+    'paper_dt0.05': 1301,
+    'paper_eta0_dt0.01': 6501,
+    'two_di_dt0.02': 701,
+    'two_di_dt0.002': 7001,
+}
 
 
 @pytest.mark.parametrize('name', FIXTURES)

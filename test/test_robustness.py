@@ -323,8 +323,10 @@ def runtime_group(tmp_path_factory, paper_design) -> Iterator[RuntimeGroup]:
         # States come only between parameter calls: a long stale_timeout keeps the phase
         # 'running' however slowly a loaded machine serves the calls (staleness is tested
         # on its own below).
-        with NodeProcess('controller', ros_args(PAPER_EXAMPLE, 'stale_timeout:=60.0'), env) as proc, \
-                rosproc.RosContext(domain) as ros:
+        with (
+            NodeProcess('controller', ros_args(PAPER_EXAMPLE, 'stale_timeout:=60.0'), env) as proc,
+            rosproc.RosContext(domain) as ros,
+        ):
             peer = Peer(ros)
             peer.wait_ready(proc)
             group = RuntimeGroup(proc, peer, paper_design)
@@ -385,7 +387,7 @@ def paper_controller(node_env, ros) -> Iterator[tuple[NodeProcess, Peer]]:
 
 
 def test_bad_states_are_dropped_counted_and_never_give_nonfinite_input(paper_controller,
-                                                                     paper_design):
+                                                                       paper_design):
     proc, peer = paper_controller
     x = np.array([0.1, -0.2, 0.3, -0.4])
     assert np.isfinite(peer.exchange(1 * NS, x)).all()
@@ -450,7 +452,7 @@ def publish_paced(peer: Peer, rate: float, seconds: float, x: Sequence[float]) -
 
 
 def test_stale_states_give_zero_input_and_stale_diagnostics_then_recover(paper_controller,
-                                                                          paper_design):
+                                                                         paper_design):
     proc, peer = paper_controller
     stale_timeout = 0.5                                  # the default
     x = [0.2, -0.2, 0.2, -0.2]
@@ -539,6 +541,7 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
         with NodeProcess('plant', ros_args(params), node_env) as plant:
             _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'running',
                                               timeout=STARTUP_TIMEOUT)
+
             def resumed():
                 return [m for t, m in peer.inputs if t > restart and m.effort[0] != 0.0]
             # 100 answered states: 0.2 s of the 500 Hz loop on an idle host.
@@ -752,7 +755,7 @@ def test_maneuver_clock_past_T_answers_with_the_frozen_gain(node_env, ros, tmp_p
     params = write_params(tmp_path / 'di.yaml', **DOUBLE_INTEGRATOR)
     eta = DOUBLE_INTEGRATOR['eta']
     with NodeProcess('controller', ros_args(params, 'maneuver_start:=1.0',
-                                                   'stale_timeout:=60.0'), node_env) as proc:
+                                            'stale_timeout:=60.0'), node_env) as proc:
         peer = Peer(ros)
         peer.wait_ready(proc, services=False)
         assert peer.designs[-1]['maneuver_start'] == 1.0

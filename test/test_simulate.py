@@ -66,12 +66,30 @@ def transformed_paper(seed=5):
 
 
 SYSTEMS = {
-    'double_integrator': (np.array([[0, 1], [0, 0.0]]), np.array([[0], [1.0]]), np.array([1.0, -0.5]), ['xie_zhou', 'zhou2020']),
-    'harmonic_oscillator': (np.array([[0, 1], [-4, 0.0]]), np.array([[0], [1.0]]), np.array([0.6, 0.5]), ['xie_zhou', 'zhou2020']),
-    'two_input': (np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]]),
-                  np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]]), np.array([0.5, 0.3, -0.4, 0.2]), ['xie_zhou']),
-    'stable_real_pole': (np.array([[-1, 1, 0], [0, 0, 1], [0, 0, 0.0]]), np.array([[0], [0], [1.0]]),
-                         np.array([0.5, -0.5, 0.5]), ['xie_zhou']),
+    'double_integrator': (
+        np.array([[0, 1], [0, 0.0]]),
+        np.array([[0], [1.0]]),
+        np.array([1.0, -0.5]),
+        ['xie_zhou', 'zhou2020'],
+    ),
+    'harmonic_oscillator': (
+        np.array([[0, 1], [-4, 0.0]]),
+        np.array([[0], [1.0]]),
+        np.array([0.6, 0.5]),
+        ['xie_zhou', 'zhou2020'],
+    ),
+    'two_input': (
+        np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]]),
+        np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]]),
+        np.array([0.5, 0.3, -0.4, 0.2]),
+        ['xie_zhou'],
+    ),
+    'stable_real_pole': (
+        np.array([[-1, 1, 0], [0, 0, 1], [0, 0, 0.0]]),
+        np.array([[0], [0], [1.0]]),
+        np.array([0.5, -0.5, 0.5]),
+        ['xie_zhou'],
+    ),
     'transformed_paper': (*transformed_paper(), ['xie_zhou']),
 }
 

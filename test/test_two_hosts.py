@@ -185,7 +185,7 @@ class Lines:
 
 
 def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(namespaces,
-                                                                          domain_id, tmp_path):
+                                                                           domain_id, tmp_path):
     design = make_design(DOUBLE_INTEGRATOR)
     params = write_params(tmp_path / 'di.yaml', **{**DOUBLE_INTEGRATOR, 'dt': 0.002,
                                                    'mode': 'realtime', 'stop_time': 0.0})

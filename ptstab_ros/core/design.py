@@ -57,7 +57,9 @@ class Ball(Omega):
 
     def __post_init__(self):
         if not (np.isfinite(self.D) and self.D > 0):
-            raise DesignError(f'D (radius of the initial ball) must be a finite number > 0, got {self.D}')
+            raise DesignError(
+                f'D (radius of the initial ball) must be a finite number > 0, got {self.D}'
+            )
 
     def level(self, M):
         return float(self.D ** 2 * np.linalg.eigvalsh(M)[-1])
@@ -126,7 +128,9 @@ class PointSet(Omega):
         return float(np.max(np.einsum('ij,jk,ik->i', self.points, M, self.points)))
 
     def touching_point(self, M):
-        return self.points[int(np.argmax(np.einsum('ij,jk,ik->i', self.points, M, self.points)))].copy()
+        return self.points[
+            int(np.argmax(np.einsum('ij,jk,ik->i', self.points, M, self.points)))
+        ].copy()
 
     def to_dict(self):
         return {'kind': 'points', 'points': self.points.tolist()}

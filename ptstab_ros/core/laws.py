@@ -223,9 +223,9 @@ class StatusEvaluator:
     (gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
 
     V = level_factor n gamma x^T P(gamma) x of the design's LawDesign (Theorem 2's Lyapunov
-    function 2 n gamma x^T P x; n gamma x^T P0 x for zhou2020). gamma and the upper triangle of P share one
-    coefficient matrix per table piece, with the factor 2 of the off-diagonal terms folded in,
-    so x^T P x is one dot product with the upper triangle of x x^T.
+    function 2 n gamma x^T P x; n gamma x^T P0 x for zhou2020). gamma and the upper triangle of
+    P share one coefficient matrix per table piece, with the factor 2 of the off-diagonal terms
+    folded in, so x^T P x is one dot product with the upper triangle of x x^T.
     """
 
     def __init__(self, design: Design):

@@ -208,8 +208,15 @@ def final_ratios(design: Design, T_prime: float, X0: ArrayLike, *, epsilon: floa
     return np.linalg.norm(XT, axis=1) / norms
 
 
-def stretched_run(design: Design, T_prime: float, x0: ArrayLike, *, samples: int = 2000,
-                  t_end: float | None = None, rtol: float = 1e-10) -> tuple[NDArray, NDArray, NDArray]:
+def stretched_run(
+    design: Design,
+    T_prime: float,
+    x0: ArrayLike,
+    *,
+    samples: int = 2000,
+    t_end: float | None = None,
+    rtol: float = 1e-10,
+) -> tuple[NDArray, NDArray, NDArray]:
     """(t, x, u) of one run of the law stretched to T', sampled on [0, t_end] (default T')."""
     x0 = as_vector(x0, 'x0', design.n)
     ref = _reference(design, T_prime, {})
@@ -433,10 +440,14 @@ def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
         M = Phi @ M
     G = G.transpose(1, 0, 2).reshape(n, steps * m)
     ones = np.ones((n, 1))
-    res = linprog(np.r_[np.zeros(steps * m), 1.0],
-                  A_ub=np.block([[G, -ones], [-G, -ones]]), b_ub=np.r_[-a, a],
-                  bounds=[(-1.0, 1.0)] * (steps * m) + [(0.0, None)], method='highs',
-                  options={'primal_feasibility_tolerance': 1e-10, 'dual_feasibility_tolerance': 1e-10})
+    res = linprog(
+        np.r_[np.zeros(steps * m), 1.0],
+        A_ub=np.block([[G, -ones], [-G, -ones]]),
+        b_ub=np.r_[-a, a],
+        bounds=[(-1.0, 1.0)] * (steps * m) + [(0.0, None)],
+        method='highs',
+        options={'primal_feasibility_tolerance': 1e-10, 'dual_feasibility_tolerance': 1e-10},
+    )
     if res.status != 0:
         raise RuntimeError(f'time-optimal LP failed at T = {T:g}: {res.message}')
     v = np.clip(res.x[:-1], -1.0, 1.0)

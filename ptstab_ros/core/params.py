@@ -23,19 +23,39 @@ DESIGN_PARAMETERS: dict[str, tuple[str, Any, str]] = {
     'u_max': ('double', 1.0, 'input bound |u_i| <= u_max (> 0)'),
     'omega': ('string', 'ball', 'initial set: ball | ellipsoid | points'),
     'D': ('double', 1.0, 'radius of the initial ball (omega = ball), > 0'),
-    'omega_Q': ('double_array', [], 'ellipsoid {x^T Q x <= 1}: Q row-major n*n (omega = ellipsoid)'),
-    'omega_points': ('double_array', [], 'points whose convex hull is the initial set, row-major k*n'),
+    'omega_Q': (
+        'double_array',
+        [],
+        'ellipsoid {x^T Q x <= 1}: Q row-major n*n (omega = ellipsoid)',
+    ),
+    'omega_points': (
+        'double_array',
+        [],
+        'points whose convex hull is the initial set, row-major k*n',
+    ),
     'gamma0': ('double', 0.0, 'gamma(0); 0: the largest admissible (Omega inside E(gamma0))'),
     'T': ('double', 0.0, 'prescribed time; 0: smallest integer above the certified bound'),
     'T_c': ('double', 0.0, 'gain truncation time (Remark 2); 0: T - margin'),
     'margin': ('double', 0.2, 'T - T_c when T_c = 0 (paper: 0.2 s)'),
     'eta': ('double', 5.0, 'feedback factor: u = sat(-(1/2 + eta) B^T P x), eta >= 0'),
-    'schedule': ('string', 'refined', 'gain schedule: refined (Remark 1) | reciprocal (Theorem 2)'),
+    'schedule': (
+        'string',
+        'refined',
+        'gain schedule: refined (Remark 1) | reciprocal (Theorem 2)',
+    ),
     'law': ('string', 'xie_zhou', 'control law: xie_zhou | zhou2020 | song2017'),
-    'sample_time': ('double', 0.0, 'sample time dt in s the loop is certified for (zero-order '
-                    'hold; T_c chosen for it when T_c = 0); 0: continuous time'),
-    'epsilon': ('double', 0.0, 'target ||x(T)|| <= epsilon ||x(0)||, certified (T_c, and T '
-                'when automatic, chosen for it); 0: none'),
+    'sample_time': (
+        'double',
+        0.0,
+        'sample time dt in s the loop is certified for (zero-order '
+        'hold; T_c chosen for it when T_c = 0); 0: continuous time',
+    ),
+    'epsilon': (
+        'double',
+        0.0,
+        'target ||x(T)|| <= epsilon ||x(0)||, certified (T_c, and T '
+        'when automatic, chosen for it); 0: none',
+    ),
 }
 # Parameters of the certificate (ptstab_ros.core.certificate), not of the DesignSpec.
 CERTIFICATE_PARAMETERS = ('sample_time', 'epsilon')
@@ -120,7 +140,9 @@ def spec_from_params(p: Mapping) -> DesignSpec:
     elif kind == 'ellipsoid':
         omega = Ellipsoid(as_matrix(np.array(p.get('omega_Q', []), float), 'omega_Q', (n, n)))
     else:
-        omega = PointSet(as_matrix(np.array(p.get('omega_points', []), float), 'omega_points', (None, n)))
+        omega = PointSet(
+            as_matrix(np.array(p.get('omega_points', []), float), 'omega_points', (None, n))
+        )
     gamma0 = _float(p, 'gamma0')
     if gamma0 < 0:
         raise DesignError(f'gamma0 must be > 0 (or 0 for automatic), got {gamma0}')
@@ -136,10 +158,19 @@ def spec_from_params(p: Mapping) -> DesignSpec:
     eta = _float(p, 'eta')
     if eta < 0:
         raise DesignError(f'eta must be >= 0, got {eta}')
-    return DesignSpec(A=A, B=B, u_max=u_max, omega=omega, gamma0=gamma0 or None, T=T or None,
-                      T_c=T_c or None, margin=_float(p, 'margin'), eta=eta,
-                      schedule=check_names(str(p.get('schedule', 'refined')), SCHEDULES, 'schedule'),
-                      law=check_names(str(p.get('law', 'xie_zhou')), LAWS, 'law'))
+    return DesignSpec(
+        A=A,
+        B=B,
+        u_max=u_max,
+        omega=omega,
+        gamma0=gamma0 or None,
+        T=T or None,
+        T_c=T_c or None,
+        margin=_float(p, 'margin'),
+        eta=eta,
+        schedule=check_names(str(p.get('schedule', 'refined')), SCHEDULES, 'schedule'),
+        law=check_names(str(p.get('law', 'xie_zhou')), LAWS, 'law'),
+    )
 
 
 def certified_from_params(p: Mapping, choose_eta: bool = False):

@@ -107,7 +107,7 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
     The baseline of the benchmarks and of the accuracy comparison; returns (P, B^T P).
     """
     n = A.shape[0]
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (I: the identity, as in the paper's formulas)
     BB = B @ B.T
     X = np.linalg.inv(sla.solve_continuous_lyapunov(A - 0.5 * gamma * I, -BB))
     Y = np.linalg.inv(sla.solve_continuous_lyapunov(A + BB @ X + 0.5 * gamma * I, BB))
@@ -160,7 +160,7 @@ def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
     come from the differentiated equations (proof of Item 6).
     """
     n, m = Bt.shape
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (I: the identity, as in the paper's formulas)
     BB = Bt @ Bt.T
     X = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)))
     F = At + 0.5 * I
@@ -193,7 +193,7 @@ def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDAr
     import mpmath as mp
 
     n = At.shape[0]
-    I = np.eye(n)
+    I = np.eye(n)  # noqa: E741  (I: the identity, as in the paper's formulas)
     BB = Bt @ Bt.T
 
     def to_mp(M):
@@ -419,7 +419,11 @@ class _CriticalFrame:
         blocks, levels, zero_freq, picks = [], [], [], []
         for w, members in _critical_groups(A, ev, scale):
             others = np.array([z for z in ev if np.min(np.abs(members - z)) > 0.0])
-            gap = float(np.min(np.abs(others[:, None] - members[None, :]))) if others.size else np.inf
+            gap = (
+                float(np.min(np.abs(others[:, None] - members[None, :])))
+                if others.size
+                else np.inf
+            )
             # Schur reordering recomputes the eigenvalues: a member moves by rounding only.
             tol = 0.5 * gap if np.isfinite(gap) else 1.0 + scale
 
@@ -450,7 +454,9 @@ class _CriticalFrame:
             def floor(j: int) -> float:
                 return 0.5 if j == 0 else j * noise * qn ** (j - 1)
             power, depth = np.eye(sdim), 0
-            while depth < (sdim if graded else 1) and _range_basis(power, floor(depth)).shape[1] > 0:
+            while (
+                depth < (sdim if graded else 1) and _range_basis(power, floor(depth)).shape[1] > 0
+            ):
                 power = qM @ power
                 depth += 1
             dim = sdim
@@ -513,7 +519,9 @@ class _CriticalFrame:
     def limit(self) -> tuple[NDArray, NDArray]:
         """Return (A~, B~) at gamma -> 0 (only when `nilpotent`): the level-adjacent couplings."""
         E = self.levels[:, None] - self.levels[None, :]
-        return np.where(E == 1.0, self.Ahat, 0.0), np.where(self.levels[:, None] == 0.0, self.Bhat, 0.0)
+        return np.where(E == 1.0, self.Ahat, 0.0), np.where(
+            self.levels[:, None] == 0.0, self.Bhat, 0.0
+        )
 
 
 class NestedPLE:
@@ -829,7 +837,9 @@ class NestedPLE:
         g = np.array(ZERO_LIMIT_POINTS) * self.rho_ref
         rows = np.array([[h.delta, h.trace, h.trace_sq] for h in map(self.h_stats_at, g)])
         # Quadratic through the three points, evaluated at 0 (Lagrange weights).
-        w = np.array([np.prod([g[j] / (g[j] - g[i]) for j in range(3) if j != i]) for i in range(3)])
+        w = np.array(
+            [np.prod([g[j] / (g[j] - g[i]) for j in range(3) if j != i]) for i in range(3)]
+        )
         d, t, t2 = w @ rows
         return HStats(float(d), float(t), float(t2))
 

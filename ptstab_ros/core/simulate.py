@@ -7,7 +7,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
-import scipy.linalg as sla
 
 from .design import Design
 from .laws import make_law
@@ -23,7 +22,6 @@ NORM_ATOL = 1e-3
 # The absolute tolerance is at least this multiple of what the rounding of the input adds to
 # dx/dt over a piece.
 INPUT_NOISE_C = 10.0
-
 
 
 @dataclass
@@ -68,22 +66,35 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
     else:
         k = np.searchsorted(t, T)
         ts = np.append(t[:k], T) if k < t.size else t
-        E_u = float(np.trapezoid(np.append(uu[:k], uu[min(k, t.size - 1)]), ts)) if k < t.size else float(np.trapezoid(uu, t))
-        E_U = float(np.trapezoid(np.append(UU[:k], UU[min(k, t.size - 1)]), ts)) if k < t.size else float(np.trapezoid(UU, t))
+        E_u = (
+            float(np.trapezoid(np.append(uu[:k], uu[min(k, t.size - 1)]), ts))
+            if k < t.size
+            else float(np.trapezoid(uu, t))
+        )
+        E_U = (
+            float(np.trapezoid(np.append(UU[:k], UU[min(k, t.size - 1)]), ts))
+            if k < t.size
+            else float(np.trapezoid(UU, t))
+        )
         sat = np.any(np.abs(U) > u_max, axis=1).astype(float)
         sat_time = float(np.trapezoid(sat[:k], t[:k])) if k > 1 else 0.0
     x0n = float(np.linalg.norm(x[0]))
     norms = np.linalg.norm(x, axis=1)
-    return {'u_max': float(np.max(np.abs(u[inside]))) if inside.any() else 0.0,
-            'E_u': E_u, 'U_max': float(np.max(np.abs(U[inside]))) if inside.any() else 0.0,
-            'E_U': E_U, 'x_norm_T': float(np.linalg.norm(x_T)),
-            'x_norm_T_rel': float(np.linalg.norm(x_T)) / x0n if x0n else 0.0,
-            'min_x_norm_before_T': float(np.min(norms[inside])) if inside.any() else 0.0,
-            'time_saturated': sat_time}
+    return {
+        'u_max': float(np.max(np.abs(u[inside]))) if inside.any() else 0.0,
+        'E_u': E_u,
+        'U_max': float(np.max(np.abs(U[inside]))) if inside.any() else 0.0,
+        'E_U': E_U,
+        'x_norm_T': float(np.linalg.norm(x_T)),
+        'x_norm_T_rel': float(np.linalg.norm(x_T)) / x0n if x0n else 0.0,
+        'min_x_norm_before_T': float(np.min(norms[inside])) if inside.any() else 0.0,
+        'time_saturated': sat_time,
+    }
 
 
 def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
-             eta: float | None = None, rtol: float = 1e-10, samples: int = 20001, progress=None) -> SimResult:
+             eta: float | None = None, rtol: float = 1e-10, samples: int = 20001,
+             progress=None) -> SimResult:
     """
     Simulate the closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
 
@@ -141,7 +152,7 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
         cuts.extend(float(c) for c in rest if c < t_end)
     if t_end > design.T_c:
         cuts.extend(np.linspace(design.T_c, t_end, PIECES_AFTER_TC + 1)[1:].tolist())
-    cuts = sorted(set(c for c in cuts if c <= t_end) | {min(design.T_c, t_end), t_end})
+    cuts = sorted({c for c in cuts if c <= t_end} | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
     gain = getattr(law_obj, 'gain', None)
@@ -157,7 +168,8 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
         sol = solve_ivp(rhs, (a, b), x, method='DOP853', rtol=rtol, atol=atol, dense_output=True,
                         max_step=max((b - a) / 4.0, 1e-3))
         if not sol.success:
-            raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s: {sol.message}')
+            raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s: '
+                              f'{sol.message}')
         share = max(4, int(samples * (b - a) / t_end))
         grid = np.union1d(np.linspace(a, b, share), sol.t)
         if a <= T <= b:

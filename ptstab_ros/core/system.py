@@ -66,7 +66,9 @@ def as_matrix(value: ArrayLike, name: str, shape: tuple[int | None, int | None] 
         raise DesignError(f'{name} is empty')
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
-        raise DesignError(f'{name} has a non-finite entry {arr[tuple(bad)]} at {tuple(int(i) for i in bad)}')
+        raise DesignError(
+            f'{name} has a non-finite entry {arr[tuple(bad)]} at {tuple(int(i) for i in bad)}'
+        )
     return arr
 
 

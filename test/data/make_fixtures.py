@@ -40,18 +40,20 @@ SETTLE_S = 2.0
 # stop_time = T + 1 s.
 SCENARIOS = {
     # The paper's example (config/paper_example.yaml) with a coarse sample time.
-    'paper_dt0.05': dict(A=PAPER_A, B=[0.0, 0.0, 0.0, 1.0], u_max=1.0, omega='ball', D=1.0,
-                         eta=5.0, x0=[0.5, -0.5, 0.5, -0.5], dt=0.05, stop_time=65.0),
+    'paper_dt0.05': {'A': PAPER_A, 'B': [0.0, 0.0, 0.0, 1.0], 'u_max': 1.0, 'omega': 'ball',
+                     'D': 1.0, 'eta': 5.0, 'x0': [0.5, -0.5, 0.5, -0.5], 'dt': 0.05,
+                     'stop_time': 65.0},
     # The paper's example at a coarse sample time the sampled loop tolerates: eta = 0 keeps
     # the spectral radius after T_c below 1 up to dt = 12.9 ms (Design.max_sample_time).
-    'paper_eta0_dt0.01': dict(A=PAPER_A, B=[0.0, 0.0, 0.0, 1.0], u_max=1.0, omega='ball', D=1.0,
-                              eta=0.0, x0=[0.5, -0.5, 0.5, -0.5], dt=0.01, stop_time=65.0),
+    'paper_eta0_dt0.01': {'A': PAPER_A, 'B': [0.0, 0.0, 0.0, 1.0], 'u_max': 1.0, 'omega': 'ball',
+                          'D': 1.0, 'eta': 0.0, 'x0': [0.5, -0.5, 0.5, -0.5], 'dt': 0.01,
+                          'stop_time': 65.0},
     # Two decoupled double integrators, two inputs.
-    'two_di_dt0.02': dict(A=TWO_DI_A, B=TWO_DI_B, u_max=1.0, omega='ball', D=1.0, eta=5.0,
-                          x0=[0.5, 0.3, -0.4, 0.2], dt=0.02, stop_time=14.0),
+    'two_di_dt0.02': {'A': TWO_DI_A, 'B': TWO_DI_B, 'u_max': 1.0, 'omega': 'ball', 'D': 1.0,
+                      'eta': 5.0, 'x0': [0.5, 0.3, -0.4, 0.2], 'dt': 0.02, 'stop_time': 14.0},
     # The same at a sample time fine enough for the sampled loop to converge at T.
-    'two_di_dt0.002': dict(A=TWO_DI_A, B=TWO_DI_B, u_max=1.0, omega='ball', D=1.0, eta=5.0,
-                           x0=[0.5, 0.3, -0.4, 0.2], dt=0.002, stop_time=14.0),
+    'two_di_dt0.002': {'A': TWO_DI_A, 'B': TWO_DI_B, 'u_max': 1.0, 'omega': 'ball', 'D': 1.0,
+                       'eta': 5.0, 'x0': [0.5, 0.3, -0.4, 0.2], 'dt': 0.002, 'stop_time': 14.0},
 }
 
 
@@ -105,7 +107,7 @@ def record(name: str, params: dict, out: Path, domain: int, workdir: Path) -> Pa
         # The plant waits for the controller; meanwhile the recorder matches the plant.
         time.sleep(SETTLE_S)
         with rosproc.NodeProcess('controller', ros_args + ['-p', 'use_sim_time:=true'],
-                                 env) as ctrl:
+                                 env):
             steps = round(params['stop_time'] / params['dt'])
             code = plant.wait(120.0 + steps / 100.0)
             if code != 0:
