@@ -89,6 +89,7 @@ class Client:
         assert self.ros.spin_until(future.done, 30.0), 'service call timed out'
         return future.result()
 
+    # noqa A003: set is the verb (set a parameter), not the builtin.
     def set(self, name: str, value: float, node: str = 'controller') -> None:  # noqa: A003
         from rclpy.parameter import Parameter
         request = self.SetParameters.Request()

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import Design, DesignSpec
+from .design import Design, DesignSpec, NestedPLEDesign
 from .system import DesignError, zoh
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',
@@ -150,6 +150,7 @@ class SampledSequence:
         if which == 'step':
             forms, lo = self.step, self.lo[self.step_now]
         else:
+            assert idx is not None   # the hold factors are asked for samples idx
             forms, lo = self.hold_forms(idx), self.lo[idx]
         hi = 0.5 + eta
         out = np.full(forms[0].shape[0], -np.inf)
@@ -270,12 +271,14 @@ def _psi_log_integral(design: Design, gammas: NDArray) -> NDArray:
     x, w = np.polynomial.legendre.leggauss(16)
     half = 0.5 * (edges[1:] - edges[:-1])
     v = half[:, None] * x[None, :] + 0.5 * (edges[1:] + edges[:-1])[:, None]
-    psi = design.method.psi_table.many(np.exp(-v).ravel() / g0)[:, 0].reshape(v.shape)
+    method = design.method
+    assert isinstance(method, NestedPLEDesign)   # the refined schedule is the nested PLEs'
+    psi = method.psi_table.many(np.exp(-v).ravel() / g0)[:, 0].reshape(v.shape)
     cum = np.concatenate([[0.0], np.cumsum(np.sum(half[:, None] * w[None, :] * psi, axis=1))])
     return np.interp(np.log(gammas / g0), edges, cum)
 
 
-def _remaining(design: Design, gammas: NDArray, T: float) -> NDArray:
+def _remaining(design: Design, gammas: NDArray | float, T: float) -> NDArray:
     """T - t(gamma) along the design's schedule stretched to T (both scale with T)."""
     gammas = np.atleast_1d(np.asarray(gammas, float))
     if design.schedule == 'reciprocal':
@@ -632,6 +635,7 @@ def _continuous_design(base: Design, epsilon, fixed_tc: bool, auto_T: bool):
                               f' {continuous_bound(base, GAMMA_C_MAX, T)[1][0]:.3g}')
         T = need
         gc = _continuous_truncation(base, T, epsilon)
+        assert gc is not None   # need is where the truncation certifies epsilon
     T_c = T - float(_remaining(base, gc, T)[0])
     d = _retimed(base, T, T_c, base.eta)
     return d, certify_continuous(d, epsilon)
@@ -674,11 +678,11 @@ def _sampled_design(base: Design, dt: float, epsilon, choose_eta: bool, fixed_tc
                 else:
                     parts.append(f'epsilon = {epsilon:g} is not certified at dt = {dt:g} s for'
                                  f' any T <= {20 * T:g} s')
-            best = (f'at dt = {dt:g} s, eta = {eta:g}, T = {T:g} s the best certified is'
-                    f' {at_T[1]:.3g}' if at_T else
-                    f'at dt = {dt:g} s and eta = {eta:g} no sample of the schedule has a'
-                    ' verified decrease of V')
-            raise DesignError('; '.join([best] + parts))
+            best_text = (f'at dt = {dt:g} s, eta = {eta:g}, T = {T:g} s the best certified is'
+                         f' {at_T[1]:.3g}' if at_T else
+                         f'at dt = {dt:g} s and eta = {eta:g} no sample of the schedule has a'
+                         ' verified decrease of V')
+            raise DesignError('; '.join([best_text] + parts))
         T, eta = need, trial
         found = meets(T, eta)
         if choose_eta:

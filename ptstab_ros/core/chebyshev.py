@@ -143,6 +143,6 @@ class PiecewiseChebyshev:
             half = 0.5 * (self.breaks[i + 1] - self.breaks[i])
             ci = C.chebint(self.coefs[i], lbnd=-1, axis=0) * half
             ci[0] += offset
-            offset = C.chebval(1.0, ci)
+            offset = np.asarray(C.chebval(1.0, ci))
             out.append(ci)
         return PiecewiseChebyshev(self.breaks, np.array(out))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 import json
 import math
-from typing import Callable
+from typing import Any, Callable, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -170,7 +170,8 @@ class DesignSpec:
     law: str = 'xie_zhou'
 
     def to_dict(self) -> dict:
-        sysd = LinearSystem(self.A, self.B, self.u_max, check=False)
+        # LinearSystem takes any array-like A, B (as_matrix converts and checks them).
+        sysd = LinearSystem(cast(NDArray, self.A), cast(NDArray, self.B), self.u_max, check=False)
         return {'A': sysd.A.tolist(), 'B': sysd.B.tolist(), 'u_max': float(self.u_max),
                 'omega': self.omega.to_dict(), 'gamma0': self.gamma0, 'T': self.T,
                 'T_c': self.T_c, 'margin': self.margin, 'eta': self.eta,
@@ -608,13 +609,14 @@ class Design:
         if not (np.isfinite(spec.margin) and spec.margin > 0):
             raise DesignError(f'margin (T - T_c) must be a finite number > 0, got {spec.margin}')
         self.spec = spec
-        self.system = LinearSystem(spec.A, spec.B, spec.u_max)
+        # LinearSystem takes any array-like A, B (as_matrix converts and checks them).
+        self.system = LinearSystem(cast(NDArray, spec.A), cast(NDArray, spec.B), spec.u_max)
         self.n, self.m = self.system.n, self.system.m
         n = self.n
-        if spec.omega.kind == 'ellipsoid' and spec.omega.Q.shape[0] != n:
+        if isinstance(spec.omega, Ellipsoid) and spec.omega.Q.shape[0] != n:
             raise DesignError(f'omega Q must be {n}x{n}, got'
                               f' {spec.omega.Q.shape[0]}x{spec.omega.Q.shape[1]}')
-        if spec.omega.kind == 'points' and spec.omega.points.shape[1] != n:
+        if isinstance(spec.omega, PointSet) and spec.omega.points.shape[1] != n:
             raise DesignError(f'omega points must have {n} coordinates, got'
                               f' {spec.omega.points.shape[1]}')
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
@@ -821,14 +823,14 @@ class Design:
         choice of T_c and T, ptstab_ros.core.certificate).
         """
         import copy
-        spec = replace(self.spec, T=float(T), T_c=float(T_c),
-                       eta=self.eta if eta is None else check_eta(eta))
-        if not (np.isfinite(spec.T) and spec.T > self.bound):
-            raise DesignError(f'T = {spec.T:g} is below the certified bound {self.bound:.6g}')
-        if not (np.isfinite(spec.T_c) and 0 < spec.T_c < spec.T):
-            raise DesignError(f'T_c must satisfy 0 < T_c < T = {spec.T:g}, got T_c = {spec.T_c:g}')
+        T, T_c = float(T), float(T_c)
+        spec = replace(self.spec, T=T, T_c=T_c, eta=self.eta if eta is None else check_eta(eta))
+        if not (np.isfinite(T) and T > self.bound):
+            raise DesignError(f'T = {T:g} is below the certified bound {self.bound:.6g}')
+        if not (np.isfinite(T_c) and 0 < T_c < T):
+            raise DesignError(f'T_c must satisfy 0 < T_c < T = {T:g}, got T_c = {T_c:g}')
         new = copy.copy(self)
-        new.spec, new.T, new.T_c, new.eta = spec, spec.T, spec.T_c, float(spec.eta)
+        new.spec, new.T, new.T_c, new.eta = spec, T, T_c, float(spec.eta)
         new.gamma_c = new.gamma_of_t(new.T_c)
         new._build_run_table()
         return new
@@ -851,7 +853,7 @@ class Design:
     def to_dict(self) -> dict:
         """Return the inputs and results: what an MCAP design record holds."""
         from .. import __version__
-        d = {'spec': self.spec.to_dict(), 'version': __version__}
+        d: dict[str, Any] = {'spec': self.spec.to_dict(), 'version': __version__}
         d.update(self.summary())
         d.update({'gamma0_max': self.gamma0_max, 'delta_c_floor': self.delta_c_floor,
                   'bound': self.bound, 'eta': self.eta, 'schedule': self.schedule,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 import math
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,8 +16,8 @@ from scipy.integrate import solve_ivp
 import scipy.linalg as sla
 from scipy.optimize import linprog
 
-from .design import Design, LAW_DESIGNS
-from .laws import make_law
+from .design import Ball, Design, Ellipsoid, LAW_DESIGNS
+from .laws import _TableLaw, make_law
 from .system import as_vector, DesignError, zoh
 
 __all__ = [
@@ -63,6 +63,7 @@ class StretchedLaw:
         if not law.saturated:
             raise DesignError(f'the margin of the certificate is defined for the saturated laws'
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
+        assert isinstance(law, _TableLaw)   # the saturated laws are the table laws
         lead = design.T - design.T_c      # the design's margin, kept for every T'
         T_prime = float(T_prime)
         if not (np.isfinite(T_prime) and lead <= T_prime <= design.T):
@@ -104,9 +105,9 @@ def stretched_design(design: Design, T_prime: float) -> Design:
 def boundary_map(design: Design) -> NDArray:
     """L with boundary(Omega) = {L z : ||z|| = 1}: D I for a ball, C^-T for Q = C C^T."""
     omega = design.spec.omega
-    if omega.kind == 'ball':
+    if isinstance(omega, Ball):
         return omega.D * np.eye(design.n)
-    if omega.kind == 'ellipsoid':
+    if isinstance(omega, Ellipsoid):
         C = np.linalg.cholesky(omega.Q)
         return sla.solve_triangular(C, np.eye(design.n), lower=True).T
     raise DesignError(f'the margin of the certificate samples the boundary of a ball or an'
@@ -142,12 +143,12 @@ def boundary_directions(design: Design, count: int = 200, seed: int = 0) -> NDAr
     if count < 1:
         raise ValueError(f'count must be >= 1, got {count}')
     n = design.n
-    Z = [touch_direction(design)]
+    rows = [touch_direction(design)]
     if count > 1:
         u = qmc.Halton(d=n, scramble=True, seed=seed).random(count - 1)
         G = norm.ppf(np.clip(u, QUANTILE_CLIP, 1 - QUANTILE_CLIP))
-        Z.extend(G / np.linalg.norm(G, axis=1)[:, None])
-    Z = np.array(Z)
+        rows.extend(G / np.linalg.norm(G, axis=1)[:, None])
+    Z = np.array(rows)
     sign = np.sign(Z[np.arange(len(Z)), np.argmax(np.abs(Z), axis=1)])
     return Z * sign[:, None]
 
@@ -433,7 +434,7 @@ def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
     """
     n, m = Bs.shape
     Phi, Gam = zoh(A, Bs, T / steps)
-    G = np.empty((steps, n, m))
+    G: NDArray = np.empty((steps, n, m))
     M = Gam
     for j in range(steps - 1, -1, -1):   # column j: Phi^(steps-1-j) Gam
         G[j] = M
@@ -588,8 +589,8 @@ class Margin:
     def to_dict(self) -> dict:
         """Return the JSON of `ptstab margin --json`."""
         o, w = self.observed, self.optimal
-        out = {'T_certified': self.T_certified, 'T_theorem2': self.T_theorem2,
-               'T_observed': o.T_observed, 'T_optimal': w.lower}
+        out: dict[str, Any] = {'T_certified': self.T_certified, 'T_theorem2': self.T_theorem2,
+                               'T_observed': o.T_observed, 'T_optimal': w.lower}
         if self.optimal_x0 is not None:
             out['T_optimal_x0'] = self.optimal_x0.lower
         out.update({

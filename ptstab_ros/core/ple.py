@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -143,6 +144,16 @@ def _inverse_spd(W: NDArray) -> NDArray:
     C = np.linalg.cholesky(W)
     Ci = sla.solve_triangular(C, np.eye(W.shape[0]), lower=True)
     return _sym(Ci.T @ Ci)
+
+
+@overload
+def _solve_unit(At: NDArray, Bt: NDArray, derivatives: Literal[True] = True
+                ) -> tuple[NDArray, NDArray, NDArray, NDArray]: ...
+
+
+@overload
+def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool
+                ) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]: ...
 
 
 def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
@@ -448,7 +459,7 @@ class _CriticalFrame:
             # (far larger than q when a badly scaled basis makes M non-normal) would do.
             mn = float(np.linalg.norm(M, 2))
             eps = np.finfo(float).eps
-            noise = RANK_NOISE * eps * (scale if w == 0.0 else scale * mn + w * w)
+            noise: float = RANK_NOISE * eps * (scale if w == 0.0 else scale * mn + w * w)
             qn = float(np.linalg.norm(qM, 2))
 
             def floor(j: int) -> float:
@@ -595,7 +606,7 @@ class NestedPLE:
         # the weights' products: 1e9 instead of 3e3 for a 6-state plant after cond(S) = 1e4).
         bn = float(np.linalg.norm(Bh, 2))
         if bn > 0.0 and all(w > 0.0 for w in sub):
-            c = np.cumprod([1.0 / bn] + [1.0 / w for w in sub])
+            c = np.cumprod(np.array([1.0 / bn] + [1.0 / w for w in sub]))
             C = np.concatenate([np.full(r, c[k]) for k, r in enumerate(blocks)])
             Ah = C[:, None] * Ah / C[None, :]
             Bh = C[:, None] * Bh
@@ -604,8 +615,8 @@ class NestedPLE:
         else:
             self._Ms = Q.T
         self.Ah, self.Bh = Ah, Bh
-        self._unit = None
-        self.critical = None
+        self._unit: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
+        self.critical: _CriticalFrame | None = None
         if self.homogeneous:
             # P_h(gamma)_ij = gamma^(1 + s_i + s_j) Pi_ij exactly, so dP/dgamma in the frame is
             # (1 + s_i + s_j) Pi_ij: no derivative equations to lose digits in.
@@ -620,6 +631,18 @@ class NestedPLE:
         if not self.homogeneous:
             self._check_frames_agree()
 
+    @property
+    def _crit(self) -> _CriticalFrame:
+        """Return the critical frame, which every pair that is not homogeneous has."""
+        assert self.critical is not None
+        return self.critical
+
+    @property
+    def _unit_solution(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Return X, P, dX/dgamma, dP/dgamma at gamma = 1 of a homogeneous pair."""
+        assert self._unit is not None
+        return self._unit
+
     def _frame_size(self, gamma: float) -> tuple[float, float]:
         """
         Return ||A~|| + ||B~|| of the staircase and the critical frame at gamma.
@@ -629,7 +652,7 @@ class NestedPLE:
         """
         with np.errstate(over='ignore'):
             stair = np.linalg.norm(self._staircase_scaled(gamma, gamma)) + np.linalg.norm(self.Bh)
-            At, Bt, _ = self.critical.scaled(gamma)
+            At, Bt, _ = self._crit.scaled(gamma)
             crit = np.linalg.norm(At) + np.linalg.norm(Bt)
         return float(stair), float(crit)
 
@@ -637,7 +660,7 @@ class NestedPLE:
         """Return (A~, B~) of the unit problem at gamma in the staircase or the critical frame."""
         if frame == 'staircase':
             return self._staircase_scaled(gamma, gamma), self.Bh
-        return self.critical.scaled(gamma)[:2]
+        return self._crit.scaled(gamma)[:2]
 
     def _unit_condition(self, gamma: float, frame: str) -> float:
         """
@@ -668,7 +691,7 @@ class NestedPLE:
         """
         if self.homogeneous:
             return 0.0
-        if self.critical.nilpotent:
+        if self._crit.nilpotent:
             def staircase_better(g):
                 stair, crit = self._frame_size(g)
                 return stair <= crit
@@ -731,13 +754,13 @@ class NestedPLE:
         """
         if self.homogeneous:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
-            return (*self._unit, self.Bh, D, self._M)
+            return (*self._unit_solution, self.Bh, D, self._M)
         if gamma >= self.gamma_switch:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*_solve_unit(self._staircase_scaled(gamma, gamma), self.Bh,
                                  derivatives=derivatives), self.Bh, D, self._Ms)
-        At, Bt, D = self.critical.scaled(gamma)
-        return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self.critical.Zi)
+        At, Bt, D = self._crit.scaled(gamma)
+        return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self._crit.Zi)
 
     def _check_gamma(self, gamma) -> float:
         gamma = float(gamma)
@@ -810,12 +833,12 @@ class NestedPLE:
         """
         gamma = float(gamma)
         if self.homogeneous:
-            _, PiP, _, dP = self._unit
+            _, PiP, _, dP = self._unit_solution
         elif np.isinf(gamma):
             _, PiP, _, dP = _solve_unit(self._staircase_scaled(np.inf, np.inf), self.Bh)
         elif gamma == 0.0:
-            if self.critical.nilpotent:
-                _, PiP, _, dP = _solve_unit(*self.critical.limit())
+            if self._crit.nilpotent:
+                _, PiP, _, dP = _solve_unit(*self._crit.limit())
             else:
                 return self._extrapolated_zero_limit()
         else:

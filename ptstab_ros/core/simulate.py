@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
 
 from .design import Design
-from .laws import make_law
+from .laws import _TableLaw, make_law
 from .system import as_vector, DesignError, zoh
 
 __all__ = ['SimResult', 'simulate', 'metrics']
@@ -64,7 +64,7 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
         E_u, E_U = float(np.sum(uu * h)), float(np.sum(UU * h))
         sat_time = float(np.sum(h * np.any(np.abs(U) > u_max, axis=1)))
     else:
-        k = np.searchsorted(t, T)
+        k = int(np.searchsorted(t, T))
         ts = np.append(t[:k], T) if k < t.size else t
         E_u = (
             float(np.trapezoid(np.append(uu[:k], uu[min(k, t.size - 1)]), ts))
@@ -155,15 +155,16 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     cuts = sorted({c for c in cuts if c <= t_end} | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
-    gain = getattr(law_obj, 'gain', None)
+    table_law = law_obj if isinstance(law_obj, _TableLaw) else None   # the laws with a gain
     for a, b in zip(cuts[:-1], cuts[1:]):
         atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
-        if gain is not None:
+        if table_law is not None:
             # Below the rounding of the input itself there is nothing to resolve: the command
             # c K x of a large gain with cancelling terms carries eps |c| |K| |x| of noise,
             # which the error control would otherwise chase with ever smaller steps.
+            c = abs(table_law.factor * design.system.u_max)
             noise = np.finfo(float).eps * design.n * np.abs(B) @ (
-                abs(law_obj.factor * design.system.u_max) * (np.abs(gain(a)) @ np.abs(x)))
+                c * (np.abs(table_law.gain(a)) @ np.abs(x)))
             atol = max(atol, INPUT_NOISE_C * float(np.linalg.norm(noise)) * (b - a))
         sol = solve_ivp(rhs, (a, b), x, method='DOP853', rtol=rtol, atol=atol, dense_output=True,
                         max_step=max((b - a) / 4.0, 1e-3))

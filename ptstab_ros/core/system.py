@@ -208,7 +208,7 @@ class LinearSystem:
         return self.B.shape[1]
 
     def scale(self) -> float:
-        return max(np.linalg.norm(self.A, 2), np.linalg.norm(self.B, 2))
+        return max(float(np.linalg.norm(self.A, 2)), float(np.linalg.norm(self.B, 2)))
 
     def staircase(self) -> tuple[NDArray, NDArray, NDArray, list[int]]:
         return staircase(self.A, self.B, self.ctrb_tol * self.scale())
