@@ -1,9 +1,12 @@
 # Local development: a venv with pinned dependencies and the package installed editable.
 #   make venv    create/refresh .venv (fast no-op when nothing changed); with the ROS 2
 #                command line and launch tools where ../shared/ros2-tools exists
-#   make test    run the test suite (real node processes, localhost-only DDS)
-#   make check   the unit tests only (in-process and quick: not integration, not slow)
-#   make lint    ament_flake8, ament_pep257 and mypy on ptstab_ros/core (ROS 2 style)
+#   make test    run the test suite (real node processes, localhost-only DDS), the linters
+#                included (test/test_flake8.py, test_pep257.py, test_mypy.py)
+#   make check   the unit tests only (in-process and quick: not integration, not slow), the
+#                linters included
+#   make lint    only the linters: ament_flake8, ament_pep257 and mypy on ptstab_ros/core
+#                (ROS 2 style; the same tools and paths as the linter tests)
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
 #   make demo    run the demo
 PYTHON ?= python3.11
@@ -71,7 +74,8 @@ test: venv
 check: venv
 	$(PY) -m pytest -q -m "not integration and not slow" test
 
-# Every tool runs; the target fails when any of them finds something.
+# Every tool runs; the target fails when any of them finds something. The linter tests
+# (pytest -m linter) check the same paths (test/conftest.py LINT_PATHS).
 LINT_PATHS := $(PACKAGE) plant_sim test bench launch setup.py
 lint: venv
 	status=0; \

@@ -21,6 +21,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rosproc  # noqa: E402
 
 REPO = rosproc.REPO
+# The sources the linters check (test_flake8.py, test_pep257.py; the Makefile's LINT_PATHS).
+LINT_PATHS = [str(REPO / p)
+              for p in ('ptstab_ros', 'plant_sim', 'test', 'bench', 'launch', 'setup.py')]
 PAPER_EXAMPLE = REPO / 'config' / 'paper_example.yaml'
 
 
