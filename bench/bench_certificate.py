@@ -10,6 +10,7 @@ design certified for each dt, checked by `ptstab check`: eta, T_c, gamma_c, cert
 observed ||x(T)||/||x(0)||, the loop's own time (first to last state in the recording) and
 the whole run's wall time (start-up, design and check included).
 Run: .venv/bin/python bench/bench_certificate.py [--repeat 3] [--loop] [--out runs]
+     [--sample-times 0 0.001 0.002 0.005 0.01 0.02]
 """
 from __future__ import annotations
 
@@ -32,10 +33,10 @@ import yaml
 SAMPLE_TIMES = (0.0, 0.001, 0.002, 0.005, 0.01, 0.02)
 
 
-def cost_table(repeat: int) -> str:
+def cost_table(repeat: int, sample_times=SAMPLE_TIMES) -> str:
     spec = spec_from_params(load_params_file(default_params_file()))
     rows = []
-    for dt in SAMPLE_TIMES:
+    for dt in sample_times:
         plain, cert = [], []
         for _ in range(repeat):
             start = time.perf_counter()
@@ -52,12 +53,12 @@ def cost_table(repeat: int) -> str:
         ' gamma_c | certified epsilon |', '|---|---|---|---|---|---|---|', *rows])
 
 
-def loop_table(out: Path) -> str:
+def loop_table(out: Path, sample_times=SAMPLE_TIMES[1:]) -> str:
     from ptstab_ros.demo import run_demo
     from ptstab_ros.mcap_reader import read_run
     data = yaml.safe_load(Path(default_params_file()).read_text())
     rows = []
-    for dt in SAMPLE_TIMES[1:]:
+    for dt in sample_times:
         data['/**']['ros__parameters'].update(dt=dt, sample_time=dt)
         params = out / f'paper_dt{dt:g}.yaml'
         params.write_text(yaml.safe_dump(data))
@@ -84,14 +85,16 @@ def main() -> int:
     parser.add_argument('--loop', action='store_true', help='also the ROS loop per dt')
     parser.add_argument('--out', type=Path, default=None,
                         help='directory for the loop runs (default: a temporary one)')
+    parser.add_argument('--sample-times', type=float, nargs='+', default=list(SAMPLE_TIMES),
+                        help='sample times [s] (0: continuous time; the loop skips 0)')
     args = parser.parse_args()
     print(f'bench_certificate: paper example, n = 4, medians of {args.repeat}')
-    print(cost_table(args.repeat))
+    print(cost_table(args.repeat, args.sample_times))
     if args.loop:
         out = args.out or Path(tempfile.mkdtemp(prefix='bench_certificate-'))
         out.mkdir(parents=True, exist_ok=True)
         print()
-        print(loop_table(out))
+        print(loop_table(out, [dt for dt in args.sample_times if dt > 0]))
     return 0
 
 

@@ -102,7 +102,11 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
             # would cost the controller one more callback per step
             procs['controller'] = start('controller', [])
             while procs['plant'].poll() is None:
-                executor.spin_once(timeout_sec=0.2)
+                # Not a callback per /clock message (one per step: a third of a core at the
+                # loop's rate, taken from the loop on a 2-core host): every 0.5 s the newest one
+                # (depth 1) is taken.
+                time.sleep(0.5)
+                executor.spin_once(timeout_sec=0)
                 for exe in ('controller', 'recorder'):
                     if procs[exe].poll() is not None:
                         raise RuntimeError(f'{exe} exited early with code {procs[exe].returncode};'

@@ -187,6 +187,10 @@ class RecorderNode(Node):
             if not self._writer.has_channel(topic):
                 self._register(topic, type_name)
             self._writer.write(topic, data, now, now)
+            if topic == self._state_topic and not self._plant_seen:
+                # A plant whose whole run fell between two graph checks (a short lockstep run
+                # on a slow host) was there all the same: its end finishes the recording.
+                self._plant_seen, self._plant_last_seen = True, time.monotonic()
             if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit('/', 1)[-1] == DESIGN:
                 self._record_design(data, now)
         except OSError as exc:
