@@ -555,7 +555,7 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
         assert seen[-2:] == ['stale', 'running'] and 'running' in seen[:-2], seen
         print(f'\nplant SIGKILL + restart: controller phases {" -> ".join(seen)}; first zero '
               f'input {latency * 1e3:.0f} ms after the kill; {len(back)} nonzero inputs '
-              f'within 0.5 s of the restarted loop')
+              f'from the restarted loop')
 
 
 def state_at(peer: Peer, stamp_ns: int):

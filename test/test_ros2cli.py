@@ -193,20 +193,25 @@ def wait_for_recorder(env: dict[str, str], recorder: Session) -> None:
 
 
 def wait_for_node(name: str, env: dict[str, str], cwd: Path, session: Session,
-                  lister: str = 'ros2 node list', service: str = 'get_parameters') -> None:
+                  lister: str = 'ros2 node list', service: str = 'get_parameters',
+                  probe: str | None = None) -> None:
     """
-    Until `lister` names the node and the daemon has discovered its `service`.
+    Until `lister` names the node, `service` is discovered and `probe` finds the node.
+
+    `probe` is a read-only command; found means it no longer says "Node not found".
 
     A node is discovered before its services are: ``ros2 param``/``ros2 lifecycle`` verbs
     look the node up by its services (ros2lifecycle's get_node_names keeps only nodes with
-    a visible ``get_state``), and on a slow host said "Node not found" right after
-    ``ros2 node list`` had listed it.
+    a visible ``get_state``), and in a full run of this file ``ros2 lifecycle get`` said
+    "Node not found" right after ``ros2 node list`` (and once ``ros2 lifecycle nodes``) had
+    listed the node.
     """
     deadline = time.monotonic() + COMMAND_TIMEOUT
     while time.monotonic() < deadline:
         assert session.proc.poll() is None, session.output()
         if name in run(lister, '', env, cwd).split() \
-                and f'{name}/{service}' in run('ros2 service list', '', env, cwd).split():
+                and f'{name}/{service}' in run('ros2 service list', '', env, cwd).split() \
+                and (probe is None or 'Node not found' not in run(probe, '', env, cwd)):
             return
         time.sleep(0.5)
     raise AssertionError(f'{name} (with {name}/{service}) not in `{lister}`\n'
@@ -237,7 +242,8 @@ def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
     controller = Session(argv(run_controller, cfg_path(env)), env, tmp_path)
     try:
         wait_for_node('/controller', env, tmp_path, controller,
-                      lister='ros2 lifecycle nodes', service='get_state')
+                      lister='ros2 lifecycle nodes', service='get_state',
+                      probe='ros2 lifecycle get /controller')
         for command, comment in commands:
             check_quoted(command, comment, run(command, '', env, tmp_path))
         assert controller.proc.wait(30) == 0, controller.output()
