@@ -231,17 +231,27 @@ def test_ros2_param_set_during_a_run_keeps_check_and_replay_exact(domain_id, tmp
             wait_for_recorder(ros, recorder)
             client = Client(ros)
             # The ros2cli daemon answers from its own discovery: until it has seen the
-            # controller, `ros2 param set` says "Node not found".
-            listed = ''
+            # controller, `ros2 param set` says "Node not found". The first command starts
+            # the daemon and answers from a node of its own, so one `ros2 node list` that
+            # names the controller is not enough: wait until a read through the daemon works.
+            subprocess.run([ros2, 'daemon', 'start'], env=env, capture_output=True, timeout=60)
+            probe = ''
             for _ in range(60):
-                listed = subprocess.run([ros2, 'node', 'list'], env=env, capture_output=True,
-                                        text=True, timeout=60).stdout
-                if '/controller' in listed.split():
+                probe = subprocess.run([ros2, 'param', 'get', '/controller', 'eta'], env=env,
+                                       capture_output=True, text=True, timeout=60)
+                probe = probe.stdout + probe.stderr
+                if 'Double value is' in probe:
                     break
                 ros.spin_until(lambda: False, 0.5)
-            assert '/controller' in listed.split(), listed
+            assert 'Double value is' in probe, probe
             with plant:
                 for command in commands:
+                    # Each change on a state of its own: the loop runs (two changes before the
+                    # first state are one record, as they govern the same inputs; seen once
+                    # when the plant started late) and has stepped since the last change.
+                    at = max(client.now, 0.0)
+                    assert ros.spin_until(lambda: client.now > at, 30.0), \
+                        f'the loop does not advance before ros2 {command}'
                     assert plant.returncode is None, f'the run ended before ros2 {command}'
                     result = subprocess.run([ros2, *command], env=env, capture_output=True,
                                             text=True, timeout=60)
