@@ -11,6 +11,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 import re
+import signal
+import subprocess
 import sys
 
 import pytest
@@ -52,6 +54,13 @@ def recording(tmp_path_factory) -> Path:
                 rec.output() + ctl.output()
             plant = run_node('plant', params + ['-p', 'stop_time:=1.0'], env, timeout=120)
             assert plant.returncode == 0, plant.stderr
+            # The recorder ends by itself once the plant has gone from its graph; on a slow
+            # host that was not seen within 30 s (twice in CI): Ctrl-C then, which finishes
+            # the file the same way (test_recorder.py). This fixture is about the file.
+            try:
+                rec.wait(15)
+            except subprocess.TimeoutExpired:
+                rec.proc.send_signal(signal.SIGINT)
             assert rec.wait(30) == 0, rec.output()
     finally:
         rosproc.release_domain_id(domain)
