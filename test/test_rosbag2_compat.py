@@ -16,7 +16,7 @@ import subprocess
 import sys
 
 import pytest
-from rosproc import NodeProcess, run_node
+from rosproc import NodeProcess
 import yaml
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
@@ -44,19 +44,22 @@ def recording(tmp_path_factory) -> Path:
         env = rosproc.child_env(domain, {'ROS_LOG_DIR': str(tmp / 'ros_log')})
         out = tmp / 'run.mcap'
         params = ['--ros-args', '--params-file', str(DOUBLE_INTEGRATORS)]
+        # As `make demo` does: the plant first (a lockstep plant steps once a controller
+        # answers), the controller once the recorder subscribes to the plant's topics. The
+        # recorder subscribes to a topic when it sees its publisher; with the controller first,
+        # a slow host once ran the whole 1-s run before that, and the file had no /state.
         with NodeProcess('recorder', params + ['-p', f'output:={out}'], env) as rec, \
-                NodeProcess('controller', params, env) as ctl, rosproc.RosContext(domain) as ros:
-            # The recorder subscribes to a topic once it has seen its publisher: a run this
-            # short could end before DDS has matched the recorder with the controller.
+                NodeProcess('plant', params + ['-p', 'stop_time:=1.0'], env) as plant, \
+                rosproc.RosContext(domain) as ros:
             watcher = ros.node('watcher')
             assert ros.spin_until(lambda: all(watcher.count_subscribers(t) >= 1 for t in
-                                              ('/input', '/status', '/design')), 60.0, ctl), \
-                rec.output() + ctl.output()
-            plant = run_node('plant', params + ['-p', 'stop_time:=1.0'], env, timeout=120)
-            assert plant.returncode == 0, plant.stderr
-            # The recorder ends by itself once the plant has gone from its graph; on a slow
-            # host that was not seen within 30 s (twice in CI): Ctrl-C then, which finishes
-            # the file the same way (test_recorder.py). This fixture is about the file.
+                                              ('/state', '/clock')), 60.0, plant), \
+                rec.output() + plant.output()
+            with NodeProcess('controller', params, env) as ctl:
+                assert plant.wait(120) == 0, plant.output() + ctl.output()
+            # The recorder ends by itself once the plant has gone from its graph; should a
+            # slow host not show that within 15 s, Ctrl-C finishes the file the same way
+            # (test_recorder.py). This fixture is about the file.
             try:
                 rec.wait(15)
             except subprocess.TimeoutExpired:
