@@ -256,11 +256,12 @@ FIGURES = ('fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png')
 def _write_tables(out_dir: Path, res: dict) -> None:
     cols = range(len(res['D']))
     row = lambda name, vals: f'| {name} | ' + ' | '.join(vals) + ' |'  # noqa: E731
+    header = ['| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
+              '|---|' + '---|' * len(res['D'])]
     lines = [
         '## Table 1: settings for each D (paper | this implementation)',
         '',
-        '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
-        '|---|' + '---|' * len(res['D']),
+        *header,
         row('beta', [f'{D / 2:g}' for D in res['D']]),
         row('gamma0 (paper, used)', [f'{g:.4f}' for g in PAPER['gamma0']]),
         row('largest admissible gamma0', [f'{g:.6f}' for g in res['gamma0_max']]),
@@ -277,8 +278,7 @@ def _write_tables(out_dir: Path, res: dict) -> None:
         '(the paper withholds these values; its text: U2_max < u_max for D = 1, comparable for'
         ' D = 2, U2_max > 1 for D = 3, 4)',
         '',
-        '| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
-        '|---|' + '---|' * len(res['D']),
+        *header,
         row('u_max', [f'{v:.4f}' for v in res['u_max']]),
         row('U2_max', [f'{v:.4f}' for v in res['U2_max']]),
         row('E_u', [f'{v:.4f}' for v in res['E_u']]),
