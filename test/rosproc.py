@@ -12,6 +12,8 @@ Starting processes is the package's own :mod:`ptstab_ros.processes` (what the de
 - :class:`NodeProcess` starts a node with its output in temporary files and stops it with
   SIGINT (then SIGKILL) on exit.
 - :class:`RosContext` is a fresh rclpy Context on a given domain for the test's own nodes.
+- :class:`Ros2Cli` runs the official ``ros2`` command as a user types it, with a daemon of the
+  test's own (see its docstring for the daemon's discovery race).
 - :func:`require_ros2_tools` skips a test module when the ROS 2 command line and launch tools
   are neither installed nor at hand in ``../shared/ros2-tools``.
 """
@@ -29,7 +31,7 @@ from ptstab_ros import processes
 from ptstab_ros.processes import executable_command as resolve_executable
 from ptstab_ros.processes import PACKAGE, package_prefix
 
-__all__ = ['PACKAGE', 'NodeProcess', 'RosContext', 'allocate_domain_id', 'child_env',
+__all__ = ['PACKAGE', 'NodeProcess', 'Ros2Cli', 'RosContext', 'allocate_domain_id', 'child_env',
            'package_prefix', 'release_domain_id', 'require_ros2_tools', 'resolve_executable',
            'ros2_env', 'run_node']
 
@@ -79,6 +81,70 @@ def ros2_env(domain_id: int, extra: Mapping[str, str] | None = None) -> dict[str
     env = child_env(domain_id, extra)
     env['PATH'] = os.pathsep.join([str(Path(sys.prefix) / 'bin'), env.get('PATH', '')])
     return env
+
+
+class Ros2Cli:
+    """
+    The official ``ros2`` command on a test's domain, with a daemon of this test's own.
+
+    ros2cli verbs ask the daemon, which answers from its own DDS discovery: until it has
+    matched a node and the node's services, ``ros2 param``/``ros2 lifecycle`` print
+    "Node not found" and do nothing. The first command of a domain starts the daemon and
+    answers from a fresh node of its own; and on a loaded host a verb has said
+    "Node not found" right after a read through the daemon had found the node. A user
+    retypes the command; :meth:`run` does the same while the output is that message (at
+    most `NOT_FOUND_RETRIES` times, 0.5 s apart), and returns the first other answer.
+
+    On entry a daemon left on this domain id by an earlier test (domain ids are reused) is
+    stopped and a fresh one started; on exit it is stopped.
+    """
+
+    NOT_FOUND = 'Node not found'
+    NOT_FOUND_RETRIES = 40
+    TIMEOUT = 60.0
+
+    def __init__(self, env: Mapping[str, str], cwd: os.PathLike | str | None = None) -> None:
+        self.env = dict(env)
+        self.cwd = cwd
+        self.exe = str(Path(sys.prefix) / 'bin' / 'ros2')
+
+    def __enter__(self) -> 'Ros2Cli':
+        self._daemon('stop')
+        self._daemon('start')
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._daemon('stop')
+
+    def _daemon(self, verb: str) -> None:
+        subprocess.run([self.exe, 'daemon', verb], env=self.env, cwd=self.cwd,
+                       capture_output=True, timeout=self.TIMEOUT)
+
+    def run_once(self, args: Sequence[str]) -> tuple[int, str]:
+        """Run ``ros2 *args`` once: (exit code, stdout + stderr)."""
+        result = subprocess.run([self.exe, *args], env=self.env, cwd=self.cwd,
+                                capture_output=True, text=True, timeout=self.TIMEOUT)
+        return result.returncode, result.stdout + result.stderr
+
+    def run(self, args: Sequence[str]) -> tuple[int, str]:
+        """Run ``ros2 *args``, retyped while it says "Node not found": (exit code, output)."""
+        for _ in range(self.NOT_FOUND_RETRIES):
+            code, output = self.run_once(args)
+            if self.NOT_FOUND not in output:
+                return code, output
+            time.sleep(0.5)
+        return code, output
+
+    def wait_until_found(self, probe: Sequence[str], found: str) -> str:
+        """Run the read-only `probe` until its output has `found`; return that output."""
+        deadline = time.monotonic() + self.TIMEOUT
+        output = ''
+        while time.monotonic() < deadline:
+            output = self.run_once(probe)[1]
+            if found in output:
+                return output
+            time.sleep(0.5)
+        raise AssertionError(f'ros2 {" ".join(probe)} never printed {found!r}:\n{output}')
 
 
 def release_domain_id(domain: int) -> None:

@@ -16,8 +16,6 @@ from __future__ import annotations
 
 from pathlib import Path
 import random
-import subprocess
-import sys
 
 import numpy as np
 import rosproc
@@ -219,51 +217,35 @@ def test_ros2_param_set_during_a_run_keeps_check_and_replay_exact(domain_id, tmp
     """`ros2 param set` and `ros2 service call` of the official ros2cli, as a user types them."""
     rosproc.require_ros2_tools()
     env = rosproc.ros2_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
-    ros2 = str(Path(sys.prefix) / 'bin' / 'ros2')
     commands = [['param', 'set', '/controller', 'eta', '4.0'],
                 ['param', 'set', '/controller', 'eta', '1.5'],
                 ['service', 'call', '/controller/start', 'std_srvs/srv/Trigger'],
                 ['param', 'set', '/controller', 'eta', '3.25']]
     # The plant runs until the commands are done, then 1 s of simulated time more.
     recorder, controller, plant = start_loop(env, tmp_path, 3600.0)
-    try:
-        with rosproc.RosContext(domain_id) as ros, recorder, controller:
-            wait_for_recorder(ros, recorder)
-            client = Client(ros)
-            # The ros2cli daemon answers from its own discovery: until it has seen the
-            # controller, `ros2 param set` says "Node not found". The first command starts
-            # the daemon and answers from a node of its own, so one `ros2 node list` that
-            # names the controller is not enough: wait until a read through the daemon works.
-            subprocess.run([ros2, 'daemon', 'start'], env=env, capture_output=True, timeout=60)
-            probe = ''
-            for _ in range(60):
-                probe = subprocess.run([ros2, 'param', 'get', '/controller', 'eta'], env=env,
-                                       capture_output=True, text=True, timeout=60)
-                probe = probe.stdout + probe.stderr
-                if 'Double value is' in probe:
-                    break
-                ros.spin_until(lambda: False, 0.5)
-            assert 'Double value is' in probe, probe
-            with plant:
-                for command in commands:
-                    # Each change on a state of its own: the loop runs (two changes before the
-                    # first state are one record, as they govern the same inputs; seen once
-                    # when the plant started late) and has stepped since the last change.
-                    at = max(client.now, 0.0)
-                    assert ros.spin_until(lambda: client.now > at, 30.0), \
-                        f'the loop does not advance before ros2 {command}'
-                    assert plant.returncode is None, f'the run ended before ros2 {command}'
-                    result = subprocess.run([ros2, *command], env=env, capture_output=True,
-                                            text=True, timeout=60)
-                    output = result.stdout + result.stderr
-                    assert result.returncode == 0 and 'Traceback' not in output, output
-                    assert 'successful' in output or 'success=True' in output, output
-                assert ros.spin_until(lambda: client.now > 0, 10.0)
-                client.set('stop_time', client.now + 1.0, node='plant')
-                assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
-            assert recorder.wait(30) == 0, recorder.output()
-    finally:
-        subprocess.run([ros2, 'daemon', 'stop'], env=env, capture_output=True, timeout=60)
+    with rosproc.Ros2Cli(env, tmp_path) as cli, rosproc.RosContext(domain_id) as ros, \
+            recorder, controller:
+        wait_for_recorder(ros, recorder)
+        client = Client(ros)
+        # The ros2cli daemon answers from its own discovery (see rosproc.Ros2Cli): wait
+        # until a read through it finds the controller.
+        cli.wait_until_found(['param', 'get', '/controller', 'eta'], 'Double value is')
+        with plant:
+            for command in commands:
+                # Each change on a state of its own: the loop runs (two changes before the
+                # first state are one record, as they govern the same inputs; seen once
+                # when the plant started late) and has stepped since the last change.
+                at = max(client.now, 0.0)
+                assert ros.spin_until(lambda: client.now > at, 30.0), \
+                    f'the loop does not advance before ros2 {command}'
+                assert plant.returncode is None, f'the run ended before ros2 {command}'
+                code, output = cli.run(command)
+                assert code == 0 and 'Traceback' not in output, output
+                assert 'successful' in output or 'success=True' in output, output
+            assert ros.spin_until(lambda: client.now > 0, 10.0)
+            client.set('stop_time', client.now + 1.0, node='plant')
+            assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
+        assert recorder.wait(30) == 0, recorder.output()
     report, replayed, run = check_and_replay(tmp_path / 'run.mcap', domain_id)
     print_result(report, replayed, run)
     assert_exact(report, replayed, run)

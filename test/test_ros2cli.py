@@ -6,7 +6,8 @@ The commands are read from README's code blocks. A command's comment may quote w
 ("..."): each quoted text must be in its output. The commands run as a user types them, with
 the ros2cli daemon: with ``--no-daemon`` a verb's fresh node looks up the target before
 discovery has matched it and answers "Node not found" (seen here with ``ros2 param get``).
-Each test's daemon (one per ROS_DOMAIN_ID) is stopped at its end.
+Each test has a daemon of its own (``rosproc.Ros2Cli``), and a command that says
+"Node not found" is retyped, as a user would.
 """
 from __future__ import annotations
 
@@ -74,9 +75,8 @@ def argv(command: str, cfg: str) -> list[str]:
 @pytest.fixture
 def env(domain_id: int, tmp_path: Path):
     env = rosproc.ros2_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
-    yield env
-    subprocess.run([str(Path(sys.prefix) / 'bin' / 'ros2'), 'daemon', 'stop'], env=env,
-                   capture_output=True, timeout=60)
+    with rosproc.Ros2Cli(env, tmp_path):
+        yield env
 
 
 class Session:
@@ -108,9 +108,8 @@ class Session:
 
 
 def run(command: str, cfg: str, env: dict[str, str], cwd: Path) -> str:
-    result = subprocess.run(argv(command, cfg), env=env, cwd=cwd, capture_output=True,
-                            text=True, timeout=COMMAND_TIMEOUT)
-    output = result.stdout + result.stderr
+    """Run a README command as a user does: retyped while it says "Node not found"."""
+    code, output = rosproc.Ros2Cli(env, cwd).run(argv(command, cfg)[1:])
     assert 'Traceback' not in output, f'{command}\n{output}'
     return output
 
