@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from typing import Literal, overload
+import warnings
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,12 +55,17 @@ FRAME_AGREEMENT = 1e-3
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 REFINE_DIGITS = 40
-# Newton steps that turn Y - X into the Riccati solution (quadratic convergence: one step
-# reaches rounding level from the subtraction's start; the second is the margin), and the
-# relative residual they must reach, else the Riccati solver is used.
+# Newton steps that turn Y - X into the Riccati solution, and the relative residual they must
+# reach, else the Riccati solver is used. Quadratic convergence: over the designs of the paper's
+# example and a 16-state relative (924 solves each) one step took the relative residual from
+# 1e-14 (median; worst 2.5e-10) to 1e-16 (worst 8e-14), and a second step changed the median
+# by 0.1 decade; so a second step is taken only above NEWTON_FLOOR.
 NEWTON_STEPS = 2
+NEWTON_FLOOR = 1e-14
 NEWTON_RESIDUAL = 1e-12
 REFINE_STEPS = 3
+# Bartels-Stewart's triangular step (what scipy's solve_continuous_lyapunov calls).
+_TRSYL = sla.lapack.dtrsyl
 
 
 @dataclass(frozen=True)
@@ -116,28 +122,86 @@ def naive_P(A: NDArray, B: NDArray, gamma: float) -> tuple[NDArray, NDArray]:
     return P, B.T @ P
 
 
-def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray) -> NDArray | None:
+class _Schur:
     """
-    NEWTON_STEPS Newton steps on F^T P + P F - P BB P + 2 X = 0 from P.
+    Real Schur form M = U T U^T, reused by the Lyapunov equations of M + c I and of its transpose.
 
-    None unless the result is positive definite, stabilizing, with a residual at rounding level.
+    What scipy's solve_continuous_lyapunov does (Bartels-Stewart: Schur form, then LAPACK's
+    ?TRSYL), with the Schur form, the dominant cost, computed once for the equations of one
+    matrix: shifting M by c I shifts T by c I, and M^T's equation is T's transposed one.
     """
+
+    def __init__(self, M: NDArray) -> None:
+        self.T, self.U = sla.schur(M, output='real')
+
+    def max_real_eigenvalue(self) -> float:
+        # The standardized real Schur form: a 2 x 2 block's diagonal is its pair's real part.
+        return float(np.max(np.diag(self.T)))
+
+    def lyap(self, Q: NDArray, shift: float = 0.0, transpose: bool = False) -> NDArray:
+        """
+        Solve (M + shift I) Z + Z (M + shift I)^T = Q, or with M^T for M when `transpose`.
+
+        As scipy's solver: near-singular equations (eigenvalues of M + shift I that sum to
+        about zero) are solved with perturbed coefficients, with the same warning.
+        """
+        T = self.T + shift * np.eye(self.T.shape[0]) if shift else self.T
+        F = self.U.T @ Q @ self.U
+        trana, tranb = ('T', 'N') if transpose else ('N', 'T')
+        Z, scale, info = _TRSYL(T, T, F, trana=trana, tranb=tranb)
+        if info < 0:
+            raise ValueError(f'?TRSYL: illegal value in argument {-info}')
+        if info == 1:
+            warnings.warn('Input "a" has an eigenvalue pair whose sum is very close to or'
+                          ' exactly zero. The solution is obtained via perturbing the'
+                          ' coefficients.', RuntimeWarning, stacklevel=2)
+        return self.U @ (Z / scale) @ self.U.T
+
+
+def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray
+                ) -> tuple[NDArray, _Schur | None] | None:
+    """
+    Newton steps on F^T P + P F - P BB P + 2 X = 0 from P: (P, Schur form of F - BB P or None).
+
+    One step, and a second when the first leaves a relative residual above NEWTON_FLOOR. None
+    unless the result is positive definite, stabilizing, with a residual at rounding level.
+    The Schur form of the closed loop F - BB P at the result is returned when a step made it
+    (it serves the derivative's Lyapunov equation), else None.
+    """
+    def residual(P: NDArray) -> tuple[NDArray, float]:
+        R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
+        size = np.linalg.norm(F.T @ P) + np.linalg.norm(P @ BB @ P) + 2.0 * np.linalg.norm(X)
+        return R, float(np.linalg.norm(R) / size)
+
+    S: _Schur | None = None
     with np.errstate(all='ignore'):
-        for _ in range(NEWTON_STEPS):
-            R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
-            P = _sym(P + sla.solve_continuous_lyapunov((F - BB @ P).T, -R))
-    R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
-    size = np.linalg.norm(F.T @ P) + np.linalg.norm(P @ BB @ P) + 2.0 * np.linalg.norm(X)
-    if not np.all(np.isfinite(P)) or np.linalg.norm(R) > NEWTON_RESIDUAL * size:
+        try:
+            for step in range(NEWTON_STEPS):
+                R, relative = residual(P)
+                if step > 0 and relative <= NEWTON_FLOOR:
+                    break
+                S = _Schur(F - BB @ P)
+                P = _sym(P + S.lyap(-R, transpose=True))
+                S = None
+        except (ValueError, np.linalg.LinAlgError):
+            return None   # a non-finite or singular step: no Newton solution from this start
+        R, relative = residual(P)
+    if not relative <= NEWTON_RESIDUAL:
         return None
     try:
         np.linalg.cholesky(P)
     except np.linalg.LinAlgError:
         return None
-    # The stabilizing solution, not another one: F - BB P must be Hurwitz (Item 1).
-    if np.max(np.linalg.eigvals(F - BB @ P).real) >= 0.0:
-        return None
-    return P
+    # The stabilizing solution, not another one: F - BB P must be Hurwitz (Item 1). With
+    # P > 0 it is when (F - BB P)^T P + P (F - BB P) = -(P BB P + 2 X) + R < 0, which holds
+    # when 2 X - ||R||_F I > 0 (||R||_2 <= ||R||_F); else the eigenvalues decide.
+    try:
+        np.linalg.cholesky(2.0 * X - np.linalg.norm(R) * np.eye(X.shape[0]))
+    except np.linalg.LinAlgError:
+        S = _Schur(F - BB @ P)
+        if S.max_real_eigenvalue() >= 0.0:
+            return None
+    return P, S
 
 
 def _inverse_spd(W: NDArray) -> NDArray:
@@ -170,24 +234,31 @@ def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
     Should the steps not converge, the Schur-method Riccati solver decides. The derivatives
     come from the differentiated equations (proof of Item 6).
     """
-    n, m = Bt.shape
-    I = np.eye(n)  # noqa: E741  (I: the identity, as in the paper's formulas)
+    m = Bt.shape[1]
     BB = Bt @ Bt.T
-    X = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At - 0.5 * I, -BB)))
-    F = At + 0.5 * I
+    X = _inverse_spd(_sym(_Schur(At).lyap(-BB, shift=-0.5)))
+    F = At + 0.5 * np.eye(At.shape[0])
+    # Y's equation (matrix At + BB X + I/2) and dX's (its transpose shifted by -I) share a
+    # Schur form.
+    SM = _Schur(At + BB @ X)
+    solved = None
     try:
-        Y = _inverse_spd(_sym(sla.solve_continuous_lyapunov(At + BB @ X + 0.5 * I, BB)))
-        P = _newton_are(F, BB, X, _sym(Y - X))
+        Y = _inverse_spd(_sym(SM.lyap(BB, shift=0.5)))
+        solved = _newton_are(F, BB, X, _sym(Y - X))
     except np.linalg.LinAlgError:
-        P = None  # Y^-1 not numerically positive definite: no start for the Newton steps
-    if P is None:
+        pass   # Y^-1 not numerically positive definite: no start for the Newton steps
+    S: _Schur | None = None
+    if solved is None:
         P = _sym(sla.solve_continuous_are(F, Bt, 2.0 * X, np.eye(m)))
+    else:
+        P, S = solved
     if not derivatives:
         return X, P, None, None
-    F = At + BB @ X - 0.5 * I
-    dX = _sym(sla.solve_continuous_lyapunov(F.T, X))
-    Ac = At - BB @ P + 0.5 * I
-    dP = _sym(sla.solve_continuous_lyapunov(Ac.T, -(P + 2.0 * X) - 2.0 * dX))
+    S = S or _Schur(F - BB @ P)
+    # (At + BB X - I/2)^T dX + dX (At + BB X - I/2) = X, and with Ac = At - BB P + I/2:
+    # Ac^T dP + dP Ac = -(P + 2 X) - 2 dX.
+    dX = _sym(SM.lyap(X, shift=-0.5, transpose=True))
+    dP = _sym(S.lyap(-(P + 2.0 * X) - 2.0 * dX, transpose=True))
     return X, P, dX, dP
 
 
