@@ -48,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from ptstab_ros import protocol, spinning
 from ptstab_ros.core.design import Design
-from ptstab_ros.core.laws import make_law, StatusEvaluator
+from ptstab_ros.core.laws import make_law, StatusEvaluator, StepEvaluator
 from ptstab_ros.core.params import certified_from_params, DESIGN_PARAMETERS
 from ptstab_ros.core.system import DesignError
 from ptstab_ros.protocol import (
@@ -117,12 +117,13 @@ _NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta', 'sample_tim
 class _Maneuver:
     """The frozen snapshot one state callback reads: design, law, status table, eta, record."""
 
-    __slots__ = ('design', 'law', 'status', 'eta', 'record', 'certificate', 'sample_ns')
+    __slots__ = ('design', 'law', 'status', 'step', 'eta', 'record', 'certificate', 'sample_ns')
 
     def __init__(self, design: Design, law: Any, eta: float, certificate: Any = None) -> None:
         self.design = design
         self.law = law
         self.status = StatusEvaluator(design)
+        self.step = StepEvaluator(law, self.status)   # law and status in one table evaluation
         self.eta = eta
         self.certificate = certificate
         self.record = DesignRecord.of_design(
@@ -145,6 +146,7 @@ class _Maneuver:
         """Return the same design and tables with the law at another eta."""
         new = copy.copy(self)
         new.law, new.eta = make_law(self.design, eta), eta
+        new.step = StepEvaluator(new.law, new.status)
         new.record = self.record.replace(eta=eta)
         return new
 
@@ -623,7 +625,7 @@ class ControllerNode(LifecycleNode):
         if stopped:
             self._effort[:] = 0.0
         else:
-            u, U = snap.law(t, x)
+            u, U = snap.step(t, x)
             if not math.isfinite(u.sum()):
                 c['nonfinite_inputs'] += 1
                 self.get_logger().error(f'law gave non-finite u = {u.tolist()} at t = {t:g}; '
@@ -640,14 +642,16 @@ class ControllerNode(LifecycleNode):
         status = self._status
         if stopped:
             status[3:] = 0.0
+            gamma, V = snap.status(t, x)
         else:
-            saturated = bool(np.any(np.abs(U) > self._u_max))
+            gamma, V = snap.step.status(x)   # the row of the law's t: no second table look-up
+            saturated = bool((np.abs(U) > self._u_max).any())
             c['saturated_steps'] += saturated
             status[3] = saturated
             status[4:] = U
             self.phase = 'running' if t < snap.design.T_c else 'frozen'
         status[0] = t
-        status[1], status[2] = snap.status(t, x)
+        status[1], status[2] = gamma, V
         self._status_out.set_stamp(sec, nanosec)
         self._status_pub.publish(self._status_out.data())
         if self._stale_episode:

@@ -175,3 +175,38 @@ def test_status_evaluator_matches_design(d1):
         assert V == pytest.approx(
             8 * d1.gamma_bar(t) * x @ P_exact(d1.gamma_bar(t)) @ x, rel=1e-10
         )
+
+
+@pytest.mark.parametrize('name', LAWS)
+def test_step_evaluator_equals_law_and_status(name):
+    """
+    The controller's step (law, then status at its t) gives what the law and the status give.
+
+    Reference: the two separate evaluations (the ones check and replay recompute); the table
+    laws' fused path, song2017 the two calls. Times before 0, in the schedule, at and after T_c
+    and T; a two-input plant for the table laws.
+    """
+    from ptstab_ros.core.laws import StatusEvaluator, StepEvaluator
+    if name == 'song2017':
+        plant = {'A': [[0.0, 1.0], [0.0, 0.0]], 'B': [[0.0], [1.0]]}
+    else:   # two oscillators, two inputs (zhou2020 needs eigenvalues on the imaginary axis)
+        plant = {'A': [[0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 2.0],
+                       [0.0, 0.0, -2.0, 0.0]],
+                 'B': [[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.3, 1.0]]}
+    d = design(**plant, omega=Ball(1.0), law=name)
+    law, status = make_law(d, 1.5), StatusEvaluator(d)
+    step = StepEvaluator(law, status)
+    assert step._fused == (name != 'song2017')
+    rng = np.random.default_rng(7)
+    times = [-1.0, 0.0, 1e-9, d.T_c - 1e-6, d.T_c, d.T, d.T + 5.0]
+    times += list(rng.uniform(0.0, d.T_c, 200))
+    for t in times:
+        x = rng.standard_normal(d.n) * 10.0 ** rng.uniform(-3, 1)
+        u, U = step(t, x)
+        gamma, V = step.status(x)
+        u_ref, U_ref = law(t, x)
+        gamma_ref, V_ref = status(t, x)
+        np.testing.assert_allclose(U, U_ref, rtol=1e-13, atol=1e-15 * np.abs(U_ref).max())
+        np.testing.assert_allclose(u, u_ref, rtol=1e-13, atol=1e-15 * np.abs(u_ref).max())
+        assert gamma == pytest.approx(gamma_ref, rel=1e-14)
+        assert V == pytest.approx(V_ref, rel=1e-13)

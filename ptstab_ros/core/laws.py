@@ -19,8 +19,8 @@ from .system import DesignError, LinearSystem
 if TYPE_CHECKING:  # the design imports the laws (each LawDesign names its law class)
     from .design import Design
 
-__all__ = ['Law', 'XieZhouLaw', 'Zhou2020Law', 'Song2017Law', 'StatusEvaluator', 'make_law',
-           'naive_law', 'check_eta']
+__all__ = ['Law', 'XieZhouLaw', 'Zhou2020Law', 'Song2017Law', 'StatusEvaluator', 'StepEvaluator',
+           'make_law', 'naive_law', 'check_eta']
 
 
 def check_eta(eta: float) -> float:
@@ -262,3 +262,73 @@ class StatusEvaluator:
             gamma, Pw = float(row[0]), row[1:]
         xx = np.multiply.outer(x, x)[self._iu]
         return gamma, self._factor * gamma * float(np.dot(Pw, xx))
+
+
+class StepEvaluator:
+    """
+    One control step in two calls: ``step(t, x) -> (u, U)``, then ``step.status(x) -> (gamma, V)``.
+
+    Equal to ``law(t, x)`` and ``status(t, x)`` (a StatusEvaluator of the law's design) at the t
+    of the last call. For the table laws (xie_zhou, zhou2020) the gain, gamma and P tables
+    share their pieces, so one Chebyshev basis and one product with the pieces' joined
+    coefficients give all three: the input comes first (the controller sends it before its
+    bookkeeping), V after from the same row. Other laws (song2017) call the two.
+    """
+
+    def __init__(self, law: Law, status: StatusEvaluator) -> None:
+        self.law, self._status = law, status
+        self._t = 0.0
+        self._fused = (isinstance(law, _TableLaw) and law._deg == status._deg
+                       and list(law._breaks) == list(status._breaks))
+        if not self._fused or not isinstance(law, _TableLaw):
+            return
+        self.T, self.T_c = law.T, law.T_c
+        self._breaks = status._breaks
+        self._deg = status._deg
+        self._split = 1 + status._Pc.size
+        self._coefs = [np.ascontiguousarray(np.concatenate([s, k], axis=1))
+                       for s, k in zip(status._coefs, law._coefs)]
+        self._shape = (law.m, law.n)
+        self._c, self.u_max = law._c, law.u_max
+        self._factor = status._factor
+        self._iu = status._iu
+        self._frozen = (law._K_c, status.gamma_c, status._Pc)
+        row0 = self._row(math.log(self.T))
+        self._start = (law._K_0, float(row0[0]), row0[1:self._split])
+        self._gamma, self._Pw = self._start[1:]
+
+    def _row(self, s: float) -> NDArray:
+        b = self._breaks
+        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
+        lo, hi = b[i], b[i + 1]
+        x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
+        basis = [1.0, x]
+        x2 = x + x
+        for _ in range(self._deg - 1):
+            basis.append(x2 * basis[-1] - basis[-2])
+        return np.dot(basis, self._coefs[i])
+
+    def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
+        """Return (u, U), as ``law(t, x)``; keep gamma_bar(t) and P's row for :meth:`status`."""
+        self._t = t
+        if not self._fused:
+            return self.law(t, x)
+        if t >= self.T_c:
+            K, self._gamma, self._Pw = self._frozen
+        elif t <= 0.0:
+            K, self._gamma, self._Pw = self._start
+        else:
+            row = self._row(log(self.T - t))
+            split = self._split
+            K, self._gamma, self._Pw = (row[split:].reshape(self._shape), float(row[0]),
+                                        row[1:split])
+        U = self._c * (K @ x)
+        return np.minimum(np.maximum(U, -self.u_max), self.u_max), U
+
+    def status(self, x: NDArray) -> tuple[float, float]:
+        """Return gamma_bar(t) and V(t, x) at the t of the last call, as the StatusEvaluator."""
+        if not self._fused:
+            return self._status(self._t, x)
+        gamma = self._gamma
+        xx = np.multiply.outer(x, x)[self._iu]
+        return gamma, self._factor * gamma * float(np.dot(self._Pw, xx))
