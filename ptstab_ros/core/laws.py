@@ -218,6 +218,18 @@ def naive_law(design: Design):
     return law
 
 
+def _table_row(breaks: list[float], degree: int, coefs: list[NDArray], s: float) -> NDArray:
+    """Row of a piecewise Chebyshev table at s (clamped to its piece), by the recurrence."""
+    i = min(max(bisect_right(breaks, s) - 1, 0), len(breaks) - 2)
+    lo, hi = breaks[i], breaks[i + 1]
+    x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
+    basis = [1.0, x]
+    x2 = x + x
+    for _ in range(degree - 1):
+        basis.append(x2 * basis[-1] - basis[-2])
+    return np.dot(basis, coefs[i])
+
+
 class StatusEvaluator:
     """
     (gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
@@ -244,15 +256,7 @@ class StatusEvaluator:
         self._row0 = self._row(math.log(self.T))
 
     def _row(self, s: float) -> NDArray:
-        b = self._breaks
-        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
-        lo, hi = b[i], b[i + 1]
-        x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
-        basis = [1.0, x]
-        x2 = x + x
-        for _ in range(self._deg - 1):
-            basis.append(x2 * basis[-1] - basis[-2])
-        return np.dot(basis, self._coefs[i])
+        return _table_row(self._breaks, self._deg, self._coefs, s)
 
     def __call__(self, t: float, x: NDArray) -> tuple[float, float]:
         if t >= self.T_c:
@@ -298,15 +302,7 @@ class StepEvaluator:
         self._gamma, self._Pw = self._start[1:]
 
     def _row(self, s: float) -> NDArray:
-        b = self._breaks
-        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
-        lo, hi = b[i], b[i + 1]
-        x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
-        basis = [1.0, x]
-        x2 = x + x
-        for _ in range(self._deg - 1):
-            basis.append(x2 * basis[-1] - basis[-2])
-        return np.dot(basis, self._coefs[i])
+        return _table_row(self._breaks, self._deg, self._coefs, s)
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         """Return (u, U), as ``law(t, x)``; keep gamma_bar(t) and P's row for :meth:`status`."""
