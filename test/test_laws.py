@@ -196,7 +196,7 @@ def test_step_evaluator_equals_law_and_status(name):
     d = design(**plant, omega=Ball(1.0), law=name)
     law, status = make_law(d, 1.5), StatusEvaluator(d)
     step = StepEvaluator(law, status)
-    assert step._fused == (name != 'song2017')
+    assert (step._table_law is not None) == (name != 'song2017')   # the fused path
     rng = np.random.default_rng(7)
     times = [-1.0, 0.0, 1e-9, d.T_c - 1e-6, d.T_c, d.T, d.T + 5.0]
     times += list(rng.uniform(0.0, d.T_c, 200))

@@ -107,9 +107,12 @@ class _TableLaw(Law):
         return np.dot(basis, self._coefs[i]).reshape(self.m, self.n)
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
-        U = self._c * (self.gain(t) @ x)
-        u = np.minimum(np.maximum(U, -self.u_max), self.u_max)
-        return u, U
+        return self.inputs(self.gain(t), x)
+
+    def inputs(self, K: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+        """(u, U) for the gain K = B_n^T P: U = c K x, u = U clipped to +-u_max."""
+        U = self._c * (K @ x)
+        return np.minimum(np.maximum(U, -self.u_max), self.u_max), U
 
 
 class XieZhouLaw(_TableLaw):
@@ -264,8 +267,12 @@ class StatusEvaluator:
         else:
             row = self._row0 if t <= 0.0 else self._row(log(self.T - t))
             gamma, Pw = float(row[0]), row[1:]
+        return gamma, self.level(gamma, Pw, x)
+
+    def level(self, gamma: float, Pw: NDArray, x: NDArray) -> float:
+        """V = level_factor n gamma x^T P x from P's weighted upper triangle Pw (a table row)."""
         xx = np.multiply.outer(x, x)[self._iu]
-        return gamma, self._factor * gamma * float(np.dot(Pw, xx))
+        return self._factor * gamma * float(np.dot(Pw, xx))
 
 
 class StepEvaluator:
@@ -282,23 +289,22 @@ class StepEvaluator:
     def __init__(self, law: Law, status: StatusEvaluator) -> None:
         self.law, self._status = law, status
         self._t = 0.0
-        self._fused = (isinstance(law, _TableLaw) and law._deg == status._deg
-                       and list(law._breaks) == list(status._breaks))
-        if not self._fused or not isinstance(law, _TableLaw):
+        table = law if isinstance(law, _TableLaw) else None
+        if table is not None and (table._deg != status._deg
+                                  or list(table._breaks) != list(status._breaks)):
+            table = None   # tables of other pieces: the two calls
+        self._table_law = table
+        if table is None:
             return
-        self.T, self.T_c = law.T, law.T_c
+        self.T, self.T_c = table.T, table.T_c
         self._breaks = status._breaks
         self._deg = status._deg
         self._split = 1 + status._Pc.size
         self._coefs = [np.ascontiguousarray(np.concatenate([s, k], axis=1))
-                       for s, k in zip(status._coefs, law._coefs)]
-        self._shape = (law.m, law.n)
-        self._c, self.u_max = law._c, law.u_max
-        self._factor = status._factor
-        self._iu = status._iu
-        self._frozen = (law._K_c, status.gamma_c, status._Pc)
-        row0 = self._row(math.log(self.T))
-        self._start = (law._K_0, float(row0[0]), row0[1:self._split])
+                       for s, k in zip(status._coefs, table._coefs)]
+        self._shape = (table.m, table.n)
+        self._frozen = (table._K_c, status.gamma_c, status._Pc)
+        self._start = (table._K_0, float(status._row0[0]), status._row0[1:])
         self._gamma, self._Pw = self._start[1:]
 
     def _row(self, s: float) -> NDArray:
@@ -307,7 +313,8 @@ class StepEvaluator:
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         """Return (u, U), as ``law(t, x)``; keep gamma_bar(t) and P's row for :meth:`status`."""
         self._t = t
-        if not self._fused:
+        law = self._table_law
+        if law is None:
             return self.law(t, x)
         if t >= self.T_c:
             K, self._gamma, self._Pw = self._frozen
@@ -318,13 +325,10 @@ class StepEvaluator:
             split = self._split
             K, self._gamma, self._Pw = (row[split:].reshape(self._shape), float(row[0]),
                                         row[1:split])
-        U = self._c * (K @ x)
-        return np.minimum(np.maximum(U, -self.u_max), self.u_max), U
+        return law.inputs(K, x)
 
     def status(self, x: NDArray) -> tuple[float, float]:
         """Return gamma_bar(t) and V(t, x) at the t of the last call, as the StatusEvaluator."""
-        if not self._fused:
+        if self._table_law is None:
             return self._status(self._t, x)
-        gamma = self._gamma
-        xx = np.multiply.outer(x, x)[self._iu]
-        return gamma, self._factor * gamma * float(np.dot(self._Pw, xx))
+        return self._gamma, self._status.level(self._gamma, self._Pw, x)

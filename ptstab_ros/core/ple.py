@@ -165,8 +165,8 @@ def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray
 
     One step, and a second when the first leaves a relative residual above NEWTON_FLOOR. None
     unless the result is positive definite, stabilizing, with a residual at rounding level.
-    The Schur form of the closed loop F - BB P at the result is returned when a step made it
-    (it serves the derivative's Lyapunov equation), else None.
+    The Schur form of the closed loop F - BB P at the result is returned when the Hurwitz check
+    needed it (it serves the derivative's Lyapunov equation), else None.
     """
     def residual(P: NDArray) -> tuple[NDArray, float]:
         R = F.T @ P + P @ F - P @ BB @ P + 2.0 * X
@@ -180,9 +180,7 @@ def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray
                 R, relative = residual(P)
                 if step > 0 and relative <= NEWTON_FLOOR:
                     break
-                S = _Schur(F - BB @ P)
-                P = _sym(P + S.lyap(-R, transpose=True))
-                S = None
+                P = _sym(P + _Schur(F - BB @ P).lyap(-R, transpose=True))
         except (ValueError, np.linalg.LinAlgError):
             return None   # a non-finite or singular step: no Newton solution from this start
         R, relative = residual(P)
