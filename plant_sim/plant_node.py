@@ -12,7 +12,11 @@ Modes:
   lockstep  x_{k+1} is computed only when the input stamped t_k arrives (deterministic,
             faster than real time); t_k = k * dt counted in integer nanoseconds.
   realtime  wall-clock timer at 1/dt; the latest input is held; an input older than
-            ``input_timeout`` is replaced by zero (a stale tick).
+            ``input_timeout`` is replaced by zero (a stale tick). The simulated time follows
+            the wall clock: x_k is the state at t_0 + k * dt, t_0 the first tick's time, and a
+            tick that comes late (a loaded host, a stalled process) first integrates every
+            period it missed with the held input, as the physical plant would have moved on
+            (counted as ``late``); only the newest state is published.
 """
 from __future__ import annotations
 
@@ -89,11 +93,13 @@ class PlantNode(Node):
         self.nonfinite = 0        # inputs with NaN/inf, never integrated
         self.malformed = 0        # inputs with the wrong number of efforts
         self.clipped = 0          # inputs with some |u_i| > u_max
-        self.waiting = 0          # realtime ticks before the first input (u = 0)
-        self.stale = 0            # realtime ticks after it whose input was too old (u = 0)
+        self.waiting = 0          # realtime periods before the first input (u = 0)
+        self.stale = 0            # realtime periods after it whose input was too old (u = 0)
+        self.late = 0             # realtime periods integrated without a tick of their own
         self.resends = 0          # lockstep re-publications of an unanswered state
 
         self._k = 0
+        self._t0_ns = 0           # stamp of x_0: 0 in lockstep, the first tick's in realtime
         self._x = np.empty(self.n + self.m)        # [x; u], so one mat-vec does a step
         self._x[:self.n] = self._x0
         self._u = self._x[self.n:]
@@ -157,7 +163,8 @@ class PlantNode(Node):
             floating_point_range=[FloatingPointRange(from_value=1e-9, to_value=3600.0)]))
         self.declare_parameter('mode', 'lockstep', _descriptor(
             'lockstep (simulated time, waits for the input of each sample, publishes '
-            '/clock) or realtime (wall-clock timer, latest input held).', read_only=True))
+            '/clock) or realtime (wall-clock timer, latest input held, late ticks integrate '
+            'the periods they missed).', read_only=True))
         self.declare_parameter('min_subscribers', 1, _descriptor(
             "Lockstep: subscribers of 'state' to wait for before the first state (2: the "
             'controller and a recorder, so that a recorder matched late misses nothing).',
@@ -268,7 +275,7 @@ class PlantNode(Node):
 
     # ---------------------------------------------------------------- stepping
     def _set_stamp(self) -> None:
-        self._put_stamp(*divmod(self._k * self.dt_ns, NS_PER_S))
+        self._put_stamp(*divmod(self._t0_ns + self._k * self.dt_ns, NS_PER_S))
 
     def _put_stamp(self, sec: int, nanosec: int) -> None:
         self._stamp = (sec, nanosec)
@@ -293,8 +300,12 @@ class PlantNode(Node):
         self._k += 1
         self.steps += 1
 
+    def _stop_k(self) -> int:
+        """Return the first sample index at or after stop_time."""
+        return -(-round(self.stop_time * NS_PER_S) // self.dt_ns)
+
     def _stop_reached(self) -> bool:
-        return self.stop_time > 0 and self._k * self.dt_ns >= round(self.stop_time * NS_PER_S)
+        return self.stop_time > 0 and self._k >= self._stop_k()
 
     def _load_input(self, effort: array.array) -> bool:
         """Copy a checked, clipped input into u; False (and counted) if it is unusable."""
@@ -378,21 +389,32 @@ class PlantNode(Node):
         if self._final_deadline is not None:
             self._poll_final()
             return
+        now_ns = self.get_clock().now().nanoseconds
         if self._started:
+            # The period grid of the wall clock: the samples due by now (at least the next
+            # one; rounding absorbs the timer's jitter), up to stop_time.
+            due = max(self._k + 1, round((now_ns - self._t0_ns) / self.dt_ns))
+            if self.stop_time > 0:
+                due = min(due, max(self._k + 1, self._stop_k()))
+            periods = due - self._k
+            self.late += periods - 1
             if self._latest_u_time == -math.inf:
-                self.waiting += 1          # no controller yet: the open loop, u = 0
+                self.waiting += periods    # no controller yet: the open loop, u = 0
                 self._u[:] = 0.0
             elif time.monotonic() - self._latest_u_time > self.input_timeout:
-                self.stale += 1
+                self.stale += periods
                 self.get_logger().warning(
                     'input: none within input_timeout; integrating u = 0',
                     throttle_duration_sec=WARN_THROTTLE)
                 self._u[:] = 0.0
             else:
                 self._u[:] = self._latest_u
-            self._step()
-        self._started = True
-        self._put_stamp(*self.get_clock().now().seconds_nanoseconds())
+            for _ in range(periods):
+                self._step()
+        else:
+            self._started = True
+            self._t0_ns = now_ns
+        self._set_stamp()
         self._publish_state()
         if self._stop_reached():
             self._finish()
@@ -400,6 +422,8 @@ class PlantNode(Node):
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self._k = 0
+        if not self.lockstep:
+            self._t0_ns = self.get_clock().now().nanoseconds  # the grid restarts with x0
         self._x[:self.n] = self._x0
         self._position[:] = self._x0
         self._set_stamp()
@@ -421,7 +445,7 @@ class PlantNode(Node):
         return (f'plant summary: steps={self.steps} t={self._k * self.dt_ns / NS_PER_S:g} '
                 f'dropped={self.dropped} nonfinite={self.nonfinite} '
                 f'malformed={self.malformed} clipped={self.clipped} waiting={self.waiting} '
-                f'stale={self.stale} '
+                f'stale={self.stale} late={self.late} '
                 f'resends={self.resends} wall={wall:.3f}s steps_per_s={rate}')
 
 

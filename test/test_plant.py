@@ -233,6 +233,34 @@ def test_realtime_runs_to_stop_time_and_counts_ticks_without_input(node_env):
     assert summary_count(result.stderr + result.stdout, 'stale') == 0
 
 
+def test_realtime_time_follows_the_wall_clock_through_a_stall(node_env):
+    """
+    A plant process stopped for 0.5 s integrates the periods it missed when it resumes.
+
+    The simulated time stays on the wall clock's grid (t_0 + k * dt), as a physical plant's
+    would, instead of falling behind by the stall (the code before counted one step per tick
+    and ended 0.5 s late). 0.5 s at dt = 0.01 is 50 periods; the tick that ends the stall
+    integrates them (``late`` = periods without a tick of their own, at least 49 - 1 for the
+    timer's rounding).
+    """
+    import signal
+    import time
+    with NodeProcess('plant', plant_args('mode:=realtime', 'stop_time:=2.0'),
+                     node_env) as plant:
+        deadline = time.monotonic() + 60.0
+        while 'realtime plant' not in plant.output() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        plant.proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.5)
+        plant.proc.send_signal(signal.SIGCONT)
+        assert plant.wait(60.0) == 0, plant.output()
+        log = plant.output()
+    assert summary_count(log, 'steps') == 200, log
+    assert summary_count(log, 'waiting') == 200, log
+    assert summary_count(log, 'late') >= 48, log
+
+
 def test_topics_are_relative_and_clock_absolute(ros, node_env):
     """In namespace /sim the loop runs on /sim/state and /sim/input; /clock stays global."""
     peer = LockstepPeer(ros, constant(0.0), namespace='/sim')

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-Two hosts: controller and realtime plant in two network namespaces joined by a veth pair.
+Two hosts: controller and plant in two network namespaces joined by a veth pair.
 
 Topology (created and removed by the test, root only): namespace A holds the controller and
 a small diagnostics/state reader, namespace B the plant; veth A 10.213.0.1/24 <-> veth B
@@ -10,6 +10,13 @@ Discovery: ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET works with Fast DDS in Jazzy ove
 (multicast discovery on the veth, no multicast route needed; found by trying). LOCALHOST
 would not cross it. The veth byte counters show the user data goes over UDP between the
 namespaces, not through shared memory: cutting the link stops the loop.
+
+The loop runs in lockstep, so what it computes does not depend on the host's speed: every
+state the reader gets is compared with the in-process sampled simulation (core.simulate at the
+same dt). A realtime 500 Hz loop of this design needs every answer within its period near T
+(at 100 Hz the sampled loop itself ends at 7e-2 ||x(0)||); on a loaded 2-core host it missed
+that (CI, once: 1.7e-2 ||x(0)||), which says nothing about the network. The realtime loop and
+its faults are tested on one host (test_robustness.py, section 4).
 """
 from __future__ import annotations
 
@@ -23,6 +30,7 @@ import time
 from typing import Iterator
 
 import numpy as np
+from ptstab_ros.core.simulate import simulate
 import pytest
 import rosproc
 from rosproc import NodeProcess
@@ -186,9 +194,13 @@ class Lines:
 
 def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(namespaces,
                                                                            domain_id, tmp_path):
+    dt = 0.002
     design = make_design(DOUBLE_INTEGRATOR)
-    params = write_params(tmp_path / 'di.yaml', **{**DOUBLE_INTEGRATOR, 'dt': 0.002,
-                                                   'mode': 'realtime', 'stop_time': 0.0})
+    x0 = np.array(DOUBLE_INTEGRATOR['x0'])
+    # Reference (independent of ROS and the network): the sampled loop in-process.
+    sim = simulate(design, x0, dt=dt, t_end=design.T)
+    params = write_params(tmp_path / 'di.yaml', **{**DOUBLE_INTEGRATOR, 'dt': dt,
+                                                   'mode': 'lockstep', 'stop_time': 0.0})
     env = rosproc.child_env(domain_id, {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
                                         'ROS_LOG_DIR': str(tmp_path / 'log')})
     ns = namespaces
@@ -201,20 +213,23 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
         reader = Lines(reader_proc)
         rx_start = ns.rx_bytes()
         try:
-            started = reader.wait(lambda d: d['kind'] == 'design' and d['maneuver_start'] > 0,
+            started = reader.wait(lambda d: d['kind'] == 'design' and d['maneuver_start'] >= 0,
                                   STARTUP_TIMEOUT, 'maneuver start')
         except AssertionError as exc:
             raise AssertionError(f'{exc}\nplant:\n{plant.output()}\ncontroller:\n'
                                  f'{controller.output()}') from None
         start_ns = round(started['maneuver_start'] * NS)
-        # Converged by T on the maneuver clock, as on one host.
-        reader.wait(lambda d: d['kind'] == 'state' and d['stamp'] >= start_ns + design.T * NS,
-                    design.T + 30.0, 'a state after T')
-        states = reader.of('state')
-        x0 = np.array(min(states, key=lambda d: abs(d['stamp'] - start_ns))['x'])
-        x_T = np.array(min(states, key=lambda d: abs(d['stamp'] - start_ns - design.T * NS))
-                       ['x'])
-        ratio = np.linalg.norm(x_T) / np.linalg.norm(x0)
+        assert start_ns == 0, started  # lockstep: the maneuver starts at x_0, t = 0
+        # The loop's state at every stamp the reader got up to T, against the reference.
+        reader.wait(lambda d: d['kind'] == 'state' and d['stamp'] >= design.T * NS,
+                    STARTUP_TIMEOUT + 10 * design.T, 'a state after T')
+        dt_ns = round(dt * NS)
+        got = [(d['stamp'] // dt_ns, np.array(d['x'])) for d in reader.of('state')
+               if d['stamp'] <= design.T * NS]
+        assert got, 'the reader got no state before T'
+        error = max(np.linalg.norm(x - sim.x[k]) for k, x in got) / np.linalg.norm(x0)
+        k_last, x_last = got[-1]
+        ratio = np.linalg.norm(x_last) / np.linalg.norm(x0)
         rx = ns.rx_bytes() - rx_start
 
         # Cut the link for 1 s: the controller goes stale, the loop comes back.
@@ -235,14 +250,18 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
                          and d['phase'] == 'stale']
         for proc in (plant, controller, reader_proc):
             assert proc.returncode is None, proc.output()
-        print(f'\ntwo hosts (SUBNET discovery over veth, {rx / 1e6:.1f} MB received by '
-              f'namespace A until T): ||x(T)|| = {np.linalg.norm(x_T):.2e} = {ratio:.1e} '
-              f'||x(0)||; link cut 1 s: stale_events {stale_before} -> '
-              f'{stale["stale_events"]}, {len(stale_reports)} STALE reports, loop back '
-              f'{back["time"] - restored:.1f} s after the link ({back["phase"]}), '
+        print(f'\ntwo hosts (SUBNET discovery over veth, lockstep, {rx / 1e6:.1f} MB received '
+              f'by namespace A until T): {len(got)} states read up to T differ from the '
+              f'in-process sampled loop by <= {error:.1e} ||x(0)||; ||x({k_last * dt:g})|| = '
+              f'{ratio:.1e} ||x(0)|| (reference at T: '
+              f'{sim.metrics["x_norm_T_rel"]:.1e}); link cut 1 s: stale_events '
+              f'{stale_before} -> {stale["stale_events"]}, {len(stale_reports)} STALE reports, '
+              f'loop back {back["time"] - restored:.1f} s after the link ({back["phase"]}), '
               f'{len(states_after)} reader samples after it')
         assert rx > 100_000, 'no user data crossed the veth'
-        assert ratio <= 1e-3, ratio
+        assert error <= 1e-9, error
+        assert k_last * dt >= design.T - 0.1, k_last  # the reader has states up to T
+        assert ratio <= 1e-6, ratio
         assert stale['time'] - cut < 1.0 + 1.5, 'stale reported too late'
         assert states_after, 'no states after the link came back'
 
