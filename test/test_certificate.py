@@ -148,6 +148,31 @@ def test_retimed_equals_a_fresh_design(paper):
     assert again.spec.to_dict() == fresh.spec.to_dict()
 
 
+@pytest.mark.slow
+def test_retimed_with_the_same_T_fits_only_the_new_last_pieces(paper):
+    # Reference: Design built from the spec with the same T and the new T_c, bit for bit. The
+    # certificate's choice of T_c (certified_design) retimes with the same T: the pieces above
+    # the new T_c come from the base design's table instead of being fitted again.
+    calls = []
+    copy = paper.retimed(paper.T, paper.T_c)   # a copy whose calls are counted
+    fit_row = copy._gain_row
+    copy._gain_row = lambda t: calls.append(t) or fit_row(t)
+    for T_c in (paper.T_c - 0.04, paper.T_c - 1.0):
+        calls.clear()
+        again = copy.retimed(paper.T, T_c)
+        fresh = Design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, T=paper.T, T_c=T_c))
+        assert again.run_table.breaks == fresh.run_table.breaks
+        assert np.array_equal(again.run_table.coefs, fresh.run_table.coefs)
+        assert np.array_equal(again.P_table.coefs, fresh.P_table.coefs)
+        assert np.array_equal(again.K_c, fresh.K_c) and again.gamma_c == fresh.gamma_c
+        # Only rows of the new last piece, [ln(T - T_c), the lowest break of the grid laid
+        # from ln T down in steps of RUN_PIECE_WIDTH = 0.5 above it], and the row at T_c.
+        lo, hi = math.log(paper.T - T_c), math.log(paper.T)
+        top = hi - (math.ceil((hi - lo) / 0.5 - 1e-9) - 1) * 0.5
+        assert calls and all(math.log(paper.T - t) <= top + 1e-12 for t in calls), calls
+        assert len(calls) < fresh.run_table.segments * (fresh.run_table.degree + 1) / 2
+
+
 def _sampled_runs(design, X0, dt, t_end):
     """Batched ZOH runs of the law (independent of the certificate code): V at every sample."""
     from ptstab_ros.core.laws import make_law

@@ -234,9 +234,10 @@ PSI_MIN_WIDTH = 1e-12
 # above the plant's own rate rho_ref.
 ZHOU_TOP = 1e4
 ZHOU_GRID = 61
-# Initial pieces of the run table: equal width RUN_PIECE_WIDTH in s = ln(T - t) (the entries
-# change by a bounded factor per piece, see _build_run_table); a piece is never refined below
-# RUN_MIN_WIDTH in s.
+# Initial pieces of the run table: width RUN_PIECE_WIDTH in s = ln(T - t) (the entries change
+# by a bounded factor per piece, see _build_run_table), laid from s = ln T down, so designs
+# that differ only in T_c share all but their last pieces (Design.retimed reuses them); a piece
+# is never refined below RUN_MIN_WIDTH in s.
 RUN_PIECE_WIDTH = 0.5
 RUN_MIN_WIDTH = 1e-9
 # max_sample_time: doubling from DT_START up to DT_LIMIT, then DT_BISECTIONS halvings, which
@@ -650,6 +651,7 @@ class Design:
             raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
         self.gamma_c = self.gamma_of_t(self.T_c)
         self._step = 'the run-stage table of B^T P(gamma_bar(t))'
+        self._run_pieces: dict[tuple[float, float, float], PiecewiseChebyshev] = {}
         self._build_run_table()
 
     def _gamma0(self, spec: DesignSpec) -> tuple[float, float]:
@@ -723,13 +725,15 @@ class Design:
         iu = np.triu_indices(self.n)
         return np.concatenate([[g], K.ravel(), P[iu], Kb.ravel(), Pb[iu]])
 
-    def _table_breaks(self, lo: float, hi: float, count: int) -> list[float]:
+    def _table_breaks(self, lo: float, hi: float) -> list[float]:
         """
-        Equal pieces in s, plus a break where P changes frame (NestedPLE: gamma_switch).
+        Pieces of RUN_PIECE_WIDTH from hi down to lo, plus a break where P changes frame.
 
-        The two frames agree only to their rounding, which would stall the refinement there.
+        The frame switch (NestedPLE: gamma_switch): the two frames agree only to their
+        rounding, which would stall the refinement there.
         """
-        breaks = set(np.linspace(lo, hi, count + 1).tolist())
+        count = max(1, int(math.ceil((hi - lo) / RUN_PIECE_WIDTH - 1e-9)))
+        breaks = {hi - k * RUN_PIECE_WIDTH for k in range(count)} | {lo}
         for switch in self.method.frame_switches():
             if self.gamma0 < switch < self.gamma_c:
                 breaks.add(math.log(self.T - self.t_of_gamma(switch)))
@@ -746,7 +750,6 @@ class Design:
         n, m = self.n, self.m
         nk = m * n
         lo, hi = math.log(self.T - self.T_c), math.log(self.T)
-        count = max(2, int(math.ceil((hi - lo) / RUN_PIECE_WIDTH)))
         iu = np.triu_indices(n)
         diag = np.nonzero(iu[0] == iu[1])[0]
         nv = 1 + nk + iu[0].size
@@ -767,10 +770,24 @@ class Design:
             scale = np.maximum(own, floor)
             # The bounds jump where the frame changes; they are not interpolated (scale 0).
             return np.hstack([scale, np.zeros_like(vals[:, nv:])])
-        full = PiecewiseChebyshev.fit(
-            lambda s: self._gain_row(self.T - math.exp(s)), lo, hi, degree=TABLE_DEGREE,
-            tol=self.GAIN_TOL, column_scale=natural_scale, min_width=RUN_MIN_WIDTH,
-            initial=self._table_breaks(lo, hi, count))
+        # Each initial piece is refined on its own (as one fit over all of them would), so a
+        # piece a design with the same T already fitted (Design.retimed: another T_c) is the
+        # same series; it is taken from the cache the copies share.
+        breaks = self._table_breaks(lo, hi)
+        parts = []
+        for a, b in zip(breaks[:-1], breaks[1:]):
+            key = (self.T, a, b)
+            part = self._run_pieces.get(key)
+            if part is None:
+                part = PiecewiseChebyshev.fit(
+                    lambda s: self._gain_row(self.T - math.exp(s)), a, b,
+                    degree=TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
+                    min_width=RUN_MIN_WIDTH)
+                self._run_pieces[key] = part
+            parts.append(part)
+        full = PiecewiseChebyshev([breaks[0]] + [x for part in parts for x in part.breaks[1:]],
+                                  np.concatenate([part.coefs for part in parts]))
+        full.tail = max(part.tail for part in parts)
         full = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :nv])
         self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
         self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
@@ -820,7 +837,9 @@ class Design:
 
         P(gamma), gamma0, delta_c, f and T_f do not depend on T, so the result equals
         Design(spec with T, T_c, eta) at a fraction of its cost (used by the certificate's
-        choice of T_c and T, ptstab_ros.core.certificate).
+        choice of T_c and T, ptstab_ros.core.certificate). With the same T, the table's pieces
+        this design (or another copy) already fitted are reused: only the pieces near the new
+        T_c are fitted.
         """
         import copy
         T, T_c = float(T), float(T_c)
