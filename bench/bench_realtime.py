@@ -4,7 +4,9 @@ Realtime mode at 500 Hz for 30 s: control-period jitter (p50/p99) and missed dea
 
 Plant (realtime, dt = 2 ms, wall-clock timer), controller and recorder as three processes on
 the paper example; the recorded MCAP gives, per sample k,
-- the period: stamp(x_k) - stamp(x_(k-1)) (the plant's clock at each tick) minus dt;
+- the period: the recorder's receive time of x_k minus that of x_(k-1) (the plant's tick
+  period as it reaches the other processes; the stamps are on the plant's t_0 + k dt grid,
+  a late tick integrates the periods it missed: `late` in the plant's summary);
 - the controller's answer time: receive time of u_k - receive time of x_k at the recorder;
 - a missed deadline: u_k not received before x_(k+1) was published (the plant then holds the
   previous input for that sample).
@@ -70,7 +72,7 @@ def run(seconds: float, dt: float, run_dir: Path, sample_time: float = 0.0) -> d
     os.close(lock)
     # skip the first second (discovery of the recorder, first answers)
     keep = state_ns >= state_ns[0] + 1_000_000_000
-    period = np.diff(state_ns)[keep[1:]] * 1e-9
+    period = np.diff(state_log)[keep[1:]] * 1e-9
     jitter = np.abs(period - dt) * 1e6
     answer = dict(zip(input_ns.tolist(), input_log.tolist()))
     latency, missed = [], 0
@@ -85,7 +87,7 @@ def run(seconds: float, dt: float, run_dir: Path, sample_time: float = 0.0) -> d
 
     def count(name: str) -> int:
         return int(plant_log.split(f' {name}=')[1].split()[0]) if f' {name}=' in plant_log else -1
-    waiting, stale = count('waiting'), count('stale')
+    waiting, stale, late = count('waiting'), count('stale'), count('late')
     return {
         'samples': int(ks.size),
         'period_p50_us': float(np.median(period) * 1e6),
@@ -97,6 +99,7 @@ def run(seconds: float, dt: float, run_dir: Path, sample_time: float = 0.0) -> d
         'missed': missed,
         'plant_waiting_ticks': waiting,
         'plant_stale_ticks': stale,
+        'plant_late_periods': late,
     }
 
 
@@ -106,12 +109,13 @@ def table(r: dict, seconds: float, dt: float) -> str:
         f"{r['samples']} samples after the first second", '',
         '| period p50 [us] | jitter p50 [us] | jitter p99 [us] | jitter max [us] |'
         ' answer p50 [us] | answer p99 [us] | missed deadlines |'
-        ' plant ticks before the first input | plant ticks with a stale input |',
-        '|---|---|---|---|---|---|---|---|---|',
+        ' plant periods before the first input | plant periods with a stale input |'
+        ' plant periods without a tick (late) |',
+        '|---|---|---|---|---|---|---|---|---|---|',
         f"| {r['period_p50_us']:.0f} | {r['jitter_p50_us']:.0f} | {r['jitter_p99_us']:.0f} |"
         f" {r['jitter_max_us']:.0f} | {r['answer_p50_us']:.0f} | {r['answer_p99_us']:.0f} |"
         f" {r['missed']} of {r['samples'] - 1} | {r['plant_waiting_ticks']} |"
-        f" {r['plant_stale_ticks']} |"])
+        f" {r['plant_stale_ticks']} | {r['plant_late_periods']} |"])
 
 
 def main() -> None:
