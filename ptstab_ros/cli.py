@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 import json
 import os
 from pathlib import Path
@@ -191,7 +190,7 @@ def _reproduce_case(D: int, gamma0: float, A, B):
     x0 = (D / 2.0) * np.array([1.0, -1.0, 1.0, -1.0])
     ours = simulate(d, x0, t_end=d.T + 1.0)
     # Song et al.'s law on the same design (same gamma0, T, T_c): its own design record.
-    song = simulate(Design(replace(d.spec, law='song2017')), x0)
+    song = simulate(d.with_law('song2017'), x0)
     return d, ours, song
 
 

@@ -143,6 +143,34 @@ def test_song2017_matches_appendix_c(d1):
         assert law(t, x)[1][0] == pytest.approx(song_appendix_c(t, x, d1.T), rel=1e-12)
 
 
+def test_with_law_equals_a_fresh_design_of_the_other_law(d1):
+    # Reference: the design built from the spec with the other law (what `ptstab reproduce`
+    # did before it moved the xie_zhou design to song2017 with Design.with_law).
+    fresh = design(A=A, B=B, omega=Ball(1.0), gamma0=d1.spec.gamma0, law='song2017')
+    moved = d1.with_law('song2017')
+    assert moved.law == moved.spec.law == 'song2017' and d1.law == 'xie_zhou'
+    assert moved.spec.to_dict() == fresh.spec.to_dict()
+    for key in ('gamma0', 'delta_c', 'T_f', 'T', 'T_c', 'gamma_c', 'schedule'):
+        assert getattr(moved, key) == getattr(fresh, key), key
+    assert np.array_equal(moved.run_table.coefs, fresh.run_table.coefs)
+    rng = np.random.default_rng(3)
+    for name, a, b in (('song2017', moved, fresh), ('xie_zhou', moved.with_law('xie_zhou'), d1)):
+        law_a, law_b = make_law(a), make_law(b)
+        assert law_a.name == law_b.name == name
+        for t in (0.0, 10.0, 40.0, 63.0, 63.7):
+            x = rng.standard_normal(4)
+            assert np.array_equal(law_a(t, x)[1], law_b(t, x)[1]), (name, t)
+    # A law on another design (zhou2020: its own P0) is designed anew, and the check of the
+    # plant runs for the moved law as for a fresh design.
+    di = {'A': [[0.0, 1.0], [0.0, 0.0]], 'B': [[0.0], [1.0]], 'omega': Ball(1.0)}
+    zhou = design(**di).with_law('zhou2020')
+    assert zhou.T_f == design(**di, law='zhou2020').T_f != design(**di).T_f
+    A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
+    B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
+    with pytest.raises(DesignError, match='song2017 applies to single-input'):
+        design(A=A2, B=B2, omega=Ball(1.0)).with_law('song2017')
+
+
 def test_song2017_refused_outside_controller_form():
     A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
     B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])

@@ -569,6 +569,9 @@ class Zhou2020Design(LawDesign):
 LAW_DESIGNS: dict[str, type[LawDesign]] = {
     cls.name: cls for cls in (NestedPLEDesign, Zhou2020Design, Song2017Design)}
 LAWS = tuple(LAW_DESIGNS)
+# The law designs that differ from NestedPLEDesign only in the law's check and gain factor
+# (Song2017Design adds no state): Design.with_law moves between them without a new design.
+NESTED_PLE_LAWS = (NestedPLEDesign, Song2017Design)
 
 
 # --- the design ------------------------------------------------------------------------------
@@ -830,6 +833,30 @@ class Design:
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if self.sampled_spectral_radius(mid, eta) < 1.0 else (lo, mid)
         return lo
+
+    def with_law(self, law: str) -> 'Design':
+        """
+        Return Design(spec with another law), reusing what the two designs share.
+
+        The laws designed on this paper's nested PLEs (xie_zhou, and song2017: Song et al.
+        compared on the same gamma0, T and T_c) share P(gamma), gamma0, delta_c, T_f and the
+        run table; only the law's own check of the plant and its gain factor differ, so the
+        result is this design with the other law's method (`ptstab reproduce` compares the
+        two). Any other pair is designed anew.
+        """
+        import copy
+        check_names(law, LAWS, 'law')
+        target = LAW_DESIGNS[law]
+        if not (type(self.method) in NESTED_PLE_LAWS and target in NESTED_PLE_LAWS):
+            return Design(replace(self.spec, law=law))
+        method = object.__new__(target)
+        method.__dict__.update(self.method.__dict__)
+        method.check()
+        new = copy.copy(self)
+        new.spec = replace(self.spec, law=law)
+        new.method, new.law = method, law
+        new.schedule = method.schedule(new.spec.schedule)
+        return new
 
     def retimed(self, T: float, T_c: float, eta: float | None = None) -> 'Design':
         """
