@@ -2,6 +2,7 @@
 """The certified design: gamma0 from the initial set, delta_c, f(gamma), T_f, T, T_c, gamma_c."""
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 import json
 import math
@@ -788,13 +789,11 @@ class Design:
                     min_width=RUN_MIN_WIDTH)
                 self._run_pieces[key] = part
             parts.append(part)
-        full = PiecewiseChebyshev([breaks[0]] + [x for part in parts for x in part.breaks[1:]],
-                                  np.concatenate([part.coefs for part in parts]))
-        full.tail = max(part.tail for part in parts)
-        full = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :nv])
-        self.run_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, :1 + nk])
-        self.P_table = PiecewiseChebyshev(full.breaks, full.coefs[:, :, 1 + nk:])
-        self.run_table.tail = self.P_table.tail = full.tail
+        joined = [breaks[0]] + [x for part in parts for x in part.breaks[1:]]
+        coefs = np.concatenate([part.coefs[:, :, :nv] for part in parts])
+        self.run_table = PiecewiseChebyshev(joined, coefs[:, :, :1 + nk])
+        self.P_table = PiecewiseChebyshev(joined, coefs[:, :, 1 + nk:])
+        self.run_table.tail = self.P_table.tail = max(part.tail for part in parts)
         row = self._gain_row(self.T_c)
         self.K_c = row[1:1 + nk].reshape(m, n)
         Pc = np.zeros((n, n))
@@ -844,7 +843,6 @@ class Design:
         result is this design with the other law's method (`ptstab reproduce` compares the
         two). Any other pair is designed anew.
         """
-        import copy
         check_names(law, LAWS, 'law')
         target = LAW_DESIGNS[law]
         if not (type(self.method) in NESTED_PLE_LAWS and target in NESTED_PLE_LAWS):
@@ -868,7 +866,6 @@ class Design:
         this design (or another copy) already fitted are reused: only the pieces near the new
         T_c are fitted.
         """
-        import copy
         T, T_c = float(T), float(T_c)
         spec = replace(self.spec, T=T, T_c=T_c, eta=self.eta if eta is None else check_eta(eta))
         if not (np.isfinite(T) and T > self.bound):
