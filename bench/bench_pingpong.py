@@ -4,7 +4,10 @@ Lock-step loop rate: bare rclpy ping-pong vs the plant against an echo controlle
 
 Both use the plant's message types and QoS: sensor_msgs/JointState with n positions one way,
 JointState with one effort back, reliable keep-last 10, between two processes on
-localhost. Prints a Markdown table with the median of --runs runs.
+localhost. Prints a Markdown table with the median of --runs runs. The bare ping-pong runs
+twice: with rclpy's SingleThreadedExecutor on both sides (the baseline), and with the
+package's own wait loop (ptstab_ros.spinning.Dispatcher, which the plant, controller and
+recorder run) on both sides.
 
     python bench/bench_pingpong.py [--round-trips 5000] [--runs 3]
     python bench/bench_pingpong.py --controller config/paper_example.yaml
@@ -38,12 +41,17 @@ def qos():
     return QOS
 
 
-def echo(sub_topic: str, pub_topic: str) -> None:
+def echo(sub_topic: str, pub_topic: str, dispatcher: bool = False) -> None:
     """Answer each JointState on `sub_topic` with effort [0.0], same stamp, on `pub_topic`."""
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from sensor_msgs.msg import JointState
-    rclpy.init()
+
+    from ptstab_ros import spinning
+    if dispatcher:
+        spinning.init()
+    else:
+        rclpy.init()
     node = rclpy.create_node('bench_echo')
     answer = JointState(name=['u1'], effort=[0.0])
     pub = node.create_publisher(JointState, pub_topic, qos())
@@ -54,7 +62,10 @@ def echo(sub_topic: str, pub_topic: str) -> None:
 
     node.create_subscription(JointState, sub_topic, on_msg, qos())
     try:
-        rclpy.spin(node)
+        if dispatcher:
+            spinning.spin(node)
+        else:
+            rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -62,12 +73,14 @@ def echo(sub_topic: str, pub_topic: str) -> None:
         rclpy.try_shutdown()
 
 
-def ping(round_trips: int, env: dict[str, str]) -> float:
-    """Round trips/s of this process against an echo subprocess (callback-driven, no timers)."""
+def ping(round_trips: int, env: dict[str, str], dispatcher: bool = False) -> float:
+    """Round trips/s of this process against an echo subprocess (callback-driven)."""
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from sensor_msgs.msg import JointState
+
+    from ptstab_ros.spinning import Dispatcher
     context = Context()
     rclpy.init(context=context, domain_id=int(env['ROS_DOMAIN_ID']))
     node = rclpy.create_node('bench_ping', context=context)
@@ -91,20 +104,30 @@ def ping(round_trips: int, env: dict[str, str]) -> float:
             return
         send()
 
+    def resend() -> None:
+        if not state['t1'] and time.monotonic() - state['last'] > 0.5:
+            send()   # first ping lost before the echo's publisher matched
+
     sub = node.create_subscription(JointState, 'pong', on_pong, qos())
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)
-    with rosproc.NodeProcess(ECHO, ['ping', 'pong'], env) as proc:
+    loop = Dispatcher(node, executor) if dispatcher else None
+    command = ECHO + (['--dispatcher'] if dispatcher else [])
+    with rosproc.NodeProcess(command, ['ping', 'pong'], env) as proc:
         deadline = time.monotonic() + 60
         while not (pub.get_subscription_count() and sub.get_publisher_count()):
             executor.spin_once(timeout_sec=0.05)
             assert time.monotonic() < deadline, proc.output()
+        node.create_timer(0.25, resend)
         send()
         while not state['t1']:
-            executor.spin_once(timeout_sec=0.1)
-            if time.monotonic() - state['last'] > 0.5:
-                send()   # first ping lost before the echo's publisher matched
+            if loop is not None:
+                loop.spin_once(lambda: bool(state['t1']))
+            else:
+                executor.spin_once()
             assert time.monotonic() < deadline, proc.output()
+    if loop is not None:
+        loop.destroy()
     executor.shutdown()
     node.destroy_node()
     context.try_shutdown()
@@ -139,16 +162,19 @@ def main(argv: list[str] | None = None) -> int:
                         help='also run the plant against `controller` with this params file')
     parser.add_argument('--role', choices=['bench', 'echo'], default='bench',
                         help=argparse.SUPPRESS)
+    parser.add_argument('--dispatcher', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('topics', nargs='*', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role == 'echo':
-        echo(args.topics[0], args.topics[1])
+        echo(args.topics[0], args.topics[1], args.dispatcher)
         return 0
 
     domain = rosproc.allocate_domain_id()
     env = rosproc.child_env(domain)
-    rows = [('bare rclpy ping-pong (round trips/s)',
+    rows = [('bare rclpy ping-pong, SingleThreadedExecutor (round trips/s)',
              lambda: ping(args.round_trips, env)),
+            ('bare rclpy ping-pong, spinning.Dispatcher (round trips/s)',
+             lambda: ping(args.round_trips, env, dispatcher=True)),
             ('plant lockstep vs echo controller (steps/s)',
              lambda: plant_rate(args.round_trips, env))]
     if args.controller:
@@ -161,8 +187,8 @@ def main(argv: list[str] | None = None) -> int:
             runs[i].append(measure())
     results = [(label, statistics.median(r), r) for (label, _), r in zip(rows, runs)]
     base = results[0][1]
-    print(f'\n{args.round_trips} round trips, median of {args.runs} runs '
-          f'(rclpy SingleThreadedExecutor on both sides)\n')
+    print(f'\n{args.round_trips} round trips, median of {args.runs} runs; "vs bare": against '
+          'the first row\n')
     print('| loop | rate /s | vs bare | runs |')
     print('| --- | ---: | ---: | --- |')
     for label, median, values in results:

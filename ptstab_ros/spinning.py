@@ -12,21 +12,36 @@ blocks on that pipe wakes the executor's wait (C code, where no Python handler c
 spin loop then ends and the node finishes through its normal path (summary, file finished) with
 the context still valid. The executor waits without a timeout, as ``rclpy.spin`` does: a timeout
 would create an rcl timer at every wait, a cost on the lockstep hot path.
+
+The wait itself is :class:`Dispatcher`'s. rclpy 7.1's executor builds a new wait set in Python
+at every wake-up (an ExitStack entry, a handle and a readiness scan for each of a node's
+services, timers and event handlers: 14 services and 2 timers on the controller) and wraps each
+callback in a Task. A node's traffic is its subscriptions (and a realtime plant's timer), so
+the dispatcher keeps one wait set of all the node's entities, runs ready subscriptions and
+timers itself, and hands anything else that is ready (a service request, a QoS event) to
+rclpy's executor, which runs it as ``spin_once`` would.
 """
 
 from __future__ import annotations
 
+from contextlib import ExitStack
+import operator
 import os
 import signal
 import threading
-from typing import Callable, Iterable
+from typing import Any, Callable, Iterable
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import (ConditionReachedException, ExternalShutdownException,
+                             ShutdownException, SingleThreadedExecutor, TimeoutException)
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
 
-__all__ = ['StopSignals', 'drop_parameter_events_handlers', 'init', 'spin']
+__all__ = ['Dispatcher', 'StopSignals', 'drop_parameter_events_handlers', 'init', 'spin']
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -109,21 +124,185 @@ def drop_parameter_events_handlers(node: Node) -> int:
     return dropped
 
 
+class Dispatcher:
+    """
+    Wait on all of a node's entities; run subscriptions and timers here, the rest through rclpy.
+
+    The wait set is built once and kept while the node has the same entities (checked by
+    identity after every callback run here; a service or event callback, run by rclpy's
+    executor, always lets it go: a lifecycle transition creates and destroys entities). The
+    node's handles are held while it is kept (rclpy defers their destruction). Callbacks must
+    be plain functions (not coroutines). ``wake()`` ends a wait from any thread.
+    """
+
+    _KINDS = ('subscription', 'guard_condition', 'timer', 'client', 'service', 'event')
+
+    def __init__(self, node: Node, executor: SingleThreadedExecutor) -> None:
+        self._node = node
+        self._executor = executor
+        self._guard = GuardCondition(None, None, context=node.context)
+        self._held: ExitStack | None = None
+        self._entities: tuple[Any, ...] = ()
+        self._wait_set: Any = None
+        self._adders: list[tuple[Callable[[Any], None], Any]] = []
+        self._subscriptions: list[tuple[int, Subscription]] = []
+        self._timers: list[tuple[int, Any]] = []
+        self._waitables: list[Any] = []
+        node.context.on_shutdown(self.wake)
+
+    def wake(self) -> None:
+        """End the current (or the next) wait (nothing once destroyed)."""
+        try:
+            self._guard.trigger()
+        except InvalidHandle:
+            pass
+
+    def _current(self) -> tuple[Any, ...]:
+        node = self._node
+        return (*node.subscriptions, *node.timers, *node.clients, *node.services, *node.guards,
+                *node.waitables)
+
+    def _unchanged(self) -> bool:
+        now = self._current()
+        return len(now) == len(self._entities) and all(map(operator.is_, now, self._entities))
+
+    def _build(self) -> None:
+        node = self._node
+        held = ExitStack()
+        counts = dict.fromkeys(self._KINDS, 0)
+        adders: list[tuple[Callable[[Any], None], Any]] = []
+
+        def hold(kind: str, handle: Any) -> bool:
+            try:
+                held.enter_context(handle)
+            except InvalidHandle:      # destroyed: not waited on
+                return False
+            adders.append((kind, handle))
+            counts[kind] += 1
+            return True
+
+        subscriptions = [(sub.handle.pointer, sub) for sub in node.subscriptions
+                         if hold('subscription', sub.handle)]
+        timers = [(tmr.handle.pointer, tmr) for tmr in node.timers if hold('timer', tmr.handle)]
+        for kind, entities in (('client', node.clients), ('service', node.services),
+                               ('guard_condition', node.guards)):
+            for entity in entities:
+                hold(kind, entity.handle)
+        hold('guard_condition', self._guard.handle)
+        waitables = []
+        for waitable in node.waitables:
+            try:
+                held.enter_context(waitable)
+            except InvalidHandle:
+                continue
+            waitables.append(waitable)
+            number = waitable.get_num_entities()
+            for kind, count in zip(self._KINDS, (
+                    number.num_subscriptions, number.num_guard_conditions, number.num_timers,
+                    number.num_clients, number.num_services, number.num_events)):
+                counts[kind] += count
+        held.enter_context(node.context.handle)
+        wait_set = _rclpy.WaitSet(*(counts[kind] for kind in self._KINDS), node.context.handle)
+        self._adders = [(getattr(wait_set, f'add_{kind}'), handle) for kind, handle in adders]
+        self._entities = self._current()
+        self._subscriptions, self._timers, self._waitables = subscriptions, timers, waitables
+        self._wait_set = wait_set
+        self._held = held
+
+    def release(self) -> None:
+        """Let go of the wait set and the node's handles (rebuilt at the next wait)."""
+        held, self._held = self._held, None
+        self._wait_set = None
+        self._entities = ()
+        self._adders, self._subscriptions, self._timers, self._waitables = [], [], [], []
+        if held is not None:
+            held.close()
+
+    def spin_once(self, done: Callable[[], bool] = lambda: False) -> None:
+        """Wait for work and run what is ready: subscriptions and timers until `done()`."""
+        if self._held is None:
+            self._build()
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for add, handle in self._adders:
+            add(handle)
+        for waitable in self._waitables:
+            waitable.add_to_wait_set(wait_set)
+        wait_set.wait(-1)
+        if not self._node.context.ok():
+            return
+        subs = wait_set.get_ready_entities('subscription')
+        timers = wait_set.get_ready_entities('timer')
+        guards = wait_set.get_ready_entities('guard_condition')
+        # Anything else ready (a service request, a client's response, an event, a guard of
+        # the node's) goes to rclpy's executor, which finds it again in its own wait.
+        others = (len(guards) > (self._guard.handle.pointer in guards)
+                  or wait_set.get_ready_entities('service')
+                  or wait_set.get_ready_entities('client')
+                  or any(waitable.is_ready(wait_set) for waitable in self._waitables))
+        ran = 0
+        for pointer, tmr in self._timers:
+            if pointer in timers and tmr.handle.is_timer_ready():
+                tmr.handle.call_timer()
+                tmr.callback()
+                ran += 1
+                if done():
+                    return
+        for pointer, sub in self._subscriptions:
+            if pointer in subs:
+                ran += 1
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is not None:
+                    if sub._callback_type is Subscription.CallbackType.MessageOnly:
+                        sub.callback(taken[0])
+                    else:
+                        sub.callback(*taken)
+                if done():
+                    return
+        others = others or ran < len(subs) + len(timers)   # a waitable's own entities
+        if others or (ran and not self._unchanged()):
+            self.release()
+        if others:
+            self.drain(done)
+
+    def drain(self, done: Callable[[], bool] = lambda: False) -> None:
+        """Run, through rclpy's executor, every callback that is ready now (no waiting)."""
+        executor = self._executor
+        while not done():
+            try:
+                handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=0)
+            except (TimeoutException, ShutdownException, ConditionReachedException):
+                return
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+            handler.result()
+
+    def destroy(self) -> None:
+        """Release the wait set and destroy the wake guard."""
+        self.release()
+        self._guard.destroy()
+
+
 def spin(node: Node, done: Callable[[], bool] = lambda: False) -> int | None:
     """
     Run the node's callbacks until ``done()`` or a stop signal; return that signal or None.
 
     ``done`` is checked after every callback. Afterwards SIGINT and SIGTERM are ignored (see
-    :class:`StopSignals`).
+    :class:`StopSignals`). An external shutdown of the context ends the loop too.
     """
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
-    stop = StopSignals(executor.wake)
+    dispatcher = Dispatcher(node, executor)
+    stop = StopSignals(dispatcher.wake)
     try:
-        while stop.received is None and not done():
-            executor.spin_once()
+        while stop.received is None and not done() and node.context.ok():
+            dispatcher.spin_once(done)
+    except ExternalShutdownException:
+        pass
     finally:
         stop.close()
+        dispatcher.destroy()
         executor.remove_node(node)
         executor.shutdown(timeout_sec=0)
     return stop.received

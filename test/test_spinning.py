@@ -57,3 +57,96 @@ def test_only_parameter_events_handlers_are_dropped(ros):
     assert after == mine.event_handlers                       # the node's own one is kept
     assert drop_parameter_events_handlers(node) == 0
     node.destroy_publisher(mine)                              # still destroys cleanly
+
+
+def test_dispatcher_runs_callbacks_and_follows_the_nodes_entities(ros, domain_id):
+    """
+    Subscriptions, timers and a service run; entities made or destroyed by any callback count.
+
+    The dispatcher keeps its wait set while the node's entities stay the same, so each case
+    here would fail on a kept wait set: a subscription created by a service (never waited on),
+    a timer that destroys itself (runs again: its handle is held) and a subscription that
+    destroys itself in its own callback (gets the later messages).
+    """
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from std_msgs.msg import String
+    from std_srvs.srv import Trigger
+
+    from ptstab_ros.spinning import Dispatcher
+    context = Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node('dispatched', context=context)
+    got: dict = {'a': [], 'b': [], 'c': [], 'ticks': 0, 'ticks2': 0}
+    node.create_subscription(String, 'disp_a', lambda m: got['a'].append(m.data), 100)
+
+    def on_add(_request, response):
+        node.create_subscription(String, 'disp_b', lambda m: got['b'].append(m.data), 10)
+        response.success = True
+        return response
+
+    def on_c(msg):
+        got['c'].append(msg.data)
+        node.destroy_subscription(sub_c)
+
+    def tick():
+        got['ticks'] += 1
+        if got['ticks'] == 3:
+            node.destroy_timer(first)
+            node.create_timer(0.01, tick2)
+
+    def tick2():
+        got['ticks2'] += 1
+
+    node.create_service(Trigger, 'disp_add', on_add)
+    sub_c = node.create_subscription(String, 'disp_c', on_c, 10)
+    first = node.create_timer(0.01, tick)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    dispatcher = Dispatcher(node, executor)
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            dispatcher.spin_once(stop.is_set)
+
+    thread = threading.Thread(target=loop, daemon=True)
+    thread.start()
+    try:
+        peer = ros.node('dispatch_peer')
+        pubs = {k: peer.create_publisher(String, f'disp_{k}', 100) for k in 'abc'}
+        client = peer.create_client(Trigger, 'disp_add')
+        assert ros.spin_until(lambda: pubs['a'].get_subscription_count() == 1
+                              and pubs['c'].get_subscription_count() == 1
+                              and client.service_is_ready(), 20.0)
+        for k in range(50):
+            pubs['a'].publish(String(data=str(k)))
+        assert ros.spin_until(lambda: len(got['a']) == 50, 10.0), got['a']
+        assert got['a'] == [str(k) for k in range(50)]
+        future = client.call_async(Trigger.Request())
+        assert ros.spin_until(future.done, 10.0) and future.result().success
+        assert ros.spin_until(lambda: pubs['b'].get_subscription_count() == 1, 20.0)
+        for k in range(5):
+            pubs['b'].publish(String(data=str(k)))
+        assert ros.spin_until(lambda: len(got['b']) == 5, 10.0), got['b']
+        pubs['c'].publish(String(data='first'))
+        assert ros.spin_until(lambda: got['c'], 10.0)
+        for _ in range(3):
+            pubs['c'].publish(String(data='after'))
+        assert ros.spin_until(lambda: got['ticks2'] >= 5, 10.0), got
+        ros.spin_until(lambda: False, 0.3)
+        assert got['c'] == ['first']           # destroyed in its own callback: nothing after
+        assert got['ticks'] == 3               # destroyed by itself: never again
+    finally:
+        stop.set()
+        dispatcher.wake()
+        thread.join(5.0)
+        alive = thread.is_alive()
+        if not alive:
+            dispatcher.destroy()
+            executor.shutdown()
+            node.destroy_node()
+        context.try_shutdown()
+    assert not alive, 'wake() did not end the wait'
