@@ -142,7 +142,7 @@ def plant_rate(round_trips: int, env: dict[str, str],
     plant_args = ['--ros-args', '--params-file', str(params), '-p', 'mode:=lockstep',
                   '-p', f'dt:={dt}', '-p', f'stop_time:={round_trips * dt}']
     if controller_params is None:
-        peer = rosproc.NodeProcess(ECHO, ['state', 'input'], env)
+        peer = rosproc.NodeProcess(ECHO + ['--dispatcher'], ['state', 'input'], env)
     else:
         peer = rosproc.NodeProcess('controller', plant_args, env)
     with peer, rosproc.NodeProcess('plant', plant_args, env) as plant:
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
              lambda: ping(args.round_trips, env)),
             ('bare rclpy ping-pong, spinning.Dispatcher (round trips/s)',
              lambda: ping(args.round_trips, env, dispatcher=True)),
-            ('plant lockstep vs echo controller (steps/s)',
+            ('plant lockstep vs echo controller on the Dispatcher (steps/s)',
              lambda: plant_rate(args.round_trips, env))]
     if args.controller:
         rows.append((f'plant lockstep vs controller {args.controller.name} (steps/s)',
