@@ -95,16 +95,9 @@ class _TableLaw(Law):
             return self._K_c
         if t <= 0.0:
             return self._K_0
-        s = log(self.T - t)   # the table's variable (Design._build_run_table)
-        b = self._breaks
-        i = min(max(bisect_right(b, s) - 1, 0), len(b) - 2)
-        lo, hi = b[i], b[i + 1]
-        x = (2.0 * s - lo - hi) / (hi - lo)
-        basis = [1.0, x]
-        x2 = x + x
-        for _ in range(self._deg - 1):
-            basis.append(x2 * basis[-1] - basis[-2])
-        return np.dot(basis, self._coefs[i]).reshape(self.m, self.n)
+        # s = ln(T - t) is the table's variable (Design._build_run_table)
+        return _table_row(self._breaks, self._deg, self._coefs, log(self.T - t)).reshape(
+            self.m, self.n)
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         return self.inputs(self.gain(t), x)
@@ -180,23 +173,36 @@ class Song2017Law(Law):
         self.k = self.K_GAIN
         self.kj = (np.poly1d([1.0, 2.0]) ** (n - 1)).coeffs[::-1][: n - 1]   # k_1 .. k_(n-1)
         self.u_max = design.system.u_max
-        self.C = [[comb(j, i) for i in range(j + 1)] for j in range(n + 1)]
+        # Appendix C with s = T - t and a_j = prod_{l < j} (N + l)/s (a_0 = 1):
+        #   w_k = mu sum_{i <= k} C(k, i) a_(k-i) x_i (k < n),
+        #   L0 = mu sum_{i < n} C(n, i) a_(n-i) x_i,
+        #   L1 = sum_j k_j w_j,  z = w_(n-1) + sum_j k_j w_(j-1)  (j = 1 .. n-1),
+        #   U2 = (-a^T x - (L0 + L1 + k z)/mu)/b.
+        # mu cancels: with v = M(s) x, M[k, i] = C(k, i) a_(k-i) (rows k = 0..n), the command is
+        # U2 = -(a + g^T M(s)) x / b for the fixed weights g below.
+        k_idx, i_idx = np.meshgrid(np.arange(n + 1), np.arange(n), indexing='ij')
+        lower = i_idx <= k_idx
+        self._binom = np.where(lower, [[comb(k, i) if i <= k else 0 for i in range(n)]
+                                       for k in range(n + 1)], 0.0)
+        self._lag = np.where(lower, k_idx - i_idx, 0)
+        g = np.zeros(n + 1)
+        g[n] = 1.0                       # L0
+        g[1:n] += self.kj                # L1
+        g[n - 1] += self.k               # k z: w_(n-1)
+        g[:n - 1] += self.k * self.kj    # k z: sum_j k_j w_(j-1)
+        self._weights = g
+        self._ratios = np.empty(n + 1)
+        self._ratios[0] = 1.0
+        self._orders = self.N + np.arange(n, dtype=float)
 
     def command(self, t: float, x: NDArray) -> float:
         """U2 of Appendix C at maneuver time t (frozen at T_c)."""
-        n, N, T = self.n, self.N, self.T
-        t = min(t, self.T_c)
-        s = T - t
-        mu = (T / s) ** N
-        a = [1.0]
-        for j in range(1, n + 1):
-            a.append(a[-1] * (N + j - 1) / s)
-        C = self.C
-        w = [mu * sum(C[k][i] * a[k - i] * x[i] for i in range(k + 1)) for k in range(n)]
-        L0 = mu * sum(C[n][i] * a[n - i] * x[i] for i in range(n))
-        L1 = sum(self.kj[j - 1] * w[j] for j in range(1, n))
-        z = w[n - 1] + sum(self.kj[j - 1] * w[j - 1] for j in range(1, n))
-        return (-(self.a @ x) - (L0 + L1 + self.k * z) / mu) / self.b
+        s = self.T - min(t, self.T_c)
+        ratios = self._ratios
+        np.divide(self._orders, s, out=ratios[1:])
+        a = np.cumprod(ratios)
+        M = self._binom * a[self._lag]
+        return float(-((self.a + self._weights @ M) @ x) / self.b)
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         U = np.array([self.command(t, x)])
@@ -221,16 +227,22 @@ def naive_law(design: Design):
     return law
 
 
+# 0, 1, 2, ... : the orders k of the Chebyshev basis T_k(x) = cos(k arccos x), sliced per table.
+_ORDERS = np.arange(65.0)
+
+
 def _table_row(breaks: list[float], degree: int, coefs: list[NDArray], s: float) -> NDArray:
-    """Row of a piecewise Chebyshev table at s (clamped to its piece), by the recurrence."""
+    """
+    Row of a piecewise Chebyshev table at s (clamped to its piece).
+
+    The basis T_0..T_degree at the piece's x in [-1, 1] is cos(k arccos x), one vectorized
+    call (the three-term recurrence in Python took twice as long per call; both are exact to
+    a few ulps of the row's size).
+    """
     i = min(max(bisect_right(breaks, s) - 1, 0), len(breaks) - 2)
     lo, hi = breaks[i], breaks[i + 1]
     x = max(-1.0, min(1.0, (2.0 * s - lo - hi) / (hi - lo)))
-    basis = [1.0, x]
-    x2 = x + x
-    for _ in range(degree - 1):
-        basis.append(x2 * basis[-1] - basis[-2])
-    return np.dot(basis, coefs[i])
+    return np.cos(_ORDERS[:degree + 1] * math.acos(x)) @ coefs[i]
 
 
 class StatusEvaluator:
