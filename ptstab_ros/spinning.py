@@ -240,13 +240,15 @@ class Dispatcher:
                   or wait_set.get_ready_entities('service')
                   or wait_set.get_ready_entities('client')
                   or any(waitable.is_ready(wait_set) for waitable in self._waitables))
+        # After each callback: if it made or destroyed an entity, the rest of this wake-up is
+        # left to the next wait (still ready there), on a wait set of the node as it is now.
         ran = 0
         for pointer, tmr in self._timers:
             if pointer in timers and tmr.handle.is_timer_ready():
                 tmr.handle.call_timer()
                 tmr.callback()
                 ran += 1
-                if done():
+                if done() or self._released_if_changed():
                     return
         for pointer, sub in self._subscriptions:
             if pointer in subs:
@@ -257,13 +259,17 @@ class Dispatcher:
                         sub.callback(taken[0])
                     else:
                         sub.callback(*taken)
-                if done():
+                if done() or self._released_if_changed():
                     return
-        others = others or ran < len(subs) + len(timers)   # a waitable's own entities
-        if others or (ran and not self._unchanged()):
+        if others or ran < len(subs) + len(timers):   # or a waitable's own entities
             self.release()
-        if others:
             self.drain(done)
+
+    def _released_if_changed(self) -> bool:
+        if self._unchanged():
+            return False
+        self.release()
+        return True
 
     def drain(self, done: Callable[[], bool] = lambda: False) -> None:
         """Run, through rclpy's executor, every callback that is ready now (no waiting)."""
