@@ -8,10 +8,10 @@ the main thread. An interrupt that lands inside rclpy's ``Task.__init__`` leaves
 whose ``__del__`` prints a traceback (seen once in CI, in the recorder); one that lands in a
 callback has to be told apart from a real error. Here rclpy installs no handler. Ours only record
 the signal; Python's C-level handler also writes it to a wakeup pipe, and a watcher thread that
-blocks on that pipe wakes the executor's wait (C code, where no Python handler can run). The
-spin loop then ends and the node finishes through its normal path (summary, file finished) with
-the context still valid. The executor waits without a timeout, as ``rclpy.spin`` does: a timeout
-would create an rcl timer at every wait, a cost on the lockstep hot path.
+blocks on that pipe wakes the wait (C code, where no Python handler can run). The spin loop
+then ends and the node finishes through its normal path (summary, file finished) with the
+context still valid. The wait has no timeout, as in ``rclpy.spin``: rclpy's executor would
+create an rcl timer for one at every wait, a cost on the lockstep hot path.
 
 The wait itself is :class:`Dispatcher`'s. rclpy 7.1's executor builds a new wait set in Python
 at every wake-up (an ExitStack entry, a handle and a readiness scan for each of a node's

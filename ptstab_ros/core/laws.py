@@ -180,11 +180,10 @@ class Song2017Law(Law):
         #   U2 = (-a^T x - (L0 + L1 + k z)/mu)/b.
         # mu cancels: with v = M(s) x, M[k, i] = C(k, i) a_(k-i) (rows k = 0..n), the command is
         # U2 = -(a + g^T M(s)) x / b for the fixed weights g below.
+        # comb(k, i) = 0 for i > k, so the lags there (clipped to 0) multiply zeros.
         k_idx, i_idx = np.meshgrid(np.arange(n + 1), np.arange(n), indexing='ij')
-        lower = i_idx <= k_idx
-        self._binom = np.where(lower, [[comb(k, i) if i <= k else 0 for i in range(n)]
-                                       for k in range(n + 1)], 0.0)
-        self._lag = np.where(lower, k_idx - i_idx, 0)
+        self._binom = np.array([[comb(k, i) for i in range(n)] for k in range(n + 1)], float)
+        self._lag = np.maximum(k_idx - i_idx, 0)
         g = np.zeros(n + 1)
         g[n] = 1.0                       # L0
         g[1:n] += self.kj                # L1
