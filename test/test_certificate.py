@@ -9,7 +9,7 @@ import math
 import mpmath as mp
 import numpy as np
 from ptstab_ros.core import certificate as C
-from ptstab_ros.core.design import Ball, Design, DesignSpec
+from ptstab_ros.core.design import Ball, Design, DesignSpec, RUN_PIECE_WIDTH
 from ptstab_ros.core.system import DesignError, zoh
 import pytest
 from scipy.integrate import quad
@@ -166,9 +166,10 @@ def test_retimed_with_the_same_T_fits_only_the_new_last_pieces(paper):
         assert np.array_equal(again.P_table.coefs, fresh.P_table.coefs)
         assert np.array_equal(again.K_c, fresh.K_c) and again.gamma_c == fresh.gamma_c
         # Only rows of the new last piece, [ln(T - T_c), the lowest break of the grid laid
-        # from ln T down in steps of RUN_PIECE_WIDTH = 0.5 above it], and the row at T_c.
+        # from ln T down in steps of RUN_PIECE_WIDTH above it], and the row at T_c.
         lo, hi = math.log(paper.T - T_c), math.log(paper.T)
-        top = hi - (math.ceil((hi - lo) / 0.5 - 1e-9) - 1) * 0.5
+        w = RUN_PIECE_WIDTH
+        top = hi - (math.ceil((hi - lo) / w - 1e-9) - 1) * w
         assert calls and all(math.log(paper.T - t) <= top + 1e-12 for t in calls), calls
         assert len(calls) < fresh.run_table.segments * (fresh.run_table.degree + 1) / 2
 

@@ -206,6 +206,12 @@ SUP_XTOL = 1e-10
 BOUND_SHARE = 1e-2
 # Relative accuracy of the delta/trace tables (coefficient tail of each piece).
 STATS_TOL = 1e-12
+# Initial pieces of the trace tables, whose widths degree 16 resolves to STATS_TOL for most
+# plants (the adaptive fit halves the others; starting from one piece would spend a fit on
+# each coarser level first): in s = ln(u + 1/rho_ref) above gamma0 (_StatsTable), in ln gamma
+# below.
+STATS_PIECE_WIDTH = 1.0
+LOW_PIECE_WIDTH = 2.5
 # Below LOW_GAMMA_FLOOR * rho_ref (and at most LOW_GAMMA_SHARE * gamma0) the supremum search
 # for delta_c uses the limit gamma -> 0 (extrapolated from that range when A has stable or
 # oscillatory modes, whose frame loses about eps/gamma there).
@@ -238,8 +244,13 @@ ZHOU_GRID = 61
 # Initial pieces of the run table: width RUN_PIECE_WIDTH in s = ln(T - t) (the entries change
 # by a bounded factor per piece, see _build_run_table), laid from s = ln T down, so designs
 # that differ only in T_c share all but their last pieces (Design.retimed reuses them); a piece
-# is never refined below RUN_MIN_WIDTH in s.
-RUN_PIECE_WIDTH = 0.5
+# is never refined below RUN_MIN_WIDTH in s. Its pieces have degree RUN_TABLE_DEGREE: on
+# pieces of width 1 degree 24 reaches the accuracy of degree 16 on width 0.5 (the entries are
+# exponentials of bounded rate in s) with 23 rows per unit of s instead of 34; wider pieces
+# would span more decades of each graded entry than the rounding of its largest values leaves
+# accurate at its smallest.
+RUN_PIECE_WIDTH = 1.0
+RUN_TABLE_DEGREE = 24
 RUN_MIN_WIDTH = 1e-9
 # max_sample_time: doubling from DT_START up to DT_LIMIT, then DT_BISECTIONS halvings, which
 # take the bracket below the rounding of a double.
@@ -249,6 +260,12 @@ DT_BISECTIONS = 60
 
 
 # --- helpers ---------------------------------------------------------------------------------
+def _even_pieces(lo: float, hi: float, width: float) -> list[float]:
+    """Return the breaks of equal pieces of [lo, hi], each at most `width` wide."""
+    count = max(1, int(math.ceil((hi - lo) / width - 1e-9)))
+    return [lo + (hi - lo) * k / count for k in range(count)] + [hi]
+
+
 def _largest_admissible(level: Callable[[float], float], limit: float, what: str) -> float:
     """Largest gamma with level(gamma) <= limit; level is increasing in gamma."""
     def phi(v):
@@ -329,6 +346,10 @@ class LawDesign:
         """Gammas where P changes frame: the run table breaks there."""
         return ()
 
+    def schedule_kinks(self) -> tuple[float, ...]:
+        """Gammas where the refined schedule has a kink in a derivative: breaks too."""
+        return ()
+
     def gain_factor(self, eta: float) -> float:
         """C of the law u = sat(-c B^T P(gamma_bar(t)) x)."""
         raise DesignError(f'law {self.name} is not a saturated linear feedback: it has no'
@@ -371,6 +392,11 @@ class NestedPLEDesign(LawDesign):
     def frame_switches(self):
         return () if self.ple.homogeneous else (self.ple.gamma_switch,)
 
+    def schedule_kinks(self):
+        # psi_f = 1 + f/(2n) has a kink where delta-bar_c crosses delta_c, so K'' and the
+        # schedule's second derivative jump there.
+        return tuple(1.0 / u for u in self.psi_kinks if u > 0.0)
+
     def gain_factor(self, eta):
         return 0.5 + eta
 
@@ -384,11 +410,7 @@ class NestedPLEDesign(LawDesign):
         self.gamma0 = gamma0
         step('delta_c (the supremum of delta(gamma) over gamma > 0)')
         self._delta_samples: dict[float, float] = {}
-        # Only the traces set the accuracy: delta (column 0) has kinks, see _delta_c.
-        stats = PiecewiseChebyshev.fit(
-            self._stats_row, 0.0, 1.0 / gamma0, degree=TABLE_DEGREE, tol=STATS_TOL,
-            groups=[slice(1, 2), slice(2, 3)],
-            min_width=TABLE_MIN_WIDTH / gamma0, max_segments=TABLE_MAX_SEGMENTS)
+        stats = _StatsTable.fit(self._stats_row, 1.0 / gamma0, 1.0 / self.ple.rho_ref)
         self.delta_c = self._delta_c()
         self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * gamma0)
         step('T_f (Remark 1)')
@@ -412,20 +434,22 @@ class NestedPLEDesign(LawDesign):
         ple = self.ple
         top = math.log(self.gamma0)
         floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, LOW_GAMMA_SHARE * self.gamma0))
-        limits = [ple.h_stats_at(np.inf).delta]
+        at_inf = ple.h_stats_at(np.inf).delta
+        at_zero = -math.inf
         numerical = (np.linalg.LinAlgError, ValueError, ArithmeticError)
         # Below gamma0 only the reported value of delta_c depends on delta (the schedule runs
         # on gamma >= gamma0): where the small-gamma frame cannot be solved (a badly scaled
         # plant with oscillatory Jordan blocks), the search range is shortened and the range
         # covered is reported as delta_c_floor.
         try:
-            limits.append(ple.h_stats_at(0.0).delta)
+            at_zero = ple.h_stats_at(0.0).delta
         except numerical:
             self.delta_c_floor = math.exp(floor)
         while floor < top:
             try:
                 PiecewiseChebyshev.fit(lambda v: self._stats_at(math.exp(v)), floor, top,
                                        degree=TABLE_DEGREE, tol=STATS_TOL,
+                                       initial=_even_pieces(floor, top, LOW_PIECE_WIDTH),
                                        groups=[slice(1, 2), slice(2, 3)],
                                        min_width=TABLE_MIN_WIDTH * (top - floor),
                                        max_segments=TABLE_MAX_SEGMENTS)
@@ -434,10 +458,19 @@ class NestedPLEDesign(LawDesign):
                 floor = min(top, floor + FLOOR_RETREAT_SHARE * (top - floor)
                             + FLOOR_RETREAT_STEP)
                 self.delta_c_floor = math.exp(floor)
+                at_zero = -math.inf   # the nodes no longer reach down to the limit
         logs = np.log(np.array(sorted(self._delta_samples)))
         vals = np.array([self._delta_samples[g] for g in sorted(self._delta_samples)])
         best = float(np.max(vals))
-        for k in np.argsort(-vals)[:SUP_CANDIDATES]:
+        # One search per peak: the nodes that are local maxima, the SUP_CANDIDATES highest.
+        padded = np.concatenate([[-np.inf], vals, [-np.inf]])
+        peaks = np.nonzero((vals >= padded[:-2]) & (vals >= padded[2:]))[0]
+        # A peak at the end node next to a limit at least as high is delta rising to that
+        # limit, which is then the supremum there: no search (it would close on the end).
+        ends = {0: at_zero, logs.size - 1: at_inf}
+        for k in peaks[np.argsort(-vals[peaks])][:SUP_CANDIDATES]:
+            if ends.get(int(k), -math.inf) >= vals[k]:
+                continue
             lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, logs.size - 1)]
             if hi > lo:
                 def neg_delta(v: float) -> float:
@@ -448,9 +481,9 @@ class NestedPLEDesign(LawDesign):
                 res = minimize_scalar(neg_delta, bounds=(lo, hi), method='bounded',
                                       options={'xatol': SUP_XTOL})
                 best = max(best, -float(res.fun))
-        return float(max([best] + limits))
+        return float(max(best, at_inf, at_zero))
 
-    def _psi_table(self, stats: PiecewiseChebyshev) -> PiecewiseChebyshev:
+    def _psi_table(self, stats: '_StatsTable') -> PiecewiseChebyshev:
         """
         psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0], f = min(delta_c, delta-bar_c).
 
@@ -463,13 +496,14 @@ class NestedPLEDesign(LawDesign):
         # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
         # A crossing counts when the gap changes sign by more than the tables' accuracy (for
         # a homogeneous pair delta-bar_c and delta_c can agree to rounding everywhere).
-        grid = np.linspace(0.0, u0, KINK_GRID * stats.segments + 1)
+        grid = stats.grid(KINK_GRID)
         gap = self._dbar(stats.many(grid)) - self.delta_c
         gap[np.abs(gap) <= KINK_TOL * self.delta_c] = 0.0
         kinks = [brentq(lambda u: self._dbar(stats(u)[None, :])[0] - self.delta_c,
                         grid[i], grid[i + 1], xtol=1e-14)
                  for i in np.nonzero(gap[:-1] * gap[1:] < 0)[0]]
         n = self.n
+        self.psi_kinks = kinks
         return PiecewiseChebyshev.fit(lambda u: 1.0 + self.f(stats(u)[None, :]) / (2 * n),
                                       0.0, u0, degree=TABLE_DEGREE, tol=PSI_TOL,
                                       initial=sorted(set([0.0, u0] + kinks)),
@@ -495,6 +529,51 @@ class NestedPLEDesign(LawDesign):
 
     def K(self, u):
         return float(self._K_table(u)[0])
+
+
+class _StatsTable:
+    """
+    (delta, tr H, tr H^2) on u = 1/gamma in [0, u0], tabulated in s = ln(u + shift).
+
+    shift = 1/rho_ref: the traces are analytic in u near u = 0 (gamma -> inf, the staircase
+    limit) and change on the scale of u itself beyond 1/rho_ref (smooth in ln gamma there), so
+    in s they are smooth on the whole range on pieces of about equal width, where a table in
+    u needs pieces that double in width from u = 0 (for the n = 64 bench system 11 pieces
+    from 21 fits, against 3 to 4 in s). Only the traces set the accuracy: delta (column 0) has
+    kinks where eigenvalues of H cross, see NestedPLEDesign._delta_c.
+    """
+
+    def __init__(self, table: PiecewiseChebyshev, shift: float, u0: float):
+        self.table, self.shift, self.u0 = table, shift, u0
+
+    @classmethod
+    def fit(cls, row: Callable[[float], NDArray], u0: float, shift: float) -> '_StatsTable':
+        lo, hi = math.log(shift), math.log(u0 + shift)
+        table = PiecewiseChebyshev.fit(
+            lambda s: row(max(0.0, math.exp(s) - shift)), lo, hi, degree=TABLE_DEGREE,
+            tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
+            initial=_even_pieces(lo, hi, STATS_PIECE_WIDTH),
+            min_width=TABLE_MIN_WIDTH * (hi - lo), max_segments=TABLE_MAX_SEGMENTS)
+        return cls(table, shift, u0)
+
+    @property
+    def segments(self) -> int:
+        return self.table.segments
+
+    def __call__(self, u: float) -> NDArray:
+        return self.table(math.log(u + self.shift))
+
+    def many(self, u: NDArray) -> NDArray:
+        return self.table.many(np.log(np.asarray(u, float) + self.shift))
+
+    def grid(self, per_segment: int) -> NDArray:
+        """Return u on per_segment equal steps in s of every piece, from 0 to u0."""
+        b = self.table.breaks
+        s = np.concatenate([np.linspace(b[i], b[i + 1], per_segment, endpoint=False)
+                            for i in range(self.segments)] + [[b[-1]]])
+        u = np.clip(np.exp(s) - self.shift, 0.0, self.u0)
+        u[0], u[-1] = 0.0, self.u0
+        return u
 
 
 class Song2017Design(NestedPLEDesign):
@@ -731,14 +810,19 @@ class Design:
 
     def _table_breaks(self, lo: float, hi: float) -> list[float]:
         """
-        Pieces of RUN_PIECE_WIDTH from hi down to lo, plus a break where P changes frame.
+        Pieces of RUN_PIECE_WIDTH from hi down to lo, and breaks where P changes frame or the
+        refined schedule has a kink.
 
         The frame switch (NestedPLE: gamma_switch): the two frames agree only to their
-        rounding, which would stall the refinement there.
+        rounding, which would stall the refinement there. A kink of the schedule (where f =
+        min(delta_c, delta-bar_c) switches branch) would be refined down to RUN_MIN_WIDTH
+        without ever reaching the table's accuracy (for the paper's example 17 fits of one
+        piece, to 1.5e-10).
         """
         count = max(1, int(math.ceil((hi - lo) / RUN_PIECE_WIDTH - 1e-9)))
         breaks = {hi - k * RUN_PIECE_WIDTH for k in range(count)} | {lo}
-        for switch in self.method.frame_switches():
+        kinks = self.method.schedule_kinks() if self.schedule == 'refined' else ()
+        for switch in self.method.frame_switches() + kinks:
             if self.gamma0 < switch < self.gamma_c:
                 breaks.add(math.log(self.T - self.t_of_gamma(switch)))
         return sorted(b for b in breaks if lo <= b <= hi)
@@ -785,7 +869,7 @@ class Design:
             if part is None:
                 part = PiecewiseChebyshev.fit(
                     lambda s: self._gain_row(self.T - math.exp(s)), a, b,
-                    degree=TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
+                    degree=RUN_TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
                     min_width=RUN_MIN_WIDTH)
                 self._run_pieces[key] = part
             parts.append(part)

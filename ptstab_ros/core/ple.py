@@ -382,30 +382,40 @@ def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[in
 
     Agglomerative: the closest two groups (distance of their means relative to the largest
     possible split, CLUSTER_C eps^(1/k) scale for k eigenvalues) merge when the perturbation
-    test says they are parts of one; two groups it keeps apart are not tried again.
+    test says they are parts of one; two groups it keeps apart are not tried again. The
+    pairs are scanned as one array per round (the first closest pair in the order of the
+    groups, as a loop over them would pick it).
     """
     eps = np.finfo(float).eps
     pert = _Perturbed(A, ev, scale)
     groups = [[i] for i in range(ev.size)]
-    apart: set[tuple[tuple[int, ...], tuple[int, ...]]] = set()
-    while True:
-        best = None
-        for ia, a in enumerate(groups):
-            for b in groups[ia + 1:]:
-                if (tuple(a), tuple(b)) in apart:
-                    continue
-                radius = CLUSTER_C * eps ** (1.0 / (len(a) + len(b))) * scale
-                ratio = abs(np.mean(ev[a]) - np.mean(ev[b])) / radius
-                if ratio <= 1.0 and (best is None or ratio < best[0]):
-                    best = (ratio, a, b)
-        if best is None:
-            return groups, pert
-        _, a, b = best
+    means = np.array(ev, dtype=complex)
+    sizes = np.ones(ev.size)
+    # apart[i, j]: groups i and j (as they are now) were tried and kept apart
+    apart = np.zeros((ev.size, ev.size), dtype=bool)
+    upper = np.triu(np.ones((ev.size, ev.size), dtype=bool), 1)
+    while len(groups) > 1:
+        g = len(groups)
+        radius = CLUSTER_C * eps ** (1.0 / (sizes[:, None] + sizes[None, :])) * scale
+        ratio = np.abs(means[:, None] - means[None, :]) / radius
+        ratio[~upper[:g, :g] | apart] = np.inf
+        k = int(np.argmin(ratio))
+        ia, ib = divmod(k, g)
+        if not ratio[ia, ib] <= 1.0:
+            break
+        a, b = groups[ia], groups[ib]
         if pert.joined(a, b):
-            groups.remove(b)
             a.extend(b)
+            del groups[ib]
+            means = np.delete(means, ib)
+            sizes = np.delete(sizes, ib)
+            apart = np.delete(np.delete(apart, ib, axis=0), ib, axis=1)
+            means[ia] = np.mean(ev[a])
+            sizes[ia] = len(a)
+            apart[ia, :] = apart[:, ia] = False
         else:
-            apart.add((tuple(a), tuple(b)))
+            apart[ia, ib] = True
+    return groups, pert
 
 
 def _critical_groups(A: NDArray, ev: NDArray, scale: float) -> list[tuple[float, NDArray]]:
