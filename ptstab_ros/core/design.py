@@ -810,8 +810,7 @@ class Design:
 
     def _table_breaks(self, lo: float, hi: float) -> list[float]:
         """
-        Pieces of RUN_PIECE_WIDTH from hi down to lo, and breaks where P changes frame or the
-        refined schedule has a kink.
+        Pieces of RUN_PIECE_WIDTH from hi down to lo, breaks where P changes frame or gamma kinks.
 
         The frame switch (NestedPLE: gamma_switch): the two frames agree only to their
         rounding, which would stall the refinement there. A kink of the schedule (where f =
