@@ -194,6 +194,24 @@ def _reproduce_case(D: int, gamma0: float, A, B):
     return d, ours, song
 
 
+def _figure_delta(path: str, d) -> str:
+    """Figure 1 from a design of the paper's plant (delta does not depend on D)."""
+    from .plots import plot_delta
+    gam = np.logspace(-3, 4, 400)
+    stats = np.array([[h.delta, h.trace, h.trace_sq]
+                      for h in (d.ple.h_stats(1.0 / g) for g in gam)])
+    return plot_delta(path, gam, stats[:, 0], d.method.f(stats), d.delta_c)
+
+
+def _figure_runs(path: str, runs, labels, song: bool) -> str:
+    """Figure 2 (this paper's law) or 3 (Song et al.'s) from the four runs."""
+    from .plots import plot_responses, plot_song
+    if song:
+        return plot_song(path, runs, labels)
+    return plot_responses(path, runs, labels,
+                          title="This paper's controller, x0 = (D/2)(1, -1, 1, -1)")
+
+
 def cmd_reproduce(args) -> int:
     out_dir = Path(args.out)
     try:
@@ -217,9 +235,18 @@ def cmd_reproduce(args) -> int:
         futures = [pool.submit(_reproduce_case, D, g0, A, B)
                    for D, g0 in zip(PAPER['D'], PAPER['gamma0'])]
         cases = []
+        figures = []
         for fut in futures:
             cases.append(fut.result())
             bar.update(1)
+            if len(cases) == 1:   # Figure 1 needs one design: drawn while the runs go on
+                figures.append(pool.submit(_figure_delta, str(out_dir / FIGURES[0]),
+                                           cases[0][0]))
+        labels = [f'D = {c[0].spec.omega.D:g} (T = {c[0].T:g})' for c in cases]
+        figures += [pool.submit(_figure_runs, str(out_dir / FIGURES[k]),
+                                [c[k] for c in cases], labels, k == 2) for k in (1, 2)]
+        for fig in figures:
+            fig.result()
     designs = [c[0] for c in cases]
     res = {
         'D': PAPER['D'],
@@ -237,7 +264,6 @@ def cmd_reproduce(args) -> int:
         'x_norm_T_rel': [c[1].metrics['x_norm_T_rel'] for c in cases],
     }
     _write_tables(out_dir, res)
-    _write_figures(out_dir, cases)
     (out_dir / 'reproduce.json').write_text(json.dumps(res, indent=1))
     if args.json:
         keys = ('D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
@@ -286,19 +312,6 @@ def _write_tables(out_dir: Path, res: dict) -> None:
         '',
     ]
     (out_dir / 'tables.md').write_text('\n'.join(lines))
-
-
-def _write_figures(out_dir: Path, cases) -> None:
-    from .plots import plot_delta, plot_responses, plot_song
-    d = cases[0][0]
-    gam = np.logspace(-3, 4, 400)
-    stats = np.array([[h.delta, h.trace, h.trace_sq]
-                      for h in (d.ple.h_stats(1.0 / g) for g in gam)])
-    plot_delta(str(out_dir / FIGURES[0]), gam, stats[:, 0], d.method.f(stats), d.delta_c)
-    labels = [f'D = {c[0].spec.omega.D:g} (T = {c[0].T:g})' for c in cases]
-    plot_responses(str(out_dir / FIGURES[1]), [c[1] for c in cases], labels,
-                   title="This paper's controller, x0 = (D/2)(1, -1, 1, -1)")
-    plot_song(str(out_dir / FIGURES[2]), [c[2] for c in cases], labels)
 
 
 def cmd_margin(args) -> int:

@@ -171,6 +171,39 @@ def test_with_law_equals_a_fresh_design_of_the_other_law(d1):
         design(A=A2, B=B2, omega=Ball(1.0)).with_law('song2017')
 
 
+@pytest.mark.parametrize('name', ['xie_zhou', 'song2017', 'zhou2020', 'two_input'])
+def test_gains_at_many_times_equal_the_law_per_call(d1, name):
+    # Reference: the law called at each (t, x) on its own (the table's bisection and scalar
+    # basis, Song's command()); Law.gains + inputs_many (one basis evaluation for all t, as
+    # the offline integrator uses them) must give the same (u, U) to rounding, at times before
+    # 0, on the schedule, at T_c and after T.
+    if name == 'zhou2020':
+        d = design(A=np.array([[0.0, 1.0], [-4.0, 0.0]]), B=np.array([[0.0], [1.0]]),
+                   omega=Ball(1.0), law='zhou2020')
+    elif name == 'two_input':
+        # two double integrators, a rotated pair between them: two inputs
+        Q = np.linalg.qr(np.random.default_rng(1).standard_normal((4, 4)))[0]
+        A2 = np.diag([1.0, 0.0, 1.0], 1)
+        B2 = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+        d = design(A=Q @ A2 @ Q.T, B=Q @ B2, omega=Ball(1.0))
+    else:
+        d = d1 if name == 'xie_zhou' else d1.with_law('song2017')
+    law = make_law(d)
+    rng = np.random.default_rng(5)
+    ts = np.concatenate([[-1.0, 0.0, d.T_c, d.T, d.T + 3.0], rng.uniform(0.0, d.T, 300)])
+    X = 3.0 * rng.standard_normal((ts.size, d.n))
+    G = law.gains(ts)
+    assert G.shape == (ts.size, d.m, d.n)
+    u, U = law.inputs_many(G, X)
+    for k, (t, x) in enumerate(zip(ts, X)):
+        u1, U1 = law(t, x)
+        size = abs(law.scale) * (np.abs(G[k]) @ np.abs(x))
+        assert np.all(np.abs(U[k] - U1) <= 1e-14 * size), (t, U[k], U1)
+        assert np.all(np.abs(u[k] - u1) <= 1e-14 * size), (t, u[k], u1)
+    if law.saturated:
+        assert np.max(np.abs(u)) <= d.system.u_max and np.max(np.abs(U)) > d.system.u_max
+
+
 def test_song2017_refused_outside_controller_form():
     A2 = np.array([[0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1], [0, 0, -1, 0.0]])
     B2 = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])

@@ -114,3 +114,53 @@ def test_ellipsoid_initial_set_other_than_a_ball():
     x0 = np.array([0.0, 0.0, 0.0, 0.25])      # on the boundary x^T Q x = 1
     r = simulate(d, x0)
     assert r.metrics['x_norm_T_rel'] <= 1e-8 and np.all(np.abs(r.u) <= 1.0)
+
+
+@pytest.mark.parametrize('law', ['xie_zhou', 'song2017'])
+def test_batched_integrator_is_scipys_dop853(paper_run, law):
+    # Reference: scipy's own DOP853 (solve_ivp, method='DOP853') on dx/dt = A x + B u(t, x).
+    # simulate's integrator is the same method with the gains of a step taken in one call.
+    # (1) With gain rows that are the same numbers on both sides (Law.gains at one t at a
+    # time), every step and the dense output are bit for bit scipy's: the stepping is the
+    # same; (2) with the batched rows against the law called per stage (its own table
+    # lookup), the solutions agree to the integration tolerance. On a piece with saturation
+    # (t in [0, 8]) and one across T_c.
+    from scipy.integrate import solve_ivp
+    from ptstab_ros.core.laws import make_law
+    from ptstab_ros.core.simulate import _ClosedLoopDOP853
+    d = paper_run[0] if law == 'xie_zhou' else paper_run[0].with_law('song2017')
+    f = make_law(d)
+    A_, B_ = d.system.A, d.system.B
+
+    def row(t):
+        return f.gains(np.array([t]))[0]
+
+    class RowByRow:
+        scale, u_max, saturated = f.scale, f.u_max, f.saturated
+
+        @staticmethod
+        def gains(ts):
+            return np.array([row(t) for t in ts])
+
+    def same_rows(t, y):
+        u = f.scale * (row(t) @ y)
+        if f.saturated:
+            u = np.minimum(np.maximum(u, -f.u_max), f.u_max)
+        return A_ @ y + B_ @ u
+    for (a, b), x in (((0.0, 8.0), 4 * X0), ((d.T_c - 2.0, d.T_c + 0.1), 1e-6 * X0)):
+        opts = {'rtol': 1e-10, 'atol': 1e-13 * np.linalg.norm(x), 'dense_output': True}
+        grid = np.linspace(a, b, 97)
+        same = solve_ivp(same_rows, (a, b), x, method=_ClosedLoopDOP853,
+                         closed_loop=(A_, B_, RowByRow), **opts)
+        ref = solve_ivp(same_rows, (a, b), x, method='DOP853', **opts)
+        assert same.success and ref.t.size > 20
+        assert np.array_equal(same.t, ref.t) and np.array_equal(same.y, ref.y)
+        assert np.array_equal(same.sol(grid), ref.sol(grid))
+        new = solve_ivp(same_rows, (a, b), x, method=_ClosedLoopDOP853,
+                        closed_loop=(A_, B_, f), **opts)
+        per_call = solve_ivp(lambda t, y: A_ @ y + B_ @ f(t, y)[0], (a, b), x,
+                             method='DOP853', **opts)
+        scale = np.max(np.abs(per_call.sol(grid)))
+        assert np.max(np.abs(new.sol(grid) - per_call.sol(grid))) <= 1e-9 * scale
+    if law == 'xie_zhou':
+        assert np.max(np.abs(f(0.0, 4 * X0)[1])) > 1.0   # the first piece saturates

@@ -63,6 +63,22 @@ class Law:
         """(u, U) at maneuver time t and state x."""
         raise NotImplementedError
 
+    # The laws are linear in x before the saturation: U = scale G(t) x, u = U clipped to
+    # +-u_max when `saturated`. The offline simulation evaluates G at all stage times of an
+    # integration step, or at all output samples, in one call.
+    scale = 1.0
+    u_max = math.inf
+
+    def gains(self, ts: NDArray) -> NDArray:
+        """G(t) for each t in ts: an array (len(ts), m, n) with U = scale G(t) x."""
+        raise NotImplementedError
+
+    def inputs_many(self, G: NDArray, X: NDArray) -> tuple[NDArray, NDArray]:
+        """(u, U) for rows of states X (k, n) under the gains G (k, m, n) of gains()."""
+        U = self.scale * np.einsum('kij,kj->ki', G, X)
+        return (np.minimum(np.maximum(U, -self.u_max), self.u_max) if self.saturated
+                else U.copy()), U
+
 
 class _TableLaw(Law):
     """
@@ -88,6 +104,10 @@ class _TableLaw(Law):
         self.factor = design.method.gain_factor(self.eta)
         # u_max scales the normalized command back to physical units (B_n = u_max B).
         self._c = -self.factor * self.u_max
+        self.scale = self._c
+        self._coef_array = np.array(self._coefs)
+        self._lows = np.array(self._breaks[:-1])
+        self._widths = np.diff(self._breaks)
 
     def gain(self, t: float) -> NDArray:
         """B_n^T P(gamma_bar(t)) (m x n, normalized input units)."""
@@ -101,6 +121,30 @@ class _TableLaw(Law):
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         return self.inputs(self.gain(t), x)
+
+    def gains(self, ts: NDArray) -> NDArray:
+        """gain(t) for each t in ts (len(ts), m, n): one basis evaluation for all of them."""
+        ts = np.asarray(ts, float)
+        if ts[0] > 0.0 and ts.max() < self.T_c:   # the usual case: all on the schedule
+            return self._rows(ts)
+        out = np.empty((ts.size, self.m, self.n))
+        frozen, start = ts >= self.T_c, ts <= 0.0
+        out[frozen] = self._K_c
+        out[start & ~frozen] = self._K_0
+        run = ~(frozen | start)
+        if run.any():
+            out[run] = self._rows(ts[run])
+        return out
+
+    def _rows(self, ts: NDArray) -> NDArray:
+        s = np.log(self.T - ts)
+        i = np.searchsorted(self._breaks, s, side='right') - 1
+        np.clip(i, 0, len(self._breaks) - 2, out=i)
+        x = (2.0 * (s - self._lows[i]) - self._widths[i]) / self._widths[i]
+        np.clip(x, -1.0, 1.0, out=x)
+        basis = np.cos(np.arccos(x)[:, None] * _ORDERS[:self._deg + 1])
+        rows = np.matmul(basis[:, None, :], self._coef_array[i])
+        return rows.reshape(-1, self.m, self.n)
 
     def inputs(self, K: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
         """(u, U) for the gain K = B_n^T P: U = c K x, u = U clipped to +-u_max."""
@@ -193,6 +237,7 @@ class Song2017Law(Law):
         self._ratios = np.empty(n + 1)
         self._ratios[0] = 1.0
         self._orders = self.N + np.arange(n, dtype=float)
+        self.scale = -1.0 / self.b
 
     def command(self, t: float, x: NDArray) -> float:
         """U2 of Appendix C at maneuver time t (frozen at T_c)."""
@@ -206,6 +251,15 @@ class Song2017Law(Law):
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         U = np.array([self.command(t, x)])
         return U.copy(), U
+
+    def gains(self, ts: NDArray) -> NDArray:
+        """Rows a + g^T M(s) of command() for each t in ts, as (len(ts), 1, n)."""
+        s = self.T - np.minimum(np.asarray(ts, float), self.T_c)
+        ratios = np.ones((s.size, self.n + 1))
+        ratios[:, 1:] = self._orders[None, :] / s[:, None]
+        a = np.cumprod(ratios, axis=1)
+        M = self._binom[None] * a[:, self._lag]
+        return (self.a + self._weights @ M)[:, None, :]
 
 
 def naive_law(design: Design):

@@ -45,9 +45,9 @@ RANK_TOL = 1e-9
 # frequency scale (quadratic in gamma: H is rational in gamma, analytic at 0).
 ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
 # The frame switch is searched this many decades either side of the frequency scale, to
-# about 3e-5 in ln gamma (near the switch both frames are accurate; it need not be exact).
+# about 7e-3 in ln gamma (near the switch both frames are accurate; it need not be exact).
 SWITCH_DECADES = 6.0
-SWITCH_BISECTIONS = 20
+SWITCH_BISECTIONS = 12
 # delta from the two frames at the switch point must agree to this (relative). Right frames
 # agree to their rounding there (1e-12 for well scaled plants, 2e-6 for a 20-state plant
 # after cond(S) = 1e4); a frame built on the wrong Jordan structure is off by far more.
@@ -176,14 +176,14 @@ def _newton_are(F: NDArray, BB: NDArray, X: NDArray, P: NDArray
     S: _Schur | None = None
     with np.errstate(all='ignore'):
         try:
+            R, relative = residual(P)
             for step in range(NEWTON_STEPS):
-                R, relative = residual(P)
                 if step > 0 and relative <= NEWTON_FLOOR:
                     break
                 P = _sym(P + _Schur(F - BB @ P).lyap(-R, transpose=True))
+                R, relative = residual(P)
         except (ValueError, np.linalg.LinAlgError):
             return None   # a non-finite or singular step: no Newton solution from this start
-        R, relative = residual(P)
     if not relative <= NEWTON_RESIDUAL:
         return None
     try:
