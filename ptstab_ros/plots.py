@@ -66,7 +66,7 @@ def plot_delta(path: str, gammas, delta, f, delta_c: float) -> str:
     ax.set_xlabel('gamma')
     ax.legend(fontsize=8)
     ax.grid(True, which='both', alpha=0.3)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.09, right=0.98, bottom=0.12, top=0.97)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -93,7 +93,9 @@ def plot_responses(path: str, runs: Sequence, labels: Sequence[str], ylabel_u: s
         a.legend(fontsize=8)
     if title:
         ax[0].set_title(title)
-    fig.tight_layout()
+    # Fixed margins instead of tight_layout, which measured every tick label twice (half the
+    # cost of a figure).
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.08, top=0.95, hspace=0.22)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path

@@ -164,3 +164,27 @@ def test_batched_integrator_is_scipys_dop853(paper_run, law):
         assert np.max(np.abs(new.sol(grid) - per_call.sol(grid))) <= 1e-9 * scale
     if law == 'xie_zhou':
         assert np.max(np.abs(f(0.0, 4 * X0)[1])) > 1.0   # the first piece saturates
+
+
+def test_batched_and_per_stage_runs_agree():
+    # Reference: simulate(batched=False), scipy's solve_ivp with DOP853 and the law per stage.
+    # The batched run steps the same method itself and forms the dense output only where
+    # output samples fall: as many samples (step ends and the uniform grid) and the same
+    # metrics, on a saturating start of a two-input plant and on the paper example with Song
+    # et al.'s law.
+    Q = np.linalg.qr(np.random.default_rng(3).standard_normal((4, 4)))[0]
+    A2 = np.diag([1.0, 0.0, 1.0], 1)
+    B2 = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+    two = design(A=Q @ A2 @ Q.T, B=Q @ B2, omega=Ball(3.0))
+    paper = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856).with_law('song2017')
+    from ptstab_ros.core.laws import make_law
+    k0 = make_law(two).gain(0.0)[0]
+    for d, x0 in ((two, 3.0 * k0 / np.linalg.norm(k0)), (paper, X0)):
+        new, ref = simulate(d, x0), simulate(d, x0, batched=False)
+        assert abs(new.t.size - ref.t.size) <= 0.01 * ref.t.size
+        # the metrics are maxima and trapezoid sums over the samples, whose step ends differ
+        # between the runs: 1e-6, the trapezoid rule's own error at the kinks of saturation
+        for key in ('u_max', 'E_u', 'U_max', 'E_U', 'x_norm_T_rel'):
+            assert new.metrics[key] == pytest.approx(ref.metrics[key], rel=1e-6), key
+        if d is two:
+            assert new.metrics['time_saturated'] > 0

@@ -126,6 +126,36 @@ class _ClosedLoopDOP853(DOP853):
         return Dop853DenseOutput(self.t_old, self.t, self.y_old, F)
 
 
+def _stepped_piece(rhs, a: float, b: float, x: NDArray, uniform: NDArray, closed_loop,
+                   options: dict) -> tuple[NDArray, NDArray]:
+    """
+    Integrate one piece with _ClosedLoopDOP853 stepped here: (times, states).
+
+    The times are the steps' ends and the points of `uniform` (sorted, a and b included);
+    the dense output, whose 3 extra stages a step needs only then, is formed for the steps
+    that hold a point of `uniform` (what solve_ivp's dense_output does for every step).
+    """
+    solver = _ClosedLoopDOP853(rhs, a, x, b, closed_loop=closed_loop, **options)
+    ts, xs = [np.array([a])], [x[None, :]]
+    j = 1 if uniform[0] == a else 0
+    while solver.status == 'running':
+        message = solver.step()
+        if solver.status == 'failed':
+            raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s:'
+                              f' {message}')
+        t = solver.t
+        k = int(np.searchsorted(uniform, t, side='left'))   # points before this step's end
+        if k > j:
+            ts.append(uniform[j:k])
+            xs.append(solver.dense_output()(uniform[j:k]).T)
+        while k < uniform.size and uniform[k] <= t:
+            k += 1                                             # the step's end itself
+        j = k
+        ts.append(np.array([t]))
+        xs.append(solver.y[None, :])
+    return np.concatenate(ts), np.concatenate(xs)
+
+
 @dataclass
 class SimResult:
     """Samples of the closed loop; u is what the plant applies, U the unsaturated command."""
@@ -196,7 +226,7 @@ def metrics(t: NDArray, x: NDArray, u: NDArray, U: NDArray, T: float, u_max: flo
 
 def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None = None,
              eta: float | None = None, rtol: float = 1e-10, samples: int = 20001,
-             progress=None) -> SimResult:
+             progress=None, batched: bool = True) -> SimResult:
     """
     Simulate the closed loop dx/dt = A x + B u(t, x) over [0, t_end] (default T + 1).
 
@@ -204,6 +234,8 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     integrated exactly). dt None: continuous time with an adaptive DOP853 integrator, split
     at T_c (the gain freezes there), bounded steps near T. The law is the design's at `eta`
     (default: the design's eta); an unsaturated law (song2017) is compared on [0, T] only.
+    batched=False calls the law once per stage with scipy's DOP853 itself (the reference
+    the batched integrator is tested and benchmarked against).
     """
     law_obj = make_law(design, eta)
     n = design.n
@@ -258,9 +290,7 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     t_all, x_all = [], []
     x = x0.copy()
     table_law = law_obj if isinstance(law_obj, _TableLaw) else None   # the laws with a gain
-    batched = type(law_obj).gains is not Law.gains
-    method = ({'method': _ClosedLoopDOP853, 'closed_loop': (A, B, law_obj)} if batched
-              else {'method': 'DOP853'})
+    batched = batched and type(law_obj).gains is not Law.gains
     for a, b in zip(cuts[:-1], cuts[1:]):
         atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
         if table_law is not None:
@@ -271,18 +301,23 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
             noise = np.finfo(float).eps * design.n * np.abs(B) @ (
                 c * (np.abs(table_law.gain(a)) @ np.abs(x)))
             atol = max(atol, INPUT_NOISE_C * float(np.linalg.norm(noise)) * (b - a))
-        sol = solve_ivp(rhs, (a, b), x, rtol=rtol, atol=atol, dense_output=True,
-                        max_step=max((b - a) / 4.0, 1e-3), **method)
-        if not sol.success:
-            raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s: '
-                              f'{sol.message}')
         share = max(4, int(samples * (b - a) / t_end))
-        grid = np.union1d(np.linspace(a, b, share), sol.t)
+        uniform = np.linspace(a, b, share)
         if a <= T <= b:
-            grid = np.union1d(grid, [T])
+            uniform = np.union1d(uniform, [T])
+        options = {'rtol': rtol, 'atol': atol, 'max_step': max((b - a) / 4.0, 1e-3)}
+        if batched:
+            grid, values = _stepped_piece(rhs, a, b, x, uniform, (A, B, law_obj), options)
+        else:
+            sol = solve_ivp(rhs, (a, b), x, method='DOP853', dense_output=True, **options)
+            if not sol.success:
+                raise DesignError(f'the offline integration failed on [{a:.6g}, {b:.6g}] s:'
+                                  f' {sol.message}')
+            grid = np.union1d(uniform, sol.t)
+            values = sol.sol(grid).T
         t_all.append(grid)
-        x_all.append(sol.sol(grid).T)
-        x = sol.y[:, -1]
+        x_all.append(values)
+        x = values[-1]
         if progress is not None:
             progress(b)
     ts = np.concatenate(t_all)
