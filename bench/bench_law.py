@@ -45,10 +45,12 @@ def main():
             xs = rng.standard_normal((ts.size, n)) * 1e-2
             naive_t.append(timings(naive, ts, xs))
         f, s = np.concatenate(fast_t), np.concatenate(naive_t)
-        # accuracy of what the run stage evaluates: table gain vs a fresh solve
+        # accuracy of what the run stage evaluates: table gain vs a fresh solve of the gain,
+        # formed in the PLE's frame (NestedPLE.gain; B^T P from the system-coordinate P
+        # carries that P's rounding: 1.4e-10 for the n = 16 plant at gamma_c)
         err = 0.0
         for t in np.linspace(0.0, d.T_c, 41):
-            exact = d.normalized.B.T @ d.ple.P(d.gamma_of_t(t))
+            exact = d.ple.gain(d.gamma_of_t(t))
             err = max(err, np.linalg.norm(law.gain(t) - exact) / np.linalg.norm(exact))
         rows.append(
             (
