@@ -70,7 +70,8 @@ class _ClosedLoopDOP853(DOP853):
         return y_new, f_new
 
     def _step_impl(self):
-        # RungeKutta._step_impl of scipy with _rk_step for rk_step.
+        # The step control of scipy's RungeKutta._step_impl (scipy is BSD-3-Clause; Hairer,
+        # Norsett and Wanner, Solving ODEs I, II.4), with _rk_step for its rk_step.
         t, y = self.t, self.y
         max_step, rtol, atol = self.max_step, self.rtol, self.atol
         min_step = 10 * np.abs(np.nextafter(t, self.direction * np.inf) - t)
