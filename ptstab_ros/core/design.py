@@ -436,6 +436,7 @@ class NestedPLEDesign(LawDesign):
         floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, LOW_GAMMA_SHARE * self.gamma0))
         at_inf = ple.h_stats_at(np.inf).delta
         at_zero = -math.inf
+        retreated = False
         numerical = (np.linalg.LinAlgError, ValueError, ArithmeticError)
         # Below gamma0 only the reported value of delta_c depends on delta (the schedule runs
         # on gamma >= gamma0): where the small-gamma frame cannot be solved (a badly scaled
@@ -458,7 +459,7 @@ class NestedPLEDesign(LawDesign):
                 floor = min(top, floor + FLOOR_RETREAT_SHARE * (top - floor)
                             + FLOOR_RETREAT_STEP)
                 self.delta_c_floor = math.exp(floor)
-                at_zero = -math.inf   # the nodes no longer reach down to the limit
+                retreated = True   # the nodes no longer reach down to the limit at 0
         logs = np.log(np.array(sorted(self._delta_samples)))
         vals = np.array([self._delta_samples[g] for g in sorted(self._delta_samples)])
         best = float(np.max(vals))
@@ -467,7 +468,7 @@ class NestedPLEDesign(LawDesign):
         peaks = np.nonzero((vals >= padded[:-2]) & (vals >= padded[2:]))[0]
         # A peak at the end node next to a limit at least as high is delta rising to that
         # limit, which is then the supremum there: no search (it would close on the end).
-        ends = {0: at_zero, logs.size - 1: at_inf}
+        ends = {0: -math.inf if retreated else at_zero, logs.size - 1: at_inf}
         for k in peaks[np.argsort(-vals[peaks])][:SUP_CANDIDATES]:
             if ends.get(int(k), -math.inf) >= vals[k]:
                 continue
