@@ -95,6 +95,10 @@ class Peer:
         from diagnostic_msgs.msg import DiagnosticArray
         from ptstab_ros.protocol import DESIGN_QOS
         from ptstab_ros.protocol import PEER_QOS as QOS
+        # The readers keep what this process has not taken yet, as the recorder's do: the
+        # tests count every input, and a keep-last 10 reader of a test process starved on a
+        # loaded host lost 3 of 200 inputs once in CI.
+        from ptstab_ros.protocol import RECORDER_QOS as KEEP
         from rcl_interfaces.srv import GetParameters, SetParameters
         from sensor_msgs.msg import JointState
         from std_msgs.msg import String
@@ -108,9 +112,9 @@ class Peer:
         self.designs: list[dict] = []
         self.diagnostics: list[tuple[float, dict]] = []
         self.node.create_subscription(
-            JointState, 'input', lambda m: self.inputs.append((time.monotonic(), m)), QOS)
+            JointState, 'input', lambda m: self.inputs.append((time.monotonic(), m)), KEEP)
         if status:
-            self.node.create_subscription(JointState, 'status', self.statuses.append, QOS)
+            self.node.create_subscription(JointState, 'status', self.statuses.append, KEEP)
         self.node.create_subscription(String, 'design',
                                       lambda m: self.designs.append(json.loads(m.data)),
                                       DESIGN_QOS)
@@ -125,8 +129,8 @@ class Peer:
 
     def subscribe_states(self) -> None:
         """Also collect the plant's states (for closed-loop runs)."""
-        from ptstab_ros.protocol import PEER_QOS as QOS
-        self.node.create_subscription(self.JointState, 'state', self.states.append, QOS)
+        from ptstab_ros.protocol import RECORDER_QOS as KEEP
+        self.node.create_subscription(self.JointState, 'state', self.states.append, KEEP)
 
     def wait_ready(self, proc: NodeProcess, services: bool = True) -> None:
         ok = self.ros.spin_until(
