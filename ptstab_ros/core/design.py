@@ -225,7 +225,8 @@ FLOOR_RETREAT_STEP = 1.0
 # more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
 TABLE_MIN_WIDTH = 1e-6
 TABLE_MAX_SEGMENTS = 256
-# Nodes of the trace tables around which the supremum of delta is refined.
+# Peaks (local maxima of delta over the trace tables' nodes) around which the supremum of
+# delta is refined, the highest first.
 SUP_CANDIDATES = 3
 # Kinks of f = min(delta_c, delta-bar_c): located on KINK_GRID points per stats-table piece
 # (delta-bar_c is smooth there, so a sign change between neighbours brackets each crossing);
@@ -424,12 +425,14 @@ class NestedPLEDesign(LawDesign):
         Sup over gamma > 0 of lambda_max(2 n gamma dP/dgamma P^-1) (eq. caldc), both limits.
 
         delta(gamma) = lambda_max(H) has kinks where eigenvalues of H cross, so it is not
-        interpolated; the smooth traces are: on [gamma0, inf) by the stats table in u = 1/gamma
-        (which the refined schedule needs anyway), on [gamma_floor, gamma0] by a table in
-        ln(gamma), gamma_floor = LOW_GAMMA_FLOOR rho_ref. Their adaptive nodes resolve H to
-        STATS_TOL, and delta is recorded at every node; the supremum is then refined on delta
-        itself around the SUP_CANDIDATES best nodes (between their neighbours) and compared with
-        the exact limits at gamma -> inf (block shift) and gamma -> 0 (critical frame).
+        interpolated; the smooth traces are: on [gamma0, inf) by the stats table
+        (_StatsTable, in s = ln(1/gamma + 1/rho_ref); the refined schedule needs it anyway), on
+        [gamma_floor, gamma0] by a table in ln(gamma), gamma_floor = LOW_GAMMA_FLOOR rho_ref.
+        Their adaptive nodes resolve H to STATS_TOL, and delta is recorded at every node; the
+        supremum is then refined on delta itself around the SUP_CANDIDATES highest peaks of the
+        nodes (between their neighbours; not for an end node whose limit is at least as high)
+        and compared with the exact limits at gamma -> inf (block shift) and gamma -> 0
+        (critical frame).
         """
         ple = self.ple
         top = math.log(self.gamma0)
