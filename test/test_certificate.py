@@ -66,23 +66,36 @@ def _mp_rho(design, seq, k, eta, nxt=None):
     """
     Return the max over the sector's vertices of lambda_max(V_next, V_now).
 
-    In 50-digit arithmetic.
+    In 50-digit arithmetic, from the sequence's Lyapunov matrices P_k = G_k^T Ps_k G_k formed
+    at 50 digits in system coordinates, the controller's gains K_k and the exact ZOH plant
+    (mpmath's expm): none of the certificate's frame products.
     """
     mp.mp.dps = 50
     nxt = k + 1 if nxt is None else nxt
-    g, K, P = C._tables_at(design, seq.ts[[k, nxt]])
-    Phi, Gam = zoh(design.normalized.A, design.normalized.B, seq.dt)
     n = design.n
-    Pm0, Pm1 = mp.matrix(P[0].tolist()), mp.matrix(P[1].tolist())
-    Km = mp.matrix(K[0].tolist())
+    A_, B_ = mp.matrix(design.normalized.A.tolist()), mp.matrix(design.normalized.B.tolist())
+    E = mp.zeros(n + 1, n + 1)
+    for i in range(n):
+        for j in range(n):
+            E[i, j] = A_[i, j]
+        E[i, n] = B_[i, 0]
+    F = mp.expm(E * mp.mpf(seq.dt))
+    Phi, Gam = F[:n, :n], F[:n, n]
+
+    def P_mp(j):
+        G = mp.matrix(seq.frame_map(j).tolist())
+        return G.T * mp.matrix(seq.Ps[j].tolist()) * G
+    Pm0, Pm1 = P_mp(k), P_mp(nxt)
+    g = seq.gamma
+    Km = mp.matrix(seq.K[k].tolist())
     kk = (Km * mp.inverse(Pm0) * Km.T)[0, 0]
-    s = mp.sqrt(4 * kk / (2 * n * mp.mpf(g[0])))
+    s = mp.sqrt(4 * kk / (2 * n * mp.mpf(g[k])))
     lo = min(mp.mpf(0.5), 1 / s)
     best = mp.mpf(-1)
     for a in (lo, mp.mpf(0.5) + eta):
-        M = mp.matrix(Phi.tolist()) - mp.matrix(Gam.tolist()) * a * Km
-        N = mp.mpf(g[1]) * M.T * Pm1 * M
-        W = mp.mpf(g[0]) * Pm0
+        M = Phi - Gam * a * Km
+        N = mp.mpf(g[nxt]) * M.T * Pm1 * M
+        W = mp.mpf(g[k]) * Pm0
         L = mp.cholesky(W)
         Li = mp.inverse(L)
         E = mp.eigsy(Li * N * Li.T, eigvals_only=True)
@@ -100,8 +113,8 @@ def test_per_sample_factor_against_50_digit_arithmetic(paper, dt, eta):
     picks = [0, int(np.searchsorted(gam, 1.0)), int(np.searchsorted(gam, 3.5))]
     for k in picks:
         ref = _mp_rho(paper, seq, k, eta)
-        assert abs(rho[k] - ref) <= 1e-13 + C.SAFETY * 2, (k, rho[k], ref)
-        assert rho[k] >= ref  # the inflation keeps the factor on the safe side
+        assert rho[k] >= ref, (k, rho[k], ref)   # the allowance keeps the factor safe
+        assert rho[k] - ref <= 1e-10, (k, rho[k], ref)   # and costs little
 
 
 def test_sector_vertices_bound_the_saturated_loop(paper):
@@ -111,9 +124,10 @@ def test_sector_vertices_bound_the_saturated_loop(paper):
     rho = seq.factors(eta)
     Phi, Gam = zoh(paper.normalized.A, paper.normalized.B, dt)
     rng = np.random.default_rng(3)
-    g, K, P = C._tables_at(paper, seq.ts)
+    g, K = seq.gamma, seq.K
     n = paper.n
     for k in (0, 3000, 9000, int(np.searchsorted(seq.gamma, 5.0))):
+        P = {k: seq.P_system(k), k + 1: seq.P_system(k + 1)}
         Z = rng.standard_normal((4000, n))
         L = np.linalg.cholesky(2 * n * g[k] * P[k] / 4.0)
         X = np.linalg.solve(L.T, Z.T).T / np.linalg.norm(Z, axis=1)[:, None]   # V_k = 4

@@ -22,14 +22,17 @@ from dataclasses import dataclass, field, replace
 import math
 from typing import Any
 
+import mpmath as mp
 import numpy as np
 from numpy.typing import NDArray
 
-from .design import Design, DesignSpec, NestedPLEDesign
-from .system import DesignError, zoh
+from .design import Ball, Design, DesignSpec, Ellipsoid, NestedPLEDesign, PointSet
+from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table, ROUNDING_C,
+                     unit_solution, verified_extremes, VERIFY_DIGITS)
+from .system import DesignError
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',
-           'certify', 'certified_design', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX', 'SAFETY',
+           'certify', 'certified_design', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX',
            'LEVEL', 'MAX_VERTICES']
 
 # The level of E(gamma) = {V <= LEVEL} on which the proof's sector holds (eq. defEs).
@@ -40,10 +43,6 @@ GAMMA_C_MAX = 1e6
 # Upper end of the eta search when eta is chosen by the design (the paper's illustrative value
 # is 5; a larger eta only adds actuator demand, Section 4).
 ETA_SEARCH_MAX = 5.0
-# Relative inflation of every computed per-sample factor: covers the rounding of the
-# 2^m generalized eigenvalue problems (measured below 1e-14 against 50-digit arithmetic in
-# test/test_certificate.py).
-SAFETY = 1e-12
 # 2^m sector vertices per sample: beyond this many inputs the vertex enumeration is refused.
 MAX_VERTICES = 256
 # The eta search resolves eta_max to this relative width (then rounds down to 3 digits).
@@ -54,49 +53,30 @@ PROFILE_STEPS = 4000
 PROFILE_SAFETY = 0.98
 
 
-# --- P along a schedule, in the well-conditioned diagonal scaling ------------------------------
-def _tables_at(design: Design, ts: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+# --- P along a schedule, in its frame -----------------------------------------------------------
+def _gains_at(design: Design, ts: NDArray) -> tuple[NDArray, NDArray]:
     """
-    (gamma_bar, B_n^T P, P) at maneuver times ts, as the controller evaluates them.
+    (gamma_bar, B_n^T P) at maneuver times ts, as the controller evaluates them.
 
-    t < T_c: the run table (t <= 0 at s = ln T, like the law); t >= T_c: gamma_c, K_c, P_c.
+    t < T_c: the run table (t <= 0 at s = ln T, like the law); t >= T_c: gamma_c, K_c.
     """
     n, m = design.n, design.m
     ts = np.asarray(ts, float)
     s = np.log(design.T - np.clip(ts, 0.0, design.T_c))
     G = design.run_table.many(s)
-    Pu = design.P_table.many(s)
-    iu = np.triu_indices(n)
-    P = np.zeros((ts.size, n, n))
-    P[:, iu[0], iu[1]] = Pu
-    P = P + np.triu(P, 1).transpose(0, 2, 1)
     g = G[:, 0].copy()
     K = G[:, 1:].reshape(-1, m, n).copy()
     frozen = ts >= design.T_c
     g[frozen] = design.gamma_c
     K[frozen] = design.K_c
-    P[frozen] = design.P_c
-    return g, K, P
+    return g, K
 
 
-def _scaled(P: NDArray) -> tuple[NDArray, NDArray]:
-    """
-    P = D Ps D with D = sqrt(diag P).
-
-    a graded P (eigenvalues gamma .. gamma^(2 mu_c - 1)) becomes an O(1)-conditioned Ps (cond about
-    16 for the paper's example at any gamma).
-    """
-    D = np.sqrt(np.einsum('...ii->...i', P))
-    return D, P / D[..., :, None] / D[..., None, :]
-
-
-def _extreme_eigs(P: NDArray) -> tuple[NDArray, NDArray]:
-    """(lambda_min, lambda_max) of P, lambda_min as 1/lambda_max(P^-1) through the scaling."""
-    D, Ps = _scaled(P)
-    Pinv = np.linalg.inv(Ps) / D[..., :, None] / D[..., None, :]
-    lmax = np.linalg.eigvalsh(P)[..., -1]
-    lmin = 1.0 / np.linalg.eigvalsh(0.5 * (Pinv + np.swapaxes(Pinv, -1, -2)))[..., -1]
-    return lmin, lmax
+def _pi_at(design: Design, gammas: NDArray) -> tuple[NDArray, NDArray]:
+    """(frame keys, Pi) at the gammas from the design's Pi table (P = gamma G^T Pi G)."""
+    lo = min(float(np.min(gammas)), design.gamma0) * (1.0 - 1e-9)
+    hi = max(float(np.max(gammas)), design.gamma_c) * (1.0 + 1e-9)
+    return pi_table(design.ple, lo, hi).many(gammas)
 
 
 def _vertex_sets(m: int) -> NDArray:
@@ -107,35 +87,101 @@ def _vertex_sets(m: int) -> NDArray:
     return np.array([[(v >> i) & 1 for i in range(m)] for v in range(2 ** m)], float)
 
 
+def _mp_zoh(A: NDArray, B: NDArray, dt: float):
+    """(Phi, Gam) = (e^(A dt), int_0^dt e^(A s) ds B) as mpmath matrices (VERIFY_DIGITS)."""
+    n, m = B.shape
+    E = np.zeros((n + m, n + m))
+    E[:n, :n], E[:n, n:] = A, B
+    with mp.workdps(VERIFY_DIGITS):
+        F = mp.expm(mp.matrix(E.tolist()) * mp.mpf(dt))
+        return F[:n, :n], F[:n, n:]
+
+
+class _Transitions:
+    """
+    The plant over one hold interval in the frames: Phi_ab = M_b Phi M_a^-1, Gam_b = M_b Gam.
+
+    Formed once per frame pair at VERIFY_DIGITS digits and rounded: every entry to its own
+    relative accuracy, which the grading D_(k+1) (.) D_k^-1 of a sample then keeps (an
+    absolute error eps ||Phi|| would be multiplied by gamma^(level difference)).
+    """
+
+    def __init__(self, design: Design, dt: float):
+        ple = design.ple
+        self.frames = frames(ple)
+        self.keys = list(self.frames)
+        A, B = design.normalized.A, design.normalized.B
+        Phi, Gam = _mp_zoh(A, B, dt)
+        nf = len(self.keys)
+        n, m = B.shape
+        self.Phi = np.zeros((nf, nf, n, n))
+        self.Gam = np.zeros((nf, n, m))
+        self.Minv: list[tuple[NDArray, NDArray]] = []
+        with mp.workdps(VERIFY_DIGITS):
+            Ms = [mp.matrix(self.frames[k].M.tolist()) for k in self.keys]
+            Mis = [mp.inverse(M) for M in Ms]
+            for b, Mb in enumerate(Ms):
+                self.Gam[b] = np.array((Mb * Gam).tolist(), float)
+                for a, Mia in enumerate(Mis):
+                    self.Phi[a, b] = np.array((Mb * Phi * Mia).tolist(), float)
+            for Mi in Mis:
+                hi = np.array(Mi.tolist(), float)
+                self.Minv.append((hi, np.array((Mi - mp.matrix(hi.tolist())).tolist(), float)))
+
+    def index(self, keys: NDArray) -> NDArray:
+        """Return the frame indices of frame keys."""
+        return np.array([self.keys.index(k) for k in keys], int)
+
+
 # --- the sampled loop ----------------------------------------------------------------------------
 @dataclass
 class SampledSequence:
     """
     Per-sample data of the ZOH loop at the sample times ts, shared by every eta.
 
-    For sample k with P_k, K_k (what the controller evaluates at t_k) and the sector factors
-    a_i in [lo_ki, 1/2 + eta], x_(k+1) = (Phi - Gam diag(a) K_k) x_k, and V_(k+1)/V_k is at most
-    the largest eigenvalue of N0 - sum_i a_i N1_i + sum_ij a_i a_j N2_ij (`step`, in the
-    orthonormal frame of V_k; `_forms`). The same with k paired with itself (`hold_forms`) is
-    the loop with the gain frozen at gamma_k, i.e. after T_c = t_k.
+    Sample k uses the Lyapunov function V_k = 2 n g_k y^T Ps_k y of the frame coordinates
+    y = D_k M x (Ps_k = g_k Pi_k from the Pi table: any positive definite matrix defines
+    one; P_k = (D_k M)^T Ps_k (D_k M) is P(g_k) to the table's accuracy) and the gain K_k the
+    controller evaluates, mapped into the frame (Kt_k = K_k M^-1 D_k^-1, products exact to
+    double-double). For the sector factors a_i in [lo_ki, 1/2 + eta],
+    y_(k+1) = (Phis_k - sum_i a_i C_ki) y_k, and V_(k+1)/V_k is at most the largest eigenvalue
+    of N0 - sum_i a_i N1_i + sum_ij a_i a_j N2_ij (`step`, in the orthonormal frame of V_k;
+    `_forms`), plus the rounding allowance of forming it (`_forms`). The same with k paired
+    with itself (`hold_forms`) is the loop with the gain frozen at gamma_k, i.e. after
+    T_c = t_k.
     """
 
     ts: NDArray
     gamma: NDArray
-    K: NDArray
-    D: NDArray
+    K: NDArray           # the controller's gains (system coordinates)
+    fidx: NDArray        # frame index of each sample
+    Dl: NDArray          # gamma_k^level of the sample's frame
+    Kt: NDArray          # K_k M^-1 (frame coordinates before D_k^-1)
     Ps: NDArray
     Li: NDArray          # inverse Cholesky factor of Ps
+    cond_L: NDArray      # ||L||_F ||L^-1||_F of each sample
     lo: NDArray          # (k, m) lower sector factor min(1/2, 1/s_ik)
-    lmin: NDArray        # lambda_min(P_k)
-    lmax0: float         # lambda_max(P_0)
-    Phi: NDArray
-    Gam: NDArray
+    lmin: NDArray        # lambda_min(P_k) (double; verified where the chain ends)
+    trans: _Transitions
     step: tuple
     step_now: NDArray    # the sample each step starts from
     vertices: NDArray
     dt: float
+    level: float = LEVEL
     _cache: dict = field(default_factory=dict, repr=False)
+
+    def frame_map(self, k: int) -> NDArray:
+        """Return G_k = D_k M with y = G_k x the frame coordinates of sample k."""
+        return self.Dl[k][:, None] * self.trans.frames[self.trans.keys[self.fidx[k]]].M
+
+    def P_system(self, k: int) -> NDArray:
+        """
+        Return P_k = G_k^T Ps_k G_k in system coordinates, formed in double.
+
+        For tests and plots of well-conditioned plants only: the certificate never forms it.
+        """
+        G = self.frame_map(k)
+        return G.T @ self.Ps[k] @ G
 
     def hold_forms(self, idx: NDArray) -> tuple:
         """Return the forms of the frozen loop at the samples idx."""
@@ -143,9 +189,10 @@ class SampledSequence:
 
     def factors(self, eta: float, which: str = 'step', idx: NDArray | None = None) -> NDArray:
         """
-        Return rho per sample: the largest V_next/V_now over the sector's vertices, inflated.
+        Return rho per sample: the largest V_next/V_now over the sector's vertices.
 
-        The vertex with every input at its lower factor does not depend on eta and is cached.
+        Each vertex's eigenvalue plus the rounding allowance of its forms. The vertex with
+        every input at its lower factor does not depend on eta and is cached.
         """
         if which == 'step':
             forms, lo = self.step, self.lo[self.step_now]
@@ -164,31 +211,47 @@ class SampledSequence:
                 if not v.any() and which == 'step':
                     self._cache[key] = value
             out = np.maximum(out, value)
-        return out * (1.0 + SAFETY)
+        return out
 
 
 def _lambda_max(forms: tuple, a: NDArray) -> NDArray:
-    N0, N1, N2 = forms
+    """
+    Return an upper bound of lambda_max of the vertex's exact form, rounding included.
+
+    |fl(N) - N| <= gamma_k |Li| |T|^T |Q| |T| |Li|^T for N = Li T^T Q T Li^T formed in double
+    from data whose entries carry a few eps each (Higham, eq. 3.13; T = Phis - sum a_i C_i,
+    |T| <= |Phis| + sum a_max |C_i|), so the eigenvalue moves by at most ROUNDING_C (n + 2)
+    eps times the Frobenius norm of that product (Weyl); the computed inverse Cholesky factor
+    Li normalizes V_now only up to e0 = ||Li (g Ps) Li^T - I||_2 (bounded with its own
+    rounding), which divides the bound by 1 - e0.
+    """
+    N0, N1, N2, W, e0, n = forms
     C = N0 - np.einsum('ki,kiab->kab', a, N1) + np.einsum('ki,kj,kijab->kab', a, a, N2)
-    return np.linalg.eigvalsh(0.5 * (C + np.swapaxes(C, -1, -2)))[:, -1]
+    lam = np.linalg.eigvalsh(0.5 * (C + np.swapaxes(C, -1, -2)))[:, -1]
+    allowance = ROUNDING_C * (n + 2) * EPS * W
+    return (lam + allowance) / (1.0 - e0)
 
 
-def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple:
     """
-    N0, N1_i, N2_ij of V_next / V_now for the pairs (now[j], nxt[j]) of samples.
+    N0, N1_i, N2_ij of V_next / V_now for the pairs (now[j], nxt[j]) of samples, and bounds.
 
-    With x = D0^-1 z, V_now = g0 z^T Ps0 z = |sqrt(g0) L^T z|^2 and V_next = y^T (g1 Ps1) y for
-    y = D1 M D0^-1 z, so every product is formed from O(1) matrices: the 1 - rho_k of a
-    sample (1e-7 and less) is resolved to rounding, not to rounding times cond(P).
+    With y0 = D0 M_a x and V_now = g0 y0^T Ps0 y0 = |sqrt(g0) L^T y0|^2, V_next = y1^T (g1 Ps1) y1
+    for y1 = D1 (Phi_ab - Gam_b diag(a) K M_a^-1) D0^-1 y0: every product is formed from O(1)
+    matrices whose entries carry their own relative accuracy. The bounds (Frobenius norms of
+    the factors' absolute values) give the rounding allowance in `_lambda_max`.
     """
-    D0, D1 = seq.D[now], seq.D[nxt]
+    tr = seq.trans
+    D0, D1 = seq.Dl[now], seq.Dl[nxt]
+    fa, fb = seq.fidx[now], seq.fidx[nxt]
     Li = seq.Li[now] / np.sqrt(seq.gamma[now])[:, None, None]
     LiT = np.swapaxes(Li, -1, -2)
     Qs = seq.gamma[nxt][:, None, None] * seq.Ps[nxt]
-    Phis = D1[:, :, None] * seq.Phi[None] / D0[:, None, :]
-    K0 = seq.K[now]
+    Phis = D1[:, :, None] * tr.Phi[fa, fb] / D0[:, None, :]
+    Gb = tr.Gam[fb]
+    K0 = seq.Kt[now] / D0[:, None, :]
     m = K0.shape[1]
-    Cs = [np.einsum('kj,kn->kjn', D1 * seq.Gam[None, :, i], K0[:, i, :] / D0) for i in range(m)]
+    Cs = [np.einsum('kj,kn->kjn', D1 * Gb[:, :, i], K0[:, i, :]) for i in range(m)]
     QPhi = Qs @ Phis
     N0 = Li @ (np.swapaxes(Phis, -1, -2) @ QPhi) @ LiT
     N1 = np.stack([np.swapaxes(C, -1, -2) @ QPhi for C in Cs], axis=1)
@@ -197,7 +260,23 @@ def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple[NDArray, N
     N2 = np.stack([np.stack([np.swapaxes(Cs[i], -1, -2) @ QC[j] for j in range(m)], 1)
                    for i in range(m)], axis=1)
     N2 = Li[:, None, None] @ N2 @ LiT[:, None, None]
-    return N0, N1, N2
+
+    def fro(M: NDArray) -> NDArray:
+        return np.sqrt(np.einsum('...ij,...ij->...', M, M))
+    a_max = 0.5 + ETA_SEARCH_MAX
+    T_abs = np.abs(Phis) + a_max * sum(np.abs(C) for C in Cs)
+    Li_abs = np.abs(Li)
+    W = fro(Li_abs @ np.swapaxes(T_abs, -1, -2) @ np.abs(Qs) @ T_abs @ np.swapaxes(Li_abs, -1, -2))
+    g0Ps = seq.gamma[now][:, None, None] * seq.Ps[now]
+    I0 = Li @ g0Ps @ LiT
+    I0 = 0.5 * (I0 + np.swapaxes(I0, -1, -2)) - np.eye(I0.shape[-1])
+    e0 = (np.linalg.norm(I0, 2, axis=(-2, -1))
+          + ROUNDING_C * (I0.shape[-1] + 2) * EPS * fro(Li_abs @ np.abs(g0Ps)
+                                                        @ np.swapaxes(Li_abs, -1, -2)))
+    if not np.all(e0 < 0.5):
+        raise DesignError('the Lyapunov matrices of the sampled loop are too badly conditioned'
+                          ' in their frame to bound the rounding; no sampled certificate')
+    return N0, N1, N2, W, e0, seq.Ps.shape[-1]
 
 
 def sample_times(T: float, dt: float) -> NDArray:
@@ -213,35 +292,50 @@ def sample_times(T: float, dt: float) -> NDArray:
 
 def sampled_sequence(design: Design, dt: float, ts: NDArray | None = None,
                      pairs: tuple[NDArray, NDArray] | None = None,
-                     level: float = LEVEL) -> SampledSequence:
+                     level: float = LEVEL, trans: _Transitions | None = None) -> SampledSequence:
     """
     Return the per-sample data of the design's ZOH loop at the sample times ts (default 0 .. T).
 
-    The steps pair each sample with the next one, or the index pairs given.
+    The steps pair each sample with the next one, or the index pairs given. `level` is the
+    level of V on which the sector is computed (E_k = {V_k <= level}).
     """
     ts = sample_times(design.T, dt) if ts is None else np.asarray(ts, float)
-    g, K, P = _tables_at(design, ts)
+    g, K = _gains_at(design, ts)
     n = design.n
-    Phi, Gam = zoh(design.normalized.A, design.normalized.B, float(dt))
-    D, Ps = _scaled(P)
-    Li = np.linalg.inv(np.linalg.cholesky(Ps))
+    keys, Pi = _pi_at(design, g)
+    trans = _Transitions(design, float(dt)) if trans is None else trans
+    fidx = trans.index(keys)
+    Dl = np.empty((ts.size, n))
+    Kt = np.empty_like(K)
+    for f, key in enumerate(trans.keys):
+        sel = fidx == f
+        if sel.any():
+            Dl[sel] = trans.frames[key].D(g[sel])
+            Kt[sel] = dd_matmul(K[sel], *trans.Minv[f])
+    Ps = g[:, None, None] * Pi
+    try:
+        L = np.linalg.cholesky(Ps)
+    except np.linalg.LinAlgError as exc:
+        raise DesignError('the tabulated P(gamma) is not positive definite in its frame at a'
+                          ' sample; no sampled certificate') from exc
+    Li = np.linalg.inv(L)
+    cond_L = np.sqrt(np.einsum('kij,kij->k', L, L) * np.einsum('kij,kij->k', Li, Li))
     # Sector (proof of Theorem 2): on E_k = {V_k <= level}, |k_i x| <= s_i with
     # s_i^2 = level k_i P^-1 k_i^T / (2 n g); there sat((1/2 + eta) k_i x) = a_i k_i x with
     # a_i in [min(1/2 + eta, 1/s_i), 1/2 + eta], inside [min(1/2, 1/s_i), 1/2 + eta] for
     # every eta >= 0 (s_i <= 2 when tr(B^T P B) = 2 n g: the paper's sector [1/2, 1/2 + eta]).
-    W = Li @ np.swapaxes(K / D[:, None, :], -1, -2)           # L^-1 D^-1 K^T
+    # In the frame k_i x = (Kt_k D_k^-1)_i y; s_i is rounded up by its allowance.
+    W = Li @ np.swapaxes(Kt / Dl[:, None, :], -1, -2)
     kk = np.einsum('kni,kni->ki', W, W)
     s = np.sqrt(level * kk / (2 * n * g[:, None]))
+    s = s * (1.0 + ROUNDING_C * (n + 2) * EPS * (1.0 + cond_L[:, None]))
     lo = np.minimum(0.5, 1.0 / s)
-    # lambda_min(P) = 1 / lambda_max(D^-1 Ps^-1 D^-1) = 1 / sigma_max(L^-1 D^-1)^2.
-    R = Li / D[:, None, :]
-    lmin = 1.0 / np.linalg.eigvalsh(R @ np.swapaxes(R, -1, -2))[:, -1]
-    lmax0 = float(np.linalg.eigvalsh(P[0])[-1])
+    lmin = estimated_lmin(design.ple, g, Pi, keys)
     if pairs is None:
         k = np.arange(ts.size - 1)
         pairs = (k, k + 1)
-    seq = SampledSequence(ts, g, K, D, Ps, Li, lo, lmin, lmax0, Phi, Gam, (), pairs[0],
-                          _vertex_sets(design.m), float(dt))
+    seq = SampledSequence(ts, g, K, fidx, Dl, Kt, Ps, Li, cond_L, lo, lmin, trans, (),
+                          pairs[0], _vertex_sets(design.m), float(dt), float(level))
     seq.step = _forms(seq, *pairs)
     return seq
 
@@ -299,12 +393,27 @@ def continuous_bound(design: Design, gamma_c: NDArray | float, T: float | None =
     gc = np.atleast_1d(np.asarray(gamma_c, float))
     eps, bound = _eps_decay(design, T)
     integral = (T / bound) * _psi_log_integral(design, gc)
-    _, lmax0 = _extreme_eigs(design.ple.P(design.gamma0)[None])
-    lminc = _extreme_eigs(np.array([design.ple.P(g) for g in gc]))[0]
-    pre = design.gamma0 * lmax0[0] / (gc * lminc)
+    lmax0 = _lmax_estimate(design, design.gamma0)
+    lminc = _lmin_estimates(design, gc)
+    pre = design.gamma0 * lmax0 / (gc * lminc)
     at_tc = np.sqrt(pre * np.exp(-eps * integral))
     at_t = at_tc * np.exp(-0.5 * gc * _remaining(design, gc, T))
     return at_tc, at_t
+
+
+def _lmax_estimate(design: Design, gamma: float) -> float:
+    """lambda_max(P(gamma)) from the frame's factors in double (searches; not verified)."""
+    frame, Pi, _ = unit_solution(design.ple, gamma)
+    R = np.linalg.cholesky(Pi).T @ (frame.D(gamma)[:, None] * frame.M)
+    return float(gamma * np.linalg.norm(R, 2) ** 2)
+
+
+def _lmin_estimates(design: Design, gammas: NDArray) -> NDArray:
+    """lambda_min(P(gamma)) at many gammas from the frames' factors (searches; not verified)."""
+    sols = [unit_solution(design.ple, g) for g in gammas]
+    keys = np.array([f.key for f, _, _ in sols], dtype=object)
+    return estimated_lmin(design.ple, np.asarray(gammas, float),
+                          np.array([Pi for _, Pi, _ in sols]), keys)
 
 
 # --- the certificate ------------------------------------------------------------------------
@@ -316,8 +425,16 @@ class Certificate:
     epsilon_certified bounds ||x(T)||/||x(0)|| and x_Tc_bound ||x(T_c)||/||x(0)|| for every
     x(0) in E(gamma0), which contains Omega (omega_level = max over Omega of V(0) <= 4).
     Sampled: V_(k+1) <= rho_k V_k at every sample k before T_c with rho_k <= 1 (largest:
-    rho_max) and rho_c < 1 for the frozen loop after T_c; the same factors hold for every
-    eta in [0, eta_max]. `V_bound` is the certified envelope of V(t).
+    rho_max) and rho_c < 1 for the frozen loop after T_c; the factors are those of eta_max
+    and hold for every eta in [0, eta_max]. `V_bound` is the certified envelope of V at the
+    samples (continuous time: of V(t)).
+
+    The ingredients (docs/certificate.md): lambda_max_P0 >= lambda_max(P(gamma0)) and
+    lambda_min_Pc <= lambda_min(P(gamma_c)) of the exact nested-PLE solution (and of the P the
+    sampled chain uses), decay_factor the bound on V(T_c)/V(0) (continuous) or the product of
+    the per-sample factors up to T (sampled), and epsilon_certified =
+    sqrt(gamma0 lambda_max_P0 decay_factor / (gamma_c lambda_min_Pc)), times
+    exp(-gamma_c (T - T_c)/2) in continuous time.
     """
 
     sample_time: float
@@ -332,15 +449,21 @@ class Certificate:
     omega_level: float
     rho_max: float = 0.0
     rho_c: float = 0.0
+    gamma0: float = 0.0
+    lambda_max_P0: float = 0.0
+    lambda_min_Pc: float = 0.0
+    decay_factor: float = 0.0
+    rounding: float = 0.0
     log_envelope: NDArray = field(repr=False, default_factory=lambda: np.empty(0))
     _continuous: Any = field(repr=False, default=None)
 
     def V_bound(self, t: NDArray | float, V0: float) -> NDArray:
         """
-        Certified upper envelope of V(t) for a run with V(0) = V0 (t in maneuver time).
+        Certified upper envelope of V for a run with V(0) = V0 (t in maneuver time).
 
-        Sampled: the bound at the last sample at or before t (samples k dt; after the last
-        sample <= T the frozen factor rho_c per sample).
+        Sampled: a bound of V at the samples only, V_k <= V0 prod_(j<k) rho_j, returned for
+        the last sample at or before t (samples k dt; after the last sample <= T the frozen
+        factor rho_c per sample). Between samples V is not bounded by it.
         """
         t = np.atleast_1d(np.asarray(t, float))
         if self.sample_time > 0:
@@ -358,16 +481,60 @@ class Certificate:
         return {'sample_time': self.sample_time, 'epsilon': self.epsilon,
                 'epsilon_certified': self.epsilon_certified, 'x_Tc_bound': self.x_Tc_bound,
                 'eta_max': self.eta_max, 'omega_level': self.omega_level,
-                'rho_max': self.rho_max, 'rho_c': self.rho_c}
+                'rho_max': self.rho_max, 'rho_c': self.rho_c,
+                'lambda_max_P0': self.lambda_max_P0, 'lambda_min_Pc': self.lambda_min_Pc,
+                'decay_factor': self.decay_factor, 'rounding': self.rounding,
+                'envelope': 'continuous' if self.sample_time == 0 else 'at samples'}
+
+    def chain(self) -> float:
+        """Return epsilon from the ingredients by the formula of docs/certificate.md."""
+        out = math.sqrt(self.gamma0 * self.lambda_max_P0 * self.decay_factor
+                        / (self.gamma_c * self.lambda_min_Pc))
+        if self.sample_time == 0:
+            out *= math.exp(-0.5 * self.gamma_c * (self.T - self.T_c))
+        return out
 
 
-def _omega_level(design: Design) -> float:
+def _omega_level(design: Design, ext: Extremes) -> float:
     """
-    Return the max over Omega of V(0) = 2 n gamma0 x^T P x.
+    Return an upper bound of the max over Omega of V(0) = 2 n gamma0 x^T P(gamma0) x.
 
-    With the P the controller's table holds.
+    From the verified factor R = L^T G of P(gamma0) = gamma0 R^T R (ext), with ext's relative
+    allowance: for the exact P(gamma0) and for the P the sampled chain starts from.
     """
-    return 2 * design.n * design.gamma0 * design.spec.omega.level(design.P_bar(0.0))
+    omega, n, g0 = design.spec.omega, design.n, ext.gamma
+    grow = (1.0 + ext.error) * (1.0 + ROUNDING_C * (n + 2) * EPS)
+    if isinstance(omega, Ball):
+        return 2 * n * g0 * omega.D ** 2 * ext.lmax
+    with mp.workdps(VERIFY_DIGITS):
+        R = mp.matrix(ext.R_max.tolist())
+        if isinstance(omega, Ellipsoid):
+            C = mp.cholesky(mp.matrix(omega.Q.tolist()))
+            RC = np.array((R * mp.inverse(C).T).tolist(), float)
+            top = float(np.linalg.svd(RC, compute_uv=False)[0]) ** 2
+        else:
+            assert isinstance(omega, PointSet)
+            pts = mp.matrix(np.asarray(omega.points, dtype=float).T.tolist())
+            Y = np.array((R * pts).tolist(), float)
+            top = float(np.max(np.sum(Y * Y, axis=0)))
+    return 2 * n * g0 * top * grow
+
+
+def _check_level(level: float) -> None:
+    if not level <= LEVEL:
+        raise DesignError('the initial set is not inside E(gamma0) within rounding: the max'
+                          f' of V(0) over it is {level:.12g} > {LEVEL:g}; choose a smaller gamma0')
+
+
+def _refuse_degenerate(cert: 'Certificate') -> None:
+    """Refuse a bound >= 1 (it certifies nothing), naming what would work."""
+    if cert.epsilon_certified >= 1.0 or cert.x_Tc_bound >= 1.0:
+        what = ('a smaller sample time or a later T (T_c chosen: T_c = 0)' if cert.sample_time
+                else 'a later T or a later T_c')
+        rate = f' at dt = {cert.sample_time:g} s' if cert.sample_time else ''
+        raise DesignError(f'no useful certificate{rate}: the certified ||x(T)||/||x(0)|| <='
+                          f' {cert.epsilon_certified:.3g} and ||x(T_c)||/||x(0)|| <='
+                          f' {cert.x_Tc_bound:.3g} (a bound >= 1 certifies nothing); try {what}')
 
 
 def _check_law(design: Design) -> None:
@@ -378,9 +545,15 @@ def _check_law(design: Design) -> None:
 def certify_continuous(design: Design, epsilon: float | None = None) -> Certificate:
     """Return the continuous-time certificate of the design as it is (its T and T_c)."""
     _check_law(design)
-    at_tc, at_t = continuous_bound(design, design.gamma_c)
     eps, bound = _eps_decay(design, design.T)
-    T, T_c, gc = design.T, design.T_c, design.gamma_c
+    T, T_c, gc, g0 = design.T, design.T_c, design.gamma_c, design.gamma0
+    e0 = verified_extremes(design.ple, g0)
+    ec = verified_extremes(design.ple, gc)
+    level = _omega_level(design, e0)
+    _check_level(level)
+    decay = math.exp(-eps * (T / bound) * float(_psi_log_integral(design, np.array([gc]))[0]))
+    at_tc = math.sqrt(g0 * e0.lmax * decay / (gc * ec.lmin))
+    at_t = at_tc * math.exp(-0.5 * gc * (T - T_c))
 
     def log_envelope(t: NDArray) -> NDArray:
         before = np.clip(t, 0.0, T_c)
@@ -388,8 +561,12 @@ def certify_continuous(design: Design, epsilon: float | None = None) -> Certific
         gam[before >= T_c] = gc
         out = -eps * (T / bound) * _psi_log_integral(design, gam)
         return out - gc * np.maximum(t - T_c, 0.0)
-    return Certificate(0.0, design.eta, None, epsilon, float(at_t[0]), float(at_tc[0]), gc,
-                       T, T_c, _omega_level(design), _continuous=log_envelope)
+    cert = Certificate(0.0, design.eta, None, epsilon, at_t, at_tc, gc, T, T_c, level,
+                       gamma0=g0, lambda_max_P0=e0.lmax, lambda_min_Pc=ec.lmin,
+                       decay_factor=decay, rounding=max(e0.error, ec.error),
+                       _continuous=log_envelope)
+    _refuse_degenerate(cert)
+    return cert
 
 
 def certify(design: Design, sample_time: float, epsilon: float | None = None,
@@ -409,30 +586,52 @@ def certify(design: Design, sample_time: float, epsilon: float | None = None,
         return certify_continuous(design, epsilon)
     eta = design.eta if eta is None else float(eta)
     seq = sampled_sequence(design, sample_time) if seq is None else seq
-    res = _evaluate(design, seq, eta)
+    k_t = seq.ts.size - 1
+    Pi0 = seq.Ps[0] / seq.gamma[0]
+    e0 = verified_extremes(design.ple, float(seq.gamma[0]), Pi_used=Pi0)
+    level = _omega_level(design, e0)
+    if level > seq.level:
+        # The sector holds on {V_k <= level}: the chain starts there (level is 4 up to its
+        # rounding allowance when gamma0 is the largest admissible one).
+        seq = sampled_sequence(design, sample_time, level=level, trans=seq.trans)
+    eta_max = _eta_max(design, seq, epsilon) if with_eta_max else None
+    # The factors of the largest accepted eta bound every smaller one (nested sector boxes).
+    eta_run = max(eta, eta_max) if eta_max is not None and eta_max >= 0 else eta
+    res = _evaluate(design, seq, eta_run)
     if isinstance(res, str):
         raise DesignError(res)
     log_env, rho_c, k_c, rho_max = res
-    eta_max = _eta_max(design, seq, epsilon) if with_eta_max else None
-    k_t = seq.ts.size - 1
+    Pic = seq.Ps[k_t] / seq.gamma[k_t]
+    ec = verified_extremes(design.ple, float(seq.gamma[k_t]), Pi_used=Pic)
+    # rho_c with the exact P(gamma_c) instead of the tabulated one: V changes by at most the
+    # factor (1 + err)/(1 - err) between the two.
+    rho_c = rho_c * (1.0 + ec.error) / (1.0 - ec.error)
     log_T = log_env[k_t]
     h = design.T - seq.ts[k_t]
     if h > 1e-9 * seq.dt:
         # T between two samples (after T_c): the held input over the remaining h, exactly.
-        Phi, Gam = zoh(design.normalized.A, design.normalized.B, h)
-        part = replace(seq, Phi=Phi, Gam=Gam, _cache={})
-        log_T += math.log(float(part.factors(eta, 'hold', np.array([k_t]))[0]))
-    at_t = math.sqrt(seq.gamma[0] * seq.lmax0 * math.exp(log_T)
-                     / (seq.gamma[k_t] * seq.lmin[k_t]))
-    return Certificate(seq.dt, eta, eta_max, epsilon, at_t,
-                       _bound_at(seq, log_env, min(k_c, k_t)), design.gamma_c, design.T,
-                       design.T_c, _omega_level(design), rho_max, rho_c, log_env)
+        part = sampled_sequence(design, h, seq.ts[[k_t]], pairs=(np.array([0]), np.array([0])),
+                                level=seq.level)
+        log_T += math.log(float(part.factors(eta_run, 'hold', np.array([0]))[0]))
+    # The chain starts from gamma0: the table's g_0 differs from it by rounding, folded into
+    # lambda_max_P0 (still an upper bound).
+    g0 = design.gamma0
+    lmax0 = e0.lmax * max(1.0, float(seq.gamma[0]) / g0)
+    decay = math.exp(log_T)
+    at_t = math.sqrt(g0 * lmax0 * decay / (design.gamma_c * ec.lmin))
+    k_b = min(k_c, k_t)
+    cert = Certificate(seq.dt, eta, eta_max, epsilon, at_t,
+                       _bound_at(seq, log_env, k_b, g0 * lmax0), design.gamma_c, design.T,
+                       design.T_c, level, rho_max, rho_c, log_envelope=log_env, gamma0=g0,
+                       lambda_max_P0=lmax0, lambda_min_Pc=ec.lmin, decay_factor=decay,
+                       rounding=max(e0.error, ec.error))
+    _refuse_degenerate(cert)
+    return cert
 
 
-def _bound_at(seq: SampledSequence, log_env: NDArray, k: int) -> float:
-    """||x(t_k)||/||x(0)|| <= sqrt(g_0 lmax(P_0) e^(log_env_k) / (g_k lmin(P_k)))."""
-    return math.sqrt(seq.gamma[0] * seq.lmax0 * math.exp(log_env[k])
-                     / (seq.gamma[k] * seq.lmin[k]))
+def _bound_at(seq: SampledSequence, log_env: NDArray, k: int, g_lmax0: float) -> float:
+    """||x(t_k)||/||x(0)|| <= sqrt(g_0 lmax(P_0) e^(log_env_k) / (g_k lmin(P_k))) (estimate)."""
+    return math.sqrt(g_lmax0 * math.exp(log_env[k]) / (seq.gamma[k] * seq.lmin[k]))
 
 
 def _evaluate(design: Design, seq: SampledSequence, eta: float):
@@ -467,8 +666,9 @@ def _eta_max(design: Design, seq: SampledSequence, epsilon: float | None) -> flo
         res = _evaluate(design, seq, eta)
         if isinstance(res, str):
             return False
-        return epsilon is None or _bound_at(seq, res[0], seq.ts.size - 1) <= epsilon * (
-            1.0 - 1e-9)
+        g_lmax0 = seq.gamma[0] * _lmax_estimate(design, float(seq.gamma[0]))
+        return epsilon is None or _bound_at(seq, res[0], seq.ts.size - 1, g_lmax0) <= (
+            epsilon * (1.0 - 1e-6))
     return _largest(ok, 0.0, ETA_SEARCH_MAX)
 
 
@@ -507,6 +707,7 @@ class _Profile:
         times = np.concatenate([mapped[self.idx], mapped[self.idx + 1]])
         j = np.arange(self.idx.size)
         self.seq = sampled_sequence(design, dt, times, pairs=(j, j + self.idx.size))
+        self.g_lmax0 = float(self.seq.gamma[0]) * _lmax_estimate(design, float(self.seq.gamma[0]))
         self.k_t = self.ts.size - 1
 
     def truncation(self, eta: float, epsilon: float | None):
@@ -533,7 +734,7 @@ class _Profile:
             return None
         k = idx[j]
         with np.errstate(divide='ignore', invalid='ignore'):
-            logb2 = (math.log(seq.gamma[0] * seq.lmax0) - np.log(seq.gamma[j] * seq.lmin[j])
+            logb2 = (math.log(self.g_lmax0) - np.log(seq.gamma[j] * seq.lmin[j])
                      + cum[j] + (self.k_t - k) * np.log(np.where(ok, hold, 1.0)))
         logb2[~ok] = np.inf
         bounds = np.exp(0.5 * logb2)
@@ -553,6 +754,9 @@ def _continuous_truncation(design: Design, T: float, epsilon: float) -> float | 
     """Return the smallest gamma_c up to GAMMA_C_MAX whose certified bound meets epsilon."""
     grid = np.geomspace(design.gamma0 * 1.0001, GAMMA_C_MAX, 121)
     at_t = continuous_bound(design, grid, T)[1]
+    # Aimed a little below epsilon: the verified bound of the chosen design carries the
+    # rounding allowance (about 1e-11) on top of this estimate.
+    epsilon = epsilon * (1.0 - 1e-8)
     meet = np.nonzero(at_t <= epsilon)[0]
     if not meet.size:
         return None

@@ -256,6 +256,9 @@ RUN_MIN_WIDTH = 1e-9
 # max_sample_time: doubling from DT_START up to DT_LIMIT, then DT_BISECTIONS halvings, which
 # take the bracket below the rounding of a double.
 DT_START = 1e-6
+# gamma0 is the largest gamma whose E(gamma) holds Omega at this relative margin inside the
+# level (the certificate's verified level carries an allowance of about 1e-11).
+GAMMA0_LEVEL_MARGIN = 1e-9
 DT_LIMIT = 1e3
 DT_BISECTIONS = 60
 
@@ -748,7 +751,10 @@ class Design:
 
         def level(g: float) -> float:
             return scale * g * spec.omega.level(method.P(g))
-        largest = _largest_admissible(level, method.level_limit, method.level_set)
+        # Strictly inside: the certificate bounds the level with its rounding allowance
+        # (ptstab_ros.core.certificate), which must still find it <= the limit.
+        largest = _largest_admissible(level, method.level_limit * (1.0 - GAMMA0_LEVEL_MARGIN),
+                                      method.level_set)
         if spec.gamma0 is None or spec.gamma0 == 0:
             return largest, largest
         g0 = float(spec.gamma0)

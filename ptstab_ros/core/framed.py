@@ -1,0 +1,365 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+P(gamma) in its well-conditioned frame, and its extreme eigenvalues with their rounding bounded.
+
+The nested PLEs are covariant (ptstab_ros.core.ple.NestedPLE): P(gamma) = gamma G^T Pi G with
+G = D(gamma) M, M a fixed map of the system coordinates into a frame (the orthogonal
+controllability staircase, or the critical frame of the imaginary-axis modes), D(gamma) =
+diag(gamma^level) and Pi of O(1) the unit-gamma solution. In system coordinates P(gamma) of
+a plant as a user writes it can have a condition number of 1e11 to 1e28 (a double resolves
+1e16): its computed smallest eigenvalue is then noise. Everything the certificate needs is
+computed here from the factors instead:
+
+- `FrameMap`, `frame_at`: the frame in use at gamma (the same rule as NestedPLE);
+- `PiTable`: Pi(gamma) of each frame as a piecewise Chebyshev series in ln gamma, for the
+  per-sample Lyapunov functions of the sampled certificate (any positive definite matrix
+  defines one; these are accurate to the table's tolerance);
+- `verified_extremes`: upper and lower bounds of lambda_max and lambda_min of the exact
+  nested-PLE solution P(gamma) of Theorem 1 (and of a tabulated Pi near it), from an a
+  posteriori error estimate: the residuals of both nested equations evaluated in
+  VERIFY_DIGITS-digit arithmetic for the plant's own (A, B) mapped into the frame, the
+  first-order (Newton) correction they imply, the rounding of the Cholesky factor, and the
+  products of the factors formed in the same precision (docs/certificate.md, "Rounding").
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+import mpmath as mp
+import numpy as np
+from numpy.typing import NDArray
+import scipy.linalg as sla
+
+from .chebyshev import PiecewiseChebyshev
+from .ple import NestedPLE
+from .system import DesignError
+
+__all__ = ['FrameMap', 'frame_at', 'frames', 'unit_solution', 'PiTable', 'Extremes',
+           'verified_extremes', 'dd_matmul', 'VERIFY_DIGITS', 'MAX_SOLUTION_ERROR',
+           'ROUNDING_C']
+
+# Digits of the residuals and products that bound the rounding (a double has 16).
+VERIFY_DIGITS = 40
+# Largest relative error (in the metric of Pi) of the frame's solution that is accepted; above
+# it the first-order estimate is not trusted and the certificate is refused.
+MAX_SOLUTION_ERROR = 1e-6
+# Multiplier of the first-order rounding bounds (n + 2) eps ||.|| of the double-precision
+# products and factorizations (gamma_k = k eps/(1 - k eps) for a chain of k operations; the
+# products here are chains of at most 6 such terms).
+ROUNDING_C = 8.0
+# Newton steps of the verification, and the step size (metric of Pi) where it stops.
+REFINE_STEPS = 5
+REFINED = 1e-22
+# The tables of Pi in u = ln gamma: pieces of this width, this degree, this tail tolerance
+# relative to the largest entry of Pi.
+PI_PIECE_WIDTH = 1.0
+PI_TABLE_DEGREE = 24
+PI_TABLE_TOL = 1e-13
+EPS = float(np.finfo(float).eps)
+
+
+@dataclass(frozen=True)
+class FrameMap:
+    """y = D(gamma) M x with D = gamma^levels: the coordinates where Pi = P/gamma is O(1)."""
+
+    key: str
+    M: NDArray
+    levels: NDArray
+
+    def D(self, gamma: float | NDArray) -> NDArray:
+        """Return gamma^levels (rows for an array of gammas)."""
+        g = np.asarray(gamma, float)
+        return np.power(g[..., None], self.levels)
+
+
+def frames(ple: NestedPLE) -> dict[str, FrameMap]:
+    """Return the frames the pair uses, by key."""
+    if ple.homogeneous:
+        return {'homogeneous': FrameMap('homogeneous', ple._M, ple.s)}
+    crit = ple._crit
+    return {'critical': FrameMap('critical', crit.Zi, crit.levels),
+            'staircase': FrameMap('staircase', ple._Ms, ple.s)}
+
+
+def frame_key(ple: NestedPLE, gamma: NDArray | float) -> NDArray:
+    """Return the frame key at each gamma, the rule of NestedPLE._frame."""
+    g = np.atleast_1d(np.asarray(gamma, float))
+    if ple.homogeneous:
+        return np.full(g.shape, 'homogeneous', dtype=object)
+    return np.where(g >= ple.gamma_switch, 'staircase', 'critical').astype(object)
+
+
+def frame_at(ple: NestedPLE, gamma: float) -> FrameMap:
+    """Return the frame NestedPLE uses at gamma."""
+    return frames(ple)[str(frame_key(ple, gamma)[0])]
+
+
+def unit_solution(ple: NestedPLE, gamma: float) -> tuple[FrameMap, NDArray, NDArray]:
+    """(frame, Pi, X~) at gamma: P = gamma G^T Pi G, X = gamma G^T X~ G, G = D(gamma) M."""
+    X, Pi, _, _, _, D, M = ple._frame(float(gamma), derivatives=False)
+    frame = frame_at(ple, gamma)
+    assert M is frame.M   # the same frame as NestedPLE's choice
+    return frame, 0.5 * (Pi + Pi.T), 0.5 * (X + X.T)
+
+
+# --- double-double products --------------------------------------------------------------------
+_SPLIT = 134217729.0   # 2^27 + 1 (Dekker)
+
+
+def _split(a: NDArray) -> tuple[NDArray, NDArray]:
+    c = _SPLIT * a
+    hi = c - (c - a)
+    return hi, a - hi
+
+
+def _two_prod(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
+    p = a * b
+    ah, al = _split(a)
+    bh, bl = _split(b)
+    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
+
+
+def _two_sum(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+def dd_matmul(K: NDArray, W_hi: NDArray, W_lo: NDArray) -> NDArray:
+    """
+    K @ W for doubles K (..., p, n) and W = W_hi + W_lo given as a double-double (n, q).
+
+    Every product exact (Dekker), the sums compensated: the result is the exact product
+    correctly rounded up to about 2^-100 |K| |W| per entry, not eps |K| |W| (a gain K in
+    system coordinates mapped into a graded frame keeps its small entries).
+    """
+    s = np.zeros(K.shape[:-1] + (W_hi.shape[1],))
+    e = np.zeros_like(s)
+    for j in range(K.shape[-1]):
+        p, q = _two_prod(K[..., j:j + 1], W_hi[j][None, :] if K.ndim == 2 else W_hi[j])
+        s, c = _two_sum(s, p)
+        e = e + c + q + K[..., j:j + 1] * W_lo[j]
+    return s + e
+
+
+def _mp(M: NDArray) -> mp.matrix:
+    return mp.matrix(np.asarray(M, float).tolist())
+
+
+def _np(M: mp.matrix) -> NDArray:
+    return np.array(M.tolist(), dtype=float)
+
+
+def mp_inverse_dd(M: NDArray) -> tuple[NDArray, NDArray]:
+    """M^-1 as a double-double (hi, lo), from VERIFY_DIGITS-digit arithmetic."""
+    with mp.workdps(VERIFY_DIGITS):
+        Mi = mp.inverse(_mp(M))
+        hi = _np(Mi)
+        lo = _np(Mi - _mp(hi))
+    return hi, lo
+
+
+# --- tables of Pi ----------------------------------------------------------------------------
+class PiTable:
+    """
+    Pi(gamma) of each frame as piecewise Chebyshev series in u = ln gamma on [lo, hi].
+
+    A homogeneous pair's Pi does not depend on gamma (the exact law P = gamma L P(1) L).
+    """
+
+    def __init__(self, ple: NestedPLE, lo: float, hi: float):
+        self.ple = ple
+        self.n = ple.n
+        self.lo, self.hi = float(lo), float(hi)
+        self.iu = np.triu_indices(self.n)
+        self.frames = frames(ple)
+        self.tables: dict[str, PiecewiseChebyshev] = {}
+        self.constant: NDArray | None = None
+        if ple.homogeneous:
+            self.constant = unit_solution(ple, 1.0)[1]
+            return
+        a, b = math.log(self.lo), math.log(self.hi)
+        switch = math.log(ple.gamma_switch)
+        for key, (u0, u1) in (('critical', (a, min(b, switch))),
+                              ('staircase', (max(a, switch), b))):
+            if u1 <= u0:
+                continue
+            count = max(1, int(math.ceil((u1 - u0) / PI_PIECE_WIDTH)))
+            initial = list(np.linspace(u0, u1, count + 1))
+            self.tables[key] = PiecewiseChebyshev.fit(
+                self._row, u0, u1, degree=PI_TABLE_DEGREE, tol=PI_TABLE_TOL,
+                initial=initial, min_width=1e-6)
+
+    def _row(self, u: float) -> NDArray:
+        return unit_solution(self.ple, math.exp(u))[1][self.iu]
+
+    def covers(self, lo: float, hi: float) -> bool:
+        """Return whether [lo, hi] lies in the tabulated range."""
+        return self.lo <= lo and hi <= self.hi
+
+    def many(self, gammas: NDArray) -> tuple[NDArray, NDArray]:
+        """(frame keys, Pi) at the gammas (Pi: (len, n, n), symmetric)."""
+        g = np.atleast_1d(np.asarray(gammas, float))
+        keys = frame_key(self.ple, g)
+        n = self.n
+        Pi = np.zeros((g.size, n, n))
+        if self.constant is not None:
+            Pi[:] = self.constant
+            return keys, Pi
+        for key, table in self.tables.items():
+            sel = keys == key
+            if sel.any():
+                U = np.zeros((int(sel.sum()), n, n))
+                U[:, self.iu[0], self.iu[1]] = table.many(np.log(g[sel]))
+                Pi[sel] = U + np.triu(U, 1).transpose(0, 2, 1)
+        return keys, Pi
+
+
+def pi_table(ple: NestedPLE, lo: float, hi: float) -> PiTable:
+    """Return a PiTable covering [lo, hi], cached on the NestedPLE (shared by design copies)."""
+    cached = getattr(ple, '_pi_table', None)
+    if cached is not None and cached.covers(lo, hi):
+        return cached
+    if cached is not None:
+        lo, hi = min(lo, cached.lo), max(hi, cached.hi)
+    table = PiTable(ple, lo, hi)
+    ple._pi_table = table   # type: ignore[attr-defined]
+    return table
+
+
+# --- verified extreme eigenvalues ------------------------------------------------------------
+@dataclass(frozen=True)
+class Extremes:
+    """
+    Bounds at gamma: lambda_max(P) <= lmax and lambda_min(P) >= lmin for the exact P(gamma).
+
+    Also for P_used = gamma G^T Pi_used G when a Pi_used was given. `error` is the relative
+    distance (metric of Pi) covering both, `solution_error` the estimated error of the
+    frame's own solution.
+    """
+
+    gamma: float
+    lmax: float
+    lmin: float
+    error: float
+    solution_error: float
+    frame_error: float   # metric distance of the frame's double solution from the refined one
+    Pi: NDArray          # the refined Pi
+    R_max: NDArray       # L^T G: lambda_max = gamma sigma_max(R_max)^2 before the allowance
+
+
+def _lyap(a: NDArray, q: NDArray) -> NDArray:
+    Z = sla.solve_continuous_lyapunov(a, q)
+    return 0.5 * (Z + Z.T)
+
+
+def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = None
+                      ) -> Extremes:
+    """
+    Return bounds of lambda_max and lambda_min of the exact nested-PLE P(gamma).
+
+    P(gamma) = gamma G^T Pi G exactly when Pi solves the unit problem of (G A G^-1/gamma,
+    G B) (covariance of the nested PLEs), for the double G = D M used. The residuals of the
+    computed X~, Pi in both nested equations (eq. ple0 in its Riccati form, eq. ARE) are
+    evaluated at VERIFY_DIGITS digits with that exact unit problem; one Newton step (the
+    first-order correction, Lyapunov solves in double) estimates the error e of Pi, and its
+    metric size ||L^-1 e L^-T|| (Pi = L L^T) with a factor 2, plus the Cholesky factor's
+    rounding, is the allowance. The products L^T G and G^-1 L^-T are formed at VERIFY_DIGITS
+    digits and rounded, so their largest singular values carry only a few eps.
+    DesignError when the estimated error exceeds MAX_SOLUTION_ERROR.
+    """
+    gamma = float(gamma)
+    frame, Pi, X = unit_solution(ple, gamma)
+    n = ple.n
+    A, B = ple.system.A, ple.system.B
+    G = frame.D(gamma)[:, None] * frame.M
+    I = np.eye(n)  # noqa: E741
+    with mp.workdps(VERIFY_DIGITS):
+        Gm = _mp(G)
+        Gi = mp.inverse(Gm)
+        Am = Gm * _mp(A) * Gi / mp.mpf(gamma)
+        Bm = Gm * _mp(B)
+        BBm = Bm * Bm.T
+        half = mp.eye(n) * mp.mpf(0.5)
+        At, BB = _np(Am), _np(BBm)
+    try:
+        L = np.linalg.cholesky(Pi)
+    except np.linalg.LinAlgError as exc:
+        raise DesignError(f'P({gamma:.6g}) is not positive definite in its frame') from exc
+    Li = sla.solve_triangular(L, I, lower=True)
+
+    def metric(E: NDArray) -> float:
+        return float(np.linalg.norm(Li @ E @ Li.T, 2))
+    # Newton steps: residuals at VERIFY_DIGITS digits, corrections from double Lyapunov
+    # solves (the exact unit problem rounded to double: every entry to its own accuracy).
+    Pi0 = Pi
+    solution_error = math.inf
+    try:
+        for _ in range(REFINE_STEPS):
+            with mp.workdps(VERIFY_DIGITS):
+                Xm, Pm = _mp(X), _mp(Pi)
+                rX = _np(Am.T * Xm + Xm * Am + Xm * BBm * Xm - Xm)
+                rP = _np((Am + half).T * Pm + Pm * (Am + half) - Pm * BBm * Pm + 2 * Xm)
+            dX = _lyap((At + BB @ X - 0.5 * I).T, -rX)
+            dP = _lyap((At + 0.5 * I - BB @ Pi).T, -rP - 2.0 * dX)
+            step = metric(dP)
+            X, Pi = X + dX, Pi + dP
+            # Quadratic convergence: the error after a step is far below the step itself;
+            # the step size (doubled) bounds it once the steps fall.
+            if step >= solution_error:
+                break
+            solution_error = step
+            if step <= REFINED:
+                break
+        L = np.linalg.cholesky(Pi)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f'P({gamma:.6g}) cannot be verified in its frame: {exc}') from exc
+    Li = sla.solve_triangular(L, I, lower=True)
+    solution_error = max(solution_error, metric(dP))
+    frame_error = metric(Pi0 - Pi)
+    # Cholesky: L L^T = Pi + F with |F| <= gamma_(n+1) |L| |L|^T (Higham, Thm 10.3).
+    chol = (n + 1) * EPS * float(np.linalg.norm(Li, 2) ** 2
+                                 * np.linalg.norm(np.abs(L) @ np.abs(L).T, 2))
+    error = 2.0 * solution_error + ROUNDING_C * chol
+    if Pi_used is not None:
+        error = max(error, metric(Pi_used - Pi) + 2.0 * solution_error + ROUNDING_C * chol)
+    if not error <= MAX_SOLUTION_ERROR:
+        raise DesignError(
+            f'P(gamma = {gamma:.6g}) is not resolved in double precision in its frame'
+            f' (estimated relative error {error:.2g} > {MAX_SOLUTION_ERROR:g}): no certificate'
+            ' can be computed for this plant at this gamma')
+    with mp.workdps(VERIFY_DIGITS):
+        Lm = _mp(L)
+        R_max = _np(Lm.T * Gm)
+        R_min = _np(Gi * mp.inverse(Lm).T)
+    s_max = float(np.linalg.svd(R_max, compute_uv=False)[0])
+    s_inv = float(np.linalg.svd(R_min, compute_uv=False)[0])
+    # The SVD of the rounded products: relative errors of a few (n + 2) eps.
+    svd = ROUNDING_C * (n + 2) * EPS
+    lmax = gamma * s_max ** 2 * (1.0 + svd) ** 2 * (1.0 + error)
+    lmin = (1.0 - error) * gamma / (s_inv ** 2 * (1.0 + svd) ** 2)
+    return Extremes(gamma, lmax, lmin, error, solution_error, frame_error, Pi, R_max)
+
+
+def estimated_lmin(ple: NestedPLE, gammas: NDArray, Pi: NDArray, keys: NDArray) -> NDArray:
+    """
+    lambda_min(gamma G^T Pi G) at many gammas in double (for searches; not verified).
+
+    1/lambda_max(P^-1) = 1 / sigma_max(M^-1 D^-1 L^-T)^2 / gamma, with M^-1 of each frame
+    once.
+    """
+    g = np.asarray(gammas, float)
+    out = np.empty(g.size)
+    L = np.linalg.cholesky(Pi)
+    Li = np.linalg.inv(L)
+    for key, frame in frames(ple).items():
+        sel = keys == key
+        if not sel.any():
+            continue
+        Mi = np.linalg.inv(frame.M)
+        D = frame.D(g[sel])
+        R = Mi[None] @ (np.swapaxes(Li[sel], -1, -2) / D[:, :, None])
+        s = np.linalg.norm(R, 2, axis=(-2, -1))
+        out[sel] = g[sel] / s ** 2
+    return out
