@@ -1,0 +1,136 @@
+# SPDX-License-Identifier: Apache-2.0
+"""
+The certificate on plants in general coordinates, against the paper's equations at 80 digits.
+
+Reference (independent of ptstab_ros.core): P(gamma) of Theorem 1 from the nested Lyapunov
+equations solved in Kronecker form at 80 digits (test/mp_reference.py, P = Y - X), its
+extreme eigenvalues by mpmath's symmetric eigensolver, the exact ZOH plant by mpmath's expm
+and the frozen loop's factor rho_c as the largest generalized eigenvalue over the sector's
+vertices. The plants (test/general_plants.py) are A = S J S^-1 with cond(S) from 10 to 1e3,
+n = 3..8, m = 1..3, Jordan blocks on the imaginary axis included, and issue 20's random5.
+Every printed certificate must be >= the exact chain evaluated with the exact quantities.
+"""
+import math
+
+import general_plants as GP
+import mp_reference as R
+import mpmath as mp
+import numpy as np
+from ptstab_ros.core import certificate as C
+from ptstab_ros.core.design import Ball, DesignSpec
+from ptstab_ros.core.system import DesignError
+import pytest
+
+DIGITS = 80
+
+
+def _exact_eigs(design, gamma):
+    """(lambda_min, lambda_max) of the exact P(gamma) at DIGITS digits."""
+    R.DIGITS = DIGITS
+    with mp.workdps(DIGITS):
+        P = R.P_mp(design.normalized.A, design.normalized.B, gamma)
+        ev = sorted(mp.eigsy(P, eigvals_only=True))
+        return ev[0], ev[-1], P
+
+
+def _exact_rho_c(design, P, dt, eta):
+    """Largest V_(k+1)/V_k of the frozen loop (gain K_c) with the exact P(gamma_c), level 4."""
+    n, m = design.n, design.m
+    with mp.workdps(50):
+        E = mp.zeros(n + m, n + m)
+        A, B = design.normalized.A, design.normalized.B
+        for i in range(n):
+            for j in range(n):
+                E[i, j] = A[i, j]
+            for j in range(m):
+                E[i, n + j] = B[i, j]
+        F = mp.expm(E * mp.mpf(dt))
+        Phi, Gam = F[:n, :n], F[:n, n:]
+        K = mp.matrix(design.K_c.tolist())
+        Pi = mp.inverse(P)
+        g = mp.mpf(design.gamma_c)
+        lo = []
+        for i in range(m):
+            s = mp.sqrt(4 * (K[i, :] * Pi * K[i, :].T)[0, 0] / (2 * n * g))
+            lo.append(min(mp.mpf(0.5), 1 / s))
+        L = mp.cholesky(P)
+        Li = mp.inverse(L)
+        best = mp.mpf(0)
+        for v in range(2 ** m):
+            a = [mp.mpf(0.5) + eta if (v >> i) & 1 else lo[i] for i in range(m)]
+            M = Phi - Gam * mp.diag(a) * K
+            N = Li * M.T * P * M * Li.T
+            best = max(best, max(mp.eigsy(0.5 * (N + N.T), eigvals_only=True)))
+        return float(best)
+
+
+def _chain(cert, lmax0, lminc):
+    out = math.sqrt(cert.gamma0 * float(lmax0) * cert.decay_factor
+                    / (cert.gamma_c * float(lminc)))
+    if cert.sample_time == 0:
+        out *= math.exp(-0.5 * cert.gamma_c * (cert.T - cert.T_c))
+    return out
+
+
+def _check(design, cert):
+    lmin0, lmax0, _ = _exact_eigs(design, design.gamma0)
+    lminc, lmaxc, Pc = _exact_eigs(design, design.gamma_c)
+    assert cert.lambda_max_P0 >= lmax0
+    assert cert.lambda_min_Pc <= lminc
+    # ... and not loose: the allowances are a few digits of rounding.
+    assert cert.lambda_max_P0 <= lmax0 * (1 + 1e-6)
+    assert cert.lambda_min_Pc >= lminc * (1 - 1e-6)
+    assert cert.epsilon_certified >= _chain(cert, lmax0, lminc)
+    assert cert.epsilon_certified == pytest.approx(cert.chain(), rel=1e-12)
+    assert cert.omega_level <= 4.0 and cert.epsilon_certified < 1.0 and cert.x_Tc_bound < 1.0
+    if cert.sample_time > 0:
+        exact = _exact_rho_c(design, Pc, cert.sample_time, max(cert.eta, cert.eta_max))
+        assert cert.rho_c >= exact
+        assert cert.rho_c <= exact + 1e-4   # the allowance: at most 1e-4 per sample
+    return cert
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('case', GP.CASES, ids=lambda c: '-'.join(c[0]) + f'-m{c[1]}')
+def test_certificates_bound_the_exact_chain_in_general_coordinates(case):
+    kinds, m, cond, seed = case
+    A, B = GP.plant(kinds, m, cond, seed)
+    spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0)
+    for dt, epsilon in ((0.0, None), (0.0, 1e-6), (0.01, None)):
+        design, cert = C.certified_design(spec, dt, epsilon)
+        _check(design, cert)
+        if epsilon is not None:
+            assert cert.epsilon_certified <= epsilon
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('T_c', [41.95, 41.9, 0.0])
+def test_random5_continuous_certificates_bound_the_exact_chain(T_c):
+    # The review's cases: T_c = 41.95 printed 1.69e-8 (exact chain 7.9e-6), 41.9 printed
+    # 7.36e-8 (exact 1.67e-5); 0: the default truncation.
+    A, B = GP.random5()
+    design, cert = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, T_c=T_c))
+    _check(design, cert)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('dt', [0.001, 0.002])
+def test_random5_is_certified_at_1_and_2_ms(dt):
+    # At 1 ms it was refused on rounding noise (quoted rho = 1.00305) although T_c = 41.244
+    # certifies; at 2 ms 250 of 1144 high-gamma factors were underestimated.
+    A, B = GP.random5()
+    design, cert = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), dt)
+    _check(design, cert)
+    assert cert.epsilon_certified < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('dt', [0.8, 1.0, 2.0])
+def test_a_bound_of_one_or_more_is_refused(dt):
+    # The paper example at dt = 2 s printed a 'certified' epsilon of 2.38.
+    A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [0, 0, -2, -2.0]])
+    B = np.array([[0.0], [0.0], [0.0], [1.0]])
+    with pytest.raises(DesignError, match=r'certifies nothing|no sample of the schedule|does not'
+                       ) as err:
+        C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), dt)
+    assert '\n' not in str(err.value)
