@@ -96,9 +96,15 @@ def _certificate_keys(d: Design, cert) -> dict:
     """Return the JSON keys of the certificate (ptstab design and simulate)."""
     if cert is None:
         return {'sample_time': 0.0, 'epsilon': None, 'epsilon_certified': None, 'eta': d.eta}
-    return {'sample_time': cert.sample_time, 'epsilon': cert.epsilon,
-            'epsilon_certified': cert.epsilon_certified, 'eta': d.eta, 'eta_max': cert.eta_max,
-            'x_Tc_bound': cert.x_Tc_bound}
+    out = {'sample_time': cert.sample_time, 'epsilon': cert.epsilon,
+           'epsilon_certified': cert.epsilon_certified, 'eta': d.eta, 'eta_max': cert.eta_max,
+           'x_Tc_bound': cert.x_Tc_bound}
+    # The ingredients of epsilon_certified (docs/certificate.md): anyone can audit the chain.
+    keys = ('lambda_max_P0', 'lambda_min_Pc', 'decay_factor', 'omega_level', 'rounding')
+    out.update({k: getattr(cert, k) for k in keys})
+    if cert.sample_time:
+        out['rho_c'] = cert.rho_c
+    return out
 
 
 def cmd_design(args) -> int:

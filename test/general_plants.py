@@ -39,7 +39,7 @@ def similarity(n: int, cond: float, rng) -> np.ndarray:
 
 
 def plant(kinds: list[str], m: int, cond: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) = (S J S^-1, random) for the blocks `kinds` of J."""
+    """Return (A, B) = (S J S^-1, random) for the blocks `kinds` of J."""
     rng = np.random.default_rng(seed)
     blocks = [_block(k, rng) for k in kinds]
     n = sum(b.shape[0] for b in blocks)
