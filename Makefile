@@ -8,6 +8,8 @@
 #   make lint    only the linters: ament_flake8, ament_pep257 and mypy on ptstab_ros/core
 #                (ROS 2 style; the same tools and paths as the linter tests)
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
+#   make check-kernels  the core numerics tests (in-process, slow ones included) once per
+#                OpenBLAS kernel (OPENBLAS_CORETYPE), a summary line per kernel
 #   make demo    run the demo
 PYTHON ?= python3.11
 VENV ?= .venv
@@ -22,7 +24,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE
 ROS2_TOOLS ?= ../shared/ros2-tools
 ROS2_TOOLS_WHEELS := $(sort $(wildcard $(ROS2_TOOLS)/*.whl))
 
-.PHONY: venv test check lint bench demo
+.PHONY: venv test check lint bench demo check-kernels
 
 venv: $(VENV)/.stamp-package $(if $(ROS2_TOOLS_WHEELS),$(VENV)/.stamp-ros2-tools)
 
@@ -83,6 +85,21 @@ lint: venv
 	$(VENV)/bin/ament_pep257 $(LINT_PATHS) || status=1; \
 	$(PY) -m mypy || status=1; \
 	exit $$status
+
+# Results must not depend on the BLAS kernel's rounding: the same tests under each kernel
+# numpy's OpenBLAS (DYNAMIC_ARCH) can run on x86-64 (a kernel the CPU lacks falls back, as
+# OPENBLAS_VERBOSE=2 shows). The target fails when any kernel fails a test.
+KERNELS ?= Prescott Nehalem Sandybridge Haswell SkylakeX Zen
+CORE_TESTS := test/test_ple.py test/test_classes.py test/test_design.py \
+	test/test_certificate.py test/test_laws.py test/test_system.py
+check-kernels: venv
+	status=0; for kernel in $(KERNELS); do \
+		used=$$(OPENBLAS_CORETYPE=$$kernel OPENBLAS_VERBOSE=2 $(PY) -c 'import numpy' 2>&1 \
+			| sed -n 's/^Core: //p' | head -n 1); \
+		result=$$(OPENBLAS_CORETYPE=$$kernel $(PY) -m pytest -q -p no:cacheprovider \
+			-m 'not integration' $(CORE_TESTS) 2>&1 | tail -n 1) || status=1; \
+		echo "OPENBLAS_CORETYPE=$$kernel (kernel $$used): $$result"; \
+	done; exit $$status
 
 bench: venv
 	for script in bench/*.py; do $(PY) $$script || exit 1; done

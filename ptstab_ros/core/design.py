@@ -225,6 +225,15 @@ FLOOR_RETREAT_STEP = 1.0
 # more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
 TABLE_MIN_WIDTH = 1e-6
 TABLE_MAX_SEGMENTS = 256
+# The tables' noise floor: a coefficient tail below it that does not fall when a piece is
+# halved is the rounding of the values, not a feature, and the piece is accepted (the tail
+# reports the accuracy reached). TABLE_NOISE_FLOOR (PiecewiseChebyshev's default), or
+# NOISE_FLOOR_C eps cond(P~) where the frames' unit problems are ill conditioned
+# (NestedPLE.unit_condition): a 20-state 2-input plant has cond(P~) = 4e8, its traces jitter
+# by 1e-8 from one gamma to the next, and without this the tables halved their pieces down
+# to the minimum width (a design of over 900 s).
+TABLE_NOISE_FLOOR = 1e-9
+NOISE_FLOOR_C = 10.0
 # Peaks (local maxima of delta over the trace tables' nodes) around which the supremum of
 # delta is refined, the highest first.
 SUP_CANDIDATES = 3
@@ -261,6 +270,12 @@ DT_BISECTIONS = 60
 
 
 # --- helpers ---------------------------------------------------------------------------------
+def _noise_floor(ple: NestedPLE) -> float:
+    """Return the noise floor of the adaptive tables of functions computed from ple's frames."""
+    return max(TABLE_NOISE_FLOOR,
+               NOISE_FLOOR_C * np.finfo(float).eps * float(getattr(ple, 'unit_condition', 1.0)))
+
+
 def _even_pieces(lo: float, hi: float, width: float) -> list[float]:
     """Return the breaks of equal pieces of [lo, hi], each at most `width` wide."""
     count = max(1, int(math.ceil((hi - lo) / width - 1e-9)))
@@ -411,7 +426,8 @@ class NestedPLEDesign(LawDesign):
         self.gamma0 = gamma0
         step('delta_c (the supremum of delta(gamma) over gamma > 0)')
         self._delta_samples: dict[float, float] = {}
-        stats = _StatsTable.fit(self._stats_row, 1.0 / gamma0, 1.0 / self.ple.rho_ref)
+        stats = _StatsTable.fit(self._stats_row, 1.0 / gamma0, 1.0 / self.ple.rho_ref,
+                                _noise_floor(self.ple))
         self.delta_c = self._delta_c()
         self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * gamma0)
         step('T_f (Remark 1)')
@@ -456,7 +472,8 @@ class NestedPLEDesign(LawDesign):
                                        initial=_even_pieces(floor, top, LOW_PIECE_WIDTH),
                                        groups=[slice(1, 2), slice(2, 3)],
                                        min_width=TABLE_MIN_WIDTH * (top - floor),
-                                       max_segments=TABLE_MAX_SEGMENTS)
+                                       max_segments=TABLE_MAX_SEGMENTS,
+                                       noise_floor=_noise_floor(ple))
                 break
             except numerical:
                 floor = min(top, floor + FLOOR_RETREAT_SHARE * (top - floor)
@@ -551,13 +568,15 @@ class _StatsTable:
         self.table, self.shift, self.u0 = table, shift, u0
 
     @classmethod
-    def fit(cls, row: Callable[[float], NDArray], u0: float, shift: float) -> '_StatsTable':
+    def fit(cls, row: Callable[[float], NDArray], u0: float, shift: float,
+            noise_floor: float = TABLE_NOISE_FLOOR) -> '_StatsTable':
         lo, hi = math.log(shift), math.log(u0 + shift)
         table = PiecewiseChebyshev.fit(
             lambda s: row(max(0.0, math.exp(s) - shift)), lo, hi, degree=TABLE_DEGREE,
             tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
             initial=_even_pieces(lo, hi, STATS_PIECE_WIDTH),
-            min_width=TABLE_MIN_WIDTH * (hi - lo), max_segments=TABLE_MAX_SEGMENTS)
+            min_width=TABLE_MIN_WIDTH * (hi - lo), max_segments=TABLE_MAX_SEGMENTS,
+            noise_floor=noise_floor)
         return cls(table, shift, u0)
 
     @property
@@ -873,7 +892,7 @@ class Design:
                 part = PiecewiseChebyshev.fit(
                     lambda s: self._gain_row(self.T - math.exp(s)), a, b,
                     degree=RUN_TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
-                    min_width=RUN_MIN_WIDTH)
+                    min_width=RUN_MIN_WIDTH, noise_floor=_noise_floor(self.ple))
                 self._run_pieces[key] = part
             parts.append(part)
         joined = [breaks[0]] + [x for part in parts for x in part.breaks[1:]]

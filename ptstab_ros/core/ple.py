@@ -22,7 +22,9 @@ __all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar']
 # gamma^-(k+1) at small gamma.
 HOMOGENEOUS_TOL = 1e-11
 # Eigenvalue clusters. Rounding splits a Jordan block of size k by at most about
-# eps^(1/k) ||A||, so only groups closer than CLUSTER_C eps^(1/k) ||A|| are candidates; whether
+# eps^(1/k) ||A||, so only groups closer than CLUSTER_C eps^(1/n) ||A|| are candidates (k = n,
+# the largest block A can have: a radius that sits near the actual split lets rounding decide);
+# whether
 # they are one multiple eigenvalue is decided by what PERTURB_TRIALS random perturbations of
 # norm PERTURB eps ||A|| do to them (fixed seed: a design is reproducible). Parts of one split
 # eigenvalue regroup (the difference of their means moves by SPLIT_SHIFT of itself or more);
@@ -48,10 +50,16 @@ ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
 # about 7e-3 in ln gamma (near the switch both frames are accurate; it need not be exact).
 SWITCH_DECADES = 6.0
 SWITCH_BISECTIONS = 12
-# delta from the two frames at the switch point must agree to this (relative). Right frames
-# agree to their rounding there (1e-12 for well scaled plants, 2e-6 for a 20-state plant
-# after cond(S) = 1e4); a frame built on the wrong Jordan structure is off by far more.
+# delta from the two frames at the switch point must agree to this (relative), or to
+# FRAME_NOISE eps cond(P~) where the unit problems at the switch are ill conditioned, but never
+# more loosely than FRAME_AGREEMENT_MAX. Right frames agree to their rounding there (1e-12 for
+# well scaled plants; 1.6e-2 = 4 eps cond(P~) for the 20-state 3-input plant after cond(S) =
+# 1e4, where cond(P~) = 1.9e13 at the switch in both frames, and 6e-4 or 1.6e-2 with the BLAS
+# kernel, 0.14 with Nehalem's at cond(P~) = 2e13); a frame built on the wrong Jordan
+# structure is off by a factor (22.8 vs 64.9).
 FRAME_AGREEMENT = 1e-3
+FRAME_NOISE = 100.0
+FRAME_AGREEMENT_MAX = 0.5
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 REFINE_DIGITS = 40
@@ -390,13 +398,19 @@ def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[in
     pert = _Perturbed(A, ev, scale)
     groups = [[i] for i in range(ev.size)]
     means = np.array(ev, dtype=complex)
-    sizes = np.ones(ev.size)
     # apart[i, j]: groups i and j (as they are now) were tried and kept apart
     apart = np.zeros((ev.size, ev.size), dtype=bool)
     upper = np.triu(np.ones((ev.size, ev.size), dtype=bool), 1)
+    # Candidates: groups closer than the largest split any Jordan block of A can show (size
+    # ev.size), not only a block of the two groups' sizes: a block of size 3 splits into three
+    # eigenvalues about eps^(1/3) ||A|| apart, and the first pair of them, tried against the
+    # eps^(1/2) radius of two, sat on that radius (6.70e-4 against 6.697e-4 after cond(S) =
+    # 1e4), so the rounding of one BLAS kernel or another decided the structure. The
+    # perturbation test decides, with a margin of orders of magnitude (the means of a split
+    # block move by 7 times their distance, those of distinct eigenvalues by 1e-3 of it).
+    radius = CLUSTER_C * eps ** (1.0 / max(ev.size, 1)) * scale
     while len(groups) > 1:
         g = len(groups)
-        radius = CLUSTER_C * eps ** (1.0 / (sizes[:, None] + sizes[None, :])) * scale
         ratio = np.abs(means[:, None] - means[None, :]) / radius
         ratio[~upper[:g, :g] | apart] = np.inf
         k = int(np.argmin(ratio))
@@ -408,10 +422,8 @@ def _eigen_clusters(A: NDArray, ev: NDArray, scale: float) -> tuple[list[list[in
             a.extend(b)
             del groups[ib]
             means = np.delete(means, ib)
-            sizes = np.delete(sizes, ib)
             apart = np.delete(np.delete(apart, ib, axis=0), ib, axis=1)
             means[ia] = np.mean(ev[a])
-            sizes[ia] = len(a)
             apart[ia, :] = apart[:, ia] = False
         else:
             apart[ia, ib] = True
@@ -703,6 +715,14 @@ class NestedPLE:
             X, Pi = _refine_unit(At, Bh, *_solve_unit(At, Bh)[:2])
             grade = 1.0 + self.s[:, None] + self.s[None, :]
             self._unit = (X, Pi, grade * X, grade * Pi)
+        # cond(P~) of the unit problems where the frames are least well conditioned (at the
+        # switch; for a homogeneous pair its one unit solution): what a double solve there
+        # loses, eps cond(P~), is the noise floor of every function of gamma computed from
+        # the frames (the design's adaptive tables stop refining at it).
+        self.unit_condition = 1.0
+        if self.homogeneous:
+            ev = np.linalg.eigvalsh(self._unit[1])
+            self.unit_condition = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
         else:
             self.critical = _CriticalFrame.build(system.A, system.B, scale)
         self.gamma_switch = self._switch_point()
@@ -793,19 +813,25 @@ class NestedPLE:
         that of A; the design then stops instead of being silently wrong.
         """
         g = self.gamma_switch
-        deltas = []
+        deltas, conds = [], []
         for frame in ('critical', 'staircase'):
             try:
                 _, PiP, _, dP = _solve_unit(*self._unit_pair(g, frame))
                 deltas.append(self._stats(PiP, dP).delta)
+                ev = np.linalg.eigvalsh(PiP)
             except (np.linalg.LinAlgError, ValueError, DesignError):
                 return   # a frame that cannot be solved here fails where it is used, by name
+            conds.append(float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf)
         a, b = deltas
+        self.unit_condition = max(conds)
         self.frame_disagreement = abs(a - b) / max(abs(a), abs(b))
-        if not self.frame_disagreement <= FRAME_AGREEMENT:
+        tol = min(FRAME_AGREEMENT_MAX,
+                  max(FRAME_AGREEMENT, FRAME_NOISE * np.finfo(float).eps * max(conds)))
+        if not self.frame_disagreement <= tol:
             raise DesignError(
                 f'the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ='
-                f' {a:.10g} vs {b:.10g}): the Jordan structure of the imaginary-axis'
+                f' {a:.10g} vs {b:.10g}, relative {self.frame_disagreement:.2g} > {tol:.2g},'
+                f' cond(P~) = {max(conds):.2g}): the Jordan structure of the imaginary-axis'
                 ' eigenvalues of A could not be resolved in floating point; a better scaled'
                 ' state basis may help')
 
