@@ -5,7 +5,12 @@ Design time per class of plant, the n = 64 bench system, and `ptstab reproduce` 
 Classes of plant: bench/systems.py.
 
 Run: .venv/bin/python bench/bench_design.py  (medians of 3 runs per class; n = 64 and
-reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s.
+reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s,
+every plant of Assumption 1 up to n = 20 <= 10 s. `--random` prints only the table of the seeded
+random plants of the class (systems.random_class_set: n = 8, 12, 20, m = 1, 2, 3, 5, rotated,
+similar with cond(S) 10 .. 1e3, badly scaled), one design each with a limit of RANDOM_LIMIT s,
+the seconds of each phase (the design's own phase names, Design._enter) and of the continuous
+certificate (certificate.certify at sample time 0), or the error the design ended with.
 
 Baselines in the same run: the machine's speed at the kernel that dominates a design (a 64 x 64
 real Schur form, median of 200), and for the offline loop that dominates reproduce, one of its
@@ -13,6 +18,7 @@ runs with the batched integrator against the law called per stage by scipy's DOP
 (simulate(..., batched=False)), interleaved, medians of 3.
 """
 from pathlib import Path
+import signal
 import subprocess
 import sys
 import tempfile
@@ -23,10 +29,16 @@ import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from ptstab_ros.core import design as design_module  # noqa: E402
+from ptstab_ros.core.certificate import certify  # noqa: E402
 from ptstab_ros.core.design import Ball, Design, design, NestedPLEDesign  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 import scipy.linalg as sla  # noqa: E402, I100
-from systems import A_PAPER, B_PAPER, chain_blocks, CLASSES  # noqa: E402
+from systems import A_PAPER, B_PAPER, chain_blocks, CLASSES, random_class_set  # noqa: E402
+
+# The seeded random plants: one design each, stopped after this many seconds.
+RANDOM_LIMIT = 120
+# Phases of the random table, named by the first word of the design's phase (Design._enter).
+PHASES = ('frames', 'gamma0', 'delta_c', 'T_f', 'run-stage', 'certificate')
 
 STEPS = ('ple', 'gamma0', 'delta_c', 'T_f', 'run_table', 'total')
 # The design's steps, timed from outside: each step's function wrapped in a timer (delta_c is
@@ -94,7 +106,70 @@ def simulate_table():
     print()
 
 
+class _Timeout(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise _Timeout()
+
+
+def phase_times(A, B, limit: float = RANDOM_LIMIT):
+    """
+    Return (design or None, seconds per PHASES entry, outcome) for one design of (A, B).
+
+    The design's phases are read off Design._enter (called with each phase's name), the
+    certificate is certify(design, 0.0) of the design as it is.
+    """
+    marks = [('inputs', time.perf_counter())]
+    original = Design._enter
+
+    def enter(self, step):
+        key = next((k for k in PHASES if k in step), 'delta_c' if 'delta_0' in step else step)
+        marks.append((key, time.perf_counter()))
+        original(self, step)
+    Design._enter = enter
+    d, outcome = None, 'ok'
+    signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_REAL, limit)
+    try:
+        d = design(A=A, B=B, omega=Ball(1.0))
+        marks.append(('certificate', time.perf_counter()))
+        certify(d, 0.0)
+    except _Timeout:
+        outcome = f'stopped after {limit:g} s'
+    except Exception as exc:  # noqa: B902  (the bench reports every failure and goes on)
+        outcome = f'{type(exc).__name__}: {exc}'[:160]
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        Design._enter = original
+    marks.append(('end', time.perf_counter()))
+    seconds = dict.fromkeys(PHASES, 0.0)
+    for (name, start), (_, stop) in zip(marks[:-1], marks[1:]):
+        # The input checks (before the frames' phase) count with the frames.
+        seconds[name if name in seconds else 'frames'] += stop - start
+    return d, seconds, outcome
+
+
+def random_table():
+    """Print one row per seeded random plant: the seconds of each phase, total, outcome."""
+    print('| plant | phase times [s]: ' + ', '.join(PHASES) + ' | total [s] | delta_c |'
+          ' cond(P~) | outcome |')
+    print('|---|---|---|---|---|---|')
+    for name, A, B in random_class_set():
+        d, sec, outcome = phase_times(A, B)
+        total = sum(sec.values())
+        delta = f'{d.delta_c:.6g}' if d is not None else '-'
+        cond = f'{d.ple.unit_condition:.2g}' if d is not None else '-'
+        print(f'| {name} | ' + ' / '.join(f'{sec[k]:.2f}' for k in PHASES)
+              + f' | {total:.2f} | {delta} | {cond} | {outcome} |', flush=True)
+    print()
+
+
 def main():
+    if '--random' in sys.argv[1:]:
+        random_table()
+        return
     print(f'machine reference: 64 x 64 real Schur form {schur_ms():.2f} ms (median of 200)')
     print()
     simulate_table()
@@ -113,6 +188,8 @@ def main():
         frames = 'homogeneous' if d.ple.homogeneous else 'staircase + critical'
         print(f'| {name} | {d.n} | {d.m} | {frames} | {d.gamma0:.6g} | {d.delta_c:.6g} | '
               f'{d.T_f:.6g} | ' + ' | '.join(f'{v:.2f}' for v in med) + ' |', flush=True)
+    print()
+    random_table()
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         subprocess.run(

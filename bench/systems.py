@@ -121,3 +121,58 @@ CLASSES = {
     'mixed spectrum (n = 6)': mixed_single,
     'mixed, n = 20, m = 3': lambda: mixed_multi(20, 3),
 }
+
+
+def random_class_plant(n: int, m: int, seed: int, coordinates: str = 'rotated'):
+    """
+    Return a seeded random plant of Assumption 1 the package was not tuned on, and its name.
+
+    Blocks: a double integrator, an undamped oscillator, a Jordan block of size 2 on the
+    imaginary axis (n >= 10), then stable complex pairs with real parts spread over -0.1 .. -3
+    (a stable real mode fills an odd n), frequencies random in [0.3, 3]; B random (n x m).
+    Coordinates: 'rotated' (random orthogonal), 'similar' (random S, cond(S) drawn from 10 to
+    1e3) or 'scaled' (rotated, then the states scaled over three decades). Every eigenvalue has
+    geometric multiplicity 1, so a random B of any m >= 1 gives a controllable pair.
+    """
+    rng = np.random.default_rng(seed)
+    w = rng.uniform(0.3, 3.0, n)
+    blocks = [chain(2)[0], np.array([[0.0, w[0]], [-w[0], 0.0]])]
+    if n >= 10:
+        blocks.append(oscillator_jordan(w[1] + 3.0, 2)[0])
+    size = sum(b.shape[0] for b in blocks)
+    pairs = (n - size) // 2
+    for k, re in enumerate(np.linspace(-0.1, -3.0, max(pairs, 1))[:pairs]):
+        blocks.append(np.array([[re, w[2 + k]], [-w[2 + k], re]]))
+    if (n - size) % 2:
+        blocks.append(np.array([[-rng.uniform(0.1, 3.0)]]))
+    A0 = sla.block_diag(*blocks)
+    B0 = rng.standard_normal((n, m))
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    if coordinates == 'rotated':
+        S = Q
+        label = 'rotated'
+    elif coordinates == 'similar':
+        cond = float(10.0 ** rng.uniform(1.0, 3.0))
+        V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+        S = Q @ np.diag(np.logspace(0.0, -np.log10(cond), n)) @ V
+        label = f'cond(S) = {cond:.3g}'
+    elif coordinates == 'scaled':
+        S = np.diag(np.logspace(0.0, 3.0, n)[rng.permutation(n)]) @ Q
+        label = 'rotated, states scaled over 1e3'
+    else:
+        raise ValueError(f'unknown coordinates {coordinates!r}')
+    A = S @ A0 @ np.linalg.inv(S)
+    return A, S @ B0, f'random n = {n}, m = {m}, seed {seed} ({label})'
+
+
+def random_class_set():
+    """Return the seeded random plants of the bench: (name, A, B) for n = 8, 12, 20, m = 1..5."""
+    out = []
+    seed = 100
+    for n in (8, 12, 20):
+        for m in (1, 2, 3, 5):
+            for coordinates in ('rotated', 'similar', 'scaled'):
+                A, B, name = random_class_plant(n, m, seed, coordinates)
+                out.append((name, A, B))
+                seed += 1
+    return out

@@ -16,7 +16,8 @@ from scipy.optimize import brentq, minimize_scalar
 from .chebyshev import PiecewiseChebyshev
 from .laws import check_eta, Law, Song2017Law, XieZhouLaw, Zhou2020Law
 from .ple import delta_bar, NestedPLE
-from .system import as_matrix, check_names, DesignError, LinearSystem, zoh
+from .system import (as_matrix, check_names, DesignError, LinearSystem,
+                     UNCONTROLLABLE_DISTANCE, zoh)
 
 __all__ = [
     'Omega', 'Ball', 'Ellipsoid', 'PointSet', 'omega_from_dict',
@@ -697,11 +698,29 @@ class Design:
         except DesignError:
             raise
         except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
-            # Numerical failures of the solvers, named by the design step they stopped.
+            # Numerical failures of the solvers, named by the design step they stopped, with
+            # the measure that says whether the pair is numerically uncontrollable.
             raise DesignError(f'the design failed computing {self._step}: {exc}'
-                              ' (the pair (A, B) may be too close to an uncontrollable one, or'
-                              " too badly scaled; see README, 'What the package handles')"
-                              ) from exc
+                              f' ({self._diagnosis()})') from exc
+
+    def _diagnosis(self) -> str:
+        """Say why a solver may fail: the distance to uncontrollability, cond(P~)."""
+        system = getattr(self, 'system', None)
+        if system is None:
+            return "see README, 'What the package handles'"
+        dist = system.uncontrollability_distance()
+        if dist < UNCONTROLLABLE_DISTANCE:
+            return (f'the pair (A, B) is numerically uncontrollable: its distance to'
+                    f' uncontrollability, min sigma_min([A - z I, B])/(||A|| + ||B||) at the'
+                    f' eigenvalues z of A, is {dist:.2g} < {UNCONTROLLABLE_DISTANCE:g}')
+        cond = float(getattr(getattr(self, 'ple', None), 'unit_condition', math.nan))
+        where = (f'cond(P~) = {cond:.2g} at the frame switch' if cond > 1.0 else
+                 'a frame could not be solved at the switch')
+        return (f'the pair (A, B) is not close to uncontrollable (distance to uncontrollability'
+                f' {dist:.2g} relative to ||A|| + ||B||, threshold {UNCONTROLLABLE_DISTANCE:g});'
+                f' the nested PLEs are ill conditioned in double precision for it ({where}): a'
+                " better scaled state basis or more inputs may help; see README, 'What the"
+                " package handles'")
 
     def _enter(self, step: str) -> None:
         self._step = step
@@ -728,13 +747,13 @@ class Design:
                               f' {spec.omega.points.shape[1]}')
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
         self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
-        self._step = 'the frames of the nested PLEs (staircase and critical modes)'
+        self._enter('the frames of the nested PLEs (staircase and critical modes)')
         self.ple = NestedPLE(self.normalized)
         self.method = LAW_DESIGNS[spec.law](self.normalized, self.ple)
         self.method.check()
         self.law = spec.law
         self.schedule = self.method.schedule(spec.schedule)
-        self._step = 'gamma0 (the largest gamma with Omega inside E(gamma))'
+        self._enter('gamma0 (the largest gamma with Omega inside E(gamma))')
         self.gamma0_max, self.gamma0 = self._gamma0(spec)
         self.method.certify(self.gamma0, self._enter)
         self.delta_c, self.delta_c_floor = self.method.delta_c, self.method.delta_c_floor
@@ -756,7 +775,7 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
         self.gamma_c = self.gamma_of_t(self.T_c)
-        self._step = 'the run-stage table of B^T P(gamma_bar(t))'
+        self._enter('the run-stage table of B^T P(gamma_bar(t))')
         self._run_pieces: dict[tuple[float, float, float], PiecewiseChebyshev] = {}
         self._build_run_table()
 

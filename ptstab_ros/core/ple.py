@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
-from .system import DesignError, LinearSystem
+from .system import DesignError, LinearSystem, UNCONTROLLABLE_DISTANCE
 
 __all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar']
 
@@ -58,6 +58,10 @@ SWITCH_BISECTIONS = 12
 # kernel, 0.14 with Nehalem's at cond(P~) = 2e13); a frame built on the wrong Jordan
 # structure is off by a factor (22.8 vs 64.9).
 FRAME_AGREEMENT = 1e-3
+# Beyond this cond(P~) at the switch in both frames a double solve keeps no digit of the
+# smallest eigenvalues of P~ (single-input 20-state plants: 1e17 .. 1e19): the frames then
+# disagree by rounding, which the design reports as such.
+COND_LIMIT = 1e15
 FRAME_NOISE = 100.0
 FRAME_AGREEMENT_MAX = 0.5
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
@@ -827,6 +831,15 @@ class NestedPLE:
         self.frame_disagreement = abs(a - b) / max(abs(a), abs(b))
         tol = min(FRAME_AGREEMENT_MAX,
                   max(FRAME_AGREEMENT, FRAME_NOISE * np.finfo(float).eps * max(conds)))
+        if not self.frame_disagreement <= tol and min(conds) > COND_LIMIT:
+            dist = self.system.uncontrollability_distance()
+            raise DesignError(
+                f'the nested PLEs cannot be solved in double precision for this pair:'
+                f' cond(P~) = {min(conds):.2g} in the better of the two frames at gamma ='
+                f' {g:.6g} (limit {COND_LIMIT:g}), although (A, B) is not close to'
+                f' uncontrollable (distance to uncontrollability {dist:.2g} relative to'
+                ' ||A|| + ||B||); typical of long input chains (n/m large): more inputs'
+                ' or a model with fewer states per input may help')
         if not self.frame_disagreement <= tol:
             raise DesignError(
                 f'the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta ='
@@ -955,8 +968,15 @@ class NestedPLE:
         try:
             C = np.linalg.cholesky(PiP)
         except np.linalg.LinAlgError as exc:
-            raise DesignError('P(gamma) is numerically singular in its scaled frame; the pair'
-                              ' (A, B) is too close to an uncontrollable one') from exc
+            dist = self.system.uncontrollability_distance()
+            why = ('the pair (A, B) is numerically uncontrollable' if
+                   dist < UNCONTROLLABLE_DISTANCE else
+                   'not because (A, B) is close to uncontrollable: P~ is too ill conditioned'
+                   ' for double precision there')
+            raise DesignError(
+                'P(gamma) is numerically singular in its scaled frame; distance to'
+                f' uncontrollability {dist:.2g} relative to ||A|| + ||B|| (threshold'
+                f' {UNCONTROLLABLE_DISTANCE:g}): {why}') from exc
         Ci = sla.solve_triangular(C, np.eye(self.n), lower=True)
         ev = np.linalg.eigvalsh(_sym(2.0 * self.n * (Ci @ dP @ Ci.T)))
         return HStats(float(ev[-1]), float(ev.sum()), float(np.sum(ev ** 2)))

@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 import scipy.linalg as sla
 
 __all__ = [
+    'UNCONTROLLABLE_DISTANCE',
     'DesignError',
     'AssumptionError',
     'as_matrix',
@@ -24,6 +25,14 @@ __all__ = [
 # Eigenvalue clusters (LinearSystem._cluster_radius).
 CLUSTER_FLOOR = 1e-6
 CLUSTER_SLACK = 10.0
+
+
+# A pair is refused as numerically uncontrollable when its distance to uncontrollability,
+# min over z of sigma_min([A - z I, B]) / (||A|| + ||B||) evaluated at the eigenvalues of A
+# (LinearSystem.uncontrollability_distance), is below this: a perturbation of that relative
+# size, some hundred times the rounding of the staircase (ctrb_tol = 1e-9), makes the pair
+# uncontrollable. The 20-state plants of the bench are 0.03 .. 0.1 from uncontrollable.
+UNCONTROLLABLE_DISTANCE = 1e-7
 
 
 class DesignError(ValueError):
@@ -212,6 +221,23 @@ class LinearSystem:
 
     def staircase(self) -> tuple[NDArray, NDArray, NDArray, list[int]]:
         return staircase(self.A, self.B, self.ctrb_tol * self.scale())
+
+    def uncontrollability_distance(self) -> float:
+        """
+        Return min over the eigenvalues z of A of sigma_min([A - z I, B]) / (||A|| + ||B||).
+
+        The distance to uncontrollability (Eising's min over every complex z) evaluated where
+        it is attained for a pair near an uncontrollable one, near the eigenvalues of A
+        (PBH: [A - z I, B] loses rank at an uncontrollable eigenvalue z), relative to the size
+        of the data. Compared with UNCONTROLLABLE_DISTANCE.
+        """
+        n = self.n
+        size = float(np.linalg.norm(self.A, 2) + np.linalg.norm(self.B, 2)) or 1.0
+        best = np.inf
+        for z in self.eigenvalues:
+            M = np.hstack([self.A - z * np.eye(n), self.B.astype(complex)])
+            best = min(best, float(np.linalg.svd(M, compute_uv=False)[-1]))
+        return float(best / size)
 
     def uncontrollable_modes(self) -> NDArray[np.complex128]:
         """Eigenvalues of the uncontrollable part (empty when (A, B) is controllable)."""
