@@ -16,7 +16,8 @@ from scipy.optimize import brentq, minimize_scalar
 from .chebyshev import PiecewiseChebyshev
 from .laws import check_eta, Law, Song2017Law, XieZhouLaw, Zhou2020Law
 from .ple import delta_bar, NestedPLE
-from .system import as_matrix, check_names, DesignError, LinearSystem, zoh
+from .system import (as_matrix, check_names, DesignError, LinearSystem,
+                     UNCONTROLLABLE_DISTANCE, zoh)
 
 __all__ = [
     'Omega', 'Ball', 'Ellipsoid', 'PointSet', 'omega_from_dict',
@@ -225,6 +226,15 @@ FLOOR_RETREAT_STEP = 1.0
 # more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
 TABLE_MIN_WIDTH = 1e-6
 TABLE_MAX_SEGMENTS = 256
+# The tables' noise floor: a coefficient tail below it that does not fall when a piece is
+# halved is the rounding of the values, not a feature, and the piece is accepted (the tail
+# reports the accuracy reached). TABLE_NOISE_FLOOR (PiecewiseChebyshev's default), or
+# NOISE_FLOOR_C eps cond(P~) where the frames' unit problems are ill conditioned
+# (NestedPLE.unit_condition): a 20-state 2-input plant has cond(P~) = 4e8, its traces jitter
+# by 1e-8 from one gamma to the next, and without this the tables halved their pieces down
+# to the minimum width (a design of over 900 s).
+TABLE_NOISE_FLOOR = 1e-9
+NOISE_FLOOR_C = 10.0
 # Peaks (local maxima of delta over the trace tables' nodes) around which the supremum of
 # delta is refined, the highest first.
 SUP_CANDIDATES = 3
@@ -264,6 +274,12 @@ DT_BISECTIONS = 60
 
 
 # --- helpers ---------------------------------------------------------------------------------
+def _noise_floor(ple: NestedPLE) -> float:
+    """Return the noise floor of the adaptive tables of functions computed from ple's frames."""
+    return max(TABLE_NOISE_FLOOR,
+               NOISE_FLOOR_C * np.finfo(float).eps * float(getattr(ple, 'unit_condition', 1.0)))
+
+
 def _even_pieces(lo: float, hi: float, width: float) -> list[float]:
     """Return the breaks of equal pieces of [lo, hi], each at most `width` wide."""
     count = max(1, int(math.ceil((hi - lo) / width - 1e-9)))
@@ -414,7 +430,8 @@ class NestedPLEDesign(LawDesign):
         self.gamma0 = gamma0
         step('delta_c (the supremum of delta(gamma) over gamma > 0)')
         self._delta_samples: dict[float, float] = {}
-        stats = _StatsTable.fit(self._stats_row, 1.0 / gamma0, 1.0 / self.ple.rho_ref)
+        stats = _StatsTable.fit(self._stats_row, 1.0 / gamma0, 1.0 / self.ple.rho_ref,
+                                _noise_floor(self.ple))
         self.delta_c = self._delta_c()
         self.T_theorem2 = (2 * n + self.delta_c) / (2 * n * gamma0)
         step('T_f (Remark 1)')
@@ -459,7 +476,8 @@ class NestedPLEDesign(LawDesign):
                                        initial=_even_pieces(floor, top, LOW_PIECE_WIDTH),
                                        groups=[slice(1, 2), slice(2, 3)],
                                        min_width=TABLE_MIN_WIDTH * (top - floor),
-                                       max_segments=TABLE_MAX_SEGMENTS)
+                                       max_segments=TABLE_MAX_SEGMENTS,
+                                       noise_floor=_noise_floor(ple))
                 break
             except numerical:
                 floor = min(top, floor + FLOOR_RETREAT_SHARE * (top - floor)
@@ -554,13 +572,15 @@ class _StatsTable:
         self.table, self.shift, self.u0 = table, shift, u0
 
     @classmethod
-    def fit(cls, row: Callable[[float], NDArray], u0: float, shift: float) -> '_StatsTable':
+    def fit(cls, row: Callable[[float], NDArray], u0: float, shift: float,
+            noise_floor: float = TABLE_NOISE_FLOOR) -> '_StatsTable':
         lo, hi = math.log(shift), math.log(u0 + shift)
         table = PiecewiseChebyshev.fit(
             lambda s: row(max(0.0, math.exp(s) - shift)), lo, hi, degree=TABLE_DEGREE,
             tol=STATS_TOL, groups=[slice(1, 2), slice(2, 3)],
             initial=_even_pieces(lo, hi, STATS_PIECE_WIDTH),
-            min_width=TABLE_MIN_WIDTH * (hi - lo), max_segments=TABLE_MAX_SEGMENTS)
+            min_width=TABLE_MIN_WIDTH * (hi - lo), max_segments=TABLE_MAX_SEGMENTS,
+            noise_floor=noise_floor)
         return cls(table, shift, u0)
 
     @property
@@ -681,11 +701,29 @@ class Design:
         except DesignError:
             raise
         except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
-            # Numerical failures of the solvers, named by the design step they stopped.
+            # Numerical failures of the solvers, named by the design step they stopped, with
+            # the measure that says whether the pair is numerically uncontrollable.
             raise DesignError(f'the design failed computing {self._step}: {exc}'
-                              ' (the pair (A, B) may be too close to an uncontrollable one, or'
-                              " too badly scaled; see README, 'What the package handles')"
-                              ) from exc
+                              f' ({self._diagnosis()})') from exc
+
+    def _diagnosis(self) -> str:
+        """Say why a solver may fail: the distance to uncontrollability, cond(P~)."""
+        system = getattr(self, 'system', None)
+        if system is None:
+            return "see README, 'What the package handles'"
+        dist = system.uncontrollability_distance()
+        if dist < UNCONTROLLABLE_DISTANCE:
+            return (f'the pair (A, B) is numerically uncontrollable: its distance to'
+                    f' uncontrollability, min sigma_min([A - z I, B])/(||A|| + ||B||) at the'
+                    f' eigenvalues z of A, is {dist:.2g} < {UNCONTROLLABLE_DISTANCE:g}')
+        cond = float(getattr(getattr(self, 'ple', None), 'unit_condition', math.nan))
+        where = (f'cond(P~) = {cond:.2g} at the frame switch' if cond > 1.0 else
+                 'a frame could not be solved at the switch')
+        return (f'the pair (A, B) is not close to uncontrollable (distance to uncontrollability'
+                f' {dist:.2g} relative to ||A|| + ||B||, threshold {UNCONTROLLABLE_DISTANCE:g});'
+                f' the nested PLEs are ill conditioned in double precision for it ({where}): a'
+                " better scaled state basis or more inputs may help; see README, 'What the"
+                " package handles'")
 
     def _enter(self, step: str) -> None:
         self._step = step
@@ -712,13 +750,13 @@ class Design:
                               f' {spec.omega.points.shape[1]}')
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
         self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
-        self._step = 'the frames of the nested PLEs (staircase and critical modes)'
+        self._enter('the frames of the nested PLEs (staircase and critical modes)')
         self.ple = NestedPLE(self.normalized)
         self.method = LAW_DESIGNS[spec.law](self.normalized, self.ple)
         self.method.check()
         self.law = spec.law
         self.schedule = self.method.schedule(spec.schedule)
-        self._step = 'gamma0 (the largest gamma with Omega inside E(gamma))'
+        self._enter('gamma0 (the largest gamma with Omega inside E(gamma))')
         self.gamma0_max, self.gamma0 = self._gamma0(spec)
         self.method.certify(self.gamma0, self._enter)
         self.delta_c, self.delta_c_floor = self.method.delta_c, self.method.delta_c_floor
@@ -740,7 +778,7 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
         self.gamma_c = self.gamma_of_t(self.T_c)
-        self._step = 'the run-stage table of B^T P(gamma_bar(t))'
+        self._enter('the run-stage table of B^T P(gamma_bar(t))')
         self._run_pieces: dict[tuple[float, float, float], PiecewiseChebyshev] = {}
         self._build_run_table()
 
@@ -879,7 +917,7 @@ class Design:
                 part = PiecewiseChebyshev.fit(
                     lambda s: self._gain_row(self.T - math.exp(s)), a, b,
                     degree=RUN_TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
-                    min_width=RUN_MIN_WIDTH)
+                    min_width=RUN_MIN_WIDTH, noise_floor=_noise_floor(self.ple))
                 self._run_pieces[key] = part
             parts.append(part)
         joined = [breaks[0]] + [x for part in parts for x in part.breaks[1:]]
