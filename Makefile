@@ -91,7 +91,8 @@ lint: venv
 # OPENBLAS_VERBOSE=2 shows). The target fails when any kernel fails a test.
 KERNELS ?= Prescott Nehalem Sandybridge Haswell SkylakeX Zen
 CORE_TESTS := test/test_ple.py test/test_classes.py test/test_design.py \
-	test/test_certificate.py test/test_laws.py test/test_system.py
+	test/test_certificate.py test/test_certificate_general.py test/test_laws.py \
+	test/test_system.py
 check-kernels: venv
 	status=0; for kernel in $(KERNELS); do \
 		used=$$(OPENBLAS_CORETYPE=$$kernel OPENBLAS_VERBOSE=2 $(PY) -c 'import numpy' 2>&1 \

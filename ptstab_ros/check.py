@@ -189,6 +189,7 @@ def _certificate(run: LoadedRun):
 
 def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     """x(0) in Omega and in E(gamma0); V(t_k) under the certified envelope; the sample rate."""
+    from .core.certificate import frame_V
     from .core.laws import StatusEvaluator
     rec = run.last
     design = rec.design
@@ -209,7 +210,13 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     if cert is None:
         return out
     tk = t[keep]
-    V = np.array([status(tv, xv)[1] for tv, xv in zip(tk, run.x[keep])])
+    # V in P's frame (V = 2 n gamma^2 |L^T D M x|^2): the system-coordinate P of the status
+    # tables has cond(P) up to 1e28 on plants in ordinary coordinates (docs/certificate.md).
+    V = frame_V(design, tk, run.x[keep])
+    V0 = float(V[np.argmin(tk)])
+    out['initial_set']['V0'] = V0
+    out['initial_set']['in_E_gamma0'] = bool(V0 <= limit * (1 + ENVELOPE_RTOL))
+    out['initial_set']['holds'] = bool(inside and V0 <= limit * (1 + ENVELOPE_RTOL))
     bound = cert.V_bound(tk, V0)
     ratio = np.where(bound > 0, V / np.where(bound > 0, bound, 1.0), np.where(V > 0, np.inf, 0.0))
     ratio[np.argmin(tk)] = 0.0 if tk.size > 1 else ratio[0]   # V(0)/V(0): not informative
@@ -220,6 +227,7 @@ def _certificate_claims(run: LoadedRun, cert, t: NDArray) -> dict[str, Any]:
     # it is reported, and claimed only by a certificate for the run's sample time.
     out['envelope'] = {'max_ratio': float(ratio[worst]), 'at_t': float(tk[worst]),
                        'samples': int(tk.size), 'tolerance': ENVELOPE_RTOL,
+                       'at': 'samples' if cert.sample_time > 0 else 'continuous',
                        'claimed': cert.sample_time > 0, 'below': below}
     if cert.sample_time > 0:
         out['envelope']['holds'] = below
@@ -285,7 +293,7 @@ def format_report(report: dict[str, Any]) -> str:
                      f"V(0) = {i['V0']:.6g} <= {i['E_level']:g}", _verdict(i['holds'])))
     if 'envelope' in report:
         e = report['envelope']
-        rows.append(('V(t) <= certified envelope at every sample'
+        rows.append(('V(t_k) <= certified envelope at the samples (not between)'
                      + ('' if e['claimed'] else ' (continuous-time certificate)'),
                      f"max V/bound = {e['max_ratio']:.3g} ({e['samples']} samples)",
                      _verdict(e['holds']) if e['claimed'] else '(information)'))

@@ -97,7 +97,8 @@ def test_table_and_check_run(capsys):
     assert 'claim' in out and '| holds' in out and 'all claims hold: yes' in out
     assert check_run(fixture('two_di_dt0.02')) == 1
     out = capsys.readouterr().out
-    assert '||x(T)||/||x0|| <= 1e-06' in out and '| NO' in out
+    # 20 ms is too coarse for the continuous-time certificate the controller recorded
+    assert 'certified, continuous time' in out and '| NO' in out
 
 
 @pytest.mark.slow

@@ -24,7 +24,7 @@ import mp_reference  # noqa: E402
 import numpy as np  # noqa: E402
 import paper_reference as paper  # noqa: E402
 from ptstab_ros.core import ple as ple_mod  # noqa: E402
-from ptstab_ros.core.design import Ball, design, Ellipsoid  # noqa: E402
+from ptstab_ros.core.design import Ball, design, Ellipsoid, GAMMA0_LEVEL_MARGIN  # noqa: E402
 from ptstab_ros.core.ple import NestedPLE  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 from ptstab_ros.core.system import DesignError, LinearSystem  # noqa: E402
@@ -210,8 +210,9 @@ def test_closed_loop_reaches_1e6_from_the_boundary_of_omega(name, make, eta):
     rng = np.random.default_rng(0)
     points = [d.touching_point()] + [v / np.linalg.norm(v) for v in rng.standard_normal((2, d.n))]
     assert np.linalg.norm(points[0]) == pytest.approx(1.0, rel=1e-12)
+    # E(gamma0) passes through it at GAMMA0_LEVEL_MARGIN inside the level 4
     assert 2 * d.n * d.gamma0 * points[0] @ d.ple.P(d.gamma0) @ points[0] == pytest.approx(
-        4.0, rel=1e-9
+        4.0 * (1.0 - GAMMA0_LEVEL_MARGIN), rel=1e-9
     )
     for x0 in points:
         m = simulate(d, x0).metrics

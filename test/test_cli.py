@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """`ptstab` command line: JSON keys, figures, exit code 2 with one clear line on bad input."""
 import json
+import math
 import subprocess
 import sys
 
@@ -22,9 +23,17 @@ def test_design_json_keys_exactly():
     out = json.loads(r.stdout)
     assert list(out) == ['n', 'm', 'gamma0', 'T_f', 'T_theorem2', 'T', 'T_c', 'gamma_c', 'delta_c',
                          'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max',
-                         'x_Tc_bound']
+                         'x_Tc_bound', 'lambda_max_P0', 'lambda_min_Pc', 'decay_factor',
+                         'omega_level', 'rounding']
     # continuous-time certificate of the proof (Theorem 2, Remark 2) for T_c = T - 0.2 s
     assert out['sample_time'] == 0.0 and out['epsilon'] is None
+    # the chain of docs/certificate.md from the printed ingredients
+    chain = math.sqrt(out['gamma0'] * out['lambda_max_P0'] * out['decay_factor']
+                      / (out['gamma_c'] * out['lambda_min_Pc']))
+    assert chain == pytest.approx(out['x_Tc_bound'], rel=1e-12)
+    assert chain * math.exp(-out['gamma_c'] * (out['T'] - out['T_c']) / 2) == pytest.approx(
+        out['epsilon_certified'], rel=1e-12)
+    assert out['omega_level'] <= 4.0 and 0 < out['rounding'] < 1e-9
     assert 5e-5 < out['epsilon_certified'] < 2e-4 and out['eta_max'] is None
     # gamma0: 0 in the file = the largest admissible, 0.085693 (the paper prints 0.0856)
     assert int(out['gamma0'] * 1e4) == 856 and out['T'] == 64.0 and out['T_f'] < 63.74
@@ -48,7 +57,8 @@ def test_simulate_json_and_plot(tmp_path):
     out = json.loads(r.stdout)
     assert list(out) == ['u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source',
                          'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max',
-                         'x_Tc_bound', 'T', 'T_c', 'gamma_c']
+                         'x_Tc_bound', 'lambda_max_P0', 'lambda_min_Pc', 'decay_factor',
+                         'omega_level', 'rounding', 'T', 'T_c', 'gamma_c']
     assert out['x0'] == [0.5, -0.5, 0.5, -0.5] and out['x0_source'] == 'given'
     assert out['u_max'] <= 1.0 and out['x_norm_T'] <= 1e-8
     assert png.stat().st_size > 10_000
@@ -68,6 +78,11 @@ def test_design_sample_time_and_epsilon():
     out = json.loads(r.stdout)
     assert out['sample_time'] == 0.02 and out['epsilon'] == 1e-5
     assert out['epsilon_certified'] <= 1e-5 and 0 <= out['eta'] <= out['eta_max']
+    # sampled chain: the product of the per-sample factors up to T is decay_factor
+    assert math.sqrt(out['gamma0'] * out['lambda_max_P0'] * out['decay_factor']
+                     / (out['gamma_c'] * out['lambda_min_Pc'])) == pytest.approx(
+        out['epsilon_certified'], rel=1e-12)
+    assert 0 < out['rho_c'] < 1
     assert out['T'] == int(out['T']) and out['T_c'] < out['T']
 
 

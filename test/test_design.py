@@ -5,7 +5,8 @@ import math
 
 import numpy as np
 from paper_reference import A, B, H_eigenvalues, P_exact, TABLE1
-from ptstab_ros.core.design import Ball, Design, design, Ellipsoid, PointSet
+from ptstab_ros.core.design import (Ball, Design, design, Ellipsoid, GAMMA0_LEVEL_MARGIN,
+                                    PointSet)
 from ptstab_ros.core.system import AssumptionError, DesignError
 import pytest
 from scipy.integrate import quad
@@ -36,8 +37,10 @@ def level(g, D):
 def test_table1_gamma0_admissible_and_to_the_printed_digits(paper_designs):
     for d, D, g0 in zip(paper_designs, TABLE1['D'], TABLE1['gamma0']):
         assert level(g0, D) <= 4.0                  # the printed gamma0: Omega(D) in E(gamma0)
-        # the largest admissible: on the boundary of E, and Table 1 prints it truncated
-        assert level(d.gamma0_max, D) == pytest.approx(4.0, rel=1e-10)
+        # the largest admissible: on the boundary of E (GAMMA0_LEVEL_MARGIN inside it, for the
+        # certificate's rounding allowance), and Table 1 prints it truncated
+        on_boundary = 4.0 * (1.0 - GAMMA0_LEVEL_MARGIN)
+        assert level(d.gamma0_max, D) == pytest.approx(on_boundary, rel=1e-10)
         assert math.floor(d.gamma0_max * 1e4) / 1e4 == pytest.approx(g0, abs=1e-12)
 
 
@@ -118,7 +121,8 @@ def test_initial_sets():
     # a single point on the sphere: E(gamma0) passes through it
     one = design(A=A, B=B, omega=PointSet([[1.0, -1.0, 1.0, -1.0]]))
     p = np.array([1.0, -1.0, 1.0, -1.0])
-    assert 8 * one.gamma0 * p @ one.ple.P(one.gamma0) @ p == pytest.approx(4.0, rel=1e-12)
+    assert 8 * one.gamma0 * p @ one.ple.P(one.gamma0) @ p == pytest.approx(
+        4.0 * (1.0 - GAMMA0_LEVEL_MARGIN), rel=1e-12)
 
 
 @pytest.mark.slow

@@ -32,7 +32,7 @@ from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table,
 from .system import DesignError
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',
-           'certify', 'certified_design', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX',
+           'certify', 'certified_design', 'frame_V', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX',
            'LEVEL', 'MAX_VERTICES']
 
 # The level of E(gamma) = {V <= LEVEL} on which the proof's sector holds (eq. defEs).
@@ -77,6 +77,31 @@ def _pi_at(design: Design, gammas: NDArray) -> tuple[NDArray, NDArray]:
     lo = min(float(np.min(gammas)), design.gamma0) * (1.0 - 1e-9)
     hi = max(float(np.max(gammas)), design.gamma_c) * (1.0 + 1e-9)
     return pi_table(design.ple, lo, hi).many(gammas)
+
+
+def frame_V(design: Design, ts: NDArray, xs: NDArray) -> NDArray:
+    """
+    V = 2 n gamma x^T P(gamma) x at maneuver times ts for states xs, computed in P's frame.
+
+    V = 2 n gamma^2 |L^T D M x|^2 with Pi = L L^T from the design's Pi table (the Lyapunov
+    functions of the sampled certificate) and M x formed exactly to double-double: accurate
+    to a few eps cond(Pi) relative for every plant, where x^T P x with a system-coordinate P
+    of cond(P) up to 1e28 is not (ptstab check's envelope).
+    """
+    ts = np.asarray(ts, float)
+    xs = np.atleast_2d(np.asarray(xs, float))
+    g, _ = _gains_at(design, ts)
+    keys, Pi = _pi_at(design, g)
+    L = np.linalg.cholesky(Pi)
+    out = np.empty(ts.size)
+    for key, frame in frames(design.ple).items():
+        sel = keys == key
+        if not sel.any():
+            continue
+        y = dd_matmul(xs[sel], frame.M.T, np.zeros_like(frame.M)) * frame.D(g[sel])
+        z = np.einsum('kji,kj->ki', L[sel], y)
+        out[sel] = 2 * design.n * g[sel] ** 2 * np.einsum('ki,ki->k', z, z)
+    return out
 
 
 def _vertex_sets(m: int) -> NDArray:

@@ -719,16 +719,15 @@ class NestedPLE:
             X, Pi = _refine_unit(At, Bh, *_solve_unit(At, Bh)[:2])
             grade = 1.0 + self.s[:, None] + self.s[None, :]
             self._unit = (X, Pi, grade * X, grade * Pi)
-        # cond(P~) of the unit problems where the frames are least well conditioned (at the
-        # switch; for a homogeneous pair its one unit solution): what a double solve there
-        # loses, eps cond(P~), is the noise floor of every function of gamma computed from
-        # the frames (the design's adaptive tables stop refining at it).
-        self.unit_condition = 1.0
-        if self.homogeneous:
-            ev = np.linalg.eigvalsh(self._unit[1])
+            ev = np.linalg.eigvalsh(Pi)
             self.unit_condition = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
         else:
+            self.unit_condition = 1.0
             self.critical = _CriticalFrame.build(system.A, system.B, scale)
+        # cond(P~) of the unit problems where the frames are least well conditioned (at the
+        # switch, set by _check_frames_agree; for a homogeneous pair its one unit solution):
+        # what a double solve there loses, eps cond(P~), is the noise floor of every function
+        # of gamma computed from the frames (the design's adaptive tables stop refining at it).
         self.gamma_switch = self._switch_point()
         self.frame_disagreement = 0.0
         if not self.homogeneous:
