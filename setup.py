@@ -17,6 +17,8 @@ setup(
         ('share/' + PACKAGE + '/launch', sorted(glob('launch/*.py'))),
     ],
     install_requires=['setuptools'],
+    # design(sys) with a python-control StateSpace (ptstab_ros.core.api); optional
+    extras_require={'control': ['control>=0.10']},
     zip_safe=True,
     maintainer='ptstab maintainers',
     maintainer_email='ptstab@example.com',

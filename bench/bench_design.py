@@ -12,6 +12,7 @@ real Schur form, median of 200), and for the offline loop that dominates reprodu
 runs with the batched integrator against the law called per stage by scipy's DOP853
 (simulate(..., batched=False)), interleaved, medians of 3.
 """
+import importlib
 from pathlib import Path
 import subprocess
 import sys
@@ -22,11 +23,13 @@ import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads
 import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from ptstab_ros.core import design as design_module  # noqa: E402
 from ptstab_ros.core.design import Ball, Design, design, NestedPLEDesign  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 import scipy.linalg as sla  # noqa: E402, I100
 from systems import A_PAPER, B_PAPER, chain_blocks, CLASSES  # noqa: E402
+
+# the module (ptstab_ros.core.design is also the name of the API's function)
+design_module = importlib.import_module('ptstab_ros.core.design')
 
 STEPS = ('ple', 'gamma0', 'delta_c', 'T_f', 'run_table', 'total')
 # The design's steps, timed from outside: each step's function wrapped in a timer (delta_c is

@@ -55,11 +55,21 @@ def _params(args) -> dict:
         p['schedule'] = args.schedule
     if getattr(args, 'x0', None):
         p['x0'] = parse_value(args.x0)
+    given = {'x0'} if getattr(args, 'x0', None) else set()
+    for name in ('A', 'B'):
+        if getattr(args, name, None):
+            p[name] = parse_value(getattr(args, name))
+            given.add(name)
     for item in getattr(args, 'param', None) or []:
         if '=' not in item:
             raise UsageError(f'--param expects NAME=VALUE, got {item!r}')
         name, value = item.split('=', 1)
         p[name.strip()] = parse_value(value)
+        given.add(name.strip())
+    if given & {'A', 'B'}:
+        # another plant: n follows from A and B, and the file's x0 was for the file's plant
+        for name in {'n', 'x0'} - given:
+            p.pop(name, None)
     return p
 
 
@@ -390,6 +400,10 @@ def _design_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         '--params-file', help='ROS 2 parameter YAML (ros__parameters); default: the paper example'
     )
+    p.add_argument('--A', help="state matrix, rows as a list ('[[0,1],[0,0]]') or row-major"
+                               " ('0,1,0,0'); n follows from it")
+    p.add_argument('--B', help="input matrix, rows as a list ('[[0],[1]]') or row-major n*m"
+                               " ('0,1': one column)")
     p.add_argument('--D', type=float, help='radius of the initial ball')
     p.add_argument('--gamma0', type=float, help='gamma(0) (0: the largest admissible)')
     p.add_argument('--eta', type=float, help='feedback factor eta >= 0')

@@ -12,6 +12,7 @@ Time-Varying Feedback*); docs/equations.md maps each one to its code.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import importlib
 import math
 from typing import Any
 
@@ -127,7 +128,7 @@ class CertifiedDesign:
 
 
 def _state_space(sys: Any) -> tuple[NDArray, NDArray]:
-    """(A, B) of a python-control StateSpace (or anything with A, B and dt), C and D ignored."""
+    """Return (A, B) of a python-control StateSpace (anything with A, B, dt); C, D ignored."""
     dt = getattr(sys, 'dt', 0)
     if dt not in (0, None):
         raise DesignError(f'the system is discrete-time (dt = {dt}); design() needs a'
@@ -136,7 +137,7 @@ def _state_space(sys: Any) -> tuple[NDArray, NDArray]:
 
 
 def _pair(A: Any, B: Any) -> tuple[NDArray, NDArray]:
-    """(A, B) from arrays or from a state-space object in place of A (B then not given)."""
+    """Return (A, B) from arrays, or from a state-space object in place of A (B not given)."""
     if hasattr(A, 'A') and hasattr(A, 'B') and not isinstance(A, np.ndarray):
         if B is not None:
             raise DesignError('give either a state-space system or A and B, not both')
@@ -342,10 +343,12 @@ class SimulationResult:
 
     def to_dict(self) -> dict:
         """Return the keys of ``ptstab simulate --json`` (U_max, E_U for an unsaturated law)."""
-        out = {key: getattr(self, key) for key in (
-            'u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source', 'sample_time',
-            'epsilon', 'epsilon_certified', 'eta', 'eta_max', 'x_Tc_bound', 'T', 'T_c',
-            'gamma_c')}
+        keys = ['u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source', 'sample_time',
+                'epsilon', 'epsilon_certified', 'eta', 'eta_max', 'x_Tc_bound', 'T', 'T_c',
+                'gamma_c']
+        if self.epsilon_certified is None:   # no certificate: the command prints no bounds
+            keys = [key for key in keys if key not in ('eta_max', 'x_Tc_bound')]
+        out = {key: getattr(self, key) for key in keys}
         if self.law == 'song2017':
             out.update(U_max=self.U_max, E_U=self.E_U)
         return out
@@ -365,7 +368,7 @@ class SimulationResult:
             pandas is not installed.
 
         """
-        import pandas as pd
+        pd = importlib.import_module('pandas')   # optional: not a dependency
         columns: dict[str, NDArray] = {}
         for name, values in (('x', self.x), ('u', self.u), ('U', self.U)):
             for i in range(values.shape[1]):
