@@ -1,8 +1,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-README's parameter tables against what the running nodes declare (real processes over DDS).
+The parameter tables of docs/parameters.md against what the running nodes declare (over DDS).
 
-`python test/test_readme.py` prints the tables from the live nodes (to paste into README).
+`python test/test_readme.py` prints the tables from the live nodes (to paste into the page).
 """
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ import rosproc  # noqa: E402
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
 
-README = rosproc.REPO / 'README.md'
-# Declared by rclpy itself on every node; README says so in one sentence.
+PAGE = rosproc.REPO / 'docs' / 'parameters.md'
+# Declared by rclpy itself on every node; the page says so in one sentence.
 STANDARD = {'use_sim_time', 'start_type_description_service'}
 A = '[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, -2.0]'
 B = '[0.0, 0.0, 0.0, 1.0]'
@@ -126,7 +126,7 @@ def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
 
 def table(node: str, rows) -> str:
     out = [
-        f'#### {node}',
+        f'### {node}',
         '',
         '| parameter | type | default | range | takes effect | description |',
         '|---|---|---|---|---|---|',
@@ -135,20 +135,20 @@ def table(node: str, rows) -> str:
     return '\n'.join(out)
 
 
-def readme_rows(node: str) -> list[tuple[str, ...]]:
-    text = README.read_text()
-    match = re.search(rf'^#### {node}\n\n(.*?)(?:\n\n|\Z)', text, re.S | re.M)
-    assert match, f"README has no '#### {node}' parameter table"
+def page_rows(node: str) -> list[tuple[str, ...]]:
+    text = PAGE.read_text()
+    match = re.search(rf'^### {node}\n\n(.*?)(?:\n\n|\Z)', text, re.S | re.M)
+    assert match, f"docs/parameters.md has no '### {node}' parameter table"
     lines = match.group(1).splitlines()[2:]
     return [tuple(c.strip().replace('\\|', '|') for c in re.split(r'(?<!\\)\|', line)[1:-1])
             for line in lines]
 
 
 @pytest.mark.parametrize('node', ['controller', 'plant', 'recorder'])
-def test_readme_parameter_table_matches_the_node(node):
+def test_parameter_table_matches_the_node(node):
     live = [tuple(c.replace('\\|', '|') for c in row) for row in declared(node)]
-    assert readme_rows(node) == live, (
-        'README is out of date; regenerate with python test/test_readme.py'
+    assert page_rows(node) == live, (
+        'docs/parameters.md is out of date; regenerate with python test/test_readme.py'
     )
 
 
