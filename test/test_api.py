@@ -111,8 +111,8 @@ def test_design_keywords_are_the_parameters_meaning():
          {'T': 20.0, 'T_c': 19.5, 'gamma0': 0.3, 'eta': 1.0, 'u_max': 2.0}),
         ({'schedule': 'reciprocal'}, {'schedule': 'reciprocal'}),
         ({'epsilon': 1e-6}, {'epsilon': 1e-6}),
-        ({'omega': Ellipsoid(np.diag([1.0, 4.0]))}, {'omega': 'ellipsoid',
-                                                      'omega_Q': [1.0, 0.0, 0.0, 4.0]}),
+        ({'omega': Ellipsoid(np.diag([1.0, 4.0]))},
+         {'omega': 'ellipsoid', 'omega_Q': [1.0, 0.0, 0.0, 4.0]}),
         ({'D': 2.0, 'law': 'zhou2020'}, {'D': 2.0, 'law': 'zhou2020'}),
     ]
     for keywords, params in cases:
