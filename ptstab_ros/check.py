@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 import json
+import math
 from pathlib import Path
 import sys
 from typing import Any
@@ -13,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .core.system import DesignError
+from .independent import IndependentLaw, NotRecomputable, select_samples
 from .mcap_reader import TruncatedRunWarning
 from .protocol import maneuver_time, NS_PER_S, STATUS
 from .run_loader import load_run, LoadedRun, run_error, stamps_ns
@@ -29,6 +31,8 @@ CONVERGENCE_TOL = 1e-6
 # the same code on the same doubles, so any difference beyond rounding means another law,
 # another design or a state other than the one logged.
 RECOMPUTE_TOL = 1e-9
+# The recorded results the independent recompute reads (IndependentLaw).
+INDEPENDENT_RESULTS = ('gamma0', 'T', 'T_c', 'delta_c', 'T_f')
 # V(t_k) against the certified envelope, and x(0) against Omega and E(gamma0): relative slack
 # for the rounding of V and of the level (both are computed from the same doubles).
 ENVELOPE_RTOL = 1e-9
@@ -45,11 +49,13 @@ class RunCheck:
         return bool(self.report['all_hold'])
 
 
-def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]:
+def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray, list]:
     """
     Input bound and recomputation of every logged input; u aligned to the unique states.
 
-    Each input is recomputed with the design record that governs its stamp.
+    Each input is recomputed with the design record that governs its stamp. The last item
+    lists the recomputed inputs of the law (t, record, state index, logged u) for the
+    independent recompute.
     """
     index = {int(s): k for k, s in enumerate(run.state_ns)}
     first_u: dict[int, NDArray] = {}
@@ -59,6 +65,7 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
     counts = {'recomputed': 0, 'reanswered': 0, 'zero_commands': 0, 'unpaired_nonzero': 0,
               'ungoverned_nonzero': 0}
     zero = np.zeros(run.m)
+    recomputed = []
     for k in range(len(run.input_ns)):
         u = run.u[k]
         stamp = int(run.input_ns[k])
@@ -89,6 +96,8 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
         if stamp not in first_u:
             first_u[stamp] = u
             u_on_states[j] = u
+            if not rec.record.zero_input:
+                recomputed.append((t, rec, j, u))
         if dev > worst[0] or worst[1] is None:
             worst = (dev, t)
     bound = {'max_abs_u': max_abs, 'u_max': u_max_at, 'holds': bool(bound_ok)}
@@ -97,7 +106,79 @@ def _recompute(run: LoadedRun) -> tuple[dict[str, Any], dict[str, Any], NDArray]
              and counts['unpaired_nonzero'] == 0 and counts['ungoverned_nonzero'] == 0)
     recompute = {'max_deviation': max_dev, 'at_t': worst[1], 'tolerance': RECOMPUTE_TOL,
                  **counts, 'holds': bool(holds)}
-    return bound, recompute, u_on_states
+    return bound, recompute, u_on_states, recomputed
+
+
+def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
+    """
+    Compare a subsample of the inputs with ptstab_ros.independent (no code shared).
+
+    Per governing record: every input of the first second, those within a second of T_c and
+    an even spread of the rest (independent.select_samples). Each input against the law
+    recomputed from the record's spec and results: |u_logged - u| <= its own tolerance
+    (IndependentLaw.tolerance, which grows with cond(P) in the scaled frame).
+    """
+    out: dict[str, Any] = {'count': 0, 'max_deviation': None, 'tolerance': None,
+                           'max_ratio': None, 'at_t': None, 'holds': None}
+    if not recomputed:
+        out['reason'] = 'no input of the law to recompute'
+        return out
+    gamma_status = _status_gamma(run)
+    laws: dict[str, Any] = {}
+    worst = (-1.0, 0.0, 0.0, 0.0)     # ratio, deviation, tolerance, t
+    worst_gamma, max_cond, T_f_dev, closure = 0.0, 0.0, 0.0, 0.0
+    groups: dict[int, list] = {}
+    for item in recomputed:
+        groups.setdefault(id(item[1]), []).append(item)
+    try:
+        for items in groups.values():
+            rec = items[0][1]
+            key = json.dumps([{k: v for k, v in rec.record.spec.items() if k != 'eta'},
+                              {k: rec.record.results.get(k) for k in INDEPENDENT_RESULTS}],
+                             sort_keys=True)
+            if key not in laws:
+                laws[key] = IndependentLaw(rec.record.spec, rec.record.results, rec.eta)
+            law = laws[key].at_eta(rec.eta)
+            ts = np.array([item[0] for item in items])
+            for i in select_samples(ts, law.T_c):
+                t, _, j, u = items[i]
+                u_ind, tol, gamma = law(t, run.x[j])
+                dev = float(np.max(np.abs(u - u_ind)))
+                ratio = dev / tol if tol > 0 else (0.0 if dev == 0 else math.inf)
+                if ratio > worst[0]:
+                    worst = (ratio, dev, tol, t)
+                out['count'] += 1
+                out['max_deviation'] = max(out['max_deviation'] or 0.0, dev)
+                recorded = gamma_status.get(int(run.state_ns[j]))
+                if recorded is not None:
+                    worst_gamma = max(worst_gamma, abs(recorded - gamma) / gamma)
+                max_cond = max(max_cond, law.gain(gamma)[2])
+            if law.T_f is not None and law.T_f_recorded is not None:
+                T_f_dev = max(T_f_dev, abs(law.T_f - float(law.T_f_recorded)) / law.T_f)
+                closure = max(closure, law.closure)
+    except NotRecomputable as exc:
+        return {**out, 'count': 0, 'max_deviation': None, 'reason': str(exc)}
+    except ValueError as exc:
+        raise run_error(run.log, f'independent recompute: {exc}') from None
+    except (np.linalg.LinAlgError, ArithmeticError) as exc:
+        return {**out, 'holds': False,
+                'reason': f'the independent solve failed ({exc}): the law is not verified'}
+    out.update(tolerance=worst[2], max_ratio=worst[0], at_t=worst[3],
+               max_cond_P=max_cond, gamma_bar_status_rel_deviation=worst_gamma,
+               T_f_rel_deviation=T_f_dev, schedule_closure=closure,
+               holds=bool(worst[0] <= 1.0))
+    return out
+
+
+def _status_gamma(run: LoadedRun) -> dict[int, float]:
+    """gamma_bar of the status messages by stamp (empty for a run without status)."""
+    try:
+        status = run.log.status
+        stamps = stamps_ns(run.log.raw[run.log.topic(STATUS)])
+        column = status.column('gamma_bar')
+    except KeyError:
+        return {}
+    return {int(s): float(g) for s, g in zip(stamps, column)}
 
 
 def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
@@ -144,12 +225,13 @@ def _convergence(run: LoadedRun, tolerance: float = CONVERGENCE_TOL
 def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray]:
     """All claims on a run: (RunCheck, LoadedRun, maneuver times of the states, u on them)."""
     run = load_run(path)
-    bound, recompute, u_states = _recompute(run)
+    bound, recompute, u_states, recomputed = _recompute(run)
+    independent = _independent(run, recomputed)
     cert = _certificate(run)
     conv, t = _convergence(run, CONVERGENCE_TOL if cert is None else cert.epsilon_certified)
     d = run.last.design
     certified = _certificate_claims(run, cert, t)
-    claims = [bound['holds'], conv['holds'], recompute['holds']] + [
+    claims = [bound['holds'], conv['holds'], recompute['holds'], independent['holds']] + [
         c['holds'] for c in certified.values() if isinstance(c, dict) and 'holds' in c]
     counts = run.log.counts()
     status = [c for topic, c in counts.items() if topic.rsplit('/', 1)[-1] == 'status']
@@ -162,6 +244,7 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
         'samples': {'states': len(run.state_ns), 'states_repeated': run.state_repeated,
                     'inputs': len(run.input_ns), 'status': status[0] if status else 0},
         'input_bound': bound, 'convergence': conv, 'recompute': recompute,
+        'independent_recompute': independent,
         **certified,
         'all_hold': all(c is not False for c in claims),
     }
@@ -279,6 +362,16 @@ def format_report(report: dict[str, Any]) -> str:
          f"max |du| = {_fmt(r['max_deviation'])} ({r['recomputed']} inputs)",
          _verdict(r['holds'])),
     ]
+    ind = report.get('independent_recompute')
+    if ind is not None:
+        if ind['count']:
+            value = (f"max |du| = {_fmt(ind['max_deviation'])} ({ind['count']} inputs), "
+                     f"max |du|/tol = {_fmt(ind['max_ratio'])}")
+        else:
+            value = ind.get('reason', '-')
+        rows.append(('u = independent P(gamma_bar(t)) (scipy), |du| <= tol(cond P)', value,
+                     _verdict(ind['holds']) if ind['count'] or ind['holds'] is False
+                     else 'not computed'))
     if 'initial_set' in report:
         i = report['initial_set']
         rows.append((f"x(0) in Omega ({i['omega']}) and in E(gamma0)",
