@@ -14,6 +14,7 @@ import numpy as np
 from .core.design import Ball, Design, DesignSpec, LAWS
 from .core.params import load_params_file, parse_value, spec_from_params, x0_from_params
 from .core.system import DesignError
+from .progress import DesignProgress, stderr_sink, THRESHOLD_ENV, threshold_from_env, THRESHOLD_S
 
 __all__ = ['main', 'default_params_file', 'PAPER']
 
@@ -138,7 +139,8 @@ def cmd_simulate(args) -> int:
             print(f'no x0 given: starting from {x0_source}, x0 = {x0.tolist()}', file=sys.stderr)
     from .core.simulate import simulate
     t_end = args.t_end if args.t_end is not None else d.T + 1.0
-    bar, update = _progress(t_end, 'simulate', not args.json and sys.stderr.isatty())
+    bar, update = _progress(t_end, 'simulate',
+                            not (args.json or args.quiet) and sys.stderr.isatty())
     res = simulate(d, x0, t_end=t_end, dt=dt, progress=update)
     if bar is not None:
         bar.close()
@@ -410,6 +412,12 @@ def _certificate_options(p: argparse.ArgumentParser) -> None:
                         ' automatic, chosen for it)')
 
 
+def _quiet_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument('--quiet', action='store_true',
+                   help='no progress on stderr (a design that takes more than '
+                        f'{THRESHOLD_S:g} s reports its phases; ${THRESHOLD_ENV} sets the delay)')
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='ptstab', description=__doc__)
     sub = parser.add_subparsers(dest='command', required=True)
@@ -420,6 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--law', help='|'.join(LAWS))
     _certificate_options(p)
     p.add_argument('--json', action='store_true', help='print one JSON object')
+    _quiet_option(p)
     p.set_defaults(func=cmd_design)
     p = sub.add_parser('simulate', help="offline closed loop and the paper's metrics")
     _design_options(p)
@@ -431,10 +440,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--t-end', type=float, help='end time (default T + 1)')
     p.add_argument('--json', action='store_true')
     p.add_argument('--plot', metavar='FILE.png', help='figure of ||x||, u and gamma_bar')
+    _quiet_option(p)
     p.set_defaults(func=cmd_simulate)
     p = sub.add_parser('reproduce', help="the paper's Tables 1-2 and Figures 1-3")
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--json', action='store_true')
+    _quiet_option(p)
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser(
         'margin', help='certified T vs the T the law needs vs the time-optimal limit'
@@ -457,6 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
         help='figure: ||x|| of the worst point for T_certified and T_observed, '
         'time-optimal inputs',
     )
+    _quiet_option(p)
     p.set_defaults(func=cmd_margin)
     p = sub.add_parser('check', help="verify the paper's claims on a recorded run (MCAP)")
     p.add_argument('run', help='RUN.mcap')
@@ -479,14 +491,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    progress = DesignProgress(stderr_sink(f'ptstab {args.command}'), threshold_from_env(),
+                              enabled=not getattr(args, 'quiet', False))
     try:
-        return int(args.func(args) or 0)
+        with progress:
+            return int(args.func(args) or 0)
     except (DesignError, UsageError) as exc:
         print(f'ptstab {args.command}: error: {exc}', file=sys.stderr)
         return 2
     except BrokenPipeError:
         return 0
     except KeyboardInterrupt:
+        last = f' (last design phase started: {progress.phase})' if progress.phase else ''
+        print(f'ptstab {args.command}: interrupted by Ctrl-C{last}', file=sys.stderr)
         return 130
     except ValueError as exc:   # RunLogError and other input problems name themselves
         print(f'ptstab {args.command}: error: {exc}', file=sys.stderr)

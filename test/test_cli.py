@@ -1,10 +1,13 @@
 # SPDX-License-Identifier: Apache-2.0
 """`ptstab` command line: JSON keys, figures, exit code 2 with one clear line on bad input."""
 import json
+import os
+import signal
 import subprocess
 import sys
 
 from conftest import PAPER_EXAMPLE, REPO
+from ptstab_ros.progress import PHASES
 import pytest
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
@@ -159,3 +162,57 @@ def test_readme_certificate_block_runs():
     assert first['T_c'] == 61.7 and f"{first['epsilon_certified']:.2g}" == '0.00027'
     assert outputs[1]['epsilon_certified'] <= 1e-5
     assert outputs[2]['x_norm_T_rel'] <= outputs[2]['epsilon_certified']
+
+
+def test_design_progress_on_stderr_and_quiet():
+    """PTSTAB_PROGRESS_AFTER=0: every phase of the design, with its fraction, on stderr."""
+    env = dict(os.environ, PTSTAB_PROGRESS_AFTER='0')
+    r = subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'design', '--json'], cwd=REPO,
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr
+    json.loads(r.stdout)   # stdout stays one JSON object
+    lines = r.stderr.splitlines()
+    for k, phase in enumerate(PHASES, 1):
+        assert any(line.startswith(f'ptstab design: design phase {k}/{len(PHASES)}: {phase}')
+                   for line in lines), r.stderr
+    assert 'Traceback' not in r.stderr
+    for command in ('design', 'simulate'):
+        r = subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', command, '--json',
+                            '--quiet'], cwd=REPO, capture_output=True, text=True, timeout=300,
+                           env=env)
+        assert r.returncode == 0 and r.stderr == '', r.stderr
+
+
+def test_ctrl_c_interrupts_a_design(tmp_path):
+    """
+    SIGINT to `ptstab design` of the 64-state bench plant: one line, exit 130, no traceback.
+
+    Its design takes seconds (bench/bench_design.py): SIGINT follows its first phase line.
+    """
+    sys.path.insert(0, str(REPO / 'bench'))
+    from systems import chain_blocks
+    A, B = chain_blocks(64)
+    params = tmp_path / 'plant64.yaml'
+    params.write_text('/**:\n  ros__parameters:\n'
+                      f'    A: {A.ravel().tolist()}\n    B: {B.ravel().tolist()}\n'
+                      '    n: 64\n    u_max: 1.0\n    omega: ball\n    D: 1.0\n')
+    env = dict(os.environ, PTSTAB_PROGRESS_AFTER='0')
+    # SIGINT at its default in the child even when this test runs with it ignored (a
+    # background job): Python then turns it into KeyboardInterrupt.
+    proc = subprocess.Popen([sys.executable, '-m', 'ptstab_ros.cli', 'design', '--params-file',
+                             str(params)], cwd=REPO, env=env, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        first = proc.stderr.readline()   # the design has started: its first phase
+        assert 'design phase 1/' in first, first
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, (out, err)
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert lines[-1].startswith('ptstab design: interrupted by Ctrl-C'), err
+    assert 'Traceback' not in err and out == ''

@@ -659,6 +659,10 @@ NESTED_PLE_LAWS = (NestedPLEDesign, Song2017Design)
 
 
 # --- the design ------------------------------------------------------------------------------
+# Called with the name of each design phase as it starts (ptstab_ros.progress installs one).
+progress_hook: Callable[[str], None] | None = None
+
+
 class Design:
     """
     A frozen, serializable design; everything the run stage evaluates is precomputed.
@@ -686,6 +690,8 @@ class Design:
 
     def _enter(self, step: str) -> None:
         self._step = step
+        if progress_hook is not None:
+            progress_hook(step)
 
     def _build(self, spec: DesignSpec) -> None:
         if not isinstance(spec.omega, Omega):
@@ -709,13 +715,13 @@ class Design:
                               f' {spec.omega.points.shape[1]}')
         # |u_i| <= u_max is |v_i| <= 1 for B_n = u_max B: the paper's unit bound.
         self.normalized = LinearSystem(self.system.A, self.system.B * spec.u_max, 1.0)
-        self._step = 'the frames of the nested PLEs (staircase and critical modes)'
+        self._enter('the frames of the nested PLEs (staircase and critical modes)')
         self.ple = NestedPLE(self.normalized)
         self.method = LAW_DESIGNS[spec.law](self.normalized, self.ple)
         self.method.check()
         self.law = spec.law
         self.schedule = self.method.schedule(spec.schedule)
-        self._step = 'gamma0 (the largest gamma with Omega inside E(gamma))'
+        self._enter('gamma0 (the largest gamma with Omega inside E(gamma))')
         self.gamma0_max, self.gamma0 = self._gamma0(spec)
         self.method.certify(self.gamma0, self._enter)
         self.delta_c, self.delta_c_floor = self.method.delta_c, self.method.delta_c_floor
@@ -737,7 +743,7 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
         self.gamma_c = self.gamma_of_t(self.T_c)
-        self._step = 'the run-stage table of B^T P(gamma_bar(t))'
+        self._enter('the run-stage table of B^T P(gamma_bar(t))')
         self._run_pieces: dict[tuple[float, float, float], PiecewiseChebyshev] = {}
         self._build_run_table()
 
