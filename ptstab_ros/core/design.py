@@ -682,6 +682,10 @@ NESTED_PLE_LAWS = (NestedPLEDesign, Song2017Design)
 
 
 # --- the design ------------------------------------------------------------------------------
+# Called with the name of each design phase as it starts (ptstab_ros.progress installs one).
+progress_hook: Callable[[str], None] | None = None
+
+
 class Design:
     """
     A frozen, serializable design; everything the run stage evaluates is precomputed.
@@ -727,6 +731,8 @@ class Design:
 
     def _enter(self, step: str) -> None:
         self._step = step
+        if progress_hook is not None:
+            progress_hook(step)
 
     def _build(self, spec: DesignSpec) -> None:
         if not isinstance(spec.omega, Omega):
