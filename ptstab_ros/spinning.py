@@ -20,6 +20,15 @@ callback in a Task. A node's traffic is its subscriptions (and a realtime plant'
 the dispatcher keeps one wait set of all the node's entities, runs ready subscriptions and
 timers itself, and hands anything else that is ready (a service request, a QoS event) to
 rclpy's executor, which runs it as ``spin_once`` would.
+
+:func:`serve_until` lets a callback wait for work done elsewhere (a design built in a worker
+process) while the node's subscriptions and timers keep running: the controller keeps
+answering states while its parameter service waits for the verdict on a design change.
+
+``PTSTAB_EXECUTOR=rclpy`` in the environment runs the nodes on rclpy's own
+SingleThreadedExecutor instead of the Dispatcher (no rclpy internals used: a fallback if a
+future rclpy changes them). Its cost: a new wait set per wake-up (the ping-pong round trip,
+bench/bench_pingpong.py), and :func:`serve_until` blocks (the loop waits for a build).
 """
 
 from __future__ import annotations
@@ -41,9 +50,22 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-__all__ = ['Dispatcher', 'StopSignals', 'drop_parameter_events_handlers', 'init', 'spin']
+__all__ = ['Dispatcher', 'EXECUTORS', 'executor_choice', 'StopSignals',
+           'drop_parameter_events_handlers', 'init', 'serve_until', 'spin']
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+EXECUTOR_ENV = 'PTSTAB_EXECUTOR'
+EXECUTORS = ('dispatcher', 'rclpy')
+# The Dispatcher spinning each node (serve_until uses it) and its stop test.
+_SPINNING: dict[int, tuple['Dispatcher', Callable[[], bool]]] = {}
+
+
+def executor_choice(value: str | None = None) -> str:
+    """Return 'dispatcher' or 'rclpy' from `value` or PTSTAB_EXECUTOR (default dispatcher)."""
+    choice = (value if value is not None else os.environ.get(EXECUTOR_ENV, '')) or 'dispatcher'
+    if choice not in EXECUTORS:
+        raise ValueError(f'{EXECUTOR_ENV} must be one of {", ".join(EXECUTORS)}, got {choice!r}')
+    return choice
 
 
 def init(args: Iterable[str] | None = None) -> None:
@@ -289,24 +311,132 @@ class Dispatcher:
         self.release()
         self._guard.destroy()
 
+    def serve_until(self, future: Any, stopping: Callable[[], bool]) -> bool:
+        """
+        Run the node's subscriptions and timers (nothing else) until `future` is done.
 
-def spin(node: Node, done: Callable[[], bool] = lambda: False) -> int | None:
+        For a callback that waits (a service, run through rclpy's executor): the node's
+        services and events wait for it. False if `stopping()` or the context ended first.
+        """
+        node = self._node
+        done = GuardCondition(None, None, context=node.context)
+
+        def trigger(_future: Any) -> None:
+            try:
+                done.trigger()
+            except InvalidHandle:
+                pass
+        future.add_done_callback(trigger)
+        try:
+            with ExitStack() as held:
+                subs, timers = [], []
+                for sub in node.subscriptions:
+                    if _hold(held, sub.handle):
+                        subs.append((sub.handle.pointer, sub))
+                for tmr in node.timers:
+                    if _hold(held, tmr.handle):
+                        timers.append((tmr.handle.pointer, tmr))
+                guards = [g.handle for g in (done, self._guard) if _hold(held, g.handle)]
+                held.enter_context(node.context.handle)
+                wait_set = _rclpy.WaitSet(len(subs), len(guards), len(timers), 0, 0, 0,
+                                          node.context.handle)
+                while not future.done():
+                    if stopping() or not node.context.ok():
+                        return False
+                    wait_set.clear_entities()
+                    for _, sub in subs:
+                        wait_set.add_subscription(sub.handle)
+                    for guard in guards:
+                        wait_set.add_guard_condition(guard)
+                    for _, tmr in timers:
+                        wait_set.add_timer(tmr.handle)
+                    wait_set.wait(-1)
+                    if not node.context.ok():
+                        return False
+                    ready_timers = wait_set.get_ready_entities('timer')
+                    for pointer, tmr in timers:
+                        if pointer in ready_timers and tmr.handle.is_timer_ready():
+                            tmr.handle.call_timer()
+                            tmr.callback()
+                    ready = wait_set.get_ready_entities('subscription')
+                    for pointer, sub in subs:
+                        if pointer in ready:
+                            _run_subscription(sub)
+        finally:
+            done.destroy()
+        return True
+
+
+def _hold(held: ExitStack, handle: Any) -> bool:
+    try:
+        held.enter_context(handle)
+    except InvalidHandle:      # destroyed: not waited on
+        return False
+    return True
+
+
+def _run_subscription(sub: Subscription) -> None:
+    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+    if taken is not None:
+        if sub._callback_type is Subscription.CallbackType.MessageOnly:
+            sub.callback(taken[0])
+        else:
+            sub.callback(*taken)
+
+
+def serve_until(node: Node, future: Any) -> bool:
+    """
+    Wait for a concurrent.futures.Future while the node keeps answering its subscriptions.
+
+    Through the Dispatcher spinning `node` (:meth:`Dispatcher.serve_until`); with rclpy's
+    executor, or before the node spins, this only blocks until the future is done. False if
+    a stop signal or the end of the context came first (the future is left running).
+    """
+    spinning = _SPINNING.get(id(node))
+    if spinning is None:
+        try:
+            future.result()
+        except BaseException:   # noqa: B902  (the caller reads the future's outcome)
+            pass
+        return True
+    dispatcher, stopping = spinning
+    return dispatcher.serve_until(future, stopping)
+
+
+def spin(node: Node, done: Callable[[], bool] = lambda: False,
+         executor_kind: str | None = None) -> int | None:
     """
     Run the node's callbacks until ``done()`` or a stop signal; return that signal or None.
 
     ``done`` is checked after every callback. Afterwards SIGINT and SIGTERM are ignored (see
     :class:`StopSignals`). An external shutdown of the context ends the loop too.
+    `executor_kind`: 'dispatcher' or 'rclpy' (default: :func:`executor_choice`).
     """
+    kind = executor_choice(executor_kind)
     executor = SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
+    if kind == 'rclpy':
+        stop = StopSignals(executor.wake)
+        try:
+            while stop.received is None and not done() and node.context.ok():
+                executor.spin_once()
+        except ExternalShutdownException:
+            pass
+        finally:
+            stop.close()
+            executor.remove_node(node)
+            executor.shutdown(timeout_sec=0)
+        return stop.received
     dispatcher = Dispatcher(node, executor)
     stop = StopSignals(dispatcher.wake)
+    _SPINNING[id(node)] = (dispatcher, lambda: stop.received is not None)
     try:
         while stop.received is None and not done() and node.context.ok():
             dispatcher.spin_once(done)
     except ExternalShutdownException:
         pass
     finally:
+        _SPINNING.pop(id(node), None)
         stop.close()
         dispatcher.destroy()
         executor.remove_node(node)
