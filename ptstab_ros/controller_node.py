@@ -623,7 +623,30 @@ def _check_command_line_types(args: Iterable[str] | None) -> None:
                      list: 'ARRAY'}.get(type(value), type(value).__name__)
             raise CommandLineParameterError(
                 f"Trying to set parameter '{name}' to '{text}' of type '{found}', expecting"
-                f" type '{kinds[name].upper()}'")
+                f" type '{kinds[name].upper()}'{_double_hint(kinds[name], value, text)}")
+
+
+def _double_hint(kind: str, value: Any, text: str) -> str:
+    """
+    Return how to write a number ROS reads as another type (YAML 1.1), or ''.
+
+    ``1e-6`` (no '.' before the exponent) is a string to ROS, ``2`` an integer: a double
+    parameter needs ``1.0e-6`` and ``2.0``.
+    """
+    if kind != 'double' or isinstance(value, bool):
+        return ''
+    if isinstance(value, int):
+        return f': write {value}.0 for a double'
+    if isinstance(value, str):
+        try:
+            number = float(text)
+        except ValueError:
+            return ''
+        mantissa, sep, exponent = text.lower().partition('e')
+        if sep and math.isfinite(number) and '.' not in mantissa:
+            return (f': write {mantissa}.0e{exponent} (ROS reads a number without a '
+                    "'.' before its exponent as a string)")
+    return ''
 
 
 def main(args: Iterable[str] | None = None) -> int:

@@ -247,6 +247,13 @@ BAD_DESIGNS: dict[str, tuple[list[str], tuple[str, Any] | None, str]] = {
     'D_wrong_type': (['D:=two'], ('D', 'two'),
                      r"parameter 'D' to 'two' of type 'STRING'|Wrong parameter type, "
                      r"expected 'Type.DOUBLE' got 'Type.STRING'"),
+    # ROS reads 1e-6 as a string and 2 as an integer: the line says how to write a double.
+    'epsilon_as_string': (['epsilon:=1e-6'], None,
+                          r"'epsilon' to '1e-6' of type 'STRING', expecting type 'DOUBLE': "
+                          r"write 1\.0e-6 \(ROS reads a number without"),
+    'D_as_integer': (['D:=2'], None,
+                     r"'D' to '2' of type 'INTEGER', expecting type 'DOUBLE': write 2\.0 for "
+                     r'a double'),
     'stale_timeout_zero': (['stale_timeout:=0.0'], ('stale_timeout', 0.0),
                            r'stale_timeout must be a finite number > 0'),
     'maneuver_start_negative': (['maneuver_start:=-5.0'], ('maneuver_start', -5.0),
