@@ -162,9 +162,10 @@ def run(seconds: float, dt: float, plant: str, directory: Path, spacing: float) 
 
 
 def table(rows: list[tuple[str, float, float, dict]]) -> str:
-    lines = ['| plant | rate | run [s] | states answered | unanswered | largest input gap, stamps [samples] |'
-             ' gaps > 2 samples | largest input gap, received [samples] |'
-             ' received gaps > 2 samples | plant periods with a stale input |'
+    lines = ['| plant | rate | run [s] | states answered | unanswered |'
+             ' largest input gap, stamps [samples] | gaps > 2 samples |'
+             ' largest input gap, received [samples] | received gaps > 2 samples |'
+             ' plant periods with a stale input |'
              ' verdicts (call time) |',
              '|---|---|---|---|---|---|---|---|---|---|---|']
     for plant, dt, seconds, r in rows:

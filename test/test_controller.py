@@ -400,3 +400,34 @@ def test_certified_sample_time_warns_on_slow_states_and_bounds_eta(node_env, ros
         assert f'eta <= {cert.eta_max:g} is' in refused.reason
         assert peer.set_parameter('eta', 0.5 * cert.eta_max).successful
         assert proc.returncode is None, proc.output()
+
+
+# ------------------------------------------------------------------ the executor switch
+@pytest.mark.parametrize('executor', ['dispatcher', 'rclpy'])
+def test_both_executors_answer_with_the_law_and_apply_a_design_change(node_env, ros,
+                                                                      paper_params, executor):
+    """
+    PTSTAB_EXECUTOR picks ptstab_ros.spinning's Dispatcher or rclpy's SingleThreadedExecutor.
+
+    Reference: the law of the same designs built offline (make_design).
+    """
+    env = {**node_env, 'PTSTAB_EXECUTOR': executor}
+    with NodeProcess('controller', controller_args('stale_timeout:=100.0'), env) as proc:
+        peer = Peer(ros)
+        peer.wait_ready(proc)
+        x = np.array([0.3, -0.1, 0.2, -0.3])
+        old = make_design(paper_params)
+        for k in range(3):
+            u, _ = peer.exchange((10 + k) * NS, x)
+            np.testing.assert_allclose(u, expected(old, float(k), x)[0], rtol=0, atol=1e-12)
+        result = peer.set_parameter('D', 2.0)
+        assert result.successful, result.reason
+        refused = peer.set_parameter('T', 10.0)
+        assert not refused.successful and 'certified bound' in refused.reason
+        assert peer.trigger('start').success
+        u, _ = peer.exchange(20 * NS, x)
+        new = make_design(paper_params, D=2.0)
+        np.testing.assert_allclose(u, expected(new, 0.0, x)[0], rtol=0, atol=1e-12)
+        assert proc.returncode is None, proc.output()
+        assert proc.stop() == 0, proc.output()
+        assert 'Traceback' not in proc.output()

@@ -250,7 +250,7 @@ BAD_DESIGNS: dict[str, tuple[list[str], tuple[str, Any] | None, str]] = {
     # ROS reads 1e-6 as a string and 2 as an integer: the line says how to write a double.
     'epsilon_as_string': (['epsilon:=1e-6'], None,
                           r"'epsilon' to '1e-6' of type 'STRING', expecting type 'DOUBLE': "
-                          r"write 1\.0e-6 \(ROS reads a number without"),
+                          r'write 1\.0e-6 \(ROS reads a number without'),
     'D_as_integer': (['D:=2'], None,
                      r"'D' to '2' of type 'INTEGER', expecting type 'DOUBLE': write 2\.0 for "
                      r'a double'),
@@ -714,7 +714,8 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     dt = 0.002
     params = write_params(tmp_path / 'lockstep.yaml', **{
         **DOUBLE_INTEGRATOR, 'dt': dt, 'mode': 'lockstep', 'stop_time': 3 * T})
-    from ptstab_ros.protocol import PEER_QOS as QOS
+    # The recorder's depth: a keep-last 10 reader of a starved test process loses samples.
+    from ptstab_ros.protocol import RECORDER_QOS as QOS
     from sensor_msgs.msg import JointState
     node = ros.node('after_T')
     # Raw messages: the test keeps up with the loop without deserializing in Python.
