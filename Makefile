@@ -2,7 +2,10 @@
 #   make venv    create/refresh .venv (fast no-op when nothing changed); with the ROS 2
 #                command line and launch tools where ../shared/ros2-tools exists
 #   make test    run the test suite (real node processes, localhost-only DDS), the linters
-#                included (test/test_flake8.py, test_pep257.py, test_mypy.py)
+#                included (test/test_flake8.py, test_pep257.py, test_mypy.py), not the
+#                xslow tier; lists the 25 slowest tests
+#   make test-xslow  only the xslow tier (minutes per test: before a release, or after a
+#                change to what those tests run; setup.cfg's markers)
 #   make check   the unit tests only (in-process and quick: not integration, not slow), the
 #                linters included
 #   make lint    only the linters: ament_flake8, ament_pep257 and mypy on ptstab_ros/core
@@ -22,7 +25,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE
 ROS2_TOOLS ?= ../shared/ros2-tools
 ROS2_TOOLS_WHEELS := $(sort $(wildcard $(ROS2_TOOLS)/*.whl))
 
-.PHONY: venv test check lint bench demo
+.PHONY: venv test test-xslow check lint bench demo
 
 venv: $(VENV)/.stamp-package $(if $(ROS2_TOOLS_WHEELS),$(VENV)/.stamp-ros2-tools)
 
@@ -68,7 +71,10 @@ $(VENV)/.stamp-ros2-tools: $(VENV)/.stamp-requirements $(ROS2_TOOLS_WHEELS) \
 	touch $@
 
 test: venv
-	$(PY) -m pytest -q test
+	$(PY) -m pytest -q --durations=25 -m "not xslow" test
+
+test-xslow: venv
+	$(PY) -m pytest -q --durations=25 -m xslow test
 
 # The markers are registered in setup.cfg; test/conftest.py marks every test on a ROS domain.
 check: venv

@@ -222,18 +222,22 @@ def cmd_reproduce(args) -> int:
     spec = spec_from_params(p)
     A, B = np.asarray(spec.A), np.asarray(spec.B)
     show = not args.json and sys.stderr.isatty()
+    # --D: the columns of those D only (all four by default); PAPER's values of those columns.
+    columns = ([PAPER['D'].index(D) for D in sorted(set(args.D))] if args.D
+               else range(len(PAPER['D'])))
+    paper = {key: [values[i] for i in columns] for key, values in PAPER.items()}
     from concurrent.futures import ProcessPoolExecutor
     import multiprocessing
 
     from tqdm import tqdm
     # The four cases are independent: one process per core (2 here), results in D order.
-    workers = max(1, min(len(PAPER['D']), os.cpu_count() or 1))
+    workers = max(1, min(len(paper['D']), os.cpu_count() or 1))
     with (
         ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context('fork')) as pool,
-        tqdm(total=len(PAPER['D']), desc='reproduce', file=sys.stderr, disable=not show) as bar,
+        tqdm(total=len(paper['D']), desc='reproduce', file=sys.stderr, disable=not show) as bar,
     ):
         futures = [pool.submit(_reproduce_case, D, g0, A, B)
-                   for D, g0 in zip(PAPER['D'], PAPER['gamma0'])]
+                   for D, g0 in zip(paper['D'], paper['gamma0'])]
         cases = []
         figures = []
         for fut in futures:
@@ -249,7 +253,7 @@ def cmd_reproduce(args) -> int:
             fig.result()
     designs = [c[0] for c in cases]
     res = {
-        'D': PAPER['D'],
+        'D': paper['D'],
         'gamma0': [d.gamma0 for d in designs],
         'gamma0_max': [d.gamma0_max for d in designs],
         'T_f': [d.T_f for d in designs],
@@ -263,7 +267,7 @@ def cmd_reproduce(args) -> int:
         'E_U2': [c[2].metrics['E_U'] for c in cases],
         'x_norm_T_rel': [c[1].metrics['x_norm_T_rel'] for c in cases],
     }
-    _write_tables(out_dir, res)
+    _write_tables(out_dir, res, paper)
     (out_dir / 'reproduce.json').write_text(json.dumps(res, indent=1))
     if args.json:
         keys = ('D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
@@ -278,7 +282,7 @@ def cmd_reproduce(args) -> int:
 FIGURES = ('fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png')
 
 
-def _write_tables(out_dir: Path, res: dict) -> None:
+def _write_tables(out_dir: Path, res: dict, paper: dict) -> None:
     cols = range(len(res['D']))
     row = lambda name, vals: f'| {name} | ' + ' | '.join(vals) + ' |'  # noqa: E731
     header = ['| | ' + ' | '.join(f'D = {D}' for D in res['D']) + ' |',
@@ -288,11 +292,11 @@ def _write_tables(out_dir: Path, res: dict) -> None:
         '',
         *header,
         row('beta', [f'{D / 2:g}' for D in res['D']]),
-        row('gamma0 (paper, used)', [f'{g:.4f}' for g in PAPER['gamma0']]),
+        row('gamma0 (paper, used)', [f'{g:.4f}' for g in paper['gamma0']]),
         row('largest admissible gamma0', [f'{g:.6f}' for g in res['gamma0_max']]),
-        row('T_f(gamma0)', [f'{PAPER["T_f"][i]:.2f} \\| {res["T_f"][i]:.4f}' for i in cols]),
-        row('T', [f'{PAPER["T"][i]} \\| {res["T"][i]:g}' for i in cols]),
-        row('T_c', [f'{PAPER["T_c"][i]} \\| {res["T_c"][i]:g}' for i in cols]),
+        row('T_f(gamma0)', [f'{paper["T_f"][i]:.2f} \\| {res["T_f"][i]:.4f}' for i in cols]),
+        row('T', [f'{paper["T"][i]} \\| {res["T"][i]:g}' for i in cols]),
+        row('T_c', [f'{paper["T_c"][i]} \\| {res["T_c"][i]:g}' for i in cols]),
         row('gamma_c', [f'withheld \\| {res["gamma_c"][i]:.4f}' for i in cols]),
         '',
         f'delta_c = {res["delta_c"]:.6f} (the paper withholds it; approached as gamma -> '
@@ -435,6 +439,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser('reproduce', help="the paper's Tables 1-2 and Figures 1-3")
     p.add_argument('--out', required=True, help='output directory')
     p.add_argument('--json', action='store_true')
+    p.add_argument('--D', type=int, action='append', choices=PAPER['D'],
+                   help="only this column of the paper's tables (repeatable; default: all)")
     p.set_defaults(func=cmd_reproduce)
     p = sub.add_parser(
         'margin', help='certified T vs the T the law needs vs the time-optimal limit'

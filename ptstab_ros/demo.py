@@ -25,7 +25,7 @@ from .processes import allocate_domain, executable_command, node_env, stop
 __all__ = ['main', 'run_demo']
 
 DEMO_DOMAINS = range(140, 160)
-# discovery between plant and recorder endpoints after both appear on the graph
+# discovery between the controller's and the recorder's endpoints after both are on the graph
 SETTLE_S = 1.5
 
 
@@ -78,29 +78,32 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
     procs = {}
     try:
         procs['recorder'] = start('recorder', ['-p', f'output:={mcap}'])
-        procs['plant'] = start('plant', ['-p', 'mode:=lockstep', '-p', f'stop_time:={stop_time}'])
+        procs['controller'] = start('controller', [])
         ctx, node, executor, latest = _progress_node(domain, stop_time)
         last_print = 0.0
         try:
-            # The plant steps once a controller answers, so the recorder must be matched with
-            # the plant before the controller starts, or the file misses the first states.
+            # The plant last, as README's terminals: it steps as soon as a controller answers,
+            # so the recorder must have subscribed to the controller's topics by then (it does
+            # once it sees their publishers), or the file misses the first inputs and status.
+            # min_subscribers 2: the plant's first state waits for the recorder's reader too.
             deadline = time.monotonic() + 60.0
-            while not (
-                node.count_subscribers('/state') >= 1 and node.count_publishers('/state') >= 1
-            ):
+            while not all(node.count_subscribers(t) >= 1 for t in ('/input', '/status',
+                                                                   '/design')):
                 executor.spin_once(timeout_sec=0.1)
-                for exe in ('plant', 'recorder'):
+                for exe in ('controller', 'recorder'):
                     if procs[exe].poll() is not None:
                         raise RuntimeError(f'{exe} exited early with code {procs[exe].returncode};'
                                            f" see {run_dir / (exe + '.log')}")
                 if time.monotonic() > deadline:
-                    raise RuntimeError('plant and recorder did not come up within 60 s')
+                    raise RuntimeError('controller and recorder did not come up within 60 s')
+            # discovery: the graph shows a subscription before its reader has matched
             settle = time.monotonic() + SETTLE_S
             while time.monotonic() < settle:
                 executor.spin_once(timeout_sec=0.1)
             # no use_sim_time: the maneuver clock is the state stamps, and a /clock subscription
             # would cost the controller one more callback per step
-            procs['controller'] = start('controller', [])
+            procs['plant'] = start('plant', ['-p', 'mode:=lockstep', '-p', f'stop_time:={stop_time}',
+                                             '-p', 'min_subscribers:=2'])
             while procs['plant'].poll() is None:
                 # Not a callback per /clock message (one per step: a third of a core at the
                 # loop's rate, taken from the loop on a 2-core host): every 0.5 s the newest one

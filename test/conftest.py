@@ -61,8 +61,20 @@ def copy_messages(log, writer):
             writer.write(topic, data, log_time)
 
 
+@pytest.fixture(scope='session')
+def paper_run(tmp_path_factory: pytest.TempPathFactory):
+    """
+    Record the paper example over DDS at 1 ms, certified for the rate, once per session.
+
+    Plant, controller and recorder processes (ptstab_ros.demo.run_demo, then `ptstab check`),
+    read by test_closed_loop.py and test_certified_loop.py (test/loop_runs.py).
+    """
+    import loop_runs
+    return loop_runs.record_paper_run(tmp_path_factory.mktemp('paper_run'))
+
+
 # Fixtures that give a test a ROS 2 domain: such a test talks DDS to node processes.
-_MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id'}
+_MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id', 'paper_run'}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

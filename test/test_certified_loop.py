@@ -1,40 +1,30 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-The paper example through the ROS loop with the design certified for each sample time.
+The paper example's loop with the design certified for each sample time: every claim holds.
 
-Plant, controller, recorder in lockstep: every `ptstab check` claim holds, observed <= certified.
+`ptstab check` (``ptstab_ros.check.analyze_run``) on a recording of the loop: every claim
+holds, observed ||x(T)||/||x(0)|| <= certified epsilon. At 2, 5, 10 and 20 ms the loop runs
+in-process: the certified design (what the controller designs at configure), the offline
+zero-order-hold loop (``ptstab_ros.core.simulate``) and an MCAP written by the package's writer
+as the recorder writes a run (test/loop_runs.py). The DDS loop is that loop sample by sample
+(test_closed_loop.py, at 1e-9); at 1 ms, the paper example's rate, plant, controller and
+recorder run over DDS (the session's shared run, fixture ``paper_run``); the xslow tier
+(`make test-xslow`) runs the other rates over DDS too. The table of every rate with wall times:
+bench/bench_certified_loop.py.
 """
 from __future__ import annotations
 
-import json
-
-from conftest import PAPER_EXAMPLE
+import loop_runs
 import pytest
-import yaml
 
-# Multi-process: `make check` leaves this module out (setup.cfg markers).
-pytestmark = pytest.mark.integration
-
-SAMPLE_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02)
+# Each rate's design certification and check take seconds.
+OFFLINE_SAMPLE_TIMES = (0.002, 0.005, 0.01, 0.02)
 
 
-def certified_params_file(tmp_path, dt: float):
-    """Return the paper example's file with dt = sample_time = dt (T_c chosen for the rate)."""
-    data = yaml.safe_load(PAPER_EXAMPLE.read_text())
-    data['/**']['ros__parameters'].update(dt=dt, sample_time=dt)
-    path = tmp_path / f'paper_dt{dt:g}.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
-@pytest.mark.parametrize('dt', SAMPLE_TIMES)
-def test_certified_lockstep_loop(tmp_path, dt):
-    from ptstab_ros.demo import run_demo
-    run_dir, all_hold = run_demo(tmp_path, f'dt{dt:g}', str(certified_params_file(tmp_path, dt)))
-    summary = json.loads((run_dir / 'summary.json').read_text())
-    checks = summary['checks']
+def assert_certified_claims(checks: dict, dt: float) -> None:
+    """Every claim of `ptstab check` holds with the certificate of sample time `dt`."""
     cert = checks['certificate']
-    assert all_hold, checks
+    assert checks['all_hold'], checks
     assert cert['sample_time'] == dt and cert['recorded']['sample_time'] == dt
     conv = checks['convergence']
     assert conv['tolerance'] == cert['epsilon_certified']
@@ -44,5 +34,33 @@ def test_certified_lockstep_loop(tmp_path, dt):
     assert checks['input_bound']['holds'] and checks['recompute']['holds']
     d = checks['design']
     print(f"dt = {dt:g}: eta = {d['eta']:g}, T_c = {d['T_c']:g}, gamma_c = {d['gamma_c']:.4g},"
-          f" certified {cert['epsilon_certified']:.3g}, observed {conv['x_T_rel']:.3g},"
-          f" wall {summary['wall_time_s']:.1f} s")
+          f" certified {cert['epsilon_certified']:.3g}, observed {conv['x_T_rel']:.3g}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('dt', OFFLINE_SAMPLE_TIMES)
+def test_certified_loop_offline(tmp_path, dt):
+    from ptstab_ros.check import analyze_run
+    run = loop_runs.offline_run(tmp_path, dt)
+    check, loaded, _, _ = analyze_run(run.mcap)
+    # The file holds the loop: every sample of the simulation, each input recomputed.
+    assert check.report['samples']['states'] == len(run.sim.t)
+    assert check.report['recompute']['recomputed'] == len(run.sim.t)
+    assert_certified_claims(check.report, dt)
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(900)   # the shared run of the paper example over DDS (65,000 steps)
+def test_certified_loop_over_dds(paper_run):
+    assert paper_run.all_hold, paper_run.summary['checks']
+    assert_certified_claims(paper_run.summary['checks'], loop_runs.PAPER_DT)
+
+
+@pytest.mark.integration
+@pytest.mark.xslow   # a run over DDS per rate: `make test-xslow`
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize('dt', OFFLINE_SAMPLE_TIMES)
+def test_certified_loop_over_dds_at_every_rate(tmp_path, dt):
+    run = loop_runs.record_paper_run(tmp_path, dt)
+    assert run.all_hold, run.summary['checks']
+    assert_certified_claims(run.summary['checks'], dt)

@@ -111,12 +111,43 @@ def test_bad_input_exit_2_one_line(args, message):
     assert 'Traceback' not in r.stderr
 
 
+REPRODUCE_KEYS = ['D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
+                  'U2_max', 'E_U2']
+REPRODUCE_FILES = ('tables.md', 'fig1_delta.png', 'fig2_xie_zhou.png', 'fig3_song.png')
+
+
+def check_reproduce_files(out_dir, out):
+    """Every file is written; Table 1 puts the paper's T_f beside this run's (the JSON's)."""
+    from ptstab_ros.cli import PAPER
+    for name in REPRODUCE_FILES:
+        assert (out_dir / name).stat().st_size > 500, name
+    saved = json.loads((out_dir / 'reproduce.json').read_text())
+    assert {key: saved[key] for key in out} == out
+    text = (out_dir / 'tables.md').read_text()
+    for D, T_f in zip(out['D'], out['T_f']):
+        assert f"{PAPER['T_f'][PAPER['D'].index(D)]:.2f} \\| {T_f:.4f}" in text, text
+
+
+def test_reproduce_one_column_json_and_files(tmp_path):
+    """`ptstab reproduce --D 1`: the paper's D = 1 column (Table 1, Table 2's text)."""
+    r = ptstab('reproduce', '--out', str(tmp_path), '--json', '--D', '1')
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert list(out) == REPRODUCE_KEYS and out['D'] == [1]
+    # the paper's Table 1: T = 64, T_f = 63.74
+    assert out['T'] == [64.0] and abs(out['T_f'][0] - 63.74) <= 0.01
+    assert out['u_max'][0] <= 1.0
+    # the paper's text on Table 2: U2_max < u_max for D = 1
+    assert out['U2_max'][0] < out['u_max'][0]
+    check_reproduce_files(tmp_path, out)
+
+
+@pytest.mark.xslow   # all four columns: 16-36 s here (bench/bench_design.py times it)
 def test_reproduce_json_and_files(tmp_path):
     r = ptstab('reproduce', '--out', str(tmp_path), '--json', timeout=600)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert list(out) == ['D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
-                         'U2_max', 'E_U2']
+    assert list(out) == REPRODUCE_KEYS
     assert out['T'] == [64.0, 108.0, 150.0, 192.0]
     assert all(abs(a - b) <= 0.01 for a, b in zip(out['T_f'], [63.74, 107.38, 149.97, 191.85]))
     assert all(u <= 1.0 for u in out['u_max'])
@@ -125,16 +156,7 @@ def test_reproduce_json_and_files(tmp_path):
     assert out['U2_max'][0] < out['u_max'][0]
     assert out['U2_max'][2] > 1.0 and out['U2_max'][3] > 1.0
     assert out['E_U2'][2] > out['E_u'][2] and out['E_U2'][3] > out['E_u'][3]
-    for name in (
-        'tables.md',
-        'fig1_delta.png',
-        'fig2_xie_zhou.png',
-        'fig3_song.png',
-        'reproduce.json',
-    ):
-        assert (tmp_path / name).stat().st_size > 500
-    text = (tmp_path / 'tables.md').read_text()
-    assert '63.74 \\| 63.735' in text
+    check_reproduce_files(tmp_path, out)
 
 
 def test_readme_certificate_block_runs():
@@ -148,14 +170,25 @@ def test_readme_certificate_block_runs():
     blocks = [b for b in re.findall(r'^```[a-z]*\n(.*?)^```', readme, re.S | re.M)
               if 'ptstab design --sample-time' in b]
     assert len(blocks) == 1
-    lines = [line.split('#', 1)[0].split() for line in blocks[0].strip().splitlines()]
+    commands = [line.split('#', 1) for line in blocks[0].strip().splitlines()]
     outputs = []
-    for words in lines:
+    for command, *_ in commands:
+        words = command.split()
         assert words[0] == 'ptstab'
         r = ptstab(*words[1:])
         assert r.returncode == 0, r.stderr
         outputs.append(json.loads(r.stdout))
     first = outputs[0]
-    assert first['T_c'] == 61.7 and f"{first['epsilon_certified']:.2g}" == '0.00027'
+    # README's comment says what the first command prints: T_c and the certified epsilon.
+    quoted = re.search(r'T_c .*?: ([0-9.]+) s, certified ([0-9.e-]+)', commands[0][1])
+    assert quoted, commands[0]
+    assert first['T_c'] == float(quoted[1])
+    assert f"{first['epsilon_certified']:.2g}" == f'{float(quoted[2]):.2g}'
+    # Without --epsilon, T_c is the truncation with the smallest certified epsilon at the
+    # rate (README, ptstab_ros.core.certificate.certified_design): T_c -+ 0.1 s certify no less.
+    for T_c in (first['T_c'] - 0.1, first['T_c'] + 0.1):
+        r = ptstab(*commands[0][0].split()[1:], '--param', f'T_c={T_c:.6g}')
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)['epsilon_certified'] >= first['epsilon_certified']
     assert outputs[1]['epsilon_certified'] <= 1e-5
     assert outputs[2]['x_norm_T_rel'] <= outputs[2]['epsilon_certified']
