@@ -93,14 +93,19 @@ lint: venv
 	exit $$status
 
 # Results must not depend on the BLAS kernel's rounding: the same tests under each kernel
-# numpy's OpenBLAS (DYNAMIC_ARCH) can run on x86-64 (a kernel the CPU lacks falls back, as
-# OPENBLAS_VERBOSE=2 shows). The target fails when any kernel fails a test.
+# numpy's OpenBLAS (DYNAMIC_ARCH) has for x86-64. A kernel whose instructions the CPU lacks
+# (SkylakeX without AVX-512) dies with SIGILL on a first matrix product: it is skipped with a
+# line that says so. OPENBLAS_VERBOSE=2 names the kernel actually used (Zen runs Haswell's).
+# The target fails when any runnable kernel fails a test.
 KERNELS ?= Prescott Nehalem Sandybridge Haswell SkylakeX Zen
 CORE_TESTS := test/test_ple.py test/test_classes.py test/test_design.py \
 	test/test_certificate.py test/test_certificate_general.py test/test_laws.py \
 	test/test_system.py
 check-kernels: venv
 	status=0; for kernel in $(KERNELS); do \
+		if ! (OPENBLAS_CORETYPE=$$kernel $(PY) -c \
+			'import numpy; a = numpy.ones((64, 64)); a @ a') >/dev/null 2>&1; then \
+			echo "OPENBLAS_CORETYPE=$$kernel: not runnable on this CPU (skipped)"; continue; fi; \
 		used=$$(OPENBLAS_CORETYPE=$$kernel OPENBLAS_VERBOSE=2 $(PY) -c 'import numpy' 2>&1 \
 			| sed -n 's/^Core: //p' | head -n 1); \
 		result=$$(OPENBLAS_CORETYPE=$$kernel $(PY) -m pytest -q -p no:cacheprovider \

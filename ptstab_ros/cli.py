@@ -7,6 +7,7 @@ import json
 import os
 from pathlib import Path
 import sys
+import warnings
 from typing import Sequence
 
 import numpy as np
@@ -517,6 +518,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # A near-singular solve inside the frames is judged by the design's own checks, which
+    # refuse by name; the warning would only add lines to a one-line answer.
+    from .core.ple import PerturbedSolveWarning
+    warnings.simplefilter('ignore', PerturbedSolveWarning)
     progress = DesignProgress(stderr_sink(f'ptstab {args.command}'), threshold_from_env(),
                               enabled=not getattr(args, 'quiet', False))
     try:

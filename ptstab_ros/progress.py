@@ -19,13 +19,15 @@ The controller node wires it as::
 """
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import threading
 import time
 from typing import Callable
 
-from .core import design as design_module
+# The module, not the API's function ptstab_ros.core.design of the same name.
+design_module = importlib.import_module('.core.design', __package__)
 
 __all__ = ['DesignProgress', 'PHASES', 'THRESHOLD_S', 'PERIOD_S', 'THRESHOLD_ENV',
            'stderr_sink', 'threshold_from_env']

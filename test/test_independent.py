@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 from ptstab_ros.check import analyze_run, RECOMPUTE_TOL
-from ptstab_ros.core import design as design_module
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.independent import IndependentLaw, ROUNDING_FACTOR, select_samples
@@ -193,7 +192,7 @@ def test_planted_table_bug_caught_by_the_independent_recompute(tmp_path, monkeyp
         coefs = self.run_table.coefs
         # the last piece is t near 0 (s = ln(T - t)); column 1 is the first gain entry
         coefs[-1, 2, 1] += 1e-6 * np.max(np.abs(coefs[-1, :, 1]))
-    monkeypatch.setattr(design_module.Design, '_build_run_table', planted)
+    monkeypatch.setattr(Design, '_build_run_table', planted)
     src = DATA / 'two_di_dt0.02.mcap'
     record = read_run(src).designs[-1].design
     buggy = Design.from_dict(record)
@@ -208,7 +207,7 @@ def test_planted_table_bug_caught_by_the_independent_recompute(tmp_path, monkeyp
     json.dumps(report)   # the JSON of `ptstab check --json`
 
     # Without the bug the same rewritten recording holds (the rewrite itself is sound).
-    monkeypatch.setattr(design_module.Design, '_build_run_table', original)
+    monkeypatch.setattr(Design, '_build_run_table', original)
     clean = _with_inputs_of(src, tmp_path / 'clean.mcap',
                             make_law(Design.from_dict(record), record['eta']), start_ns)
     assert analyze_run(clean)[0].report['independent_recompute']['holds']

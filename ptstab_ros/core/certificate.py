@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 import math
+import os
 from typing import Any
 
 import mpmath as mp
@@ -37,6 +38,8 @@ __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequen
 
 # The level of E(gamma) = {V <= LEVEL} on which the proof's sector holds (eq. defEs).
 LEVEL = 4.0
+# Memory the per-sample matrices of a sampled certificate may take (at most half of RAM).
+MAX_SEQUENCE_BYTES = 8e9
 # Largest gamma_c a continuous-time certificate may ask for: P(gamma) is tested to 1e6
 # (README, 'What the package handles').
 GAMMA_C_MAX = 1e6
@@ -315,6 +318,23 @@ def sample_times(T: float, dt: float) -> NDArray:
     return np.arange(count) * dt_ns * 1e-9
 
 
+def _check_memory(design: Design, samples: int, dt: float) -> None:
+    """Refuse a sampled certificate whose per-sample matrices would not fit in memory."""
+    n, m = design.n, design.m
+    need = samples * 8.0 * n * n * (4 + m + m * m)
+    try:
+        physical = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+    except (ValueError, OSError, AttributeError):
+        physical = 16e9
+    limit = min(MAX_SEQUENCE_BYTES, 0.5 * physical)
+    if need > limit:
+        raise DesignError(
+            f'the sampled certificate checks every sample: {samples} samples of T ='
+            f' {design.T:g} s at dt = {dt:g} s for n = {n}, m = {m} need about'
+            f' {need / 1e9:.3g} GB (limit {limit / 1e9:.3g} GB); a larger sample time or a'
+            ' shorter T (a smaller initial set gives a larger gamma0 and a shorter T)')
+
+
 def sampled_sequence(design: Design, dt: float, ts: NDArray | None = None,
                      pairs: tuple[NDArray, NDArray] | None = None,
                      level: float = LEVEL, trans: _Transitions | None = None) -> SampledSequence:
@@ -325,6 +345,7 @@ def sampled_sequence(design: Design, dt: float, ts: NDArray | None = None,
     level of V on which the sector is computed (E_k = {V_k <= level}).
     """
     ts = sample_times(design.T, dt) if ts is None else np.asarray(ts, float)
+    _check_memory(design, ts.size, dt)
     g, K = _gains_at(design, ts)
     n = design.n
     keys, Pi = _pi_at(design, g)
@@ -839,9 +860,17 @@ def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float 
     _check_law(base)
     fixed_tc = spec.T_c is not None and spec.T_c != 0
     auto_T = spec.T is None or spec.T == 0
-    if sample_time == 0:
-        return _continuous_design(base, epsilon, fixed_tc, auto_T)
-    return _sampled_design(base, sample_time, epsilon, eta is None, fixed_tc, auto_T)
+    try:
+        if sample_time == 0:
+            return _continuous_design(base, epsilon, fixed_tc, auto_T)
+        return _sampled_design(base, sample_time, epsilon, eta is None, fixed_tc, auto_T)
+    except MemoryError:
+        raise DesignError(f'the certificate ran out of memory (n = {base.n}, T = {base.T:g} s,'
+                          f' dt = {sample_time:g} s); a larger sample time or a shorter T'
+                          ) from None
+    except (np.linalg.LinAlgError, ArithmeticError) as exc:
+        raise DesignError(f'the certificate could not be computed for this plant: {exc}'
+                          ' (its nested PLEs are not resolved in double precision)') from exc
 
 
 def _continuous_design(base: Design, epsilon, fixed_tc: bool, auto_T: bool):

@@ -56,6 +56,14 @@ REFINED = 1e-22
 PI_PIECE_WIDTH = 1.0
 PI_TABLE_DEGREE = 24
 PI_TABLE_TOL = 1e-13
+# At most this many pieces per frame, and a tail that stops falling below the noise floor
+# NOISE_FLOOR_C eps cond(P~) (NestedPLE.unit_condition) is the rounding of the frame's
+# solves, not a feature (without these a 19-state 2-input plant spent minutes halving pieces
+# down to the minimum width). Any positive definite Pi defines the sampled Lyapunov
+# functions; the table's accuracy only decides how tight they are.
+PI_TABLE_MAX_SEGMENTS = 256
+PI_TABLE_NOISE_FLOOR = 1e-9
+NOISE_FLOOR_C = 10.0
 EPS = float(np.finfo(float).eps)
 
 
@@ -189,7 +197,9 @@ class PiTable:
             initial = list(np.linspace(u0, u1, count + 1))
             self.tables[key] = PiecewiseChebyshev.fit(
                 self._row, u0, u1, degree=PI_TABLE_DEGREE, tol=PI_TABLE_TOL,
-                initial=initial, min_width=1e-6)
+                initial=initial, min_width=1e-6, max_segments=PI_TABLE_MAX_SEGMENTS,
+                noise_floor=max(PI_TABLE_NOISE_FLOOR, NOISE_FLOOR_C * EPS
+                                * float(getattr(ple, 'unit_condition', 1.0))))
 
     def _row(self, u: float) -> NDArray:
         return unit_solution(self.ple, math.exp(u))[1][self.iu]

@@ -14,7 +14,17 @@ from scipy.optimize import linear_sum_assignment
 
 from .system import DesignError, LinearSystem, UNCONTROLLABLE_DISTANCE
 
-__all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar']
+__all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar', 'PerturbedSolveWarning']
+
+
+class PerturbedSolveWarning(RuntimeWarning):
+    """A Lyapunov solve of the frames was near singular and solved with perturbed data.
+
+    The design goes on: the Newton refinement, the frames' agreement check and the
+    certificate's verification judge the result (a design that is not resolved is refused
+    by name). `ptstab` ignores this category; the Python API shows it.
+    """
+
 
 # Entries of the staircase form outside the block subdiagonal below this (relative to
 # max(||A||, ||B||)) are rounding noise of a homogeneous pair (integrator chains in any
@@ -166,7 +176,7 @@ class _Schur:
         if info == 1:
             warnings.warn('Input "a" has an eigenvalue pair whose sum is very close to or'
                           ' exactly zero. The solution is obtained via perturbing the'
-                          ' coefficients.', RuntimeWarning, stacklevel=2)
+                          ' coefficients.', PerturbedSolveWarning, stacklevel=2)
         return self.U @ (Z / scale) @ self.U.T
 
 
