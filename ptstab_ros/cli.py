@@ -7,11 +7,12 @@ import json
 import os
 from pathlib import Path
 import sys
-import warnings
 from typing import Sequence
+import warnings
 
 import numpy as np
 
+from .core.api import certificate_keys
 from .core.design import Ball, Design, DesignSpec, LAWS
 from .core.params import load_params_file, parse_value, spec_from_params, x0_from_params
 from .core.system import DesignError
@@ -106,17 +107,7 @@ def _certified(args, p: dict):
 
 def _certificate_keys(d: Design, cert) -> dict:
     """Return the JSON keys of the certificate (ptstab design and simulate)."""
-    if cert is None:
-        return {'sample_time': 0.0, 'epsilon': None, 'epsilon_certified': None, 'eta': d.eta}
-    out = {'sample_time': cert.sample_time, 'epsilon': cert.epsilon,
-           'epsilon_certified': cert.epsilon_certified, 'eta': d.eta, 'eta_max': cert.eta_max,
-           'x_Tc_bound': cert.x_Tc_bound}
-    # The ingredients of epsilon_certified (docs/certificate.md): anyone can audit the chain.
-    keys = ('lambda_max_P0', 'lambda_min_Pc', 'decay_factor', 'omega_level', 'rounding')
-    out.update({k: getattr(cert, k) for k in keys})
-    if cert.sample_time:
-        out['rho_c'] = cert.rho_c
-    return out
+    return certificate_keys(d.eta, cert)
 
 
 def cmd_design(args) -> int:

@@ -102,7 +102,8 @@ def run_demo(out_root: Path, name: str | None, params_file: str) -> tuple[Path, 
                 executor.spin_once(timeout_sec=0.1)
             # no use_sim_time: the maneuver clock is the state stamps, and a /clock subscription
             # would cost the controller one more callback per step
-            procs['plant'] = start('plant', ['-p', 'mode:=lockstep', '-p', f'stop_time:={stop_time}',
+            procs['plant'] = start('plant', ['-p', 'mode:=lockstep',
+                                             '-p', f'stop_time:={stop_time}',
                                              '-p', 'min_subscribers:=2'])
             while procs['plant'].poll() is None:
                 # Not a callback per /clock message (one per step: a third of a core at the

@@ -16,6 +16,10 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # set before any test module imports numpy.
 for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_var, '1')
+# No design-progress lines from `ptstab` child processes unless a test asks for them
+# (test_cli sets PTSTAB_PROGRESS_AFTER itself): on a loaded host any design takes long enough
+# to print one, and the one-line error tests count stderr's lines.
+os.environ.setdefault('PTSTAB_PROGRESS_AFTER', '1e9')
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import rosproc  # noqa: E402

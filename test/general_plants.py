@@ -31,6 +31,12 @@ def _block(kind: str, rng) -> np.ndarray:
     raise ValueError(kind)
 
 
+def block_size(kind: str) -> int:
+    """Return the number of states of a block of J."""
+    return {'zero': 1, 'stable': 1, 'osc': 2, 'jordan0': 2, 'stable_pair': 2,
+            'jordan_osc': 4}[kind]
+
+
 def similarity(n: int, cond: float, rng) -> np.ndarray:
     """Return a random S with cond(S) = cond (2-norm)."""
     U, _ = np.linalg.qr(rng.standard_normal((n, n)))

@@ -101,7 +101,8 @@ def test_design_A_B_D_is_the_spec_path_and_the_parameter_path(paper):
     assert paper.summary() == api.CertifiedDesign.of(d2, cert2).summary()
     # the printed Table 1 (Section 4) for D = 1
     assert int(paper.gamma0 * 1e4) == 856 and paper.T == 64.0 and paper.T_c == 63.8
-    assert list(paper.summary()) == list(api.DESIGN_KEYS)
+    # a continuous-time certificate: every key but rho_c (the sampled loop's)
+    assert list(paper.summary()) == [k for k in api.DESIGN_KEYS if k != 'rho_c']
 
 
 def test_design_keywords_are_the_parameters_meaning():

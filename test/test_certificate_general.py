@@ -11,13 +11,15 @@ n = 3..8, m = 1..3, Jordan blocks on the imaginary axis included, and issue 20's
 Every printed certificate must be >= the exact chain evaluated with the exact quantities.
 """
 import math
+import subprocess
+import sys
 
 import general_plants as GP
 import mp_reference as R
 import mpmath as mp
 import numpy as np
 from ptstab_ros.core import certificate as C
-from ptstab_ros.core.design import Ball, DesignSpec
+from ptstab_ros.core.design import Ball, DesignSpec, Ellipsoid, PointSet
 from ptstab_ros.core.system import DesignError
 import pytest
 
@@ -134,3 +136,80 @@ def test_a_bound_of_one_or_more_is_refused(dt):
                        ) as err:
         C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), dt)
     assert '\n' not in str(err.value)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('scale', [1.0, 0.05])
+def test_omega_level_of_ellipsoids_and_point_sets_bounds_the_exact_level(scale):
+    # max over Omega of V(0) = 2 n gamma0 x^T P(gamma0) x with the exact (80-digit) P: the
+    # verified omega_level is >= it and as tight as the allowance (gamma0 below 1 and, for the
+    # small sets, above 1, where a missing factor gamma0 would under- or overestimate it).
+    A, B = GP.random5()
+    n = A.shape[0]
+    rng = np.random.default_rng(3)
+    Q = rng.standard_normal((n, n))
+    Q = (Q @ Q.T + n * np.eye(n)) / scale ** 2
+    pts = scale * rng.standard_normal((7, n))
+    for omega in (Ellipsoid(Q), PointSet(pts)):
+        design, cert = C.certified_design(DesignSpec(A=A, B=B, omega=omega, eta=5.0))
+        g0 = design.gamma0
+        _, _, P = _exact_eigs(design, g0)
+        with mp.workdps(DIGITS):
+            if isinstance(omega, Ellipsoid):
+                Ci = mp.inverse(mp.cholesky(mp.matrix(Q.tolist())))
+                M = Ci * P * Ci.T    # x = C^-T z, |z| <= 1
+                exact = 2 * n * g0 * float(max(mp.eigsy(M, eigvals_only=True)))
+            else:
+                cols = [mp.matrix(p.tolist()) for p in pts]
+                exact = max(2 * n * g0 * float((c.T * P * c)[0]) for c in cols)
+        assert exact <= cert.omega_level <= min(4.0, exact * (1 + 1e-9))
+
+
+# Plants of n = 12..20 in random coordinates (cond(S) 10-100), m = 1, 2, 3: every request
+# either certifies or is refused with one line naming the reason (issue 20: `Singular
+# matrix`, `Matrix is not positive definite` and a 36 GB allocation were crashes).
+BIG = [
+    (['zero', 'osc', 'stable_pair', 'stable_pair', 'osc', 'stable', 'stable_pair', 'stable',
+      'osc', 'stable_pair', 'stable', 'stable', 'stable'], 1, 10.0, 31),
+    (['jordan0', 'osc', 'stable_pair', 'stable_pair', 'stable', 'stable_pair', 'stable',
+      'stable', 'stable_pair', 'osc', 'stable', 'stable', 'stable'], 2, 30.0, 22),
+    (['zero', 'jordan_osc', 'stable_pair', 'stable', 'stable_pair', 'stable', 'stable_pair',
+      'osc', 'stable_pair', 'stable', 'stable', 'stable'], 3, 100.0, 23),
+    (['zero', 'osc', 'stable_pair', 'stable', 'stable_pair', 'jordan0', 'stable', 'stable'],
+     2, 100.0, 24),
+]
+
+
+def _matrix_arg(M):
+    return '[' + ','.join(repr(float(v)) for v in np.asarray(M).ravel()) + ']'
+
+
+def _big_cases():
+    for request_ in (('--epsilon', '1e-6'), ('--sample-time', '0.01')):
+        for case in BIG:
+            n = sum(GP.block_size(k) for k in case[0])
+            name = f"{request_[0].lstrip('-')}-n{n}m{case[1]}"
+            # the sampled certificate of the 20-state 3-input plant: 100-160 s (xslow)
+            marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 and case[1] == 3 \
+                else []
+            yield pytest.param(case, request_, id=name, marks=marks)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize('case, request_', list(_big_cases()))
+def test_large_plants_certify_or_refuse_with_one_line(case, request_):
+    A, B = GP.plant(*case)
+    assert 12 <= A.shape[0] <= 20
+    r = subprocess.run(
+        [sys.executable, '-m', 'ptstab_ros.cli', 'design', '--quiet', '--param',
+         f'n={A.shape[0]}', '--param', f'm={B.shape[1]}', '--param', f'A={_matrix_arg(A)}',
+         '--param', f'B={_matrix_arg(B)}', '--D', '1', *request_],
+        capture_output=True, text=True, timeout=850)
+    assert 'Traceback' not in r.stderr, r.stderr[-3000:]
+    if r.returncode == 0:
+        assert 'certified ||x(T)|| <=' in r.stdout and r.stderr == ''
+    else:
+        assert r.returncode == 2, r.stderr[-3000:]
+        lines = r.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith('ptstab design: error: '), r.stderr

@@ -8,16 +8,20 @@ import subprocess
 import sys
 
 from conftest import PAPER_EXAMPLE, REPO
-from ptstab_ros.progress import PHASES
+from ptstab_ros.progress import PHASES, THRESHOLD_ENV
 import pytest
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
 
 
-def ptstab(*args, timeout=300):
+def ptstab(*args, timeout=300, progress_after=None):
+    # Progress lines only where a test asks for them: a loaded host makes any design slow
+    # enough to print them, and the one-line error tests count stderr's lines.
+    env = dict(os.environ)
+    env[THRESHOLD_ENV] = str(1e9 if progress_after is None else progress_after)
     return subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', *args], cwd=REPO,
-                          capture_output=True, text=True, timeout=timeout)
+                          capture_output=True, text=True, timeout=timeout, env=env)
 
 
 def test_design_json_keys_exactly():

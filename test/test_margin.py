@@ -13,7 +13,7 @@ import sys
 from conftest import REPO
 import numpy as np
 from paper_reference import A, B, P_exact
-from ptstab_ros.core.design import Ball, design, Ellipsoid, PointSet
+from ptstab_ros.core.design import Ball, design, Ellipsoid, GAMMA0_LEVEL_MARGIN, PointSet
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.core.margin import (
     boundary_directions,
@@ -139,7 +139,9 @@ def test_touch_point_is_on_the_boundary_of_E_gamma0(paper):
     P = P_exact(paper.gamma0)
     v = np.linalg.eigh(P)[1][:, -1]
     assert abs(abs(x @ v) - 1.0) <= 1e-9
-    assert 2 * 4 * paper.gamma0 * (x @ P @ x) == pytest.approx(4.0, rel=1e-9)
+    # on the boundary of E(gamma0), GAMMA0_LEVEL_MARGIN inside it
+    assert 2 * 4 * paper.gamma0 * (x @ P @ x) == pytest.approx(4.0 * (1 - GAMMA0_LEVEL_MARGIN),
+                                                               rel=1e-9)
 
 
 def test_boundary_directions_and_ellipsoid():

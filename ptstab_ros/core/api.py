@@ -31,7 +31,35 @@ __all__ = ['design', 'simulate', 'margin', 'CertifiedDesign', 'SimulationResult'
 
 # The keys of `ptstab design --json`, in its order: the attributes of a CertifiedDesign.
 DESIGN_KEYS = ('n', 'm', 'gamma0', 'T_f', 'T_theorem2', 'T', 'T_c', 'gamma_c', 'delta_c',
-               'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max', 'x_Tc_bound')
+               'sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max', 'x_Tc_bound',
+               'lambda_max_P0', 'lambda_min_Pc', 'decay_factor', 'omega_level', 'rounding',
+               'rho_c')
+# The certificate's keys (docs/certificate.md); without a certificate only the first four.
+CERTIFICATE_KEYS = ('sample_time', 'epsilon', 'epsilon_certified', 'eta', 'eta_max',
+                    'x_Tc_bound', 'lambda_max_P0', 'lambda_min_Pc', 'decay_factor',
+                    'omega_level', 'rounding', 'rho_c')
+INGREDIENTS = ('lambda_max_P0', 'lambda_min_Pc', 'decay_factor', 'omega_level', 'rounding')
+
+
+def certificate_keys(eta: float, cert: Certificate | None) -> dict:
+    """
+    Return the certificate's keys of ``ptstab design --json`` (and ``simulate --json``).
+
+    Without a certificate: sample_time 0, epsilon and epsilon_certified None, eta. With one:
+    also eta_max, x_Tc_bound and the ingredients of epsilon_certified (docs/certificate.md),
+    rho_c for a sampled certificate.
+    """
+    if cert is None:
+        return {'sample_time': 0.0, 'epsilon': None, 'epsilon_certified': None, 'eta': eta}
+    out = {'sample_time': cert.sample_time, 'epsilon': cert.epsilon,
+           'epsilon_certified': cert.epsilon_certified, 'eta': eta, 'eta_max': cert.eta_max,
+           'x_Tc_bound': cert.x_Tc_bound}
+    out.update({key: getattr(cert, key) for key in INGREDIENTS})
+    if cert.sample_time:
+        out['rho_c'] = cert.rho_c
+    return out
+
+
 # The laws the certificate covers (ptstab_ros.core.certificate); the others get none in
 # continuous time without a target, as in `ptstab design`.
 CERTIFIED_LAWS = ('xie_zhou',)
@@ -73,6 +101,12 @@ class CertifiedDesign:
         The largest eta the sampled certificate covers (None in continuous time).
     x_Tc_bound : float or None
         The certified bound on ||x(T_c)||/||x(0)||.
+    lambda_max_P0, lambda_min_Pc, decay_factor, omega_level, rounding, rho_c : float or None
+        The ingredients of epsilon_certified (docs/certificate.md): bounds of
+        lambda_max(P(gamma0)) and lambda_min(P(gamma_c)), the bound on V(T_c)/V(0)
+        (continuous) or the product of the per-sample factors (sampled), max of V(0) over
+        Omega, the largest relative rounding allowance; rho_c the frozen loop's factor per
+        sample (sampled only).
     design : Design
         The underlying design (P(gamma), the schedule, the run-stage table).
     certificate : Certificate or None
@@ -101,6 +135,12 @@ class CertifiedDesign:
     eta: float
     eta_max: float | None
     x_Tc_bound: float | None
+    lambda_max_P0: float | None
+    lambda_min_Pc: float | None
+    decay_factor: float | None
+    omega_level: float | None
+    rounding: float | None
+    rho_c: float | None
     design: Design = field(repr=False)
     certificate: Certificate | None = field(repr=False)
 
@@ -108,17 +148,15 @@ class CertifiedDesign:
     def of(cls, d: Design, cert: Certificate | None) -> CertifiedDesign:
         """Return the design `d` with its certificate `cert` (None: no certificate)."""
         keys: dict[str, Any] = dict(d.summary())
-        keys.update(sample_time=0.0, epsilon=None, epsilon_certified=None, eta=d.eta,
-                    eta_max=None, x_Tc_bound=None)
-        if cert is not None:
-            keys.update(sample_time=cert.sample_time, epsilon=cert.epsilon,
-                        epsilon_certified=cert.epsilon_certified, eta_max=cert.eta_max,
-                        x_Tc_bound=cert.x_Tc_bound)
+        keys.update({key: None for key in CERTIFICATE_KEYS})
+        keys.update(certificate_keys(d.eta, cert))
         return cls(**keys, design=d, certificate=cert)
 
     def summary(self) -> dict:
         """Return the keys of ``ptstab design --json``, in its order."""
-        return {key: getattr(self, key) for key in DESIGN_KEYS}
+        own = certificate_keys(self.eta, self.certificate)
+        return {key: getattr(self, key) for key in DESIGN_KEYS
+                if key not in CERTIFICATE_KEYS or key in own}
 
     def __getattr__(self, name: str) -> Any:
         # Only called for names that are not fields: the Design's other attributes.
@@ -308,6 +346,8 @@ class SimulationResult:
         'given', or where the run started when no x0 was given.
     sample_time, epsilon, epsilon_certified, eta, eta_max, x_Tc_bound, T, T_c, gamma_c
         The design's, as in :class:`CertifiedDesign`.
+    lambda_max_P0, lambda_min_Pc, decay_factor, omega_level, rounding, rho_c
+        The certificate's ingredients, as in :class:`CertifiedDesign`.
     dt : float or None
         The sample time of a sampled run; None: continuous time.
 
@@ -335,6 +375,12 @@ class SimulationResult:
     eta: float
     eta_max: float | None
     x_Tc_bound: float | None
+    lambda_max_P0: float | None
+    lambda_min_Pc: float | None
+    decay_factor: float | None
+    omega_level: float | None
+    rounding: float | None
+    rho_c: float | None
     T: float
     T_c: float
     gamma_c: float
@@ -343,11 +389,12 @@ class SimulationResult:
 
     def to_dict(self) -> dict:
         """Return the keys of ``ptstab simulate --json`` (U_max, E_U for an unsaturated law)."""
-        keys = ['u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source', 'sample_time',
-                'epsilon', 'epsilon_certified', 'eta', 'eta_max', 'x_Tc_bound', 'T', 'T_c',
-                'gamma_c']
+        own = [key for key in CERTIFICATE_KEYS if getattr(self, key) is not None
+               or key in ('epsilon', 'epsilon_certified')]
         if self.epsilon_certified is None:   # no certificate: the command prints no bounds
-            keys = [key for key in keys if key not in ('eta_max', 'x_Tc_bound')]
+            own = ['sample_time', 'epsilon', 'epsilon_certified', 'eta']
+        keys = ['u_max', 'E_u', 'x_norm_T', 'x_norm_T_rel', 'x0', 'x0_source', *own, 'T',
+                'T_c', 'gamma_c']
         out = {key: getattr(self, key) for key in keys}
         if self.law == 'song2017':
             out.update(U_max=self.U_max, E_U=self.E_U)
@@ -492,8 +539,7 @@ def simulate(design: Any, x0: ArrayLike | None = None, dt: float | None = None, 
     status = StatusEvaluator(d)
     gamma_V = np.array([status(t, x) for t, x in zip(res.t, res.x)]).reshape(-1, 2)
     keys = {key: getattr(certified, key) for key in (
-        'sample_time', 'epsilon', 'epsilon_certified', 'eta_max', 'x_Tc_bound', 'T', 'T_c',
-        'gamma_c')}
+        *(k for k in CERTIFICATE_KEYS if k != 'eta'), 'T', 'T_c', 'gamma_c')}
     return SimulationResult(t=res.t, x=res.x, u=res.u, U=res.U, gamma_bar=gamma_V[:, 0],
                             V=gamma_V[:, 1], **res.metrics, x0=start.tolist(),
                             x0_source=source, eta=d.eta if eta is None else float(eta),

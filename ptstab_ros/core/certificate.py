@@ -323,7 +323,7 @@ def _check_memory(design: Design, samples: int, dt: float) -> None:
     n, m = design.n, design.m
     need = samples * 8.0 * n * n * (4 + m + m * m)
     try:
-        physical = os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES')
+        physical = float(os.sysconf('SC_PAGE_SIZE') * os.sysconf('SC_PHYS_PAGES'))
     except (ValueError, OSError, AttributeError):
         physical = 16e9
     limit = min(MAX_SEQUENCE_BYTES, 0.5 * physical)
@@ -546,7 +546,8 @@ def _omega_level(design: Design, ext: Extremes) -> float:
     Return an upper bound of the max over Omega of V(0) = 2 n gamma0 x^T P(gamma0) x.
 
     From the verified factor R = L^T G of P(gamma0) = gamma0 R^T R (ext), with ext's relative
-    allowance: for the exact P(gamma0) and for the P the sampled chain starts from.
+    allowance: for the exact P(gamma0) and for the P the sampled chain starts from
+    (x^T P x = gamma0 |R x|^2).
     """
     omega, n, g0 = design.spec.omega, design.n, ext.gamma
     grow = (1.0 + ext.error) * (1.0 + ROUNDING_C * (n + 2) * EPS)
@@ -563,7 +564,8 @@ def _omega_level(design: Design, ext: Extremes) -> float:
             pts = mp.matrix(np.asarray(omega.points, dtype=float).T.tolist())
             Y = np.array((R * pts).tolist(), float)
             top = float(np.max(np.sum(Y * Y, axis=0)))
-    return 2 * n * g0 * top * grow
+    # x^T P(gamma0) x = gamma0 |R x|^2
+    return 2 * n * g0 * g0 * top * grow
 
 
 def _check_level(level: float) -> None:

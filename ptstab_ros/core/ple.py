@@ -18,7 +18,8 @@ __all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar', 'Pertur
 
 
 class PerturbedSolveWarning(RuntimeWarning):
-    """A Lyapunov solve of the frames was near singular and solved with perturbed data.
+    """
+    A Lyapunov solve of the frames was near singular and solved with perturbed data.
 
     The design goes on: the Newton refinement, the frames' agreement check and the
     certificate's verification judge the result (a design that is not resolved is refused
