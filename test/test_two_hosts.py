@@ -43,7 +43,10 @@ STARTUP_TIMEOUT = 60.0
 ADDRESSES = ('10.213.0.1/24', '10.213.0.2/24')
 
 # Runs inside namespace A: prints one JSON line per diagnostics status, design record and
-# every 10th state, so the test (in the root namespace) can read them.
+# state stamped at a multiple of argv[1] ns (every 10th sample, T among them), so the test (in
+# the root namespace) can read them. The state reader keeps every sample it has not taken yet
+# (the recorder's depth): a keep-last 10 reader starved on a loaded host lost the samples
+# before T once, and the test had none within 0.1 s of T.
 READER = r"""
 import json, sys, time
 import rclpy
@@ -63,17 +66,16 @@ def on_diag(msg):
         level = int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else s.level
         out(kind='diag', time=time.time(), level=int(level), message=s.message, **v)
 
-count = [0]
+every_ns = int(sys.argv[1])
 def on_state(msg):
-    count[0] += 1
-    if count[0] % 10 == 0:
-        out(kind='state', time=time.time(),
-            stamp=msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec, x=list(msg.position))
+    stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    if stamp % every_ns == 0:
+        out(kind='state', time=time.time(), stamp=stamp, x=list(msg.position))
 
 rclpy.init()
 node = Node('ns_reader')
 reliable = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                      depth=10)
+                      depth=10000)
 latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                      depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
@@ -206,7 +208,7 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
     ns = namespaces
     controller_cmd = ns.exec_prefix(0) + rosproc.resolve_executable('controller', env)
     plant_cmd = ns.exec_prefix(1) + rosproc.resolve_executable('plant', env)
-    reader_cmd = ns.exec_prefix(0) + [sys.executable, '-c', READER]
+    reader_cmd = ns.exec_prefix(0) + [sys.executable, '-c', READER, str(10 * round(dt * NS))]
     with NodeProcess(reader_cmd, [], env) as reader_proc, \
             NodeProcess(controller_cmd, ros_args(params), env) as controller, \
             NodeProcess(plant_cmd, ros_args(params), env) as plant:
