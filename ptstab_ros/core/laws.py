@@ -20,7 +20,7 @@ if TYPE_CHECKING:  # the design imports the laws (each LawDesign names its law c
     from .design import Design
 
 __all__ = ['Law', 'XieZhouLaw', 'Zhou2020Law', 'Song2017Law', 'StatusEvaluator', 'StepEvaluator',
-           'make_law', 'naive_law', 'check_eta']
+           'TableLaw', 'make_law', 'naive_law', 'check_eta']
 
 
 def check_eta(eta: float) -> float:
@@ -80,7 +80,7 @@ class Law:
                 else U.copy()), U
 
 
-class _TableLaw(Law):
+class TableLaw(Law):
     """
     u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
 
@@ -152,7 +152,7 @@ class _TableLaw(Law):
         return np.minimum(np.maximum(U, -self.u_max), self.u_max), U
 
 
-class XieZhouLaw(_TableLaw):
+class XieZhouLaw(TableLaw):
     """
     This paper's law, eq. defgamat with the truncation of Remark 2.
 
@@ -162,7 +162,7 @@ class XieZhouLaw(_TableLaw):
     name = 'xie_zhou'
 
 
-class Zhou2020Law(_TableLaw):
+class Zhou2020Law(TableLaw):
     """
     The paper's 'Existing Solution' (Zhou 2020): u = sat(-B^T P0(gamma(t)) x).
 
@@ -354,7 +354,7 @@ class StepEvaluator:
     def __init__(self, law: Law, status: StatusEvaluator) -> None:
         self.law, self._status = law, status
         self._t = 0.0
-        table = law if isinstance(law, _TableLaw) else None
+        table = law if isinstance(law, TableLaw) else None
         if table is not None and (table._deg != status._deg
                                   or list(table._breaks) != list(status._breaks)):
             table = None   # tables of other pieces: the two calls

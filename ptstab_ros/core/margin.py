@@ -17,7 +17,7 @@ import scipy.linalg as sla
 from scipy.optimize import linprog
 
 from .design import Ball, Design, Ellipsoid, LAW_DESIGNS
-from .laws import _TableLaw, make_law
+from .laws import make_law, TableLaw
 from .system import as_vector, DesignError, zoh
 
 __all__ = [
@@ -63,7 +63,7 @@ class StretchedLaw:
         if not law.saturated:
             raise DesignError(f'the margin of the certificate is defined for the saturated laws'
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
-        assert isinstance(law, _TableLaw)   # the saturated laws are the table laws
+        assert isinstance(law, TableLaw)   # the saturated laws are the table laws
         lead = design.T - design.T_c      # the design's margin, kept for every T'
         T_prime = float(T_prime)
         if not (np.isfinite(T_prime) and lead <= T_prime <= design.T):

@@ -11,7 +11,7 @@ from scipy.integrate._ivp import dop853_coefficients
 from scipy.integrate._ivp.rk import Dop853DenseOutput, MAX_FACTOR, MIN_FACTOR, SAFETY
 
 from .design import Design
-from .laws import _TableLaw, Law, make_law
+from .laws import Law, make_law, TableLaw
 from .system import as_vector, DesignError, zoh
 
 __all__ = ['SimResult', 'simulate', 'metrics']
@@ -290,7 +290,7 @@ def simulate(design: Design, x0, *, t_end: float | None = None, dt: float | None
     cuts = sorted({c for c in cuts if c <= t_end} | {min(design.T_c, t_end), t_end})
     t_all, x_all = [], []
     x = x0.copy()
-    table_law = law_obj if isinstance(law_obj, _TableLaw) else None   # the laws with a gain
+    table_law = law_obj if isinstance(law_obj, TableLaw) else None   # the laws with a gain
     batched = batched and type(law_obj).gains is not Law.gains
     for a, b in zip(cuts[:-1], cuts[1:]):
         atol = NORM_ATOL * rtol * max(float(np.linalg.norm(x)), np.finfo(float).tiny)
