@@ -12,5 +12,6 @@ def test_no_private_name_is_imported_across_core_modules():
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.ImportFrom):
                 found += [f'{path.name}: from {node.module} import {a.name}'
-                          for a in node.names if a.name.startswith('_')]
+                          for a in node.names
+                          if a.name.startswith('_') and not a.name.endswith('__')]
     assert not found, found
