@@ -418,12 +418,47 @@ class ControllerCore:
         self.status = np.zeros(4 + self.m)
 
 
-def _worker_init() -> None:
+# How often the worker looks whether the node that owns it is still alive (s).
+OWNER_POLL_S = 1.0
+
+
+def _owner_alive(owner: int) -> bool:
+    """Return whether process `owner` exists and is not a zombie (Linux: /proc)."""
+    try:
+        with open(f'/proc/{owner}/stat', 'rb') as f:
+            return f.read().rsplit(b')', 1)[1].split()[0] != b'Z'
+    except FileNotFoundError:
+        return False
+    except OSError:
+        import os
+        try:
+            os.kill(owner, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            pass
+        return True
+
+
+def _watch_owner(owner: int) -> None:
+    import os
+    while _owner_alive(owner):
+        time.sleep(OWNER_POLL_S)
+    os._exit(0)
+
+
+def _worker_init(owner: int) -> None:
     import signal
+    import threading
     # A Ctrl-C or SIGTERM to the process group is the node's to handle: the worker ends
-    # when the node closes the pool (or its pipe, if the node is killed).
+    # when the node closes the pool. A node killed outright (SIGKILL) closes nothing, and the
+    # worker (a child of the forkserver, which holds its own liveness pipe open through the
+    # worker) would wait on its task queue forever: it watches the node and exits within
+    # OWNER_POLL_S of its death, and the forkserver with it.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    threading.Thread(target=_watch_owner, args=(owner,), daemon=True,
+                     name='owner-watch').start()
 
 
 def _ready() -> bool:
@@ -448,10 +483,12 @@ class DesignBuilder:
         if self._pool is None:
             import concurrent.futures
             import multiprocessing
+            import os
             ctx = multiprocessing.get_context('forkserver')
             ctx.set_forkserver_preload(['ptstab_ros.controller_core'])
             self._pool = concurrent.futures.ProcessPoolExecutor(
-                max_workers=1, mp_context=ctx, initializer=_worker_init)
+                max_workers=1, mp_context=ctx, initializer=_worker_init,
+                initargs=(os.getpid(),))
         return self._pool
 
     def start(self) -> None:

@@ -270,3 +270,50 @@ def test_design_builder_runs_in_another_process_and_reports_refusals(paper):
             builder.submit({**paper[0], 'T': 10.0}).result(timeout=120)
     finally:
         builder.close()
+
+
+OWNER = r"""
+import sys, time
+from ptstab_ros.controller_core import DesignBuilder
+b = DesignBuilder()
+b.start()
+pool = b._pool
+while not pool._processes:
+    time.sleep(0.05)
+worker = next(iter(pool._processes))
+import multiprocessing.forkserver as fs
+print(worker, fs._forkserver._forkserver_pid, flush=True)
+time.sleep(600)
+"""
+
+
+def _alive(pid: int) -> bool:
+    """Return whether pid exists and is not a zombie (/proc)."""
+    try:
+        with open(f'/proc/{pid}/stat', 'rb') as f:
+            return f.read().rsplit(b')', 1)[1].split()[0] != b'Z'
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.slow
+def test_design_worker_and_forkserver_end_when_the_node_is_killed():
+    # A node killed outright (SIGKILL: it closes nothing) left its design worker and the
+    # forkserver waiting forever (two orphans of about 85 MB each per killed controller).
+    import signal
+    import subprocess
+    import sys
+    import time
+    proc = subprocess.Popen([sys.executable, '-c', OWNER], stdout=subprocess.PIPE, text=True)
+    try:
+        worker, server = map(int, proc.stdout.readline().split())
+        assert _alive(worker) and _alive(server)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while (_alive(worker) or _alive(server)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _alive(worker) and not _alive(server), (worker, server)
+    finally:
+        proc.kill()
+        proc.wait()
