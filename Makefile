@@ -109,7 +109,7 @@ check-kernels: venv
 		used=$$(OPENBLAS_CORETYPE=$$kernel OPENBLAS_VERBOSE=2 $(PY) -c 'import numpy' 2>&1 \
 			| sed -n 's/^Core: //p' | head -n 1); \
 		result=$$(OPENBLAS_CORETYPE=$$kernel $(PY) -m pytest -q -p no:cacheprovider \
-			-m 'not integration' $(CORE_TESTS) 2>&1 | tail -n 1) || status=1; \
+			-m 'not integration and not xslow' $(CORE_TESTS) 2>&1 | tail -n 1) || status=1; \
 		echo "OPENBLAS_CORETYPE=$$kernel (kernel $$used): $$result"; \
 	done; exit $$status
 
