@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 
 from .chebyshev import PiecewiseChebyshev
-from .ple import NestedPLE
+from .ple import NestedPLE, solve_unit_pair
 from .system import DesignError
 
 __all__ = ['FrameMap', 'frame_at', 'frames', 'unit_solution', 'PiTable', 'Extremes',
@@ -259,6 +259,140 @@ class Extremes:
     R_max: NDArray       # L^T G: lambda_max = gamma sigma_max(R_max)^2 before the allowance
 
 
+@dataclass(frozen=True)
+class _ExactStaircase:
+    """M' = Q^T M with (M' A M'^-1, M' B) = (H, B) in exact staircase form to 10^-digits."""
+
+    digits: int
+    Q: mp.matrix
+    M: mp.matrix
+    Mi: mp.matrix
+    H: mp.matrix
+    B: mp.matrix
+
+
+_EXACT: dict[int, tuple[NestedPLE, _ExactStaircase]] = {}
+
+
+def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactStaircase | None:
+    """
+    Return the staircase frame made exact at the digits gamma needs, or None.
+
+    The double M of the staircase (and homogeneous) frame maps A to a block Hessenberg form
+    whose zero blocks hold rounding of eps ||A|| cond(M); D(gamma) A D^-1 / gamma multiplies
+    the entry of block row i, block column j by gamma^(i - j - 1), up to gamma^(blocks - 2):
+    at gamma = 141 for a 12-state single-input plant 1e21 times the rounding, and the unit
+    problem of that frame has cond(Pi) near 1e21. The staircase reduction of (M A M^-1, M B)
+    repeated at `digits` = VERIFY_DIGITS + (blocks - 1) log10(gamma) + log10(cond M) + 10
+    digits gives an orthogonal Q near a block-diagonal one with those blocks zero to
+    10^-digits, and G' = D Q^T M an exact frame with an O(1) unit problem.
+    None for the critical frame and where the double frame is already exact enough.
+    """
+    if frame.key == 'critical':
+        return None
+    nb = int(max(frame.levels)) + 1 if frame.levels.size else 1
+    grow = (nb - 1) * math.log10(max(gamma, 1.0))
+    if grow <= 1.0:
+        return None
+    cond_m = float(np.linalg.cond(frame.M))
+    digits = int(VERIFY_DIGITS + grow + math.log10(max(cond_m, 1.0)) + 10)
+    digits = 20 * math.ceil(digits / 20)
+    hit = _EXACT.get(id(ple))
+    if hit is not None and hit[0] is ple and hit[1].digits >= digits:
+        return hit[1]
+    blocks = [int(np.sum(frame.levels == k)) for k in range(nb)]
+    with mp.workdps(digits):
+        M = _mp(frame.M)
+        Mi = mp.inverse(M)
+        H = M * _mp(ple.system.A) * Mi
+        Bw = M * _mp(ple.system.B)
+        Q, H, Bw = _mp_staircase(H, Bw, blocks)
+        out = _ExactStaircase(digits, Q, Q.T * M, Mi * Q, H, Bw)
+    if len(_EXACT) > 8:
+        _EXACT.clear()
+    _EXACT[id(ple)] = (ple, out)
+    return out
+
+
+def _mp_staircase(H: mp.matrix, Bw: mp.matrix, blocks: list[int]
+                  ) -> tuple[mp.matrix, mp.matrix, mp.matrix]:
+    """
+    Orthogonal staircase reduction of (H, Bw) with known block sizes, at the working digits.
+
+    Householder reflections with column pivoting (Golub-Van Loan 5.4.1) on the block below
+    the diagonal of each block column; returns Q and (Q^T H Q, Q^T Bw).
+    """
+    n = H.rows
+    Q = mp.eye(n)
+    start = prev = 0
+    for k, r in enumerate(blocks):
+        if start + r >= n:
+            break
+        C = Bw[start:n, :] if k == 0 else H[start:n, prev:start]
+        U = _householder_range(C, r)
+        T = mp.eye(n)
+        for i in range(n - start):
+            for j in range(n - start):
+                T[start + i, start + j] = U[i, j]
+        H = T.T * H * T
+        Bw = T.T * Bw
+        Q = Q * T
+        prev, start = start, start + r
+    return Q, H, Bw
+
+
+def _householder_range(C: mp.matrix, r: int) -> mp.matrix:
+    """Orthogonal U with U^T C zero below row r, for C of rank r (pivoted Householder QR)."""
+    p, q = C.rows, C.cols
+    W = C.copy()
+    U = mp.eye(p)
+    cols = list(range(q))
+    for j in range(min(r, p - 1)):
+        # the remaining column of largest norm below row j
+        best = max(cols, key=lambda c: mp.fsum(W[i, c] ** 2 for i in range(j, p)))
+        cols.remove(best)
+        x = [W[i, best] for i in range(j, p)]
+        norm = mp.sqrt(mp.fsum(v ** 2 for v in x))
+        if norm == 0:
+            continue
+        v = list(x)
+        v[0] += norm if x[0] >= 0 else -norm
+        vv = mp.fsum(t ** 2 for t in v)
+        # W <- (I - 2 v v^T / v^T v) W on rows j.., U <- U (I - 2 v v^T / v^T v)
+        for c in range(q):
+            f = 2 * mp.fsum(v[i] * W[j + i, c] for i in range(p - j)) / vv
+            for i in range(p - j):
+                W[j + i, c] -= f * v[i]
+        for row in range(p):
+            f = 2 * mp.fsum(U[row, j + i] * v[i] for i in range(p - j)) / vv
+            for i in range(p - j):
+                U[row, j + i] -= f * v[i]
+    return U
+
+
+def _start(At: NDArray, Bt: NDArray, X: NDArray | None, Pi: NDArray | None
+           ) -> tuple[NDArray, NDArray]:
+    """
+    Return (X~, Pi) to start the Newton steps from.
+
+    The double solution of (At, Bt), or the given pair.
+
+    The given pair (the frame's own solution) is kept when its residual in eq. ARE is not
+    larger.
+    """
+    Xf, Pf = solve_unit_pair(At, Bt)
+    if X is None or Pi is None:
+        return Xf, Pf
+    BB = Bt @ Bt.T
+    F = At + 0.5 * np.eye(At.shape[0])
+
+    def res(Xa, Pa):
+        rX = At.T @ Xa + Xa @ At + Xa @ BB @ Xa - Xa
+        rP = F.T @ Pa + Pa @ F - Pa @ BB @ Pa + 2.0 * Xa
+        return float(np.linalg.norm(rX) + np.linalg.norm(rP))
+    return (Xf, Pf) if res(Xf, Pf) < res(X, Pi) else (X, Pi)
+
+
 def _lyap(a: NDArray, q: NDArray) -> NDArray:
     Z = sla.solve_continuous_lyapunov(a, q)
     return 0.5 * (Z + Z.T)
@@ -270,29 +404,61 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
     Return bounds of lambda_max and lambda_min of the exact nested-PLE P(gamma).
 
     P(gamma) = gamma G^T Pi G exactly when Pi solves the unit problem of (G A G^-1/gamma,
-    G B) (covariance of the nested PLEs), for the double G = D M used. The residuals of the
-    computed X~, Pi in both nested equations (eq. ple0 in its Riccati form, eq. ARE) are
-    evaluated at VERIFY_DIGITS digits with that exact unit problem; one Newton step (the
-    first-order correction, Lyapunov solves in double) estimates the error e of Pi, and its
-    metric size ||L^-1 e L^-T|| (Pi = L L^T) with a factor 2, plus the Cholesky factor's
-    rounding, is the allowance. The products L^T G and G^-1 L^-T are formed at VERIFY_DIGITS
-    digits and rounded, so their largest singular values carry only a few eps.
+    G B) (covariance of the nested PLEs), for G = D M of the frame, or G = D Q^T M with the
+    staircase made exact (_exact_staircase). The residuals of X~, Pi in both nested
+    equations (eq. ple0 in its Riccati form, eq. ARE) are evaluated at VERIFY_DIGITS digits
+    with that exact unit problem; Newton steps (Lyapunov solves in double, accumulated at
+    VERIFY_DIGITS digits) refine Pi, the last step bounds its error e, and the metric size
+    ||L^-1 e L^-T|| (Pi = L L^T, Cholesky at VERIFY_DIGITS digits) with a factor 2, plus the
+    Cholesky factor's rounding, is the allowance. The products L^T G and G^-1 L^-T are
+    formed at VERIFY_DIGITS digits and rounded, so their largest singular values carry only
+    a few eps.
     DesignError when the estimated error exceeds MAX_SOLUTION_ERROR.
     """
     gamma = float(gamma)
     frame, Pi, X = unit_solution(ple, gamma)
     n = ple.n
     A, B = ple.system.A, ple.system.B
-    G = frame.D(gamma)[:, None] * frame.M
     I = np.eye(n)  # noqa: E741
+    exact = _exact_staircase(ple, frame, gamma)
+    with mp.workdps(VERIFY_DIGITS if exact is None else exact.digits):
+        g = mp.mpf(gamma)
+        if exact is None:
+            Gm = _mp(frame.D(gamma)[:, None] * frame.M)
+            Gi = mp.inverse(Gm)
+            Am = Gm * _mp(A) * Gi / g
+            Bm = Gm * _mp(B)
+            Wm = None
+        else:
+            # G = D(gamma) Q^T M: D A D^-1 / gamma entrywise from the exact staircase H, so
+            # the entries the structure makes zero stay at 10^-digits (a product G A G^-1
+            # would carry their rounding times gamma^(levels)).
+            d = [g ** int(v) for v in frame.levels]
+            Am = mp.matrix(n, n)
+            Wm = mp.matrix(n, n)
+            for i in range(n):
+                for j in range(n):
+                    Am[i, j] = exact.H[i, j] * d[i] / d[j] / g
+                    Wm[i, j] = exact.Q[i, j] * d[i] / d[j]
+            Dm = mp.diag(d)
+            Gm = Dm * exact.M
+            Gi = exact.Mi * mp.diag([1 / v for v in d])
+            Bm = Dm * exact.B
     with mp.workdps(VERIFY_DIGITS):
-        Gm = _mp(G)
-        Gi = mp.inverse(Gm)
-        Am = Gm * _mp(A) * Gi / mp.mpf(gamma)
-        Bm = Gm * _mp(B)
         BBm = Bm * Bm.T
         half = mp.eye(n) * mp.mpf(0.5)
         At, BB = _np(Am), _np(BBm)
+        if Wm is not None:
+            # The frame's double Pi (and a tabulated one) in the exact frame: P = gamma G^T Pi G
+            # = gamma G'^T (W^T Pi W) G' with W = G G'^-1 = D Q D^-1.
+            Pi = _np(Wm.T * _mp(Pi) * Wm)
+            if Pi_used is not None:
+                Pi_used = _np(Wm.T * _mp(Pi_used) * Wm)
+    Pi0 = 0.5 * (Pi + Pi.T)
+    # Newton starts from the double solution of the exact unit problem rounded to double (the
+    # frame's own Pi solves its double data, which can be far from the exact ones at large
+    # gamma), or from the frame's Pi where that one is better (smaller first residual).
+    X, Pi = _start(At, _np(Bm), X if Wm is None else None, Pi0 if Wm is None else None)
     try:
         L = np.linalg.cholesky(Pi)
     except np.linalg.LinAlgError as exc:
@@ -302,19 +468,24 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
     def metric(E: NDArray) -> float:
         return float(np.linalg.norm(Li @ E @ Li.T, 2))
     # Newton steps: residuals at VERIFY_DIGITS digits, corrections from double Lyapunov
-    # solves (the exact unit problem rounded to double: every entry to its own accuracy).
-    Pi0 = Pi
+    # solves (the exact unit problem rounded to double: every entry to its own accuracy),
+    # accumulated at VERIFY_DIGITS digits: the refined X~, Pi are never rounded to double, so
+    # their accuracy is not limited by eps cond(Pi) (the rounding of a stored double Pi in
+    # its own metric), only by the convergence of the steps.
     solution_error = math.inf
+    with mp.workdps(VERIFY_DIGITS):
+        Xm, Pm = _mp(X), _mp(Pi)
     try:
         for _ in range(REFINE_STEPS):
             with mp.workdps(VERIFY_DIGITS):
-                Xm, Pm = _mp(X), _mp(Pi)
                 rX = _np(Am.T * Xm + Xm * Am + Xm * BBm * Xm - Xm)
                 rP = _np((Am + half).T * Pm + Pm * (Am + half) - Pm * BBm * Pm + 2 * Xm)
+            X, Pi = _np(Xm), _np(Pm)
             dX = _lyap((At + BB @ X - 0.5 * I).T, -rX)
             dP = _lyap((At + 0.5 * I - BB @ Pi).T, -rP - 2.0 * dX)
             step = metric(dP)
-            X, Pi = X + dX, Pi + dP
+            with mp.workdps(VERIFY_DIGITS):
+                Xm, Pm = Xm + _mp(dX), Pm + _mp(dP)
             # Quadratic convergence: the error after a step is far below the step itself;
             # the step size (doubled) bounds it once the steps fall.
             if step >= solution_error:
@@ -322,15 +493,24 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
             solution_error = step
             if step <= REFINED:
                 break
-        L = np.linalg.cholesky(Pi)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+        with mp.workdps(VERIFY_DIGITS):
+            Pm = (Pm + Pm.T) * mp.mpf(0.5)
+            Lm = mp.cholesky(Pm)
+            Lmi = mp.inverse(Lm)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError) as exc:
         raise DesignError(f'P({gamma:.6g}) cannot be verified in its frame: {exc}') from exc
-    Li = sla.solve_triangular(L, I, lower=True)
+    Pi = _np(Pm)
+    # The metric from here on is that of the refined Pi (L its Cholesky factor at
+    # VERIFY_DIGITS digits, rounded).
+    L = _np(Lm)
+    Li = _np(Lmi)
     solution_error = max(solution_error, metric(dP))
     frame_error = metric(Pi0 - Pi)
-    # Cholesky: L L^T = Pi + F with |F| <= gamma_(n+1) |L| |L|^T (Higham, Thm 10.3).
-    chol = (n + 1) * EPS * float(np.linalg.norm(Li, 2) ** 2
-                                 * np.linalg.norm(np.abs(L) @ np.abs(L).T, 2))
+    # Cholesky at VERIFY_DIGITS digits: L L^T = Pi + F with |F| <= gamma_(n+1) |L| |L|^T
+    # (Higham, Thm 10.3) at that unit roundoff; its metric size below.
+    unit = 10.0 ** (1 - VERIFY_DIGITS)
+    chol = (n + 1) * unit * float(np.linalg.norm(Li, 2) ** 2
+                                  * np.linalg.norm(np.abs(L) @ np.abs(L).T, 2))
     error = 2.0 * solution_error + ROUNDING_C * chol
     if Pi_used is not None:
         error = max(error, metric(Pi_used - Pi) + 2.0 * solution_error + ROUNDING_C * chol)
@@ -340,9 +520,8 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
             f' (estimated relative error {error:.2g} > {MAX_SOLUTION_ERROR:g}): no certificate'
             ' can be computed for this plant at this gamma')
     with mp.workdps(VERIFY_DIGITS):
-        Lm = _mp(L)
         R_max = _np(Lm.T * Gm)
-        R_min = _np(Gi * mp.inverse(Lm).T)
+        R_min = _np(Gi * Lmi.T)
     s_max = float(np.linalg.svd(R_max, compute_uv=False)[0])
     s_inv = float(np.linalg.svd(R_min, compute_uv=False)[0])
     # The SVD of the rounded products: relative errors of a few (n + 2) eps.

@@ -283,6 +283,12 @@ def _solve_unit(At: NDArray, Bt: NDArray, derivatives: bool = True
     return X, P, dX, dP
 
 
+def solve_unit_pair(At: NDArray, Bt: NDArray) -> tuple[NDArray, NDArray]:
+    """Return X~, P~ of the nested PLEs at gamma = 1 for the pair (At, Bt), symmetrized."""
+    X, P, _, _ = _solve_unit(At, Bt, derivatives=False)
+    return _sym(X), _sym(P)
+
+
 def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDArray, NDArray]:
     """
     Refine X and P by Newton steps on the residuals of eq. ple0 (Riccati form) and eq. ARE.
