@@ -9,7 +9,8 @@ import math
 import mpmath as mp
 import numpy as np
 from ptstab_ros.core import certificate as C
-from ptstab_ros.core.design import Ball, Design, DesignSpec, RUN_PIECE_WIDTH
+from ptstab_ros.core.constants import RUN_PIECE_WIDTH
+from ptstab_ros.core.design import Ball, Design, DesignSpec
 from ptstab_ros.core.system import DesignError, zoh
 import pytest
 from scipy.integrate import quad

@@ -24,7 +24,8 @@ import mp_reference  # noqa: E402
 import numpy as np  # noqa: E402
 import paper_reference as paper  # noqa: E402
 from ptstab_ros.core import ple as ple_mod  # noqa: E402
-from ptstab_ros.core.design import Ball, design, Ellipsoid, GAMMA0_LEVEL_MARGIN  # noqa: E402
+from ptstab_ros.core.constants import GAMMA0_LEVEL_MARGIN  # noqa: E402
+from ptstab_ros.core.design import Ball, design, Ellipsoid  # noqa: E402
 from ptstab_ros.core.ple import NestedPLE  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 from ptstab_ros.core.system import DesignError, LinearSystem  # noqa: E402

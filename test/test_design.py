@@ -5,8 +5,8 @@ import math
 
 import numpy as np
 from paper_reference import A, B, H_eigenvalues, P_exact, TABLE1
-from ptstab_ros.core.design import (Ball, Design, design, Ellipsoid, GAMMA0_LEVEL_MARGIN,
-                                    PointSet)
+from ptstab_ros.core.constants import GAMMA0_LEVEL_MARGIN
+from ptstab_ros.core.design import Ball, Design, design, Ellipsoid, PointSet
 from ptstab_ros.core.system import AssumptionError, DesignError
 import pytest
 from scipy.integrate import quad

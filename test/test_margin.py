@@ -13,7 +13,8 @@ import sys
 from conftest import REPO
 import numpy as np
 from paper_reference import A, B, P_exact
-from ptstab_ros.core.design import Ball, design, Ellipsoid, GAMMA0_LEVEL_MARGIN, PointSet
+from ptstab_ros.core.constants import GAMMA0_LEVEL_MARGIN
+from ptstab_ros.core.design import Ball, design, Ellipsoid, PointSet
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.core.margin import (
     boundary_directions,

@@ -27,33 +27,18 @@ import mpmath as mp
 import numpy as np
 from numpy.typing import NDArray
 
+from .constants import (ETA_RTOL, ETA_SEARCH_MAX, GAMMA_C_MAX, MAX_SEQUENCE_BYTES, MAX_VERTICES,
+                        PROFILE_SAFETY, PROFILE_STEPS, ROUNDING_C, VERIFY_DIGITS)
 from .design import Ball, Design, DesignSpec, Ellipsoid, NestedPLEDesign, PointSet
-from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table, ROUNDING_C,
-                     unit_solution, verified_extremes, VERIFY_DIGITS)
+from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table, unit_solution,
+                     verified_extremes)
 from .system import DesignError
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',
-           'certify', 'certified_design', 'frame_V', 'ETA_SEARCH_MAX', 'GAMMA_C_MAX',
-           'LEVEL', 'MAX_VERTICES']
+           'certify', 'certified_design', 'frame_V', 'LEVEL']
 
 # The level of E(gamma) = {V <= LEVEL} on which the proof's sector holds (eq. defEs).
 LEVEL = 4.0
-# Memory the per-sample matrices of a sampled certificate may take (at most half of RAM).
-MAX_SEQUENCE_BYTES = 8e9
-# Largest gamma_c a continuous-time certificate may ask for: P(gamma) is tested to 1e6
-# (README, 'What the package handles').
-GAMMA_C_MAX = 1e6
-# Upper end of the eta search when eta is chosen by the design (the paper's illustrative value
-# is 5; a larger eta only adds actuator demand, Section 4).
-ETA_SEARCH_MAX = 5.0
-# 2^m sector vertices per sample: beyond this many inputs the vertex enumeration is refused.
-MAX_VERTICES = 256
-# The eta search resolves eta_max to this relative width (then rounds down to 3 digits).
-ETA_RTOL = 1e-2
-# Steps evaluated per schedule when T_c and T are searched (the result is certified exactly).
-PROFILE_STEPS = 4000
-# ... and the epsilon it aims at, a little below the target so that the exact one meets it.
-PROFILE_SAFETY = 0.98
 
 
 # --- P along a schedule, in its frame -----------------------------------------------------------

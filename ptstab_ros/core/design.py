@@ -14,10 +14,17 @@ import scipy.linalg as sla
 from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
+from .constants import (BOUND_SHARE, DT_BISECTIONS, DT_LIMIT, DT_START, FLOOR_RETREAT_SHARE,
+                        FLOOR_RETREAT_STEP, GAIN_TOL, GAMMA0_BRACKET_LIMIT, GAMMA0_BRACKET_START,
+                        GAMMA0_BRACKET_STEP, GAMMA0_LEVEL_MARGIN, KINK_GRID, KINK_TOL,
+                        LOW_GAMMA_FLOOR, LOW_GAMMA_SHARE, LOW_PIECE_WIDTH, NOISE_FLOOR_C,
+                        PSI_MIN_WIDTH, PSI_TOL, RUN_MIN_WIDTH, RUN_PIECE_WIDTH, RUN_TABLE_DEGREE,
+                        STATS_PIECE_WIDTH, STATS_TOL, SUP_CANDIDATES, SUP_XTOL, TABLE_DEGREE,
+                        TABLE_MAX_SEGMENTS, TABLE_MIN_WIDTH, TABLE_NOISE_FLOOR,
+                        UNCONTROLLABLE_DISTANCE, ZHOU_GRID, ZHOU_TOP)
 from .laws import check_eta, Law, Song2017Law, XieZhouLaw, Zhou2020Law
 from .ple import delta_bar, NestedPLE
-from .system import (as_matrix, check_names, DesignError, LinearSystem,
-                     UNCONTROLLABLE_DISTANCE, zoh)
+from .system import as_matrix, check_names, DesignError, LinearSystem, zoh
 
 __all__ = [
     'Omega', 'Ball', 'Ellipsoid', 'PointSet', 'omega_from_dict',
@@ -186,91 +193,6 @@ class DesignSpec:
                    T_c=d.get('T_c'), margin=float(d.get('margin', 0.2)),
                    eta=float(d.get('eta', 5.0)), schedule=d.get('schedule', 'refined'),
                    law=d.get('law', 'xie_zhou'))
-
-
-# --- tuning ----------------------------------------------------------------------------------
-# Degree of every piece of the adaptive Chebyshev tables: the tabulated functions are analytic
-# on each piece, where degree 16 reaches 1e-14 on pieces of a useful width (a higher degree
-# buys fewer pieces, not accuracy).
-TABLE_DEGREE = 16
-# gamma0 is searched in v = ln(gamma): a bracket [-START, START] widened by STEP until it holds
-# the boundary; beyond |v| = LIMIT (gamma outside 1e-26 .. 1e26, far outside any plant whose
-# entries a double holds with precision) there is no admissible gamma0.
-GAMMA0_BRACKET_START = 2.0
-GAMMA0_BRACKET_STEP = 4.0
-GAMMA0_BRACKET_LIMIT = 60.0
-# Local refinement of a supremum in v = ln(gamma): the maximum is flat, so 1e-10 in v leaves
-# an error of order 1e-20 in the value.
-SUP_XTOL = 1e-10
-# Rounding of an entry of P in system coordinates is about eps * its bound; the run table
-# asks for GAIN_TOL * max(own size, BOUND_SHARE * bound), i.e. to about 1e-14 of the bound.
-BOUND_SHARE = 1e-2
-# Relative accuracy of the delta/trace tables (coefficient tail of each piece).
-STATS_TOL = 1e-12
-# Initial pieces of the trace tables, whose widths degree 16 resolves to STATS_TOL for most
-# plants (the adaptive fit halves the others; starting from one piece would spend a fit on
-# each coarser level first): in s = ln(u + 1/rho_ref) above gamma0 (_StatsTable), in ln gamma
-# below.
-STATS_PIECE_WIDTH = 1.0
-LOW_PIECE_WIDTH = 2.5
-# Below LOW_GAMMA_FLOOR * rho_ref (and at most LOW_GAMMA_SHARE * gamma0) the supremum search
-# for delta_c uses the limit gamma -> 0 (extrapolated from that range when A has stable or
-# oscillatory modes, whose frame loses about eps/gamma there).
-LOW_GAMMA_FLOOR = 1e-4
-LOW_GAMMA_SHARE = 0.1
-# Where the small-gamma frame cannot be solved, the floor of the delta_c search moves up by this
-# share of the remaining range plus one e-fold per attempt (a few attempts reach gamma0).
-FLOOR_RETREAT_SHARE = 0.25
-FLOOR_RETREAT_STEP = 1.0
-# Guards of the adaptive tables: a piece narrower than this fraction of the interval, or
-# more pieces than this, is accepted as it is (the tail then reports the accuracy reached).
-TABLE_MIN_WIDTH = 1e-6
-TABLE_MAX_SEGMENTS = 256
-# The tables' noise floor: a coefficient tail below it that does not fall when a piece is
-# halved is the rounding of the values, not a feature, and the piece is accepted (the tail
-# reports the accuracy reached). TABLE_NOISE_FLOOR (PiecewiseChebyshev's default), or
-# NOISE_FLOOR_C eps cond(P~) where the frames' unit problems are ill conditioned
-# (NestedPLE.unit_condition): a 20-state 2-input plant has cond(P~) = 4e8, its traces jitter
-# by 1e-8 from one gamma to the next, and without this the tables halved their pieces down
-# to the minimum width (a design of over 900 s).
-TABLE_NOISE_FLOOR = 1e-9
-NOISE_FLOOR_C = 10.0
-# Peaks (local maxima of delta over the trace tables' nodes) around which the supremum of
-# delta is refined, the highest first.
-SUP_CANDIDATES = 3
-# Kinks of f = min(delta_c, delta-bar_c): located on KINK_GRID points per stats-table piece
-# (delta-bar_c is smooth there, so a sign change between neighbours brackets each crossing);
-# a gap below KINK_TOL * delta_c is rounding of a homogeneous pair, not a crossing.
-KINK_GRID = 40
-KINK_TOL = 1e-9
-# psi_f is tabulated to PSI_TOL: K and T_f are its integral, which the schedule inverts to
-# about 1e-14; pieces may shrink to PSI_MIN_WIDTH of [0, 1/gamma0] around a kink.
-PSI_TOL = 1e-14
-PSI_MIN_WIDTH = 1e-12
-# Zhou 2020's delta_0 = sup over [gamma0, ZHOU_TOP * max(rho_ref, gamma0)] of the single PLE's
-# delta, on ZHOU_GRID log-spaced points then refined: its delta settles within a few decades
-# above the plant's own rate rho_ref.
-ZHOU_TOP = 1e4
-ZHOU_GRID = 61
-# Initial pieces of the run table: width RUN_PIECE_WIDTH in s = ln(T - t) (the entries change
-# by a bounded factor per piece, see _build_run_table), laid from s = ln T down, so designs
-# that differ only in T_c share all but their last pieces (Design.retimed reuses them); a piece
-# is never refined below RUN_MIN_WIDTH in s. Its pieces have degree RUN_TABLE_DEGREE: on
-# pieces of width 1 degree 24 reaches the accuracy of degree 16 on width 0.5 (the entries are
-# exponentials of bounded rate in s) with 23 rows per unit of s instead of 34; wider pieces
-# would span more decades of each graded entry than the rounding of its largest values leaves
-# accurate at its smallest.
-RUN_PIECE_WIDTH = 1.0
-RUN_TABLE_DEGREE = 24
-RUN_MIN_WIDTH = 1e-9
-# max_sample_time: doubling from DT_START up to DT_LIMIT, then DT_BISECTIONS halvings, which
-# take the bracket below the rounding of a double.
-DT_START = 1e-6
-# gamma0 is the largest gamma whose E(gamma) holds Omega at this relative margin inside the
-# level (the certificate's verified level carries an allowance of about 1e-11).
-GAMMA0_LEVEL_MARGIN = 1e-9
-DT_LIMIT = 1e3
-DT_BISECTIONS = 60
 
 
 # --- helpers ---------------------------------------------------------------------------------
@@ -696,8 +618,6 @@ class Design:
     `method` is the law's LawDesign.
     """
 
-    GAIN_TOL = 1e-12
-
     def __init__(self, spec: DesignSpec):
         self._step = 'the inputs'
         try:
@@ -922,7 +842,7 @@ class Design:
             if part is None:
                 part = PiecewiseChebyshev.fit(
                     lambda s: self._gain_row(self.T - math.exp(s)), a, b,
-                    degree=RUN_TABLE_DEGREE, tol=self.GAIN_TOL, column_scale=natural_scale,
+                    degree=RUN_TABLE_DEGREE, tol=GAIN_TOL, column_scale=natural_scale,
                     min_width=RUN_MIN_WIDTH, noise_floor=_noise_floor(self.ple))
                 self._run_pieces[key] = part
             parts.append(part)

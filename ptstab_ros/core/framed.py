@@ -32,38 +32,15 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 
 from .chebyshev import PiecewiseChebyshev
+from .constants import (MAX_SOLUTION_ERROR, NOISE_FLOOR_C, PI_PIECE_WIDTH, PI_TABLE_DEGREE,
+                        PI_TABLE_MAX_SEGMENTS, PI_TABLE_NOISE_FLOOR, PI_TABLE_TOL, REFINED,
+                        ROUNDING_C, VERIFY_DIGITS, VERIFY_REFINE_STEPS)
 from .ple import NestedPLE, solve_unit_pair
 from .system import DesignError
 
 __all__ = ['FrameMap', 'frame_at', 'frames', 'unit_solution', 'PiTable', 'Extremes',
-           'verified_extremes', 'dd_matmul', 'VERIFY_DIGITS', 'MAX_SOLUTION_ERROR',
-           'ROUNDING_C']
+           'verified_extremes', 'dd_matmul']
 
-# Digits of the residuals and products that bound the rounding (a double has 16).
-VERIFY_DIGITS = 40
-# Largest relative error (in the metric of Pi) of the frame's solution that is accepted; above
-# it the first-order estimate is not trusted and the certificate is refused.
-MAX_SOLUTION_ERROR = 1e-6
-# Multiplier of the first-order rounding bounds (n + 2) eps ||.|| of the double-precision
-# products and factorizations (gamma_k = k eps/(1 - k eps) for a chain of k operations; the
-# products here are chains of at most 6 such terms).
-ROUNDING_C = 8.0
-# Newton steps of the verification, and the step size (metric of Pi) where it stops.
-REFINE_STEPS = 5
-REFINED = 1e-22
-# The tables of Pi in u = ln gamma: pieces of this width, this degree, this tail tolerance
-# relative to the largest entry of Pi.
-PI_PIECE_WIDTH = 1.0
-PI_TABLE_DEGREE = 24
-PI_TABLE_TOL = 1e-13
-# At most this many pieces per frame, and a tail that stops falling below the noise floor
-# NOISE_FLOOR_C eps cond(P~) (NestedPLE.unit_condition) is the rounding of the frame's
-# solves, not a feature (without these a 19-state 2-input plant spent minutes halving pieces
-# down to the minimum width). Any positive definite Pi defines the sampled Lyapunov
-# functions; the table's accuracy only decides how tight they are.
-PI_TABLE_MAX_SEGMENTS = 256
-PI_TABLE_NOISE_FLOOR = 1e-9
-NOISE_FLOOR_C = 10.0
 EPS = float(np.finfo(float).eps)
 
 
@@ -476,7 +453,7 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
     with mp.workdps(VERIFY_DIGITS):
         Xm, Pm = _mp(X), _mp(Pi)
     try:
-        for _ in range(REFINE_STEPS):
+        for _ in range(VERIFY_REFINE_STEPS):
             with mp.workdps(VERIFY_DIGITS):
                 rX = _np(Am.T * Xm + Xm * Am + Xm * BBm * Xm - Xm)
                 rP = _np((Am + half).T * Pm + Pm * (Am + half) - Pm * BBm * Pm + 2 * Xm)

@@ -16,6 +16,7 @@ from scipy.integrate import solve_ivp
 import scipy.linalg as sla
 from scipy.optimize import linprog
 
+from .constants import PLOT_ATOL, QUANTILE_CLIP, RATIO_FLOOR
 from .design import Ball, Design, Ellipsoid, LAW_DESIGNS
 from .laws import make_law, TableLaw
 from .system import as_vector, DesignError, zoh
@@ -27,13 +28,6 @@ __all__ = [
 ]
 
 EPSILON = 1e-6          # ||x(T')|| <= EPSILON ||x(0)||: the target of `ptstab check`
-# Halton points are kept this far from 0 and 1, where the normal quantile is infinite.
-QUANTILE_CLIP = 1e-12
-# stretched_run's absolute tolerance relative to ||x(0)||: far below the decades the state
-# falls by T', so rtol alone sets the accuracy of the plotted run.
-PLOT_ATOL = 1e-30
-# Ratios are searched in log; an exact 0 (underflow) counts as this, near the smallest double.
-RATIO_FLOOR = 1e-300
 SATURATED_LAWS = tuple(name for name, cls in LAW_DESIGNS.items() if cls.law_class.saturated)
 
 
@@ -53,7 +47,7 @@ class StretchedLaw:
     for T' is gamma'(t') = gamma(t' T/T') exactly, and the truncated schedule of Remark 2 is
     gamma_bar'(t') = gamma(min(t', T_c') T/T'). For T' <= T the rescaled time
     min(t', T_c') T/T' <= T - margin T/T' <= T_c lies on the design's own run table, so this law
-    evaluates that table (accuracy Design.GAIN_TOL) and needs no design of its own: the design
+    evaluates that table (accuracy GAIN_TOL) and needs no design of its own: the design
     refuses T' below its certified bound, which is the point of the comparison.
 
     """

@@ -12,7 +12,12 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
-from .system import DesignError, LinearSystem, UNCONTROLLABLE_DISTANCE
+from .constants import (AXIS_C, CLUSTER_C, COND_LIMIT, FRAME_AGREEMENT, FRAME_AGREEMENT_MAX,
+                        FRAME_NOISE, HOMOGENEOUS_TOL, NEWTON_FLOOR, NEWTON_RESIDUAL, NEWTON_STEPS,
+                        PERTURB, PERTURB_SEED, PERTURB_TRIALS, RANK_NOISE, RANK_TOL, REFINE_DIGITS,
+                        SPLIT_SHIFT, SWITCH_BISECTIONS, SWITCH_DECADES, UNCONTROLLABLE_DISTANCE,
+                        UNIT_REFINE_STEPS, ZERO_LIMIT_POINTS)
+from .system import DesignError, LinearSystem
 
 __all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar', 'PerturbedSolveWarning']
 
@@ -27,66 +32,6 @@ class PerturbedSolveWarning(RuntimeWarning):
     """
 
 
-# Entries of the staircase form outside the block subdiagonal below this (relative to
-# max(||A||, ||B||)) are rounding noise of a homogeneous pair (integrator chains in any
-# orthonormal basis): they are set to zero, since the scaled frame multiplies them by
-# gamma^-(k+1) at small gamma.
-HOMOGENEOUS_TOL = 1e-11
-# Eigenvalue clusters. Rounding splits a Jordan block of size k by at most about
-# eps^(1/k) ||A||, so only groups closer than CLUSTER_C eps^(1/n) ||A|| are candidates (k = n,
-# the largest block A can have: a radius that sits near the actual split lets rounding decide);
-# whether
-# they are one multiple eigenvalue is decided by what PERTURB_TRIALS random perturbations of
-# norm PERTURB eps ||A|| do to them (fixed seed: a design is reproducible). Parts of one split
-# eigenvalue regroup (the difference of their means moves by SPLIT_SHIFT of itself or more);
-# a cluster is critical when the real part of its mean is within AXIS_C times what the
-# perturbations move the mean (a simple imaginary eigenvalue moves by eps ||A|| times its
-# condition number, large in a badly scaled basis). A rank test on (A^2 + w^2 I)^j then
-# decides the Jordan structure.
-CLUSTER_C = 10.0
-PERTURB = 100.0
-PERTURB_TRIALS = 3
-PERTURB_SEED = 20260101
-SPLIT_SHIFT = 0.1
-AXIS_C = 10.0
-# Rank decisions that build the critical frame: a singular value of (A^2 + w^2 I)^j counts as
-# zero below RANK_NOISE times the rounding it carries (see _CriticalFrame.build); after an
-# orthogonal projection, below RANK_TOL.
-RANK_NOISE = 1e3
-RANK_TOL = 1e-9
-# The small-gamma limit of delta(gamma) is extrapolated from these multiples of the
-# frequency scale (quadratic in gamma: H is rational in gamma, analytic at 0).
-ZERO_LIMIT_POINTS = (4e-4, 2e-4, 1e-4)
-# The frame switch is searched this many decades either side of the frequency scale, to
-# about 7e-3 in ln gamma (near the switch both frames are accurate; it need not be exact).
-SWITCH_DECADES = 6.0
-SWITCH_BISECTIONS = 12
-# delta from the two frames at the switch point must agree to this (relative), or to
-# FRAME_NOISE eps cond(P~) where the unit problems at the switch are ill conditioned, but never
-# more loosely than FRAME_AGREEMENT_MAX. Right frames agree to their rounding there (1e-12 for
-# well scaled plants; 1.6e-2 = 4 eps cond(P~) for the 20-state 3-input plant after cond(S) =
-# 1e4, where cond(P~) = 1.9e13 at the switch in both frames, and 6e-4 or 1.6e-2 with the BLAS
-# kernel, 0.14 with Nehalem's at cond(P~) = 2e13); a frame built on the wrong Jordan
-# structure is off by a factor (22.8 vs 64.9).
-FRAME_AGREEMENT = 1e-3
-# Beyond this cond(P~) at the switch in both frames a double solve keeps no digit of the
-# smallest eigenvalues of P~ (single-input 20-state plants: 1e17 .. 1e19): the frames then
-# disagree by rounding, which the design reports as such.
-COND_LIMIT = 1e15
-FRAME_NOISE = 100.0
-FRAME_AGREEMENT_MAX = 0.5
-# Newton refinement of a homogeneous pair's unit solution: residual precision and steps
-# (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
-REFINE_DIGITS = 40
-# Newton steps that turn Y - X into the Riccati solution, and the relative residual they must
-# reach, else the Riccati solver is used. Quadratic convergence: over the designs of the paper's
-# example and a 16-state relative (924 solves each) one step took the relative residual from
-# 1e-14 (median; worst 2.5e-10) to 1e-16 (worst 8e-14), and a second step changed the median
-# by 0.1 decade; so a second step is taken only above NEWTON_FLOOR.
-NEWTON_STEPS = 2
-NEWTON_FLOOR = 1e-14
-NEWTON_RESIDUAL = 1e-12
-REFINE_STEPS = 3
 # Bartels-Stewart's triangular step (what scipy's solve_continuous_lyapunov calls).
 _TRSYL = sla.lapack.dtrsyl
 
@@ -313,12 +258,12 @@ def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDAr
 
     with mp.workdps(REFINE_DIGITS):
         A_, BB_, half = to_mp(At), to_mp(BB), mp.eye(n) * mp.mpf(0.5)
-        for _ in range(REFINE_STEPS):
+        for _ in range(UNIT_REFINE_STEPS):
             X_ = to_mp(X)
             R = to_np(A_.T * X_ + X_ * A_ + X_ * BB_ * X_ - X_)
             X = X + _sym(sla.solve_continuous_lyapunov((At + BB @ X - 0.5 * I).T, -R))
         X_ = to_mp(X)
-        for _ in range(REFINE_STEPS):
+        for _ in range(UNIT_REFINE_STEPS):
             P_ = to_mp(P)
             R = to_np((A_ + half).T * P_ + P_ * (A_ + half) - P_ * BB_ * P_ + 2 * X_)
             P = P + _sym(sla.solve_continuous_lyapunov((At + 0.5 * I - BB @ P).T, -R))

@@ -10,22 +10,12 @@ from scipy.integrate import DOP853, solve_ivp
 from scipy.integrate._ivp import dop853_coefficients
 from scipy.integrate._ivp.rk import Dop853DenseOutput, MAX_FACTOR, MIN_FACTOR, SAFETY
 
+from .constants import INPUT_NOISE_C, NORM_ATOL, PIECES_AFTER_TC, PIECES_TO_TC, SAMPLE_BLOCK
 from .design import Design
 from .laws import Law, make_law, TableLaw
 from .system import as_vector, DesignError, zoh
 
 __all__ = ['SimResult', 'simulate', 'metrics']
-
-# Continuous-time integration pieces (see simulate) and the absolute tolerance of each, as a
-# fraction of rtol * ||x|| at the start of the piece.
-PIECES_TO_TC = 200
-PIECES_AFTER_TC = 20
-NORM_ATOL = 1e-3
-# The absolute tolerance is at least this multiple of what the rounding of the input adds to
-# dx/dt over a piece.
-INPUT_NOISE_C = 10.0
-# The inputs at the output samples are evaluated this many samples at a time.
-SAMPLE_BLOCK = 2048
 
 
 class _ClosedLoopDOP853(DOP853):

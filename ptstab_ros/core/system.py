@@ -9,8 +9,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 import scipy.linalg as sla
 
+from .constants import CLUSTER_FLOOR, CLUSTER_SLACK
+
 __all__ = [
-    'UNCONTROLLABLE_DISTANCE',
     'DesignError',
     'AssumptionError',
     'as_matrix',
@@ -20,19 +21,6 @@ __all__ = [
     'check_names',
     'zoh',
 ]
-
-
-# Eigenvalue clusters (LinearSystem._cluster_radius).
-CLUSTER_FLOOR = 1e-6
-CLUSTER_SLACK = 10.0
-
-
-# A pair is refused as numerically uncontrollable when its distance to uncontrollability,
-# min over z of sigma_min([A - z I, B]) / (||A|| + ||B||) evaluated at the eigenvalues of A
-# (LinearSystem.uncontrollability_distance), is below this: a perturbation of that relative
-# size, some hundred times the rounding of the staircase (ctrb_tol = 1e-9), makes the pair
-# uncontrollable. The 20-state plants of the bench are 0.03 .. 0.1 from uncontrollable.
-UNCONTROLLABLE_DISTANCE = 1e-7
 
 
 class DesignError(ValueError):
