@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .certificate import Certificate, certified_design
-from .design import Ball, Design, DesignSpec, Ellipsoid, Omega, PointSet
+from .design import Design, DesignSpec
+from .initial_sets import Ball, Ellipsoid, Omega, PointSet
 from .laws import StatusEvaluator
 from .margin import EPSILON, Margin, margin as _margin_of
 from .simulate import simulate as _simulate_design

@@ -29,9 +29,11 @@ from numpy.typing import NDArray
 
 from .constants import (ETA_RTOL, ETA_SEARCH_MAX, GAMMA_C_MAX, MAX_SEQUENCE_BYTES, MAX_VERTICES,
                         PROFILE_SAFETY, PROFILE_STEPS, ROUNDING_C, VERIFY_DIGITS)
-from .design import Ball, Design, DesignSpec, Ellipsoid, NestedPLEDesign, PointSet
+from .design import Design, DesignSpec
 from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table, unit_solution,
                      verified_extremes)
+from .initial_sets import Ball, Ellipsoid, PointSet
+from .law_designs import NestedPLEDesign
 from .system import DesignError
 
 __all__ = ['Certificate', 'SampledSequence', 'continuous_bound', 'sampled_sequence',

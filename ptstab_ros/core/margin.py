@@ -17,7 +17,9 @@ import scipy.linalg as sla
 from scipy.optimize import linprog
 
 from .constants import PLOT_ATOL, QUANTILE_CLIP, RATIO_FLOOR
-from .design import Ball, Design, Ellipsoid, LAW_DESIGNS
+from .design import Design
+from .initial_sets import Ball, Ellipsoid
+from .law_designs import LAW_DESIGNS
 from .laws import make_law, TableLaw
 from .system import as_vector, DesignError, zoh
 

@@ -7,7 +7,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .design import Ball, DesignSpec, Ellipsoid, LAWS, Omega, PointSet, SCHEDULES
+from .design import DesignSpec, SCHEDULES
+from .initial_sets import Ball, Ellipsoid, Omega, PointSet
+from .law_designs import LAWS
 from .system import as_matrix, check_names, DesignError
 
 __all__ = ['DESIGN_PARAMETERS', 'CERTIFICATE_PARAMETERS', 'load_params_file',
