@@ -22,6 +22,7 @@ from .law_designs import (LAW_DESIGNS, LawDesign, LAWS, NESTED_PLE_LAWS, NestedP
                           noise_floor, Song2017Design, Zhou2020Design)
 from .laws import check_eta
 from .ple import NestedPLE
+from .run_table import RunTable
 from .system import check_names, DesignError, LinearSystem, zoh
 
 # The initial sets and the law designs are re-exported: callers import them from here.
@@ -251,16 +252,8 @@ class Design:
         return self.T * (1.0 - self.method.K(1.0 / gamma) / self.T_f)
 
     def gamma_bar(self, t: float) -> float:
-        """
-        Return the truncated schedule of Remark 2.
-
-        gamma(t) before T_c, gamma_c after (gamma0 before 0).
-        """
-        if t >= self.T_c:
-            return self.gamma_c
-        if t <= 0.0:
-            return self.gamma0
-        return float(self.run_table(math.log(self.T - t))[0])
+        """Return the truncated schedule of Remark 2 (RunTable.gamma_bar)."""
+        return self.run.gamma_bar(t)
 
     # --- the run-stage table ---------------------------------------------------------------
     def _gain_row(self, t: float) -> NDArray:
@@ -340,24 +333,41 @@ class Design:
             parts.append(part)
         joined = [breaks[0]] + [x for part in parts for x in part.breaks[1:]]
         coefs = np.concatenate([part.coefs[:, :, :nv] for part in parts])
-        self.run_table = PiecewiseChebyshev(joined, coefs[:, :, :1 + nk])
-        self.P_table = PiecewiseChebyshev(joined, coefs[:, :, 1 + nk:])
-        self.run_table.tail = self.P_table.tail = max(part.tail for part in parts)
+        gain_table = PiecewiseChebyshev(joined, coefs[:, :, :1 + nk])
+        P_table = PiecewiseChebyshev(joined, coefs[:, :, 1 + nk:])
+        gain_table.tail = P_table.tail = max(part.tail for part in parts)
         row = self._gain_row(self.T_c)
-        self.K_c = row[1:1 + nk].reshape(m, n)
         Pc = np.zeros((n, n))
         Pc[iu] = row[1 + nk:nv]
-        self.P_c = Pc + np.triu(Pc, 1).T
+        self.run = RunTable(
+            law=self.law, system=self.system, normalized=self.normalized, eta=self.eta,
+            gamma0=self.gamma0, T=self.T, T_c=self.T_c, gamma_c=self.gamma_c,
+            level_factor=float(self.method.level_factor), gain_table=gain_table,
+            P_table=P_table, K_c=row[1:1 + nk].reshape(m, n), P_c=Pc + np.triu(Pc, 1).T)
+
+    @property
+    def run_table(self) -> PiecewiseChebyshev:
+        """Return gamma_bar and B_n^T P along the schedule (RunTable.gain_table)."""
+        return self.run.gain_table
+
+    @property
+    def P_table(self) -> PiecewiseChebyshev:
+        """Return the upper triangle of P along the schedule (RunTable.P_table)."""
+        return self.run.P_table
+
+    @property
+    def K_c(self) -> NDArray:
+        """Return B_n^T P(gamma_c), the gain frozen after T_c (Remark 2)."""
+        return self.run.K_c
+
+    @property
+    def P_c(self) -> NDArray:
+        """Return P(gamma_c)."""
+        return self.run.P_c
 
     def P_bar(self, t: float) -> NDArray:
-        """P(gamma_bar(t)) from the table (for V and the status)."""
-        if t >= self.T_c:
-            return self.P_c
-        n = self.n
-        P = np.zeros((n, n))
-        iu = np.triu_indices(n)
-        P[iu] = self.P_table(math.log(self.T - max(t, 0.0)))
-        return P + np.triu(P, 1).T
+        """P(gamma_bar(t)) from the table (RunTable.P_bar; for V and the status)."""
+        return self.run.P_bar(t)
 
     def sampled_spectral_radius(self, dt: float, eta: float | None = None) -> float:
         """
@@ -403,6 +413,7 @@ class Design:
         new.spec = replace(self.spec, law=law)
         new.method, new.law = method, law
         new.schedule = method.schedule(new.spec.schedule)
+        new.run = replace(self.run, law=law, level_factor=float(method.level_factor))
         return new
 
     def retimed(self, T: float, T_c: float, eta: float | None = None) -> 'Design':

@@ -54,8 +54,8 @@ class LawDesign:
     """
     How a law is certified: its Lyapunov matrix P(gamma), level sets and bound on T.
 
-    One subclass per name in LAWS. A Design holds one as ``method``; `make_law` builds the
-    run-stage law from ``method.law_class``. The level set of gamma is
+    One subclass per name in LAWS, certifying the law ``law_class`` (of the same name). A
+    Design holds one as ``method``. The level set of gamma is
     E(gamma) = {x : level_factor n gamma x^T P(gamma) x <= level_limit}: inside it the law's
     input is unsaturated.
     """
@@ -100,9 +100,8 @@ class LawDesign:
         return ()
 
     def gain_factor(self, eta: float) -> float:
-        """C of the law u = sat(-c B^T P(gamma_bar(t)) x)."""
-        raise DesignError(f'law {self.name} is not a saturated linear feedback: it has no'
-                          ' sampled-loop gain')
+        """C of the law u = sat(-c B^T P(gamma_bar(t)) x): the law class's (Law.gain_factor)."""
+        return self.law_class.gain_factor(eta)
 
     def certify(self, gamma0: float, step: Callable[[str], None]) -> None:
         """Compute delta_c, T_f and T_theorem2 for gamma0; `step` names each stage."""
@@ -145,9 +144,6 @@ class NestedPLEDesign(LawDesign):
         # psi_f = 1 + f/(2n) has a kink where delta-bar_c crosses delta_c, so K'' and the
         # schedule's second derivative jump there.
         return tuple(1.0 / u for u in self.psi_kinks if u > 0.0)
-
-    def gain_factor(self, eta):
-        return 0.5 + eta
 
     def bound(self, schedule):
         if schedule == 'reciprocal':
@@ -345,9 +341,6 @@ class Song2017Design(NestedPLEDesign):
     def check(self):
         Song2017Law.check_system(self.system)
 
-    def gain_factor(self, eta):
-        return LawDesign.gain_factor(self, eta)
-
 
 class Zhou2020Design(LawDesign):
     """
@@ -379,9 +372,6 @@ class Zhou2020Design(LawDesign):
     def P(self, gamma):
         """P0(gamma) = W^-1, (A + gamma/2 I) W + W (A + gamma/2 I)^T = B B^T (Lemma 2)."""
         return self.ple.single_ple(gamma)[0]
-
-    def gain_factor(self, eta):
-        return 1.0
 
     def bound(self, schedule):
         return self.T_theorem2, '(1 + delta_0)/gamma0 of the Zhou 2020 law'

@@ -9,18 +9,15 @@ from __future__ import annotations
 from bisect import bisect_right
 import math
 from math import comb, log
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
+from .run_table import HasRunTable, run_table_of, RunTable
 from .system import DesignError, LinearSystem
 
-if TYPE_CHECKING:  # the design imports the laws (each LawDesign names its law class)
-    from .design import Design
-
 __all__ = ['Law', 'XieZhouLaw', 'Zhou2020Law', 'Song2017Law', 'StatusEvaluator', 'StepEvaluator',
-           'TableLaw', 'make_law', 'naive_law', 'check_eta']
+           'TableLaw', 'make_law', 'naive_law', 'check_eta', 'LAW_CLASSES']
 
 
 def check_eta(eta: float) -> float:
@@ -34,14 +31,16 @@ def check_eta(eta: float) -> float:
     return value
 
 
-def make_law(design: Design, eta: float | None = None) -> Law:
+def make_law(design: RunTable | HasRunTable, eta: float | None = None) -> Law:
     """
-    Return the run-stage law of the design at `eta` (default: the design's eta).
+    Return the run-stage law of a design at `eta` (default: the design's eta).
 
-    The only way to a law: the design's LawDesign names the class (design.method.law_class).
-    eta enters the xie_zhou law only; it is checked and kept (``law.eta``) for every law.
+    The only way to a law: `design` is a Design or its RunTable (``design.run``), whose law
+    name picks the class (LAW_CLASSES). eta enters the xie_zhou law only; it is checked and
+    kept (``law.eta``) for every law.
     """
-    return design.method.law_class(design, design.eta if eta is None else eta)
+    run = run_table_of(design)
+    return LAW_CLASSES[run.law](run, run.eta if eta is None else eta)
 
 
 class Law:
@@ -55,9 +54,15 @@ class Law:
     name = ''
     saturated = True
 
-    def __init__(self, design: Design, eta: float) -> None:
-        self.design = design
+    def __init__(self, run: RunTable, eta: float) -> None:
+        self.run = run
         self.eta = check_eta(eta)
+
+    @classmethod
+    def gain_factor(cls, eta: float) -> float:
+        """C of the law u = sat(-c B^T P(gamma_bar(t)) x)."""
+        raise DesignError(f'law {cls.name} is not a saturated linear feedback: it has no'
+                          ' sampled-loop gain')
 
     def __call__(self, t: float, x: NDArray) -> tuple[NDArray, NDArray]:
         """(u, U) at maneuver time t and state x."""
@@ -84,24 +89,24 @@ class TableLaw(Law):
     """
     u = sat(-c B^T P(gamma_bar(t)) x) from the design's precomputed run table.
 
-    c = design.method.gain_factor(eta). For t >= T_c the gain is frozen at gamma_c (Remark 2
+    c = gain_factor(eta) of the law. For t >= T_c the gain is frozen at gamma_c (Remark 2
     of the paper), so the law is defined, finite and exponentially stabilizing for every
     t >= 0, including t >= T.
     """
 
-    def __init__(self, design: Design, eta: float) -> None:
-        super().__init__(design, eta)
-        self.n, self.m = design.n, design.m
-        self.u_max = design.system.u_max
-        self.T_c = design.T_c
-        tab = design.run_table
+    def __init__(self, run: RunTable, eta: float) -> None:
+        super().__init__(run, eta)
+        self.n, self.m = run.n, run.m
+        self.u_max = run.system.u_max
+        self.T_c = run.T_c
+        tab = run.gain_table
         self._breaks = tab.breaks
         self._coefs = [np.ascontiguousarray(c[:, 1:]) for c in tab.coefs]
         self._deg = tab.degree
-        self._K_c = np.ascontiguousarray(design.K_c)
-        self.T = design.T
+        self._K_c = np.ascontiguousarray(run.K_c)
+        self.T = run.T
         self._K_0 = np.ascontiguousarray(tab(math.log(self.T))[1:].reshape(self.m, self.n))
-        self.factor = design.method.gain_factor(self.eta)
+        self.factor = self.gain_factor(self.eta)
         # u_max scales the normalized command back to physical units (B_n = u_max B).
         self._c = -self.factor * self.u_max
         self.scale = self._c
@@ -115,7 +120,7 @@ class TableLaw(Law):
             return self._K_c
         if t <= 0.0:
             return self._K_0
-        # s = ln(T - t) is the table's variable (Design._build_run_table)
+        # s = ln(T - t) is the table's variable (RunTable)
         return _table_row(self._breaks, self._deg, self._coefs, log(self.T - t)).reshape(
             self.m, self.n)
 
@@ -161,6 +166,10 @@ class XieZhouLaw(TableLaw):
 
     name = 'xie_zhou'
 
+    @classmethod
+    def gain_factor(cls, eta):
+        return 0.5 + eta
+
 
 class Zhou2020Law(TableLaw):
     """
@@ -172,6 +181,10 @@ class Zhou2020Law(TableLaw):
     """
 
     name = 'zhou2020'
+
+    @classmethod
+    def gain_factor(cls, eta):
+        return 1.0
 
 
 class Song2017Law(Law):
@@ -203,20 +216,20 @@ class Song2017Law(Law):
                 'law song2017 applies to single-input systems in controller canonical form'
                 " (x_i' = x_(i+1) for i < n, x_n' = a^T x + b u); this (A, B) is not")
 
-    def __init__(self, design: Design, eta: float) -> None:
-        super().__init__(design, eta)
-        self.check_system(design.system)
-        A, B = design.system.A, design.system.B
-        n = design.n
+    def __init__(self, run: RunTable, eta: float) -> None:
+        super().__init__(run, eta)
+        self.check_system(run.system)
+        A, B = run.system.A, run.system.B
+        n = run.n
         self.n = n
-        self.T = design.T
-        self.T_c = design.T_c
+        self.T = run.T
+        self.T_c = run.T_c
         self.a = A[-1].copy()
         self.b = float(B[-1, 0])
         self.N = n + self.P_ORDER
         self.k = self.K_GAIN
         self.kj = (np.poly1d([1.0, 2.0]) ** (n - 1)).coeffs[::-1][: n - 1]   # k_1 .. k_(n-1)
-        self.u_max = design.system.u_max
+        self.u_max = run.system.u_max
         # Appendix C with s = T - t and a_j = prod_{l < j} (N + l)/s (a_0 = 1):
         #   w_k = mu sum_{i <= k} C(k, i) a_(k-i) x_i (k < n),
         #   L0 = mu sum_{i < n} C(n, i) a_(n-i) x_i,
@@ -262,19 +275,20 @@ class Song2017Law(Law):
         return (self.a + self._weights @ M)[:, None, :]
 
 
-def naive_law(design: Design):
+def naive_law(design: RunTable | HasRunTable):
     """
     Return the baseline run stage of xie_zhou.
 
     Both Lyapunov solves and inverses at every step.
     """
     from .ple import naive_P
-    A, Bn = design.normalized.A, design.normalized.B
-    c = -(0.5 + design.eta) * design.system.u_max
-    u_max = design.system.u_max
+    run = run_table_of(design)
+    A, Bn = run.normalized.A, run.normalized.B
+    c = -(0.5 + run.eta) * run.system.u_max
+    u_max = run.system.u_max
 
     def law(t: float, x: NDArray) -> tuple[NDArray, NDArray]:
-        _, K = naive_P(A, Bn, design.gamma_bar(t))
+        _, K = naive_P(A, Bn, run.gamma_bar(t))
         U = c * (K @ x)
         return np.clip(U, -u_max, u_max), U
     return law
@@ -302,25 +316,26 @@ class StatusEvaluator:
     """
     (gamma_bar(t), V(t, x)) per control step from the design's tables, for the status topic.
 
-    V = level_factor n gamma x^T P(gamma) x of the design's LawDesign (Theorem 2's Lyapunov
+    V = level_factor n gamma x^T P(gamma) x of the design's run table (Theorem 2's Lyapunov
     function 2 n gamma x^T P x; n gamma x^T P0 x for zhou2020). gamma and the upper triangle of
     P share one coefficient matrix per table piece, with the factor 2 of the off-diagonal terms
     folded in, so x^T P x is one dot product with the upper triangle of x x^T.
     """
 
-    def __init__(self, design: Design):
-        n = design.n
-        self.T, self.T_c = design.T, design.T_c
-        self.gamma_c = design.gamma_c
+    def __init__(self, design: RunTable | HasRunTable):
+        run = run_table_of(design)
+        n = run.n
+        self.T, self.T_c = run.T, run.T_c
+        self.gamma_c = run.gamma_c
         self._iu = np.triu_indices(n)
         weight = np.where(self._iu[0] == self._iu[1], 1.0, 2.0)
-        gam = design.run_table.coefs[:, :, :1]
-        P = design.P_table.coefs * weight
+        gam = run.gain_table.coefs[:, :, :1]
+        P = run.P_table.coefs * weight
         self._coefs = [np.ascontiguousarray(c) for c in np.concatenate([gam, P], axis=2)]
-        self._breaks = list(design.run_table.breaks)
-        self._deg = design.run_table.degree
-        self._Pc = design.P_c[self._iu] * weight
-        self._factor = float(design.method.level_factor * n)
+        self._breaks = list(run.gain_table.breaks)
+        self._deg = run.gain_table.degree
+        self._Pc = run.P_c[self._iu] * weight
+        self._factor = float(run.level_factor * n)
         self._row0 = self._row(math.log(self.T))
 
     def _row(self, s: float) -> NDArray:
@@ -397,3 +412,8 @@ class StepEvaluator:
         if self._table_law is None:
             return self._status(self._t, x)
         return self._gamma, self._status.level(self._gamma, self._Pw, x)
+
+
+# The class of each law name: make_law's choice.
+LAW_CLASSES: dict[str, type[Law]] = {
+    cls.name: cls for cls in (XieZhouLaw, Zhou2020Law, Song2017Law)}
