@@ -61,14 +61,14 @@ class FrameMap:
 def frames(ple: NestedPLE) -> dict[str, FrameMap]:
     """Return the frames the pair uses, by key."""
     if ple.homogeneous:
-        return {'homogeneous': FrameMap('homogeneous', ple._M, ple.s)}
-    crit = ple._crit
+        return {'homogeneous': FrameMap('homogeneous', ple.homogeneous_map, ple.s)}
+    crit = ple.critical_frame
     return {'critical': FrameMap('critical', crit.Zi, crit.levels),
-            'staircase': FrameMap('staircase', ple._Ms, ple.s)}
+            'staircase': FrameMap('staircase', ple.staircase_map, ple.s)}
 
 
 def frame_key(ple: NestedPLE, gamma: NDArray | float) -> NDArray:
-    """Return the frame key at each gamma, the rule of NestedPLE._frame."""
+    """Return the frame key at each gamma, the rule of NestedPLE.unit_frame."""
     g = np.atleast_1d(np.asarray(gamma, float))
     if ple.homogeneous:
         return np.full(g.shape, 'homogeneous', dtype=object)
@@ -82,7 +82,7 @@ def frame_at(ple: NestedPLE, gamma: float) -> FrameMap:
 
 def unit_solution(ple: NestedPLE, gamma: float) -> tuple[FrameMap, NDArray, NDArray]:
     """(frame, Pi, X~) at gamma: P = gamma G^T Pi G, X = gamma G^T X~ G, G = D(gamma) M."""
-    X, Pi, _, _, _, D, M = ple._frame(float(gamma), derivatives=False)
+    X, Pi, _, _, _, D, M = ple.unit_frame(float(gamma), derivatives=False)
     frame = frame_at(ple, gamma)
     assert M is frame.M   # the same frame as NestedPLE's choice
     return frame, 0.5 * (Pi + Pi.T), 0.5 * (X + X.T)
@@ -205,13 +205,13 @@ class PiTable:
 
 def pi_table(ple: NestedPLE, lo: float, hi: float) -> PiTable:
     """Return a PiTable covering [lo, hi], cached on the NestedPLE (shared by design copies)."""
-    cached = getattr(ple, '_pi_table', None)
+    cached = ple.shared_tables.get('pi_table')
     if cached is not None and cached.covers(lo, hi):
         return cached
     if cached is not None:
         lo, hi = min(lo, cached.lo), max(hi, cached.hi)
     table = PiTable(ple, lo, hi)
-    ple._pi_table = table   # type: ignore[attr-defined]
+    ple.shared_tables['pi_table'] = table
     return table
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 import math
-from typing import Literal, overload
+from typing import Any, Literal, overload
 import warnings
 
 import numpy as np
@@ -694,6 +694,29 @@ class NestedPLE:
         self.frame_disagreement = 0.0
         if not self.homogeneous:
             self._check_frames_agree()
+        # Tables other modules compute from this pair, by name, shared by the designs that
+        # share it (ptstab_ros.core.framed.pi_table).
+        self.shared_tables: dict[str, Any] = {}
+
+    # --- the frames, read-only (for ptstab_ros.core.framed) ---------------------------------
+    @property
+    def homogeneous_map(self) -> NDArray:
+        """Return M of the homogeneous frame, y = D(gamma) M x."""
+        return self._M
+
+    @property
+    def staircase_map(self) -> NDArray:
+        """Return M of the staircase frame, y = D(gamma) M x."""
+        return self._Ms
+
+    @property
+    def critical_frame(self) -> _CriticalFrame:
+        """Return the critical frame, which every pair that is not homogeneous has."""
+        return self._crit
+
+    def unit_frame(self, gamma: float, derivatives: bool = True):
+        """Return (X~, P~, X~', P~', Bw, D, M) at gamma, as NestedPLE uses them (_frame)."""
+        return self._frame(gamma, derivatives)
 
     @property
     def _crit(self) -> _CriticalFrame:
