@@ -264,7 +264,7 @@ class IndependentLaw:
         u(sigma) on sigma in [0, T_f]: du/dsigma = 1/psi_f(1/u), u(0) = 0 (gamma = infinity).
 
         With sigma = T_f (T - t)/T this is the schedule ODE (eq. refinedgamma) in u = 1/gamma
-        run backwards from t = T: K(u) = sigma, K(u) = integral_0^u psi_f(1/w) dw. Integrated
+        run backwards from t = T: I(u) = sigma, I(u) = integral_0^u psi_f(1/w) dw. Integrated
         from u = 0, u(sigma) has the relative accuracy of the integrator where gamma is
         large (near T_c); integrated forward from gamma0, the error of u would grow like
         T/(T - t) (measured: 5e-12 at T_c on the paper example).

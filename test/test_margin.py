@@ -72,8 +72,9 @@ def test_stretched_refined_schedule_solves_its_own_equation(paper):
     """
     Remark 1's schedule for T'.
 
-    K(1/gamma'(t')) = T_f (T' - t')/T', checked through the design's t_of_gamma (K(1/gamma) = T_f
-    (1 - t_of_gamma/T)); the gain is B^T P(gamma') of a direct PLE solve.
+    I(1/gamma'(t')) = T_f (T' - t')/T' for I = psi_integral, checked through the design's
+    t_of_gamma (I(1/gamma) = T_f (1 - t_of_gamma/T)); the gain is B^T P(gamma') of a direct
+    PLE solve.
     """
     Tp = 40.0
     law = StretchedLaw(paper, Tp)
@@ -81,8 +82,8 @@ def test_stretched_refined_schedule_solves_its_own_equation(paper):
     for t in (0.0, 5.0, 20.0, 35.0, law.T_c, law.T_c + 0.1):
         g = law.gamma_bar(t)
         te = min(t, law.T_c)
-        K = paper.T_f * (1.0 - paper.t_of_gamma(g) / paper.T)
-        assert K == pytest.approx(paper.T_f * (Tp - te) / Tp, rel=1e-9)
+        integral = paper.T_f * (1.0 - paper.t_of_gamma(g) / paper.T)
+        assert integral == pytest.approx(paper.T_f * (Tp - te) / Tp, rel=1e-9)
         direct = paper.normalized.B.T @ paper.ple.P(g)
         assert np.linalg.norm(law.gain(t) - direct) <= 1e-9 * np.linalg.norm(direct)
 

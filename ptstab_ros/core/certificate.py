@@ -410,7 +410,7 @@ def _remaining(design: Design, gammas: NDArray | float, T: float) -> NDArray:
     gammas = np.atleast_1d(np.asarray(gammas, float))
     if design.schedule == 'reciprocal':
         return T * design.gamma0 / gammas
-    return T * np.array([design.method.K(1.0 / g) for g in gammas]) / design.T_f
+    return T * np.array([design.method.psi_integral(1.0 / g) for g in gammas]) / design.T_f
 
 
 def continuous_bound(design: Design, gamma_c: NDArray | float, T: float | None = None

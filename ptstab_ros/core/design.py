@@ -240,8 +240,8 @@ class Design:
         target = self.T_f * (self.T - t) / self.T
         if target >= self.T_f:
             return self.gamma0
-        K = self.method.K
-        u = brentq(lambda u: K(u) - target, 0.0, 1.0 / self.gamma0, xtol=1e-16,
+        integral = self.method.psi_integral
+        u = brentq(lambda u: integral(u) - target, 0.0, 1.0 / self.gamma0, xtol=1e-16,
                    rtol=4 * np.finfo(float).eps)
         return 1.0 / u
 
@@ -249,7 +249,7 @@ class Design:
         """Inverse of the schedule: the time at which gamma is reached."""
         if self.schedule == 'reciprocal':
             return self.T * (1.0 - self.gamma0 / gamma)
-        return self.T * (1.0 - self.method.K(1.0 / gamma) / self.T_f)
+        return self.T * (1.0 - self.method.psi_integral(1.0 / gamma) / self.T_f)
 
     def gamma_bar(self, t: float) -> float:
         """Return the truncated schedule of Remark 2 (RunTable.gamma_bar)."""
@@ -289,9 +289,9 @@ class Design:
         """
         Gamma, B^T P and P along the schedule as piecewise Chebyshev series in s = ln(T - t).
 
-        Both schedules blow up like 1/(T - t) (Remark 1: K(u) ~ psi_f(inf) u near u = 0), so in
-        s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1): segments of
-        equal width in s, no crowding near T_c.
+        Both schedules blow up like 1/(T - t) (Remark 1: psi_integral(u) ~ psi_f(inf) u near
+        u = 0), so in s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1):
+        segments of equal width in s, no crowding near T_c.
         """
         n, m = self.n, self.m
         nk = m * n

@@ -111,8 +111,8 @@ class LawDesign:
         """Return the certified bound T must exceed, and what it is."""
         raise NotImplementedError
 
-    def K(self, u: float) -> float:
-        """Return the K of the refined schedule at u (Remark 1)."""
+    def psi_integral(self, u: float) -> float:
+        """Return integral_0^u psi_f(1/w) dw = T_f(1/u) of Remark 1 (the refined schedule's)."""
         raise DesignError(f'law {self.name} has no refined schedule')
 
 
@@ -141,8 +141,8 @@ class NestedPLEDesign(LawDesign):
         return () if self.ple.homogeneous else (self.ple.gamma_switch,)
 
     def schedule_kinks(self):
-        # psi_f = 1 + f/(2n) has a kink where delta-bar_c crosses delta_c, so K'' and the
-        # schedule's second derivative jump there.
+        # psi_f = 1 + f/(2n) has a kink where delta-bar_c crosses delta_c, so the second
+        # derivatives of psi_integral and of the schedule jump there.
         return tuple(1.0 / u for u in self.psi_kinks if u > 0.0)
 
     def bound(self, schedule):
@@ -162,8 +162,8 @@ class NestedPLEDesign(LawDesign):
         step('T_f (Remark 1)')
         # psi_f itself is read by the certificate (ptstab_ros.core.certificate).
         self.psi_table = self._psi_table(stats)
-        self._K_table = self.psi_table.integral()
-        self.T_f = self.K(1.0 / gamma0)
+        self._psi_integral_table = self.psi_table.integral()
+        self.T_f = self.psi_integral(1.0 / gamma0)
 
     def _delta_c(self) -> float:
         """
@@ -237,10 +237,10 @@ class NestedPLEDesign(LawDesign):
         """
         psi_f(1/u) = 1 + f/(2n) on u in [0, 1/gamma0], f = min(delta_c, delta-bar_c).
 
-        With u = 1/gamma, T_f(gamma0) = K(1/gamma0), K(u) = integral_0^u psi_f(1/w) dw, and the
-        refined schedule (eq. refinedgamma) is K(1/gamma(t)) = T_f (T - t)/T: a bounded,
-        monotone integrand (1 <= psi_f <= 1 + delta_c/2n) on a finite interval, including the
-        limit gamma -> infinity at u = 0.
+        With u = 1/gamma, T_f(gamma0) = I(1/gamma0), I(u) = integral_0^u psi_f(1/w) dw
+        (psi_integral), and the refined schedule (eq. (25)) is I(1/gamma(t)) = T_f (T - t)/T: a
+        bounded, monotone integrand (1 <= psi_f <= 1 + delta_c/2n) on a finite interval,
+        including the limit gamma -> infinity at u = 0.
         """
         u0 = 1.0 / self.gamma0
         # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
@@ -277,8 +277,8 @@ class NestedPLEDesign(LawDesign):
         """delta-bar_c of Theorem 1 item 6 from columns (delta, tr H, tr H^2)."""
         return delta_bar(stats[..., 1], stats[..., 2], self.n)
 
-    def K(self, u):
-        return float(self._K_table(u)[0])
+    def psi_integral(self, u):
+        return float(self._psi_integral_table(u)[0])
 
 
 class _StatsTable:

@@ -43,13 +43,13 @@ class StretchedLaw:
 
     Notes
     -----
-    Both schedules depend on t only through (T - t)/T: the refined one (eq. refinedgamma,
-    Remark 1) is K(1/gamma(t)) = T_f (T - t)/T, where K and T_f depend on gamma0 alone, and the
-    reciprocal one (Theorem 2, and Zhou 2020) is gamma(t) = gamma0 T/(T - t). Hence the schedule
-    for T' is gamma'(t') = gamma(t' T/T') exactly, and the truncated schedule of Remark 2 is
-    gamma_bar'(t') = gamma(min(t', T_c') T/T'). For T' <= T the rescaled time
-    min(t', T_c') T/T' <= T - margin T/T' <= T_c lies on the design's own run table, so this law
-    evaluates that table (accuracy GAIN_TOL) and needs no design of its own: the design
+    Both schedules depend on t only through (T - t)/T: the refined one (eq. (25), Remark 1) is
+    I(1/gamma(t)) = T_f (T - t)/T, where I (psi_integral) and T_f depend on gamma0 alone, and
+    the reciprocal one (Theorem 2, and Zhou 2020) is gamma(t) = gamma0 T/(T - t). Hence the
+    schedule for T' is gamma'(t') = gamma(t' T/T') exactly, and the truncated schedule of
+    Remark 2 is gamma_bar'(t') = gamma(min(t', T_c') T/T'). For T' <= T the rescaled time
+    min(t', T_c') T/T' <= T - margin T/T' <= T_c lies on the design's own run table, so this
+    law evaluates that table (accuracy GAIN_TOL) and needs no design of its own: the design
     refuses T' below its certified bound, which is the point of the comparison.
 
     """
