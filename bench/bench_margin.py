@@ -13,7 +13,7 @@ import time
 import ptstab_ros  # noqa: F401  (first: single-threaded BLAS before numpy loads)
 import numpy as np  # noqa: I100  (after ptstab_ros on purpose: see there)
 from ptstab_ros.cli import default_params_file
-from ptstab_ros.core.margin import time_optimal
+from ptstab_ros.core.conservatism import time_optimal
 from ptstab_ros.core.params import load_params_file, spec_from_params
 
 

@@ -329,14 +329,14 @@ def _write_tables(out_dir: Path, res: dict, paper: dict) -> None:
 
 
 def cmd_margin(args) -> int:
-    from .core.margin import EPSILON, margin, stretched_run
+    from .core.conservatism import conservatism, EPSILON, stretched_run
     p = _params(args)
     d = Design(spec_from_params(p))
     x0 = x0_from_params(p, d.n) if 'x0' in p else None
     epsilon = args.epsilon if args.epsilon is not None else float(p.get('epsilon') or EPSILON)
     if args.points < 1 or args.steps < 1:
         raise UsageError(f'--points and --steps must be >= 1, got {args.points} and {args.steps}')
-    res = margin(d, x0, epsilon=epsilon, points=args.points, steps=args.steps)
+    res = conservatism(d, x0, epsilon=epsilon, points=args.points, steps=args.steps)
     out = res.to_dict()
     o = res.observed
     if args.plot:
@@ -356,7 +356,8 @@ def cmd_margin(args) -> int:
         return 0
     r = out['ratios']
     law = f'{d.law}, {d.schedule} schedule, eta = {d.eta:g}'
-    print(f'margin of the certificate for n = {d.n}, m = {d.m} ({law}), epsilon = {o.epsilon:g}')
+    print(f'conservatism of the certificate for n = {d.n}, m = {d.m} ({law}),'
+          f' epsilon = {o.epsilon:g}')
     what = d.method.bound(d.schedule)[1]
     print(
         f'  T_certified   {res.T_certified:<10.6g} certified bound ({what}); the design runs T = '

@@ -216,10 +216,10 @@ def test_plot_and_to_pandas(di_sampled, tmp_path):
 
 
 def test_margin_of_the_api_is_ptstab_margin():
-    from ptstab_ros.core.margin import margin as core_margin
+    from ptstab_ros.core.conservatism import conservatism
     d = design(A2, B2, D=1.0)
     got = margin(d, [0.5, 0.5], points=10, steps=100).to_dict()
-    assert got == core_margin(d.design, [0.5, 0.5], points=10, steps=100).to_dict()
+    assert got == conservatism(d.design, [0.5, 0.5], points=10, steps=100).to_dict()
     assert got['T_certified'] == d.T_f and 'T_optimal_x0' in got
 
 

@@ -213,7 +213,7 @@ def _sampled_runs(design, X0, dt, t_end):
 def test_brute_force_runs_from_the_boundary_stay_under_the_envelope(at10ms):
     # Reference: 64 sampled runs from the boundary of Omega (the touching point and random
     # directions): V(t_k) <= the certified envelope at every sample, ||x(T)|| <= epsilon.
-    from ptstab_ros.core.margin import boundary_directions
+    from ptstab_ros.core.conservatism import boundary_directions
     d, cert = at10ms
     X0 = boundary_directions(d, 64, seed=5) * d.spec.omega.D
     V, XT = _sampled_runs(d, X0, cert.sample_time, d.T)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from paper_reference import A, B, ENTRIES, P_exact
-from ptstab_ros.core.margin import time_optimal
+from ptstab_ros.core.conservatism import time_optimal
 from ptstab_ros.core.ple import NestedPLE
 from ptstab_ros.core.system import LinearSystem
 import pytest

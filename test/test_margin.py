@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-ptstab_ros.core.margin and `ptstab margin`.
+ptstab_ros.core.conservatism and `ptstab margin`.
 
 the stretched schedule, T_observed's bisection, the time-optimal LP against the double integrator's
 closed form.
@@ -13,10 +13,7 @@ import sys
 from conftest import REPO
 import numpy as np
 from paper_reference import A, B, P_exact
-from ptstab_ros.core.constants import GAMMA0_LEVEL_MARGIN
-from ptstab_ros.core.design import Ball, design, Ellipsoid, PointSet
-from ptstab_ros.core.laws import make_law
-from ptstab_ros.core.margin import (
+from ptstab_ros.core.conservatism import (
     boundary_directions,
     boundary_map,
     final_ratios,
@@ -24,6 +21,9 @@ from ptstab_ros.core.margin import (
     StretchedLaw,
     time_optimal,
 )
+from ptstab_ros.core.constants import GAMMA0_LEVEL_MARGIN
+from ptstab_ros.core.design import Ball, design, Ellipsoid, PointSet
+from ptstab_ros.core.laws import make_law
 from ptstab_ros.core.system import DesignError, zoh
 import pytest
 

@@ -3,7 +3,7 @@
 The Python API: ``design``, ``simulate`` and ``margin`` on plain arrays or a python-control system.
 
 The functions wrap the package's Design, certificate, offline loop and conservatism report
-(``ptstab_ros.core.design``, ``.certificate``, ``.simulate``, ``.margin``) with the keywords
+(``ptstab_ros.core.design``, ``.certificate``, ``.simulate``, ``.conservatism``) with the keywords
 of the ROS parameters and the results under the keys of ``ptstab design --json`` and
 ``ptstab simulate --json``. Equation and theorem numbers are the printed paper's (Xie & Zhou,
 *Semi-Global Exact Prescribed-Time Stabilization of Linear Systems by Bounded Linear
@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .certificate import Certificate, certified_design
+from .conservatism import Conservatism, conservatism, EPSILON
 from .design import Design, DesignSpec
 from .initial_sets import Ball, Ellipsoid, Omega, PointSet
 from .laws import StatusEvaluator
-from .margin import EPSILON, Margin, margin as _margin_of
 from .simulate import simulate as _simulate_design
 from .system import as_matrix, as_vector, DesignError
 
@@ -548,7 +548,7 @@ def simulate(design: Any, x0: ArrayLike | None = None, dt: float | None = None, 
 
 
 def margin(design: Any, x0: ArrayLike | None = None, *, epsilon: float = EPSILON,
-           points: int = 200, steps: int = 1000) -> Margin:
+           points: int = 200, steps: int = 1000) -> Conservatism:
     """
     Compare the certified T with the T the law needs and the time-optimal limit.
 
@@ -569,7 +569,7 @@ def margin(design: Any, x0: ArrayLike | None = None, *, epsilon: float = EPSILON
 
     Returns
     -------
-    Margin
+    Conservatism
         ``T_certified`` (T_f of Remark 1, or the bound (19) of Theorem 2), ``T_theorem2``,
         ``observed.T_observed`` (the smallest T' for which the same law, its schedule
         stretched to T', meets epsilon on every tested point), ``optimal.lower`` and
@@ -597,4 +597,4 @@ def margin(design: Any, x0: ArrayLike | None = None, *, epsilon: float = EPSILON
 
     """
     d, _ = _as_design(design)
-    return _margin_of(d, x0, epsilon=epsilon, points=points, steps=steps)
+    return conservatism(d, x0, epsilon=epsilon, points=points, steps=steps)

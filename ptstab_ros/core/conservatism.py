@@ -1,8 +1,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-How conservative is the certificate.
+How conservative is the certificate (`ptstab margin`, the API's ``margin``).
 
-Certified T vs the T the law needs vs the time-optimal limit.
+Certified T vs the T the law needs vs the time-optimal limit. (In the code ``margin`` is
+T - T_c, the parameter; only the user-facing command and API function keep the name for
+this report.)
 """
 from __future__ import annotations
 
@@ -26,7 +28,7 @@ from .system import as_vector, DesignError, zoh
 __all__ = [
     'StretchedLaw', 'stretched_design', 'boundary_map', 'touch_direction', 'boundary_directions',
     'final_ratios', 'stretched_run', 'ObservedTime', 'observed_time', 'TimeOptimal',
-    'time_optimal', 'Margin', 'margin',
+    'time_optimal', 'Conservatism', 'conservatism',
 ]
 
 EPSILON = 1e-6          # ||x(T')|| <= EPSILON ||x(0)||: the target of `ptstab check`
@@ -57,7 +59,7 @@ class StretchedLaw:
     def __init__(self, design: Design, T_prime: float):
         law = make_law(design)
         if not law.saturated:
-            raise DesignError(f'the margin of the certificate is defined for the saturated laws'
+            raise DesignError(f'the conservatism report is defined for the saturated laws'
                               f" ({', '.join(SATURATED_LAWS)}), not for law {design.law}")
         assert isinstance(law, TableLaw)   # the saturated laws are the table laws
         lead = design.T - design.T_c      # the design's margin, kept for every T'
@@ -106,7 +108,7 @@ def boundary_map(design: Design) -> NDArray:
     if isinstance(omega, Ellipsoid):
         C = np.linalg.cholesky(omega.Q)
         return sla.solve_triangular(C, np.eye(design.n), lower=True).T
-    raise DesignError(f'the margin of the certificate samples the boundary of a ball or an'
+    raise DesignError(f'the conservatism report samples the boundary of a ball or an'
                       f' ellipsoid; omega kind {omega.kind!r} has no smooth boundary to sample')
 
 
@@ -572,7 +574,7 @@ def time_optimal(A: ArrayLike, B: ArrayLike, u_max: float, x0: ArrayLike, *,
 
 # --- the report ---------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class Margin:
+class Conservatism:
     """Certified T vs the T the law needs vs the time-optimal limit (`ptstab margin`)."""
 
     T_certified: float        # the design's certified bound: T_f (refined) or Theorem 2's
@@ -602,8 +604,8 @@ class Margin:
         return out
 
 
-def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSILON,
-           points: int = 200, steps: int = 1000, rtol: float = 1e-3) -> Margin:
+def conservatism(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSILON,
+                 points: int = 200, steps: int = 1000, rtol: float = 1e-3) -> Conservatism:
     """
     Return the whole comparison for a design: T_certified, T_observed, T_optimal.
 
@@ -620,7 +622,7 @@ def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSI
 
     Returns
     -------
-    Margin
+    Conservatism
 
     """
     observed = observed_time(design, epsilon=epsilon, points=points, rtol=rtol)
@@ -630,4 +632,4 @@ def margin(design: Design, x0: ArrayLike | None = None, *, epsilon: float = EPSI
     if x0 is not None:
         optimal_x0 = time_optimal(A, B, u_max, as_vector(x0, 'x0', design.n),
                                   epsilon=epsilon, steps=steps)
-    return Margin(design.bound, design.T_theorem2, design.T, observed, optimal, optimal_x0)
+    return Conservatism(design.bound, design.T_theorem2, design.T, observed, optimal, optimal_x0)
