@@ -4,8 +4,9 @@ ptstab_ros/core: no import cycle, and no module uses another module's private na
 
 Read from the sources (AST), so every import counts: at module level, inside functions and
 under TYPE_CHECKING. A private name is one with a leading underscore (dunders excepted); a
-module may use its own (``self._x`` of another instance of its classes) but no other
-module's, neither imported nor as an attribute (``obj._x``, ``getattr(obj, '_x')``).
+module may use its own (``self._x``, or ``other._x`` where one of its classes defines _x and
+no other module's class does) but no other module's, neither imported nor as an attribute
+(``ple._frame(g)``, ``ple._M``, ``getattr(ple, '_pi_table')``, ``ple._pi_table = t``).
 """
 import ast
 from pathlib import Path
@@ -65,16 +66,26 @@ def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return found
 
 
-def _own_private_names(tree: ast.Module) -> set[str]:
-    """Return the private names a module defines: top-level, in classes, attributes it sets."""
+def _class_private_names(tree: ast.Module) -> set[str]:
+    """
+    Return the private attribute names the module's classes define.
+
+    Methods and class attributes in a class body, and attributes a method sets on self or cls.
+    A module-level function or variable, or an attribute set on another object
+    (``ple._x = 1``), defines no attribute of the module's objects.
+    """
     own = set()
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
-            own.add(node.name)
-        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
-            own.add(node.id)
-        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
-            own.add(node.attr)
+    for cls in (node for node in ast.walk(tree) if isinstance(node, ast.ClassDef)):
+        for stmt in cls.body:
+            if isinstance(stmt, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+                own.add(stmt.name)
+            elif isinstance(stmt, (ast.Assign, ast.AnnAssign)):
+                targets = stmt.targets if isinstance(stmt, ast.Assign) else [stmt.target]
+                own.update(node.id for target in targets for node in ast.walk(target)
+                           if isinstance(node, ast.Name))
+        own.update(node.attr for node in ast.walk(cls)
+                   if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)
+                   and isinstance(node.value, ast.Name) and node.value.id in ('self', 'cls'))
     return {name for name in own if _private(name)}
 
 
@@ -116,15 +127,47 @@ def test_no_import_cycle_in_core():
     assert not _cycles(graph), _cycles(graph)
 
 
-def test_no_private_attribute_of_another_module_is_used():
-    # Module privacy: obj._x is allowed where the module itself defines _x (its own classes'
-    # attributes), not where only another module does.
+def _foreign_private_uses(trees: dict[str, ast.Module]) -> list[str]:
+    """
+    Return each use of a private attribute that is not the module's own.
+
+    obj._x (on anything but self, cls or super()) is the module's own where one of its classes
+    defines _x and no class of another core module does: the owner of obj is not known from
+    the source, so a name two modules define is read as the other's.
+    """
+    owners = {name: _class_private_names(tree) for name, tree in trees.items()}
     found = []
-    for name, tree in _trees().items():
-        own = _own_private_names(tree)
-        found += [f'{name}.py:{line}: ._{attr[1:]}' for line, attr in _private_uses(tree)
-                  if attr not in own]
-    assert not found, found
+    for name, tree in trees.items():
+        others = set().union(*(own for other, own in owners.items() if other != name))
+        found += [f'{name}.py:{line}: .{attr}' for line, attr in _private_uses(tree)
+                  if attr not in owners[name] or attr in others]
+    return found
+
+
+def test_no_private_attribute_of_another_module_is_used():
+    assert not _foreign_private_uses(_trees())
+
+
+def test_the_check_finds_the_frames_of_nested_ple_read_through_private_names():
+    # framed.py and certificate.py read NestedPLE's frames and the Design through public
+    # views; put the private names back in the real sources and the check must see each one.
+    trees = _trees()
+    framed = (CORE / 'framed.py').read_text()
+    for public, private, attr in (('ple.unit_frame_solution(', 'ple._frame(', '._frame'),
+                                  ('ple.homogeneous_map', 'ple._M', '._M'),
+                                  ('ple.critical_frame', 'ple._crit', '._crit'),
+                                  ("ple.shared_tables['pi_table'] = table",
+                                   'ple._pi_table = table', '._pi_table')):
+        assert public in framed, public
+        broken = dict(trees, framed=ast.parse(framed.replace(public, private)))
+        found = {f.split(': ')[1] for f in _foreign_private_uses(broken)}
+        assert found == {attr}, (public, found)
+    certificate = (CORE / 'certificate.py').read_text() + (
+        '\n\nclass _Probe:\n    def __init__(self, design):\n        self._M = design.ple._M\n'
+        '        self._crit = design.ple._crit\n        self._gamma0 = design._gamma0()\n')
+    broken = dict(trees, certificate=ast.parse(certificate))
+    assert sorted(f.split(': ')[1] for f in _foreign_private_uses(broken)) \
+        == ['._M', '._crit', '._gamma0']
 
 
 def test_the_checks_find_what_they_look_for():
@@ -138,4 +181,14 @@ def test_the_checks_find_what_they_look_for():
     assert sorted(attr for _, attr in _private_uses(tree)) == ['_frame', '_pi']
     own = ast.parse('class A:\n    def __init__(self):\n        self._x = 1\n'
                     'def g(a):\n    return a._x\n')
-    assert [a for _, a in _private_uses(own) if a not in _own_private_names(own)] == []
+    assert not _foreign_private_uses({'own': own})
+    # A module-level _frame, a local _M or an attribute stored on another object does not
+    # make ple._frame, ple._M or ple._t the module's own; a name another module's class
+    # defines (_crit) is that module's even where this module's class defines it too.
+    other = ast.parse('class NestedPLE:\n    @property\n    def _crit(self):\n'
+                      '        return 1\n')
+    user = ast.parse('def _frame(g):\n    return g\n'
+                     'class F:\n    def __init__(self, ple):\n        self._crit = ple._crit\n'
+                     'def f(ple):\n    _M = ple._M\n    ple._t = _M\n    return ple._frame(1.0)\n')
+    found = _foreign_private_uses({'ple': other, 'framed': user})
+    assert sorted(f.split(': ')[1] for f in found) == ['._M', '._crit', '._frame', '._t']

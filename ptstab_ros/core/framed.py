@@ -68,7 +68,7 @@ def frames(ple: NestedPLE) -> dict[str, FrameMap]:
 
 
 def frame_key(ple: NestedPLE, gamma: NDArray | float) -> NDArray:
-    """Return the frame key at each gamma, the rule of NestedPLE.unit_frame."""
+    """Return the frame key at each gamma, the rule of NestedPLE.unit_frame_solution."""
     g = np.atleast_1d(np.asarray(gamma, float))
     if ple.homogeneous:
         return np.full(g.shape, 'homogeneous', dtype=object)
@@ -82,7 +82,7 @@ def frame_at(ple: NestedPLE, gamma: float) -> FrameMap:
 
 def unit_solution(ple: NestedPLE, gamma: float) -> tuple[FrameMap, NDArray, NDArray]:
     """(frame, Pi, X~) at gamma: P = gamma G^T Pi G, X = gamma G^T X~ G, G = D(gamma) M."""
-    X, Pi, _, _, _, D, M = ple.unit_frame(float(gamma), derivatives=False)
+    X, Pi, D, M = ple.unit_frame_solution(float(gamma))
     frame = frame_at(ple, gamma)
     assert M is frame.M   # the same frame as NestedPLE's choice
     return frame, 0.5 * (Pi + Pi.T), 0.5 * (X + X.T)

@@ -714,9 +714,17 @@ class NestedPLE:
         """Return the critical frame, which every pair that is not homogeneous has."""
         return self._crit
 
-    def unit_frame(self, gamma: float, derivatives: bool = True):
-        """Return (X~, P~, X~', P~', Bw, D, M) at gamma, as NestedPLE uses them (_frame)."""
-        return self._frame(gamma, derivatives)
+    def unit_frame_solution(
+            self, gamma: float) -> tuple[NDArray, NDArray, NDArray | None, NDArray]:
+        """
+        Return (X~, P~, D, M) at gamma: the unit solutions in the frame NestedPLE uses there.
+
+        X = gamma G^T X~ G and P = gamma G^T P~ G with G = D(gamma) M (D is the diagonal as a
+        vector, None at gamma = inf); M is the frame's map (homogeneous_map, staircase_map or
+        the critical frame's Zi), the same object the frame holds.
+        """
+        X, Pi, _, _, _, D, M = self._frame(gamma, derivatives=False)
+        return X, Pi, D, M
 
     @property
     def _crit(self) -> _CriticalFrame:
