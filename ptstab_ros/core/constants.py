@@ -22,7 +22,8 @@ __all__ = [
     'REFINE_DIGITS', 'UNIT_REFINE_STEPS', 'NEWTON_STEPS', 'NEWTON_FLOOR', 'NEWTON_RESIDUAL',
     'VERIFY_DIGITS', 'MAX_SOLUTION_ERROR', 'ROUNDING_C', 'VERIFY_REFINE_STEPS', 'REFINED',
     'PI_PIECE_WIDTH', 'PI_TABLE_DEGREE', 'PI_TABLE_TOL', 'PI_TABLE_MAX_SEGMENTS',
-    'PI_TABLE_NOISE_FLOOR',
+    'PI_TABLE_NOISE_FLOOR', 'EXACT_STAIRCASE_MIN_GROWTH', 'EXACT_STAIRCASE_GUARD_DIGITS',
+    'EXACT_STAIRCASE_DIGITS_STEP', 'EXACT_STAIRCASE_CACHE',
     'MAX_SEQUENCE_BYTES', 'GAMMA_C_MAX', 'ETA_SEARCH_MAX', 'MAX_VERTICES', 'ETA_RTOL',
     'PROFILE_STEPS', 'PROFILE_SAFETY',
     'PIECES_TO_TC', 'PIECES_AFTER_TC', 'NORM_ATOL', 'INPUT_NOISE_C', 'SAMPLE_BLOCK',
@@ -254,6 +255,17 @@ PI_TABLE_TOL = 1e-13
 PI_TABLE_MAX_SEGMENTS = 256
 # Noise floor of the tables of Pi for well-conditioned frames.
 PI_TABLE_NOISE_FLOOR = 1e-9
+# The staircase (or homogeneous) frame is redone at higher precision (framed._exact_staircase)
+# where gamma multiplies the rounding in its zero blocks by more than this many decimal digits,
+# (blocks - 1) log10(gamma); below it the double frame's unit problem is exact enough.
+EXACT_STAIRCASE_MIN_GROWTH = 1.0
+# Guard digits of that reduction on top of VERIFY_DIGITS, the growth and log10 cond(M).
+EXACT_STAIRCASE_GUARD_DIGITS = 10
+# Its working digits are rounded up to a multiple of this, so that the gammas of one
+# certificate share a cached reduction instead of one per gamma.
+EXACT_STAIRCASE_DIGITS_STEP = 20
+# The cache of exact staircases (one per NestedPLE) is emptied when it holds more than this.
+EXACT_STAIRCASE_CACHE = 8
 
 # --- the certificate (certificate.py) -------------------------------------------------------
 # Memory the per-sample matrices of a sampled certificate may take (at most half of RAM).

@@ -32,7 +32,9 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 
 from .chebyshev import PiecewiseChebyshev
-from .constants import (MAX_SOLUTION_ERROR, NOISE_FLOOR_C, PI_PIECE_WIDTH, PI_TABLE_DEGREE,
+from .constants import (EXACT_STAIRCASE_CACHE, EXACT_STAIRCASE_DIGITS_STEP,
+                        EXACT_STAIRCASE_GUARD_DIGITS, EXACT_STAIRCASE_MIN_GROWTH,
+                        MAX_SOLUTION_ERROR, NOISE_FLOOR_C, PI_PIECE_WIDTH, PI_TABLE_DEGREE,
                         PI_TABLE_MAX_SEGMENTS, PI_TABLE_NOISE_FLOOR, PI_TABLE_TOL, REFINED,
                         ROUNDING_C, VERIFY_DIGITS, VERIFY_REFINE_STEPS)
 from .ple import NestedPLE, solve_unit_pair
@@ -269,11 +271,12 @@ def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactSta
         return None
     nb = int(max(frame.levels)) + 1 if frame.levels.size else 1
     grow = (nb - 1) * math.log10(max(gamma, 1.0))
-    if grow <= 1.0:
+    if grow <= EXACT_STAIRCASE_MIN_GROWTH:
         return None
     cond_m = float(np.linalg.cond(frame.M))
-    digits = int(VERIFY_DIGITS + grow + math.log10(max(cond_m, 1.0)) + 10)
-    digits = 20 * math.ceil(digits / 20)
+    digits = int(VERIFY_DIGITS + grow + math.log10(max(cond_m, 1.0))
+                 + EXACT_STAIRCASE_GUARD_DIGITS)
+    digits = EXACT_STAIRCASE_DIGITS_STEP * math.ceil(digits / EXACT_STAIRCASE_DIGITS_STEP)
     hit = _EXACT.get(id(ple))
     if hit is not None and hit[0] is ple and hit[1].digits >= digits:
         return hit[1]
@@ -285,7 +288,7 @@ def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactSta
         Bw = M * _mp(ple.system.B)
         Q, H, Bw = _mp_staircase(H, Bw, blocks)
         out = _ExactStaircase(digits, Q, Q.T * M, Mi * Q, H, Bw)
-    if len(_EXACT) > 8:
+    if len(_EXACT) > EXACT_STAIRCASE_CACHE:
         _EXACT.clear()
     _EXACT[id(ple)] = (ple, out)
     return out
