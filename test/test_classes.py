@@ -156,7 +156,7 @@ def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
     1e-13 here): DesignError, not a silently wrong design.
     """
     A, B = systems.mixed_single()
-    build = ple_mod._CriticalFrame.build.__func__
+    build = ple_mod.CriticalFrame.build.__func__
 
     def moved(cls, A_, B_, scale, graded=True):
         f = build(cls, A_, B_, scale, graded)
@@ -164,7 +164,7 @@ def test_a_critical_frame_for_another_plant_is_refused(monkeypatch):
         stable = f.levels.size - 2           # the stable pair comes last in the frame
         Ahat[stable:, stable:] -= 0.1 * np.eye(2)
         return dataclasses.replace(f, Ahat=Ahat)
-    monkeypatch.setattr(ple_mod._CriticalFrame, 'build', classmethod(moved))
+    monkeypatch.setattr(ple_mod.CriticalFrame, 'build', classmethod(moved))
     with pytest.raises(DesignError, match='frame disagree'):
         NestedPLE(LinearSystem(A, B))
 

@@ -173,7 +173,7 @@ SPLIT_SHIFT = 0.1
 # A cluster is critical within this multiple of its mean's move under perturbation.
 AXIS_C = 10.0
 # Rank decisions that build the critical frame: a singular value of (A^2 + w^2 I)^j counts as
-# zero below RANK_NOISE times the rounding it carries (see _CriticalFrame.build); after an
+# zero below RANK_NOISE times the rounding it carries (see CriticalFrame.build); after an
 # orthogonal projection, below RANK_TOL.
 # Multiple of its rounding below which a singular value of (A^2 + w^2 I)^j is zero.
 RANK_NOISE = 1e3

@@ -19,7 +19,8 @@ from .constants import (AXIS_C, CLUSTER_C, COND_LIMIT, FRAME_AGREEMENT, FRAME_AG
                         UNIT_REFINE_STEPS, ZERO_LIMIT_POINTS)
 from .system import DesignError, LinearSystem
 
-__all__ = ['PLESolution', 'HStats', 'NestedPLE', 'naive_P', 'delta_bar', 'PerturbedSolveWarning']
+__all__ = ['PLESolution', 'HStats', 'NestedPLE', 'CriticalFrame', 'naive_P', 'delta_bar',
+           'PerturbedSolveWarning']
 
 
 class PerturbedSolveWarning(RuntimeWarning):
@@ -453,7 +454,7 @@ def _range_basis(M: NDArray, threshold: float) -> NDArray:
 
 
 @dataclass(frozen=True)
-class _CriticalFrame:
+class CriticalFrame:
     """
     Coordinates for small gamma: x = Z L^-1 w with L = diag(gamma^level).
 
@@ -474,7 +475,7 @@ class _CriticalFrame:
     nilpotent: bool      # every eigenvalue 0 and no stable part: the limit gamma -> 0 exists
 
     @classmethod
-    def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> '_CriticalFrame':
+    def build(cls, A: NDArray, B: NDArray, scale: float, graded: bool = True) -> 'CriticalFrame':
         """
         Return the frame of A.
 
@@ -608,7 +609,7 @@ class NestedPLE:
       controllability staircase A_h = Q^T A Q with w_k = gamma^(k-1) x_k on block k. The
       scaled pair tends to the block-shift of the paper's proof of Item 4, so the limit
       gamma -> infinity is evaluated exactly;
-    * small gamma: the critical frame (_CriticalFrame), which grades the Jordan chains of
+    * small gamma: the critical frame (CriticalFrame), which grades the Jordan chains of
       the imaginary-axis eigenvalues of A like P(gamma) is graded as gamma -> 0;
     * homogeneous pairs, whose staircase form has only block-subdiagonal entries (chains of
       integrators of any lengths, in any orthonormal basis): the staircase frame at every
@@ -673,7 +674,7 @@ class NestedPLE:
             self._Ms = Q.T
         self.Ah, self.Bh = Ah, Bh
         self._unit: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
-        self.critical: _CriticalFrame | None = None
+        self.critical: CriticalFrame | None = None
         if self.homogeneous:
             # P_h(gamma)_ij = gamma^(1 + s_i + s_j) Pi_ij exactly, so dP/dgamma in the frame is
             # (1 + s_i + s_j) Pi_ij: no derivative equations to lose digits in.
@@ -685,7 +686,7 @@ class NestedPLE:
             self.unit_condition = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
         else:
             self.unit_condition = 1.0
-            self.critical = _CriticalFrame.build(system.A, system.B, scale)
+            self.critical = CriticalFrame.build(system.A, system.B, scale)
         # cond(P~) of the unit problems where the frames are least well conditioned (at the
         # switch, set by _check_frames_agree; for a homogeneous pair its one unit solution):
         # what a double solve there loses, eps cond(P~), is the noise floor of every function
@@ -710,7 +711,7 @@ class NestedPLE:
         return self._Ms
 
     @property
-    def critical_frame(self) -> _CriticalFrame:
+    def critical_frame(self) -> CriticalFrame:
         """Return the critical frame, which every pair that is not homogeneous has."""
         return self._crit
 
@@ -727,7 +728,7 @@ class NestedPLE:
         return X, Pi, D, M
 
     @property
-    def _crit(self) -> _CriticalFrame:
+    def _crit(self) -> CriticalFrame:
         """Return the critical frame, which every pair that is not homogeneous has."""
         assert self.critical is not None
         return self.critical
