@@ -26,10 +26,10 @@ import pytest
 DIGITS = 80
 
 
-def _exact_eigs(design, gamma):
-    """(lambda_min, lambda_max) of the exact P(gamma) at DIGITS digits."""
-    R.DIGITS = DIGITS
-    with mp.workdps(DIGITS):
+def _exact_eigs(design, gamma, digits=DIGITS):
+    """(lambda_min, lambda_max) of the exact P(gamma) at `digits` digits."""
+    R.DIGITS = digits
+    with mp.workdps(digits):
         P = R.P_mp(design.normalized.A, design.normalized.B, gamma)
         ev = sorted(mp.eigsy(P, eigvals_only=True))
         return ev[0], ev[-1], P
@@ -74,9 +74,9 @@ def _chain(cert, lmax0, lminc):
     return out
 
 
-def _check(design, cert):
-    lmin0, lmax0, _ = _exact_eigs(design, design.gamma0)
-    lminc, lmaxc, Pc = _exact_eigs(design, design.gamma_c)
+def _check(design, cert, digits=DIGITS, rho_tol=1e-4):
+    lmin0, lmax0, _ = _exact_eigs(design, design.gamma0, digits)
+    lminc, lmaxc, Pc = _exact_eigs(design, design.gamma_c, digits)
     assert cert.lambda_max_P0 >= lmax0
     assert cert.lambda_min_Pc <= lminc
     # ... and not loose: the allowances are a few digits of rounding.
@@ -88,7 +88,7 @@ def _check(design, cert):
     if cert.sample_time > 0:
         exact = _exact_rho_c(design, Pc, cert.sample_time, max(cert.eta, cert.eta_max))
         assert cert.rho_c >= exact
-        assert cert.rho_c <= exact + 1e-4   # the allowance: at most 1e-4 per sample
+        assert cert.rho_c <= exact + rho_tol   # the allowance: at most rho_tol per sample
     return cert
 
 
@@ -103,6 +103,31 @@ def test_certificates_bound_the_exact_chain_in_general_coordinates(case):
         _check(design, cert)
         if epsilon is not None:
             assert cert.epsilon_certified <= epsilon
+
+
+# Single-input plants of 7-10 states in random coordinates: in the double staircase frame the
+# rounding of the zero blocks of M A M^-1 is multiplied by gamma^(n - 2) at gamma_c (about
+# 1e17 for n = 10), so that frame's unit problem is far from the plant's; the verification
+# redoes the staircase at the digits gamma needs. P(gamma_c) in system coordinates has a
+# condition number near 1e40 here: the reference runs at 160 digits.
+SINGLE_INPUT = [
+    (['jordan0', 'osc', 'stable_pair', 'stable', 'stable_pair', 'stable'], 1, 100.0, 42),
+    (['zero', 'osc', 'stable_pair', 'stable_pair', 'stable', 'stable'], 1, 10.0, 43),
+    (['zero', 'osc', 'stable', 'stable_pair', 'stable'], 1, 100.0, 45),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('case', SINGLE_INPUT, ids=lambda c: f'n{sum(map(GP.block_size, c[0]))}'
+                         f'-seed{c[3]}')
+def test_single_input_plants_certify_against_a_160_digit_reference(case):
+    A, B = GP.plant(*case)
+    spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0)
+    for dt in (0.0, 0.01):
+        design, cert = C.certified_design(spec, dt)
+        # rho_c is that of the tabulated V of the sampled chain, 1.7e-4 and 2.3e-4 above the
+        # exact P's for seeds 42 and 43 (1e-4 for the plants above): looser, never below.
+        _check(design, cert, digits=160, rho_tol=1e-3)
 
 
 @pytest.mark.slow
