@@ -20,18 +20,24 @@ Modes:
 """
 from __future__ import annotations
 
-import array
 import math
 import sys
 import time
 from typing import Any
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
+from plant_sim.start_gate import StartGate
 from ptstab_ros import spinning
+from ptstab_ros.diagnostics import OK, PLANT_DIAGNOSTIC_NAME, publishers_report, to_status
+from ptstab_ros.graph import graph_publishers, matchable_subscriptions
+from ptstab_ros.one_writer import OneWriter
 from ptstab_ros.protocol import (
     CLOCK,
+    DIAGNOSTICS,
     INPUT,
+    JointStateReader,
     NS_PER_S,
     PEER_QOS,
     PUB_QOS,
@@ -46,6 +52,7 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.clock import Clock as WallClock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException, ParameterUninitializedException
@@ -67,6 +74,11 @@ RESEND_TIMEOUT = 0.5
 FINAL_ACK_TIMEOUT = 3.5
 WARN_THROTTLE = 1.0
 MODES = ('lockstep', 'realtime')
+# The controller followed on `input` is let go after this long without an input (s), so that
+# a restarted controller is followed (ptstab_ros.one_writer).
+FOLLOW_SILENCE = 1.0
+# Period of the graph check of `input`'s publishers (s of wall time).
+WRITERS_PERIOD = 1.0
 
 
 class PlantConfigError(ValueError):
@@ -109,20 +121,32 @@ class PlantNode(Node):
         self._position = self._state.values
         self._position[:] = self._x0
         self._stamp = (0, 0)          # (sec, nanosec) of the state last published
+        self._stamp_ns = 0
         self._clock_msg = Clock()
 
         self._state_pub = self.create_publisher(
             JointState, STATE, PUB_QOS,
             event_callbacks=PublisherEventCallbacks(matched=lambda _info: self._try_start(),
                                                     use_default_callbacks=False))
-        self._input_sub = self.create_subscription(
-            JointState, INPUT, self._on_input_lockstep if self.lockstep else self._on_input_rt,
-            PEER_QOS, event_callbacks=SubscriptionEventCallbacks(
+        # Raw, with each input's publisher GID: input only from the controller followed.
+        self._input_reader = JointStateReader('effort')
+        self._writer = OneWriter(INPUT, self.allow_multiple_publishers, FOLLOW_SILENCE)
+        self._input_sub = spinning.create_subscription_with_gid(
+            self, JointState, INPUT,
+            self._on_input_lockstep if self.lockstep else self._on_input_rt, PEER_QOS,
+            event_callbacks=SubscriptionEventCallbacks(
                 matched=lambda _info: self._try_start(), use_default_callbacks=False))
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, DIAGNOSTICS, 10,
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._reporting = False
+        self.create_timer(WRITERS_PERIOD, self._check_writers,
+                          clock=WallClock(clock_type=ClockType.STEADY_TIME))
         self.create_service(Trigger, '~/reset', self._on_reset)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
 
         self._started = False
+        self._gate = StartGate(self.min_subscribers, self.start_settle)
         self._final_deadline: float | None = None
         self._first_publish: float | None = None   # when x_1 went out
         self._last_publish = time.monotonic()
@@ -169,6 +193,15 @@ class PlantNode(Node):
             "Lockstep: subscribers of 'state' to wait for before the first state (2: the "
             'controller and a recorder, so that a recorder matched late misses nothing).',
             read_only=True, integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
+        self.declare_parameter('start_settle', 0.5, _descriptor(
+            "Lockstep: s for which the subscriptions of 'state' must stay matched and "
+            'unchanged before the first state, so that a running recorder is matched '
+            '(plant_sim.start_gate).', read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
+        self.declare_parameter('allow_multiple_publishers', False, _descriptor(
+            "false: take input only from the publisher of 'input' first heard (the "
+            'controller; another one is refused, counted and reported in /diagnostics as an '
+            'ERROR naming its node); true: from every publisher. Changes live.'))
         self.declare_parameter('stop_time', 0.0, _descriptor(
             'Simulated (lockstep) or elapsed (realtime) time in s at which the plant '
             'publishes its last state and exits 0; <= 0 runs forever.'))
@@ -207,6 +240,8 @@ class PlantNode(Node):
                 raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
             self.lockstep = self.mode == 'lockstep'
             self.min_subscribers = int(self._get('min_subscribers'))
+            self.start_settle = float(self._get('start_settle'))
+            self.allow_multiple_publishers = bool(self._get('allow_multiple_publishers'))
             self.stop_time = self._check_stop_time(self._get('stop_time'))
             self.input_timeout = check_positive('input_timeout', self._get('input_timeout'))
         except PlantConfigError:
@@ -270,6 +305,8 @@ class PlantNode(Node):
                 self.stop_time = float(p.value)
             elif p.name == 'input_timeout':
                 self.input_timeout = float(p.value)
+            elif p.name == 'allow_multiple_publishers':
+                self._writer.allow = bool(p.value)
         if rebuild:
             self._G = np.hstack(zoh_matrices(self._A, self._B, self.dt))
 
@@ -279,6 +316,7 @@ class PlantNode(Node):
 
     def _put_stamp(self, sec: int, nanosec: int) -> None:
         self._stamp = (sec, nanosec)
+        self._stamp_ns = sec * NS_PER_S + nanosec
         self._state.set_stamp(sec, nanosec)
         clock = self._clock_msg.clock
         clock.sec, clock.nanosec = sec, nanosec
@@ -307,7 +345,30 @@ class PlantNode(Node):
     def _stop_reached(self) -> bool:
         return self.stop_time > 0 and self._k >= self._stop_k()
 
-    def _load_input(self, effort: array.array) -> bool:
+    def _read_input(self, data: bytes, gid: bytes | None) -> tuple[int, Any] | None:
+        """
+        Return (stamp in ns, efforts) of an input from the followed controller, else None.
+
+        An input of another publisher is refused (counted, an error logged) unless
+        allow_multiple_publishers; a malformed one is counted.
+        """
+        if gid is not None and not self._writer.accept(gid):
+            writer = self._writer
+            self.get_logger().error(
+                f'input: a second publisher ({writer.name(gid)}) refused; input only from '
+                f'{writer.name(writer.followed) if writer.followed else "the controller"} '
+                '(allow_multiple_publishers:=true takes every one)',
+                throttle_duration_sec=WARN_THROTTLE)
+            return None
+        try:
+            return self._input_reader.read(data)
+        except ValueError as exc:
+            self.malformed += 1
+            self.get_logger().warning(f'input: {exc}; dropped',
+                                      throttle_duration_sec=WARN_THROTTLE)
+            return None
+
+    def _load_input(self, effort: Any) -> bool:
         """Copy a checked, clipped input into u; False (and counted) if it is unusable."""
         if len(effort) != self.m:
             self.malformed += 1
@@ -331,15 +392,18 @@ class PlantNode(Node):
         self.clipped += clipped
         return True
 
-    def _on_input_lockstep(self, msg: JointState) -> None:
-        stamp = msg.header.stamp
-        if not self._started or (stamp.sec, stamp.nanosec) != self._stamp:
+    def _on_input_lockstep(self, data: bytes, gid: bytes | None) -> None:
+        taken = self._read_input(data, gid)
+        if taken is None:
+            return
+        stamp_ns, effort = taken
+        if not self._started or stamp_ns != self._stamp_ns:
             self.dropped += 1
             return
         if self._final_deadline is not None:
             self._set_finished()  # the answer to the last state proves its delivery
             return
-        if not self._load_input(msg.effort):
+        if not self._load_input(effort):
             return
         self._step()
         self._set_stamp()
@@ -363,8 +427,9 @@ class PlantNode(Node):
     def _try_start(self) -> None:
         if self._started or not self.lockstep:
             return
-        if (self._state_pub.get_subscription_count() >= self.min_subscribers
-                and self._input_sub.get_publisher_count()):
+        shown = matchable_subscriptions(self, self._state_pub.topic_name, PUB_QOS)
+        if self._gate.ready(self._state_pub.get_subscription_count(), shown,
+                            self._input_sub.get_publisher_count()):
             self._started = True
             self._set_stamp()
             self._publish_state()
@@ -380,8 +445,9 @@ class PlantNode(Node):
             self.resends += 1
             self._publish_state()
 
-    def _on_input_rt(self, msg: JointState) -> None:
-        if self._load_input(msg.effort):
+    def _on_input_rt(self, data: bytes, gid: bytes | None) -> None:
+        taken = self._read_input(data, gid)
+        if taken is not None and self._load_input(taken[1]):
             self._latest_u[:] = self._u
             self._latest_u_time = time.monotonic()
 
@@ -419,6 +485,27 @@ class PlantNode(Node):
         if self._stop_reached():
             self._finish()
 
+    def _check_writers(self) -> None:
+        """
+        Look for other publishers of `input`; report them on /diagnostics (ERROR).
+
+        The plant reports only while there is one (and once when it is gone), so
+        /diagnostics carries the controller's reports alone in a run with one writer.
+        """
+        writer = self._writer
+        writer.update_graph(graph_publishers(self, self._input_sub.topic_name))
+        report = writer.report()
+        if not report['extra'] and not self._reporting:
+            return
+        self._reporting = bool(report['extra'])
+        values: list[tuple[str, Any]] = [('mode', self.mode), ('steps', self.steps),
+                                         ('t', self._k * self.dt_ns / NS_PER_S)]
+        level, message = publishers_report(OK, self.mode, values, report)
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [to_status(level, message, values, PLANT_DIAGNOSTIC_NAME, self.get_name())]
+        self._diag_pub.publish(msg)
+
     def _on_reset(self, _request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         self._k = 0
@@ -446,7 +533,8 @@ class PlantNode(Node):
                 f'dropped={self.dropped} nonfinite={self.nonfinite} '
                 f'malformed={self.malformed} clipped={self.clipped} waiting={self.waiting} '
                 f'stale={self.stale} late={self.late} '
-                f'resends={self.resends} wall={wall:.3f}s steps_per_s={rate}')
+                f'resends={self.resends} refused={self._writer.refused} wall={wall:.3f}s '
+                f'steps_per_s={rate}')
 
 
 def main(args: list[str] | None = None) -> int:

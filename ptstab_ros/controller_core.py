@@ -30,7 +30,8 @@ from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import make_law, StatusEvaluator, StepEvaluator
 from ptstab_ros.core.params import certified_from_params
 from ptstab_ros.core.system import DesignError
-from ptstab_ros.protocol import DesignRecord, maneuver_time, NS_PER_S
+from ptstab_ros.one_writer import OneWriter
+from ptstab_ros.protocol import DesignRecord, maneuver_time, NS_PER_S, STATE
 
 __all__ = ['build_design', 'Change', 'check_eta', 'check_maneuver_start',
            'check_stale_timeout', 'ControllerCore', 'COUNTERS', 'Maneuver', 'KEEP',
@@ -183,6 +184,8 @@ class ControllerCore:
         self.status = np.empty(4)
         self._last_x = np.empty(0)
         self._warned: dict[str, float] = {}
+        # The one publisher of `state` obeyed (let go after a stale_timeout of silence).
+        self.writer = OneWriter(STATE, clock=clock)
 
     # ---------------------------------------------------------------- logging
     def warn(self, key: str, message: str, level: str = 'warning') -> None:
@@ -295,6 +298,23 @@ class ControllerCore:
         """Count a state the caller could not read (`counter`), and warn (throttled)."""
         self.counters[counter] += 1
         self.warn(counter, f'{message}; dropped')
+
+    def from_writer(self, gid: bytes | None) -> bool:
+        """
+        Return whether a state of publisher `gid` is obeyed (ptstab_ros.one_writer).
+
+        A state of a second publisher is refused (counted in ``writer.refused``, an error
+        logged once per WARN_THROTTLE s) unless ``writer.allow``.
+        """
+        writer = self.writer
+        if gid is None or writer.accept(gid):
+            return True
+        followed = writer.name(writer.followed) if writer.followed is not None else ''
+        self.warn('writer', f'{writer.topic}: a second publisher ({writer.name(gid)}) refused;'
+                            f' following {followed} '
+                            '(allow_multiple_publishers:=true follows every one)',
+                  level='error')
+        return False
 
     def answer(self, stamp_ns: int, x: np.ndarray) -> tuple[np.ndarray | None, np.ndarray | None]:
         """

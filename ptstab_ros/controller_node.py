@@ -58,6 +58,7 @@ from ptstab_ros.controller_core import (
 from ptstab_ros.core.params import DESIGN_PARAMETERS
 from ptstab_ros.core.system import DesignError
 from ptstab_ros.diagnostics import controller_report, DIAGNOSTIC_NAME, to_status
+from ptstab_ros.graph import graph_publishers
 from ptstab_ros.protocol import (
     DESIGN,
     DESIGN_QOS,
@@ -145,6 +146,8 @@ class ControllerNode(LifecycleNode):
         self.stale_timeout = check_stale_timeout(self.get_parameter('stale_timeout').value)
         self._start_param = check_maneuver_start(self.get_parameter('maneuver_start').value)
         self.core = ControllerCore(log=self._log, on_record=self._publish_record)
+        self.core.writer.allow = bool(self.get_parameter('allow_multiple_publishers').value)
+        self.core.writer.silence_s = self.stale_timeout
         self._candidate: tuple[dict[str, Any], Any] | None = None
         self.configure_error = ''
         self._report_configure_errors = True
@@ -275,9 +278,9 @@ class ControllerNode(LifecycleNode):
                 event_callbacks=events)
         else:
             self._state_reader = JointStateReader('position')
-            self._state_sub = self.create_subscription(
-                JointState, STATE, self._on_state, STATE_QOS, event_callbacks=events,
-                raw=True)
+            # With each state's publisher GID: one writer per topic (ptstab_ros.one_writer).
+            self._state_sub = spinning.create_subscription_with_gid(
+                self, JointState, STATE, self._on_state, STATE_QOS, event_callbacks=events)
         if interface.command_topic:
             self._command = Float64MultiArray()
             self._command_pub = self.create_publisher(
@@ -388,6 +391,11 @@ class ControllerNode(LifecycleNode):
             description='robot interface: also publish u as std_msgs/Float64MultiArray here '
                         '(a ros2_control forward command controller, e.g. '
                         '/effort_controller/commands); empty: none'))
+        self.declare_parameter('allow_multiple_publishers', False, ParameterDescriptor(
+            name='allow_multiple_publishers', type=ParameterType.PARAMETER_BOOL,
+            description="false: answer only the publisher of 'state' first heard (another "
+                        'one is refused, counted and reported in /diagnostics as an ERROR '
+                        'naming its node); true: answer every publisher. Changes live.'))
         self.declare_parameter('maneuver_start', -1.0, ParameterDescriptor(
             name='maneuver_start', type=ParameterType.PARAMETER_DOUBLE,
             description='start of the maneuver on the node clock in s (t = stamp - '
@@ -452,6 +460,7 @@ class ControllerNode(LifecycleNode):
                 self.core.set_eta(self._eta)
             elif p.name == 'stale_timeout':
                 self.stale_timeout = float(p.value)
+                self.core.writer.silence_s = self.stale_timeout
                 self.destroy_timer(self._stale_timer)
                 self._stale_timer = self.create_timer(self.stale_timeout / 4, self._check_stale,
                                                       clock=self._steady)
@@ -459,6 +468,8 @@ class ControllerNode(LifecycleNode):
                 self._start_param = float(p.value)
                 if self._start_param >= 0:
                     self.core.set_start(self._start_from_parameter())
+            elif p.name == 'allow_multiple_publishers':
+                self.core.writer.allow = bool(p.value)
         if self._candidate is not None:
             changes, (design, certificate) = self._candidate
             self._candidate = None
@@ -472,8 +483,14 @@ class ControllerNode(LifecycleNode):
             throttle_duration_sec=WARN_THROTTLE,
         )
 
-    def _on_state(self, data: bytes) -> None:
-        """Return a state as CDR bytes (a raw subscription: no Python message is built)."""
+    def _on_state(self, data: bytes, gid: bytes | None) -> None:
+        """
+        Answer a state as CDR bytes (no Python message is built) from publisher `gid`.
+
+        Only the publisher of `state` the core follows is answered (ControllerCore.from_writer).
+        """
+        if not self.core.from_writer(gid):
+            return
         try:
             stamp_ns, x = self._state_reader.read(data)
         except ValueError as exc:
@@ -568,8 +585,12 @@ class ControllerNode(LifecycleNode):
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """Return the node's DiagnosticStatus (drops and non-finite inputs since the last)."""
+        publishers = None
+        if self._state_sub is not None and not self._interface.joints:
+            self.core.writer.update_graph(graph_publishers(self, self._state_sub.topic_name))
+            publishers = self.core.writer.report()
         level, message, values = controller_report(
-            self.core, self._reported, self.configure_error, self.build_info)
+            self.core, self._reported, self.configure_error, self.build_info, publishers)
         self._reported = dict(self.core.counters)
         return to_status(level, message, values, DIAGNOSTIC_NAME, self.get_name())
 

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-The controller's /diagnostics report, formatted from its ControllerCore (no rclpy).
+The nodes' /diagnostics reports: the controller's and the one-writer check's (no rclpy).
 
 :func:`controller_report` gives (level, message, values) as plain Python; :func:`to_status`
 turns it into a diagnostic_msgs/DiagnosticStatus. Counters of drops and non-finite inputs
@@ -13,9 +13,11 @@ from typing import Any, Mapping
 from ptstab_ros.controller_core import ControllerCore, COUNTERS
 from ptstab_ros.protocol import NS_PER_S
 
-__all__ = ['controller_report', 'DIAGNOSTIC_NAME', 'ERROR', 'OK', 'to_status', 'WARN']
+__all__ = ['controller_report', 'DIAGNOSTIC_NAME', 'ERROR', 'OK', 'PLANT_DIAGNOSTIC_NAME',
+           'publishers_report', 'to_status', 'WARN']
 
 DIAGNOSTIC_NAME = 'ptstab_ros/controller'
+PLANT_DIAGNOSTIC_NAME = 'ptstab_ros/plant'
 OK, WARN, ERROR = 0, 1, 2
 _DROPS = ('dropped_length', 'dropped_nonfinite', 'dropped_stamp', 'dropped_joints')
 
@@ -66,18 +68,33 @@ def controller_report(core: ControllerCore, reported: Mapping[str, int],
         values += [(f'design_build_{k}', v) for k, v in build.items()]
         if build.get('in_progress'):
             message += f'; building a design ({build.get("request", "")})'
-    if publishers and publishers.get('extra'):
-        level = ERROR
-        extra = ', '.join(publishers['extra'])
-        message = (f'{message}; a second publisher on {publishers.get("topic", "state")}: '
-                   f'{extra} (refused; allow_multiple_publishers:=true to follow it)'
-                   if not publishers.get('allowed') else
-                   f'{message}; several publishers on {publishers.get("topic", "state")}: '
-                   f'{extra} (allow_multiple_publishers)')
-        values += [('extra_publishers', extra),
-                   ('refused_messages', publishers.get('refused', 0))]
+    level, message = publishers_report(level, message, values, publishers)
     values += list(c.items())
     return level, message, values
+
+
+def publishers_report(level: int, message: str, values: list[tuple[str, Any]],
+                      publishers: Mapping[str, Any] | None) -> tuple[int, str]:
+    """
+    Add the one-writer check (ptstab_ros.one_writer.OneWriter.report) to a report.
+
+    A second publisher is an ERROR naming its node (WARN with allow_multiple_publishers);
+    appends to `values` and returns (level, message).
+    """
+    if not publishers:
+        return level, message
+    values += [('followed_publisher', publishers.get('followed', '')),
+               ('refused_messages', publishers.get('refused', 0))]
+    if not publishers.get('extra'):
+        return level, message
+    topic = publishers.get('topic', 'state')
+    extra = ', '.join(publishers['extra'])
+    values.append(('extra_publishers', extra))
+    if publishers.get('allowed'):
+        return (max(level, WARN), f'{message}; several publishers on {topic}: {extra} '
+                                  '(followed: allow_multiple_publishers)')
+    return ERROR, (f'{message}; a second publisher on {topic}: {extra} '
+                   '(refused; allow_multiple_publishers:=true follows it)')
 
 
 def to_status(level: int, message: str, values: list[tuple[str, Any]], name: str,

@@ -12,8 +12,11 @@ import time
 from typing import Any
 
 from ptstab_ros import protocol, spinning
+from ptstab_ros.graph import graph_publishers
 from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
-from ptstab_ros.protocol import decode_string, DESIGN, DesignRecord, DesignRecordError, TOPIC_TYPES
+from ptstab_ros.one_writer import OneWriter
+from ptstab_ros.protocol import (decode_string, DESIGN, DesignRecord, DesignRecordError, INPUT,
+                                 STATE, TOPIC_TYPES)
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.node import Node
@@ -25,6 +28,10 @@ __all__ = ['DEFAULT_TOPICS', 'RecorderNode', 'main']
 DEFAULT_TOPICS = list(TOPIC_TYPES)
 _PLANT_GONE_S = 1.0
 _GRAPH_PERIOD_S = 0.1   # rosbag2's default topic polling interval
+# The topics a node obeys (the controller `state`, the plant `input`): recorded from one
+# publisher each, as the nodes follow one (ptstab_ros.one_writer); let go after this silence.
+ONE_WRITER_TOPICS = (STATE, INPUT)
+_FOLLOW_SILENCE_S = 1.0
 
 
 class RecorderError(RuntimeError):
@@ -83,6 +90,10 @@ class RecorderNode(Node):
         Seconds between flushes; bounds what a SIGKILL loses.
     stop_on_plant_exit : bool
         Finish and exit once ``state`` had a publisher and has had none for 1 s.
+    allow_multiple_publishers : bool
+        false (default): ``state`` and ``input`` are recorded from one publisher each (the
+        first heard), as the controller and the plant obey one; the others' messages are
+        counted, not recorded. true: every message.
 
     Raises
     ------
@@ -114,7 +125,14 @@ class RecorderNode(Node):
             type=ParameterType.PARAMETER_BOOL, read_only=True,
             description="finish and exit 0 when 'state' had a publisher and has none for 1 s"))
         self.output = Path(self.get_parameter('output').value).expanduser()
+        self.declare_parameter('allow_multiple_publishers', False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description="false: record 'state' and 'input' from one publisher each (the "
+                        'first heard), as the nodes obey one; true: from every publisher'))
         self.stop_on_plant_exit = bool(self.get_parameter('stop_on_plant_exit').value)
+        allow = bool(self.get_parameter('allow_multiple_publishers').value)
+        self._writers = {self.resolve_topic_name(name): OneWriter(name, allow, _FOLLOW_SILENCE_S)
+                         for name in ONE_WRITER_TOPICS}
         self.finished = Future()
         self.exit_code = 0
         self._failed = False
@@ -161,12 +179,29 @@ class RecorderNode(Node):
                 self._subscribe(topic, type_name, offered)
 
     def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
-        def on_message(data: bytes, topic: str = topic, type_name: str = type_name) -> None:
-            self._record(topic, type_name, data)
+        qos = _subscription_qos(topic, type_name, offered)
+        writer = self._writers.get(topic)
+        if writer is None:
+            def on_message(data: bytes, topic: str = topic, type_name: str = type_name) -> None:
+                self._record(topic, type_name, data)
 
-        self._recorded[topic] = self.create_subscription(
-            _message_class(type_name), topic, on_message,
-            _subscription_qos(topic, type_name, offered), raw=True)
+            self._recorded[topic] = self.create_subscription(
+                _message_class(type_name), topic, on_message, qos, raw=True)
+            return
+
+        def on_obeyed(data: bytes, gid: bytes | None, topic: str = topic,
+                      type_name: str = type_name) -> None:
+            if writer.accept(gid):
+                self._record(topic, type_name, data)
+                return
+            self.get_logger().warning(
+                f'{topic}: a second publisher ({writer.name(gid)}) not recorded; recording '
+                f'{writer.name(writer.followed) if writer.followed else "the first"} '
+                '(allow_multiple_publishers:=true records every one)',
+                throttle_duration_sec=10.0)
+
+        self._recorded[topic] = spinning.create_subscription_with_gid(
+            self, _message_class(type_name), topic, on_obeyed, qos)
 
     def _register(self, topic: str, type_name: str) -> None:
         """Channel at the first message, with the publishers' offered QoS and type hash."""
@@ -236,6 +271,9 @@ class RecorderNode(Node):
                 self.get_logger().info(f'recording {topic} ({type_name})')
         if self._unmatched:
             self._subscribe_published()
+        for topic, writer in self._writers.items():
+            if topic in self._recorded:
+                writer.update_graph(graph_publishers(self, topic))
         if not self.stop_on_plant_exit or self.finished.done():
             return
         now = time.monotonic()
@@ -262,6 +300,10 @@ class RecorderNode(Node):
             except OSError as exc:
                 self._fail(exc)
         counts = ', '.join(f'{t} {n}' for t, n in sorted(self._writer.counts.items())) or 'none'
+        refused = ', '.join(f'{t} {w.refused}' for t, w in sorted(self._writers.items())
+                            if w.refused)
+        if refused:
+            counts += f'; not recorded (another publisher): {refused}'
         size = self.output.stat().st_size if self.output.exists() else 0
         print(f"recorder: {'wrote' if not self._failed else 'FAILED, partial'} {self.output} "
               f'({size} bytes, {self._writer.design_count} design records); messages: {counts}',

@@ -39,6 +39,7 @@ import os
 import signal
 import threading
 from typing import Any, Callable, Iterable
+import weakref
 
 import rclpy
 from rclpy.exceptions import InvalidHandle
@@ -50,12 +51,16 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
-__all__ = ['Dispatcher', 'EXECUTORS', 'executor_choice', 'StopSignals',
-           'drop_parameter_events_handlers', 'init', 'serve_until', 'spin']
+__all__ = ['create_subscription_with_gid', 'Dispatcher', 'EXECUTORS', 'executor_choice',
+           'StopSignals', 'drop_parameter_events_handlers', 'init', 'serve_until', 'spin']
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 EXECUTOR_ENV = 'PTSTAB_EXECUTOR'
 EXECUTORS = ('dispatcher', 'rclpy')
+# Subscriptions whose messages the Dispatcher takes with the publisher's GID, and their
+# (GidTaker, callback(data, gid)) (create_subscription_with_gid).
+_WITH_GID: 'weakref.WeakKeyDictionary[Subscription, tuple[Any, Callable[..., None]]]' = \
+    weakref.WeakKeyDictionary()
 # The Dispatcher spinning each node (serve_until uses it) and its stop test.
 _SPINNING: dict[int, tuple['Dispatcher', Callable[[], bool]]] = {}
 
@@ -275,12 +280,7 @@ class Dispatcher:
         for pointer, sub in self._subscriptions:
             if pointer in subs:
                 ran += 1
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                if taken is not None:
-                    if sub._callback_type is Subscription.CallbackType.MessageOnly:
-                        sub.callback(taken[0])
-                    else:
-                        sub.callback(*taken)
+                _run_subscription(sub)
                 if done() or self._released_if_changed():
                     return
         if others or ran < len(subs) + len(timers):   # or a waitable's own entities
@@ -376,12 +376,37 @@ def _hold(held: ExitStack, handle: Any) -> bool:
 
 
 def _run_subscription(sub: Subscription) -> None:
+    with_gid = _WITH_GID.get(sub)
+    if with_gid is not None:
+        taken = with_gid[0].take()
+        if taken is not None:
+            with_gid[1](*taken)
+        return
     taken = sub.handle.take_message(sub.msg_type, sub.raw)
     if taken is not None:
         if sub._callback_type is Subscription.CallbackType.MessageOnly:
             sub.callback(taken[0])
         else:
             sub.callback(*taken)
+
+
+def create_subscription_with_gid(node: Node, msg_type: Any, topic: str,
+                                 callback: Callable[[bytes, bytes | None], None], qos: Any,
+                                 **kwargs: Any) -> Subscription:
+    """
+    Create a raw subscription whose callback gets (CDR bytes, publisher GID or None).
+
+    The Dispatcher takes its messages with their publisher's GID (ptstab_ros.publisher_gid);
+    rclpy's executor (``PTSTAB_EXECUTOR=rclpy``), whose message info has no GID in rclpy 7.1,
+    passes None.
+    """
+    sub = node.create_subscription(msg_type, topic, lambda data: callback(data, None), qos,
+                                   raw=True, **kwargs)
+    from ptstab_ros.publisher_gid import taker
+    gid_taker = taker(sub)
+    if gid_taker is not None:
+        _WITH_GID[sub] = (gid_taker, callback)
+    return sub
 
 
 def serve_until(node: Node, future: Any) -> bool:
