@@ -33,6 +33,11 @@ CONVERGENCE_TOL = 1e-6
 RECOMPUTE_TOL = 1e-9
 # The recorded results the independent recompute reads (IndependentLaw).
 INDEPENDENT_RESULTS = ('gamma0', 'T', 'T_c', 'delta_c', 'T_f')
+# A recording whose first state of the maneuver is later than its start by more than this
+# share of a sample time starts late (states of the maneuver's start are missing).
+LATE_START_SAMPLES = 0.5
+LATE_START_HINT = ('start the recorder before the plant (a lockstep plant waits for every '
+                   "subscription of 'state' it sees) or give the plant min_subscribers:=2")
 # V(t_k) against the certified envelope, and x(0) against Omega and E(gamma0): relative slack
 # for the rounding of V and of the level (both are computed from the same doubles).
 ENVELOPE_RTOL = 1e-9
@@ -248,7 +253,34 @@ def analyze_run(path: str | Path) -> tuple[RunCheck, LoadedRun, NDArray, NDArray
         **certified,
         'all_hold': all(c is not False for c in claims),
     }
+    late = _late_start(conv, t)
+    if late is not None:
+        report['late_start'] = late
     return RunCheck(report), run, t, u_states
+
+
+def _late_start(conv: dict[str, Any], t: NDArray) -> dict[str, Any] | None:
+    """
+    Return how much of the maneuver's start the recording misses, or None.
+
+    The first recorded state of the maneuver is at maneuver time ``t0`` > 0 (a recorder matched
+    after the maneuver's first state, or a resumed maneuver recorded from its resumption):
+    the claims on x(0) are then made on that state, not on the maneuver's x(0).
+    """
+    keep = t[t >= 0]
+    dt = float(np.median(np.diff(np.sort(keep)))) if keep.size > 1 else 0.0
+    t0 = conv['t0']
+    if dt <= 0 or t0 <= LATE_START_SAMPLES * dt:
+        return None
+    return {'missing_s': t0, 'missing_states': int(round(t0 / dt)), 'dt': dt,
+            'hint': LATE_START_HINT}
+
+
+def late_start_line(late: dict[str, Any]) -> str:
+    """Return the one line that says a recording starts after the maneuver's first state."""
+    return (f"late start: the recording starts {late['missing_s']:.6g} s after the maneuver "
+            f"start: about {late['missing_states']} states (dt = {late['dt']:g} s) are missing "
+            f"and x(0) is the first recorded state; to avoid it, {late['hint']}")
 
 
 def _certificate(run: LoadedRun):
@@ -404,6 +436,7 @@ def format_report(report: dict[str, Any]) -> str:
              f"samples: {s['states']} states ({s['states_repeated']} re-sent), "
              f"{s['inputs']} inputs ({r['reanswered']} re-answers, {r['zero_commands']} "
              f"u = 0 commands, {r['unpaired_nonzero']} without a state), {s['status']} status",
+             *([late_start_line(report['late_start'])] if 'late_start' in report else []),
              '',
              f"{'claim':<{w0}} | {'value':<{w1}} | holds",
              f"{'-' * w0}-+-{'-' * w1}-+------"]
@@ -484,7 +517,9 @@ def check_run(path: str | Path, as_json: bool = False, plot: str | None = None) 
       the claim.
 
     A truncated file (recorder killed) is checked on what it holds; its warning goes to
-    stderr as one line.
+    stderr as one line. A recording whose first state of the maneuver is later than the
+    maneuver start (by more than LATE_START_SAMPLES sample times) gets a ``late_start`` entry
+    (seconds and states missing, the sample time, how to avoid it) and one line in the table.
 
     """
     with warnings.catch_warnings():

@@ -12,6 +12,7 @@ from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import make_law
 from ptstab_ros.mcap_reader import read_run
 from ptstab_ros.mcap_writer import McapRunWriter
+from ptstab_ros.run_loader import stamps_ns
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
@@ -148,16 +149,22 @@ def test_rosbags_reads_every_message(name):
     assert counts == read_run(fixture(name)).counts()
 
 
-def rewrite(src, dst, design=None, tamper=None):
+def rewrite(src, dst, design=None, tamper=None, drop_before_ns=None):
     """
     Copy a run through McapRunWriter.
 
     its design records replaced by `design` (one record), input number `tamper[0]` with effort
-    tamper[1].
+    tamper[1]; with `drop_before_ns`, without every message received before the first state
+    stamped at or after it (as a recorder that matched that late has it).
     """
     log = read_run(src)
     messages = sorted((log_time, topic, data) for topic, records in log.raw.items()
                       for log_time, data in records)
+    if drop_before_ns is not None:
+        states = log.raw[log.topic('state')]
+        first = min(t for t, s in zip((t for t, _ in states), stamps_ns(states))
+                    if s >= drop_before_ns)
+        messages = [m for m in messages if m[0] >= first]
     designs = [(r.log_time_ns, r.design) for r in log.designs] if design is None else \
         [(messages[0][0], design)]
     writer = McapRunWriter(dst)
@@ -178,6 +185,32 @@ def rewrite(src, dst, design=None, tamper=None):
         writer.write(topic, data, log_time)
     writer.finish()
     return dst
+
+
+def test_late_start_is_one_line(tmp_path, capsys):
+    """A recording without the maneuver's first second says so; the full recording does not."""
+    src = fixture('two_di_dt0.02')
+    check_run(src, as_json=True)
+    full = json.loads(capsys.readouterr().out)
+    assert 'late_start' not in full and full['convergence']['t0'] == 0.0
+    check_run(src)
+    assert 'late start' not in capsys.readouterr().out
+    start_ns = round(read_run(src).designs[-1].design['maneuver_start'] * 1e9)
+    path = rewrite(src, tmp_path / 'late.mcap', drop_before_ns=start_ns + 1_000_000_000)
+    check_run(path, as_json=True)
+    report = json.loads(capsys.readouterr().out)
+    late = report['late_start']
+    assert set(late) == {'missing_s', 'missing_states', 'dt', 'hint'}
+    assert late['missing_s'] == pytest.approx(1.0) and late['missing_states'] == 50
+    assert late['dt'] == pytest.approx(0.02) and 'min_subscribers:=2' in late['hint']
+    assert report['convergence']['t0'] == pytest.approx(1.0)
+    assert report['samples']['states'] == full['samples']['states'] - 50
+    check_run(path)
+    lines = [line for line in capsys.readouterr().out.splitlines() if 'late start' in line]
+    assert lines == [
+        'late start: the recording starts 1 s after the maneuver start: about 50 states '
+        '(dt = 0.02 s) are missing and x(0) is the first recorded state; to avoid it, '
+        + late['hint']]
 
 
 def one_error_line(proc):
