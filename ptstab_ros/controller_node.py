@@ -101,7 +101,7 @@ __all__ = ['ControllerNode', 'main', 'LIVE_PARAMETERS', 'DESIGN_CHANGE_PARAMETER
 DIAGNOSTICS_PERIOD = 1.0
 # A design build longer than this (s) logs its verdict and duration.
 SLOW_BUILD = 1.0
-LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start')
+LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start', 'allow_multiple_publishers')
 DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
 
 _TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
