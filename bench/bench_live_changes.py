@@ -13,8 +13,11 @@ its state subscription keeps answering with the design in force. Printed per run
 - each request's verdict (success, or the refusal's reason) and how long the call took;
 - the plant's periods with a stale input (its input_timeout passed: open loop).
 ``--plant chain20`` runs the same on a 20-state plant (bench/systems.chain_blocks(20)),
-whose builds take far longer than the sample time.
+whose builds take far longer than the sample time; with ``--certified`` the controller's
+design is certified for the plant's sample time (``sample_time`` = dt), which makes each
+20-state build take tens of seconds.
 Run: .venv/bin/python bench/bench_live_changes.py [--seconds 20] [--plant paper|chain20]
+[--certified]
 """
 from __future__ import annotations
 
@@ -57,7 +60,8 @@ def params_file(plant: str, directory: Path) -> str:
     return str(out)
 
 
-def run(seconds: float, dt: float, plant: str, directory: Path, spacing: float) -> dict:
+def run(seconds: float, dt: float, plant: str, directory: Path, spacing: float,
+        certified: bool = False) -> dict:
     import rclpy
     from rclpy.parameter import Parameter
     from rcl_interfaces.srv import SetParameters
@@ -92,13 +96,16 @@ def run(seconds: float, dt: float, plant: str, directory: Path, spacing: float) 
         log = directory / f'controller-{plant}-{dt:g}.log'
         with open(log, 'w') as fh:
             procs['controller'] = subprocess.Popen(
-                executable_command('controller', env) + base, env=env, stdout=fh,
+                executable_command('controller', env) + base
+                + (['-p', f'sample_time:={dt}'] if certified else []), env=env, stdout=fh,
                 stderr=subprocess.STDOUT)
-        deadline = time.monotonic() + 1800.0
+        launched = time.monotonic()
+        deadline = launched + 1800.0
         while 'configured' not in log.read_text() and time.monotonic() < deadline:
             if procs['controller'].poll() is not None:
                 raise SystemExit(f'controller ended: {log.read_text()}')
             time.sleep(0.2)
+        configured_s = time.monotonic() - launched
         while not client.wait_for_service(timeout_sec=1.0):
             pass
         time.sleep(2.0)   # discovery
@@ -150,10 +157,21 @@ def run(seconds: float, dt: float, plant: str, directory: Path, spacing: float) 
     t0 = recv[0] * 1e-9 if recv.size else 0.0
     big = np.nonzero(recv_gaps > 2.0)[0]
     where = ', '.join(f'{recv[k] * 1e-9 - t0:.2f} s ({recv_gaps[k]:.0f})' for k in big[:12])
-    print(f'  {plant} {1 / dt:g} Hz: {int((~answered).sum())} of {answered.size} states '
-          f'unanswered; received gaps > 2 samples at {where or "-"}; requests at '
+    # Unanswered states before the first answer (the plant ticks before the controller's
+    # subscription matches), after the last (the plant's end), and in between (the loop).
+    before = int(k[0]) if k.size else int(answered.size)
+    after = int(answered.size - 1 - k[-1]) if k.size else 0
+    builds = [line.split(']: ', 1)[-1] for line in log.read_text().splitlines()
+              if 'design build (' in line]
+    print(f'  {plant} {1 / dt:g} Hz: controller configured {configured_s:.1f} s after its '
+          f'launch; {int((~answered).sum())} of {answered.size} states unanswered ({before} '
+          f'before the first answer, {after} after the last); received gaps > 2 samples at '
+          f'{where or "-"}; requests at '
           f'{", ".join(f"{a * 1e-9 - t0:.2f} s" for a in asked_at)}', flush=True)
+    for line in builds:
+        print(f'    controller: {line}', flush=True)
     return {'inputs': int(stamps.size), 'unanswered': int((~answered).sum()),
+            'unanswered_before_first': before, 'unanswered_after_last': after,
             'max_stamp_gap': float(stamp_gaps.max()) if stamp_gaps.size else float('nan'),
             'stamp_gaps_above_2': int((stamp_gaps > 2.0 + 1e-6).sum()),
             'max_receive_gap': float(recv_gaps.max()) if recv_gaps.size else float('nan'),
@@ -172,8 +190,11 @@ def table(rows: list[tuple[str, float, float, dict]]) -> str:
         verdicts = '; '.join(
             f'{what}: {"accepted" if ok else "refused (" + reason + ")"} ({took:.2f} s)'
             for what, ok, reason, took in r['verdicts'])
+        ends = (r['unanswered_before_first'], r['unanswered_after_last'])
+        unanswered = (f'{r["unanswered"]} ({ends[0]} before the first answer, {ends[1]} after'
+                      ' the last)' if r['unanswered'] else '0')
         lines.append(f'| {plant} | {1 / dt:g} Hz | {seconds:g} | {r["inputs"]} |'
-                     f' {r["unanswered"]} | {r["max_stamp_gap"]:.0f} | {r["stamp_gaps_above_2"]} |'
+                     f' {unanswered} | {r["max_stamp_gap"]:.0f} | {r["stamp_gaps_above_2"]} |'
                      f' {r["max_receive_gap"]:.1f} | {r["receive_gaps_above_2"]} |'
                      f' {r["stale_ticks"]} | {verdicts} |')
     return '\n'.join(lines)
@@ -184,6 +205,8 @@ def main() -> None:
     parser.add_argument('--seconds', type=float, default=20.0)
     parser.add_argument('--plant', choices=('paper', 'chain20', 'both'), default='paper')
     parser.add_argument('--rates', default='0.01,0.002', help='sample times in s')
+    parser.add_argument('--certified', action='store_true',
+                        help="certify the controller's design for the plant's sample time")
     args = parser.parse_args()
     rows = []
     plants = ('paper', 'chain20') if args.plant == 'both' else (args.plant,)
@@ -192,7 +215,7 @@ def main() -> None:
             for dt in (float(v) for v in args.rates.split(',')):
                 seconds = args.seconds if plant == 'paper' else max(args.seconds, 240.0)
                 spacing = seconds / (len(CHANGES) + 1) if plant == 'paper' else 5.0
-                r = run(seconds, dt, plant, Path(tmp), spacing)
+                r = run(seconds, dt, plant, Path(tmp), spacing, args.certified)
                 rows.append((plant, dt, seconds, r))
                 print(table(rows[-1:]).splitlines()[-1], flush=True)
     print(table(rows))
