@@ -84,7 +84,11 @@ def _check(design, cert, digits=DIGITS, rho_tol=1e-4):
     assert cert.lambda_min_Pc >= lminc * (1 - 1e-6)
     assert cert.epsilon_certified >= _chain(cert, lmax0, lminc)
     assert cert.epsilon_certified == pytest.approx(cert.chain(), rel=1e-12)
-    assert cert.omega_level <= 4.0 and cert.epsilon_certified < 1.0 and cert.x_Tc_bound < 1.0
+    # Continuous: Omega inside E(gamma0) (Theorem 1), level <= 4 enforced. Sampled: the chain's
+    # sector is computed on {V_0 <= max(4, omega_level)}, and omega_level exceeds 4 only by
+    # the tabulated P_0's allowance (seen: 4 (1 + 6.8e-11) under OpenBLAS's Nehalem kernel).
+    assert cert.omega_level <= (4.0 if cert.sample_time == 0 else 4.0 * (1 + 1e-6))
+    assert cert.epsilon_certified < 1.0 and cert.x_Tc_bound < 1.0
     if cert.sample_time > 0:
         exact = _exact_rho_c(design, Pc, cert.sample_time, max(cert.eta, cert.eta_max))
         assert cert.rho_c >= exact

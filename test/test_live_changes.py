@@ -217,9 +217,13 @@ def test_ros2_param_set_during_a_run_keeps_check_and_replay_exact(domain_id, tmp
     """`ros2 param set` and `ros2 service call` of the official ros2cli, as a user types them."""
     rosproc.require_ros2_tools()
     env = rosproc.ros2_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'ros_log')})
-    commands = [['param', 'set', '/controller', 'eta', '4.0'],
+    # ~/start first: the maneuver it begins starts from a state of the first seconds; issued
+    # after slow ros2cli calls it could begin after the first maneuver's state had decayed
+    # to exactly 0 (T = 13 s, a few seconds of simulated time per wall second), which
+    # `ptstab check` refuses ("nothing to stabilize"); seen once under load.
+    commands = [['service', 'call', '/controller/start', 'std_srvs/srv/Trigger'],
+                ['param', 'set', '/controller', 'eta', '4.0'],
                 ['param', 'set', '/controller', 'eta', '1.5'],
-                ['service', 'call', '/controller/start', 'std_srvs/srv/Trigger'],
                 ['param', 'set', '/controller', 'eta', '3.25']]
     # The plant runs until the commands are done, then 1 s of simulated time more.
     recorder, controller, plant = start_loop(env, tmp_path, 3600.0)

@@ -235,21 +235,27 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
         rx = ns.rx_bytes() - rx_start
 
         # Cut the link for 1 s: the controller goes stale, the loop comes back.
-        stale_before = max(int(d['stale_events']) for d in reader.of('diag'))
+        # The controller's diagnostics (every DIAGNOSTICS_PERIOD of steady time): a fast
+        # lockstep run reaches T before the first one is read.
+        reader.wait(lambda d: d['kind'] == 'diag' and 'stale_events' in d, STARTUP_TIMEOUT,
+                    'a diagnostics status of the controller')
+        stale_before = max(int(d['stale_events']) for d in reader.of('diag')
+                           if 'stale_events' in d)
         cut = time.time()
         ns.link(up=False)
         time.sleep(1.0)
         ns.link(up=True)
         restored = time.time()
-        stale = reader.wait(lambda d: d['kind'] == 'diag'
+        stale = reader.wait(lambda d: d['kind'] == 'diag' and 'stale_events' in d
                             and int(d['stale_events']) > stale_before, 10.0, 'stale event')
-        back = reader.wait(lambda d: d['kind'] == 'diag' and d['time'] > restored + 0.5
+        back = reader.wait(lambda d: d['kind'] == 'diag' and 'stale_events' in d
+                           and d['time'] > restored + 0.5
                            and d['phase'] in ('running', 'frozen')
                            and int(d['states']) > int(stale['states']) + 100,
                            20.0, 'the loop back after the cut')
         states_after = [d for d in reader.of('state') if d['time'] > restored]
         stale_reports = [d for d in reader.of('diag') if cut < d['time'] < back['time']
-                         and d['phase'] == 'stale']
+                         and d.get('phase') == 'stale']
         for proc in (plant, controller, reader_proc):
             assert proc.returncode is None, proc.output()
         print(f'\ntwo hosts (SUBNET discovery over veth, lockstep, {rx / 1e6:.1f} MB received '
