@@ -17,6 +17,10 @@ Modes:
             tick that comes late (a loaded host, a stalled process) first integrates every
             period it missed with the held input, as the physical plant would have moved on
             (counted as ``late``); only the newest state is published.
+
+Parameters: the ``plant`` section of the schema (ptstab_ros/parameters.yaml; A, B, n and u_max
+are the entries the controller reads too), declared and checked by ptstab_ros.node_parameters;
+what depends on the plant's dimensions is checked here.
 """
 from __future__ import annotations
 
@@ -27,12 +31,14 @@ from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
-from plant_sim.integrator import as_vector, check_positive, infer_dimensions, zoh_matrices
+from plant_sim.integrator import as_vector, infer_dimensions, zoh_matrices
 from plant_sim.start_gate import StartGate
 from ptstab_ros import spinning
 from ptstab_ros.diagnostics import OK, PLANT_DIAGNOSTIC_NAME, publishers_report, to_status
 from ptstab_ros.graph import graph_publishers, matchable_subscriptions
+from ptstab_ros.node_parameters import check_changes, declare, read
 from ptstab_ros.one_writer import OneWriter
+from ptstab_ros.param_schema import ParameterError, schema
 from ptstab_ros.protocol import (
     CLOCK,
     DIAGNOSTICS,
@@ -45,17 +51,12 @@ from ptstab_ros.protocol import (
     STATE,
     state_names,
 )
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock as WallClock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import ParameterException, ParameterUninitializedException
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -63,7 +64,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-__all__ = ['PlantNode', 'PlantConfigError', 'main']
+__all__ = ['PlantNode', 'PlantConfigError', 'PARAMETERS', 'main']
 
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.
@@ -73,20 +74,16 @@ RESEND_TIMEOUT = 0.5
 # heartbeat period (3 s by default), so the acknowledgement alone can take that long.
 FINAL_ACK_TIMEOUT = 3.5
 WARN_THROTTLE = 1.0
-MODES = ('lockstep', 'realtime')
 # The controller followed on `input` is let go after this long without an input (s), so that
 # a restarted controller is followed (ptstab_ros.one_writer).
 FOLLOW_SILENCE = 1.0
 # Period of the graph check of `input`'s publishers (s of wall time).
 WRITERS_PERIOD = 1.0
+PARAMETERS = schema().node('plant')
 
 
 class PlantConfigError(ValueError):
     """A parameter given at start-up is invalid (message names the parameter)."""
-
-
-def _descriptor(description: str, read_only: bool = False, **ranges: Any) -> ParameterDescriptor:
-    return ParameterDescriptor(description=description, read_only=read_only, **ranges)
 
 
 class PlantNode(Node):
@@ -94,7 +91,7 @@ class PlantNode(Node):
 
     def __init__(self, node_name: str = 'plant', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self._declare_parameters()
+        declare(self, PARAMETERS)
         self._configure()
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -164,128 +161,41 @@ class PlantNode(Node):
             f'stop_time={self.stop_time}')
 
     # ---------------------------------------------------------------- parameters
-    def _declare_parameters(self) -> None:
-        P = Parameter.Type
-        self.declare_parameter('A', P.DOUBLE_ARRAY, _descriptor(
-            'System matrix A, n*n doubles row-major. Settable at run time (same size); '
-            'applies from the next step.'))
-        self.declare_parameter('B', P.DOUBLE_ARRAY, _descriptor(
-            'Input matrix B, n*m doubles row-major (m = len(B)/n). Settable at run time '
-            '(same size); applies from the next step.'))
-        self.declare_parameter('n', 0, _descriptor(
-            'State dimension; 0 infers it from len(A).', read_only=True,
-            integer_range=[IntegerRange(from_value=0, to_value=10000, step=1)]))
-        self.declare_parameter('u_max', 1.0, _descriptor(
-            'Actuator limit (> 0): each input component is clipped to [-u_max, u_max]. '
-            'Settable at run time.'))
-        self.declare_parameter('x0', P.DOUBLE_ARRAY, _descriptor(
-            'Initial state, n doubles (unset: zero). Settable at run time; takes effect '
-            'at the next ~/reset.'))
-        self.declare_parameter('dt', 0.001, _descriptor(
-            'Step (lockstep) or timer period (realtime) in s; rounded to whole ns.',
-            read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=1e-9, to_value=3600.0)]))
-        self.declare_parameter('mode', 'lockstep', _descriptor(
-            'lockstep (simulated time, waits for the input of each sample, publishes '
-            '/clock) or realtime (wall-clock timer, latest input held, late ticks integrate '
-            'the periods they missed).', read_only=True))
-        self.declare_parameter('min_subscribers', 1, _descriptor(
-            "Lockstep: subscribers of 'state' to wait for before the first state (2: the "
-            'controller and a recorder, so that a recorder matched late misses nothing).',
-            read_only=True, integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
-        self.declare_parameter('start_settle', 0.5, _descriptor(
-            "Lockstep: s for which the subscriptions of 'state' must stay matched and "
-            'unchanged before the first state, so that a running recorder is matched '
-            '(plant_sim.start_gate).', read_only=True,
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=60.0)]))
-        self.declare_parameter('allow_multiple_publishers', False, _descriptor(
-            "false: take input only from the publisher of 'input' first heard (the "
-            'controller; another one is refused, counted and reported in /diagnostics as an '
-            'ERROR naming its node); true: from every publisher. Changes live.'))
-        self.declare_parameter('stop_time', 0.0, _descriptor(
-            'Simulated (lockstep) or elapsed (realtime) time in s at which the plant '
-            'publishes its last state and exits 0; <= 0 runs forever.'))
-        self.declare_parameter('input_timeout', 0.05, _descriptor(
-            'Realtime only: an input older than this (s) is replaced by zero.'))
-
-    def _get(self, name: str) -> Any:
-        try:
-            return self.get_parameter(name).value
-        except ParameterUninitializedException:
-            raise PlantConfigError(f"parameter '{name}' is required") from None
-
     def _configure(self) -> None:
         """Read and check the start-up parameters (PlantConfigError names the bad one)."""
         try:
-            a = list(self._get('A'))
-            b = list(self._get('B'))
-            self.n, self.m = infer_dimensions(len(a), len(b), self._get('n'))
-            self._A = np.array(a).reshape(self.n, self.n)
-            self._B = np.array(b).reshape(self.n, self.m)
-            self._check_matrices(self._A, self._B)
-            self.u_max = check_positive('u_max', self._get('u_max'))
-            try:
-                self._x0 = self._check_x0(self.get_parameter('x0').value)
-            except ParameterUninitializedException:
-                self._x0 = np.zeros(self.n)
-            dt = check_positive('dt', self._get('dt'))
+            p = read(self, PARAMETERS)
+            self.n, self.m = infer_dimensions(len(p['A']), len(p['B']), p['n'])
+            self._A = np.array(p['A']).reshape(self.n, self.n)
+            self._B = np.array(p['B']).reshape(self.n, self.m)
+            self.u_max = p['u_max']
+            self._x0 = as_vector('x0', p['x0'], self.n) if p['x0'] else np.zeros(self.n)
             # Stamps are k * dt_ns exactly; integrating over dt_ns / 1e9 keeps the simulated
             # time and the stamps identical (dt_ns / 1e9 == dt for dt with <= 9 decimals).
-            self.dt_ns = round(dt * NS_PER_S)
-            if self.dt_ns < 1:
-                raise ValueError(f'dt: must be >= 1e-9 s (stamp resolution), got {dt!r}')
+            # dt >= 1e-9 s (the schema): dt_ns >= 1.
+            self.dt_ns = round(p['dt'] * NS_PER_S)
             self.dt = self.dt_ns / NS_PER_S
-            self.mode = self._get('mode')
-            if self.mode not in MODES:
-                raise ValueError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
+            self.mode = p['mode']
             self.lockstep = self.mode == 'lockstep'
-            self.min_subscribers = int(self._get('min_subscribers'))
-            self.start_settle = float(self._get('start_settle'))
-            self.allow_multiple_publishers = bool(self._get('allow_multiple_publishers'))
-            self.stop_time = self._check_stop_time(self._get('stop_time'))
-            self.input_timeout = check_positive('input_timeout', self._get('input_timeout'))
-        except PlantConfigError:
-            raise
+            self.min_subscribers = p['min_subscribers']
+            self.start_settle = p['start_settle']
+            self.allow_multiple_publishers = p['allow_multiple_publishers']
+            self.stop_time = p['stop_time']
+            self.input_timeout = p['input_timeout']
         except ValueError as exc:
             raise PlantConfigError(str(exc)) from None
         self._G = np.hstack(zoh_matrices(self._A, self._B, self.dt))
 
-    @staticmethod
-    def _check_matrices(A: np.ndarray, B: np.ndarray) -> None:
-        if not np.all(np.isfinite(A)):
-            raise ValueError('A: all entries must be finite')
-        if not np.all(np.isfinite(B)):
-            raise ValueError('B: all entries must be finite')
-
-    def _check_x0(self, x0: Any) -> np.ndarray:
-        return as_vector('x0', list(x0), self.n)
-
-    @staticmethod
-    def _check_stop_time(value: float) -> float:
-        value = float(value)
-        if math.isnan(value):
-            raise ValueError('stop_time: must be a number (<= 0 runs forever), got nan')
-        return value
-
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Refuse run-time changes that do not fit the running plant, with a reason."""
-        checks = {
-            'A': lambda v: self._check_matrices(
-                as_vector('A', v, self.n * self.n).reshape(self.n, self.n), self._B),
-            'B': lambda v: as_vector('B', v, self.n * self.m),
-            'x0': self._check_x0,
-            'u_max': lambda v: check_positive('u_max', v),
-            'stop_time': self._check_stop_time,
-            'input_timeout': lambda v: check_positive('input_timeout', v),
-        }
-        for p in params:
-            check = checks.get(p.name)
-            if check is None:
-                continue
-            try:
-                check(p.value)
-            except (ValueError, TypeError) as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
+        # The schema checks each value; the plant, that A, B and x0 keep its dimensions.
+        sizes = {'A': self.n * self.n, 'B': self.n * self.m, 'x0': self.n}
+        try:
+            for name, value in check_changes(params, PARAMETERS).items():
+                if name in sizes:
+                    as_vector(name, value, sizes[name])
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params: list[Parameter]) -> None:
@@ -298,7 +208,7 @@ class PlantNode(Node):
                 self._B = np.array(p.value, dtype=float).reshape(self.n, self.m)
                 rebuild = True
             elif p.name == 'x0':
-                self._x0 = self._check_x0(p.value)
+                self._x0 = np.array(p.value, dtype=float)
             elif p.name == 'u_max':
                 self.u_max = float(p.value)
             elif p.name == 'stop_time':
@@ -549,7 +459,7 @@ def main(args: list[str] | None = None) -> int:
         node = PlantNode()
         spinning.spin(node, node.finished.done)
         return 0
-    except (PlantConfigError, ParameterException) as exc:
+    except (PlantConfigError, ParameterError, ParameterException) as exc:
         print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
         return 2
     finally:

@@ -16,6 +16,7 @@ from .core.api import certificate_keys
 from .core.design import Ball, Design, DesignSpec, LAWS
 from .core.params import load_params_file, parse_value, spec_from_params, x0_from_params
 from .core.system import DesignError
+from .param_schema import ParameterError, schema
 from .progress import DesignProgress, stderr_sink, THRESHOLD_ENV, threshold_from_env, THRESHOLD_S
 
 __all__ = ['main', 'default_params_file', 'PAPER']
@@ -32,6 +33,11 @@ PAPER = {
 
 class UsageError(ValueError):
     """Bad command-line input (exit code 2)."""
+
+
+# What `--param` may set: the parameters a parameter file gives the nodes these commands stand
+# in for, the controller's and the plant's (x0), checked by the schema.
+_PARAMETERS = {**schema().node('plant'), **schema().node('controller')}
 
 
 def default_params_file() -> str:
@@ -66,9 +72,16 @@ def _params(args) -> dict:
     for item in getattr(args, 'param', None) or []:
         if '=' not in item:
             raise UsageError(f'--param expects NAME=VALUE, got {item!r}')
-        name, value = item.split('=', 1)
-        p[name.strip()] = parse_value(value)
-        given.add(name.strip())
+        name, value = (part.strip() for part in item.split('=', 1))
+        param = _PARAMETERS.get(name)
+        if param is None:
+            raise UsageError(f'--param {item}: no parameter {name!r}; the parameters are: '
+                             f"{', '.join(sorted(_PARAMETERS, key=str.lower))}")
+        try:
+            p[name] = param.check(parse_value(value))
+        except ParameterError as exc:
+            raise UsageError(f'--param {item}: {exc}') from None
+        given.add(name)
     if given & {'A', 'B'}:
         # another plant: n follows from A and B, and the file's x0 was for the file's plant
         for name in {'n', 'x0'} - given:

@@ -28,16 +28,18 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from ptstab_ros.core.design import Design
 from ptstab_ros.core.laws import make_law, StatusEvaluator, StepEvaluator
-from ptstab_ros.core.params import certified_from_params
+from ptstab_ros.core.params import certified_from_params, DESIGN_PARAMETERS
 from ptstab_ros.core.system import DesignError
 from ptstab_ros.one_writer import OneWriter
 from ptstab_ros.protocol import DesignRecord, maneuver_time, NS_PER_S, STATE
 
-__all__ = ['build_design', 'Change', 'check_eta', 'check_maneuver_start',
-           'check_stale_timeout', 'ControllerCore', 'COUNTERS', 'Maneuver', 'KEEP',
-           'SAMPLE_TIME_TOLERANCE', 'WARN_THROTTLE']
+__all__ = ['build_design', 'Change', 'ControllerCore', 'COUNTERS', 'DESIGN_CHANGE_PARAMETERS',
+           'Maneuver', 'KEEP', 'SAMPLE_TIME_TOLERANCE', 'WARN_THROTTLE']
 
 WARN_THROTTLE = 1.0
+# A change of one of these builds a new design, checked at once and in force from the next
+# ~/start or activate; eta changes the law live, n is read-only.
+DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
 COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_stamp',
             'dropped_joints', 'reanswered', 'nonfinite_inputs', 'saturated_steps',
             'stale_events', 'maneuvers', 'slow_samples')
@@ -63,28 +65,6 @@ def build_design(values: Mapping[str, Any]) -> tuple[Design, Any]:
     if certificate is not None and getattr(certificate, '_continuous', None) is not None:
         certificate = dataclasses.replace(certificate, _continuous=None)
     return design, certificate
-
-
-def check_eta(value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value >= 0):
-        raise DesignError(f'eta must be a finite number >= 0, got {value}')
-    return value
-
-
-def check_stale_timeout(value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0):
-        raise DesignError(f'stale_timeout must be a finite number > 0 s, got {value}')
-    return value
-
-
-def check_maneuver_start(value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and (value >= 0 or value == -1.0)):
-        raise DesignError(f'maneuver_start must be -1 (first state) or a time >= 0 s, '
-                          f'got {value}')
-    return value
 
 
 class Maneuver:

@@ -25,11 +25,15 @@ Services (std_srvs/Trigger, while active): ``~/start`` restarts the maneuver at 
 and applies an accepted design change; ``~/stop`` answers every state with u = 0 until the next
 ``~/start``. Plus the lifecycle services (``~/change_state``, ``~/get_state``, ...).
 
-Parameters: every entry of ``ptstab_ros.core.params.DESIGN_PARAMETERS`` plus ``stale_timeout``
-and ``maneuver_start``. ``eta``, ``stale_timeout`` and ``maneuver_start`` change live; a change
-of any other design parameter is checked by building the new Design in the parameter callback
-(refused with the DesignError message) and takes effect at the next ``~/start`` or activate.
-While unconfigured there is no design to compare with: configure checks the values.
+Parameters: the ``controller`` section of the schema (ptstab_ros/parameters.yaml, declared by
+ptstab_ros.node_parameters): the design parameters (``core.params.DESIGN_PARAMETERS``; A, B, n
+and u_max shared with the plant), ``stale_timeout``, ``maneuver_start``, ``autostart``, the
+robot interface and ``allow_multiple_publishers``. Every value set is checked by the schema
+first. ``eta``, ``stale_timeout``, ``maneuver_start`` and ``allow_multiple_publishers`` change
+live; a change of any other design parameter is checked by building the new Design in the
+parameter callback (refused with the DesignError message) and takes effect at the next
+``~/start`` or activate. While unconfigured there is no design to compare with: configure
+checks the values.
 
 Live changes, ~/start, ~/stop and the lifecycle transitions only queue what changes
 (``_Change``); the next state applies it before its input is computed and publishes the new
@@ -37,7 +41,6 @@ design record stamped with that state, so the record says exactly which inputs i
 """
 from __future__ import annotations
 
-import array
 import math
 import sys
 import time
@@ -47,10 +50,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 from ptstab_ros import protocol, spinning
 from ptstab_ros.controller_core import (
-    check_eta,
-    check_maneuver_start,
-    check_stale_timeout,
     ControllerCore,
+    DESIGN_CHANGE_PARAMETERS,
     DesignBuilder,
     Maneuver,
     WARN_THROTTLE,
@@ -59,6 +60,14 @@ from ptstab_ros.core.params import DESIGN_PARAMETERS
 from ptstab_ros.core.system import DesignError
 from ptstab_ros.diagnostics import controller_report, DIAGNOSTIC_NAME, to_status
 from ptstab_ros.graph import graph_publishers
+from ptstab_ros.node_parameters import (
+    check_changes,
+    declare,
+    parameter_value,
+    read,
+    ros_type_name,
+)
+from ptstab_ros.param_schema import ParameterError, schema
 from ptstab_ros.protocol import (
     DESIGN,
     DESIGN_QOS,
@@ -79,13 +88,7 @@ from ptstab_ros.protocol import (
     status_names,
 )
 from ptstab_ros.robot_interface import RobotInterface
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -96,40 +99,14 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 
-__all__ = ['ControllerNode', 'main', 'LIVE_PARAMETERS', 'DESIGN_CHANGE_PARAMETERS']
+__all__ = ['ControllerNode', 'main', 'PARAMETERS']
 
 DIAGNOSTICS_PERIOD = 1.0
 # A design build longer than this (s) logs its verdict and duration.
 SLOW_BUILD = 1.0
-LIVE_PARAMETERS = ('eta', 'stale_timeout', 'maneuver_start', 'allow_multiple_publishers')
-DESIGN_CHANGE_PARAMETERS = tuple(name for name in DESIGN_PARAMETERS if name not in ('eta', 'n'))
-
-_TYPES = {'double': ParameterType.PARAMETER_DOUBLE,
-          'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
-          'integer': ParameterType.PARAMETER_INTEGER,
-          'string': ParameterType.PARAMETER_STRING}
-# Inclusive ranges rclpy enforces; the strict inequalities (u_max > 0, D > 0, T_c < T, ...) are
-# the Design's, which names the parameter and the bound.
-_NONNEGATIVE = ('u_max', 'D', 'gamma0', 'T', 'T_c', 'margin', 'eta', 'sample_time',
-                'epsilon')
-
-
-def _parameter_value(param: Parameter) -> Any:
-    value = param.value
-    if isinstance(value, array.array):
-        return value.tolist()
-    return value
-
-
-def _descriptor(name: str, kind: str, description: str, read_only: bool = False
-                ) -> ParameterDescriptor:
-    desc = ParameterDescriptor(name=name, type=_TYPES[kind], description=description,
-                               read_only=read_only)
-    if name in _NONNEGATIVE:
-        desc.floating_point_range = [FloatingPointRange(from_value=0.0, to_value=math.inf)]
-    elif name == 'n':
-        desc.integer_range = [IntegerRange(from_value=0, to_value=10000, step=1)]
-    return desc
+PARAMETERS = schema().node('controller')
+# Checked when the node starts; the design parameters and the robot interface at configure.
+_START_UP = ('eta', 'stale_timeout', 'maneuver_start', 'autostart', 'allow_multiple_publishers')
 
 
 class ControllerNode(LifecycleNode):
@@ -140,13 +117,14 @@ class ControllerNode(LifecycleNode):
         self._builder = DesignBuilder()
         self._builder.start()
         super().__init__(node_name, **kwargs)
-        self._declare_parameters()
-        self.autostart = bool(self.get_parameter('autostart').value)
-        self._eta = check_eta(self.get_parameter('eta').value)
-        self.stale_timeout = check_stale_timeout(self.get_parameter('stale_timeout').value)
-        self._start_param = check_maneuver_start(self.get_parameter('maneuver_start').value)
+        declare(self, PARAMETERS)
+        start = read(self, {name: PARAMETERS[name] for name in _START_UP})
+        self.autostart = start['autostart']
+        self._eta = start['eta']
+        self.stale_timeout = start['stale_timeout']
+        self._start_param = start['maneuver_start']
         self.core = ControllerCore(log=self._log, on_record=self._publish_record)
-        self.core.writer.allow = bool(self.get_parameter('allow_multiple_publishers').value)
+        self.core.writer.allow = start['allow_multiple_publishers']
         self.core.writer.silence_s = self.stale_timeout
         self._candidate: tuple[dict[str, Any], Any] | None = None
         self.configure_error = ''
@@ -360,48 +338,6 @@ class ControllerNode(LifecycleNode):
         return self.core.configured()
 
     # ---------------------------------------------------------------- parameters
-    def _declare_parameters(self) -> None:
-        for name, (kind, default, description) in DESIGN_PARAMETERS.items():
-            desc = _descriptor(name, kind, description, read_only=name == 'n')
-            if kind == 'double_array':
-                # An empty default cannot carry a type; undeclared arrays read as [].
-                self.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, desc)
-            else:
-                self.declare_parameter(name, default, desc)
-        self.declare_parameter('stale_timeout', 0.5, ParameterDescriptor(
-            name='stale_timeout', type=ParameterType.PARAMETER_DOUBLE,
-            description='s of wall time without a state after which a running controller '
-                        'publishes u = 0 (phase stale) until states resume; > 0',
-            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=math.inf)]))
-        self.declare_parameter('autostart', True, ParameterDescriptor(
-            name='autostart', type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description='configure and activate at start-up (exit 2 if the design is invalid); '
-                        'false: wait unconfigured for the lifecycle transitions'))
-        self.declare_parameter('state_joints', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            name='state_joints', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description='robot interface: the joint of each state component x1..xn in the '
-                        "'joint_states' topic (sensor_msgs/JointState, joints in any order, "
-                        "others ignored); unset: x = position of 'state'"))
-        self.declare_parameter('state_fields', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
-            name='state_fields', type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description='with state_joints: position, velocity or effort for each state '
-                        'component; unset: position'))
-        self.declare_parameter('command_topic', '', ParameterDescriptor(
-            name='command_topic', type=ParameterType.PARAMETER_STRING, read_only=True,
-            description='robot interface: also publish u as std_msgs/Float64MultiArray here '
-                        '(a ros2_control forward command controller, e.g. '
-                        '/effort_controller/commands); empty: none'))
-        self.declare_parameter('allow_multiple_publishers', False, ParameterDescriptor(
-            name='allow_multiple_publishers', type=ParameterType.PARAMETER_BOOL,
-            description="false: answer only the publisher of 'state' first heard (another "
-                        'one is refused, counted and reported in /diagnostics as an ERROR '
-                        'naming its node); true: answer every publisher. Changes live.'))
-        self.declare_parameter('maneuver_start', -1.0, ParameterDescriptor(
-            name='maneuver_start', type=ParameterType.PARAMETER_DOUBLE,
-            description='start of the maneuver on the node clock in s (t = stamp - '
-                        'maneuver_start); -1: the stamp of the first state after start-up '
-                        'or ~/start. Lets a restarted controller resume a maneuver.'))
-
     def _bind_design_io(self) -> None:
         """
         Build the messages of the design in force (serialized once, ptstab_ros.protocol).
@@ -417,39 +353,32 @@ class ControllerNode(LifecycleNode):
         self._status = self._status_out.values
 
     def _design_values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Return the design parameters that are set (core.params: defaults, or required)."""
         values = {}
         for name in DESIGN_PARAMETERS:
             try:
-                values[name] = _parameter_value(self.get_parameter(name))
+                values[name] = parameter_value(self.get_parameter(name))
             except ParameterUninitializedException:
-                values[name] = DESIGN_PARAMETERS[name][1]
+                pass
         values.update(changes or {})
         return values
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate without changing anything; a design change builds the candidate Design."""
         self._candidate = None
-        changes = {}
         try:
-            for p in params:
-                if p.name == 'eta':
-                    check_eta(p.value)
-                    if self.configured() and not any(q.name in DESIGN_CHANGE_PARAMETERS
-                                                     for q in params):
-                        self.core.active.check_eta(float(p.value))
-                elif p.name == 'stale_timeout':
-                    check_stale_timeout(p.value)
-                elif p.name == 'maneuver_start':
-                    check_maneuver_start(p.value)
-                if p.name in DESIGN_CHANGE_PARAMETERS:
-                    changes[p.name] = _parameter_value(p)
+            checked = check_changes(params, PARAMETERS)
+            changes = {name: value for name, value in checked.items()
+                       if name in DESIGN_CHANGE_PARAMETERS}
+            if 'eta' in checked and self.configured() and not changes:
+                self.core.active.check_eta(checked['eta'])
             if changes and self.configured():
-                eta = {p.name: _parameter_value(p) for p in params if p.name == 'eta'}
+                eta = {name: value for name, value in checked.items() if name == 'eta'}
                 values = self._design_values({**self.core.pending_changes, **changes, **eta})
                 request = ', '.join(f'{k}={v}' for k, v in {**changes, **eta}.items())
                 # In the worker process; the states keep being answered meanwhile.
                 self._candidate = (changes, self._build(values, request))
-        except DesignError as exc:
+        except (DesignError, ParameterError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
@@ -614,7 +543,7 @@ class CommandLineParameterError(ValueError):
     """A `-p name:=value` whose type does not fit the declared parameter."""
 
 
-_CLI_TYPES = {'double': (float,), 'integer': (int,), 'string': (str,), 'double_array': (list,)}
+_CLI_TYPES = {'bool': bool, 'int': int, 'double': float, 'string': str}
 
 
 def _check_command_line_types(args: Iterable[str] | None) -> None:
@@ -626,25 +555,24 @@ def _check_command_line_types(args: Iterable[str] | None) -> None:
     """
     import yaml
     argv = list(sys.argv if args is None else args)
-    kinds = {name: kind for name, (kind, _, _) in DESIGN_PARAMETERS.items()}
-    kinds.update(stale_timeout='double', maneuver_start='double')
     for flag, item in zip(argv, argv[1:]):
         if flag not in ('-p', '--param') or ':=' not in item:
             continue
         name, text = item.split(':=', 1)
-        if name not in kinds:
+        param = PARAMETERS.get(name)
+        if param is None:
             continue
         try:
             value = yaml.safe_load(text)
         except yaml.YAMLError:
             value = text
-        expected = _CLI_TYPES[kinds[name]]
-        if isinstance(value, bool) or not isinstance(value, expected):
+        expected = list if param.is_array else _CLI_TYPES[param.kind]
+        if isinstance(value, bool) != (expected is bool) or not isinstance(value, expected):
             found = {bool: 'BOOL', int: 'INTEGER', float: 'DOUBLE', str: 'STRING',
                      list: 'ARRAY'}.get(type(value), type(value).__name__)
             raise CommandLineParameterError(
                 f"Trying to set parameter '{name}' to '{text}' of type '{found}', expecting"
-                f" type '{kinds[name].upper()}'{_double_hint(kinds[name], value, text)}")
+                f" type '{ros_type_name(param)}'{_double_hint(param.kind, value, text)}")
 
 
 def _double_hint(kind: str, value: Any, text: str) -> str:
@@ -681,7 +609,7 @@ def main(args: Iterable[str] | None = None) -> int:
         except DesignError as exc:
             print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
             return 2
-        except (ParameterException, CommandLineParameterError) as exc:
+        except (ParameterException, ParameterError, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
             return 2
         if node.autostart:

@@ -14,18 +14,20 @@ from typing import Any
 from ptstab_ros import protocol, spinning
 from ptstab_ros.graph import graph_publishers
 from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
+from ptstab_ros.node_parameters import declare, read
 from ptstab_ros.one_writer import OneWriter
+from ptstab_ros.param_schema import ParameterError, schema
 from ptstab_ros.protocol import (decode_string, DESIGN, DesignRecord, DesignRecordError, INPUT,
                                  STATE, TOPIC_TYPES)
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.task import Future
 
-__all__ = ['DEFAULT_TOPICS', 'RecorderNode', 'main']
+__all__ = ['PARAMETERS', 'RecorderNode', 'main']
 
-DEFAULT_TOPICS = list(TOPIC_TYPES)
+PARAMETERS = schema().node('recorder')
 _PLANT_GONE_S = 1.0
 _GRAPH_PERIOD_S = 0.1   # rosbag2's default topic polling interval
 # The topics a node obeys (the controller `state`, the plant `input`): recorded from one
@@ -80,25 +82,18 @@ class RecorderNode(Node):
     """
     Subscribe raw to the run's topics and write every message to an MCAP file.
 
-    Parameters (all read only, set at start)
-    ----------------------------------------
-    output : str
-        File path (default ``run.mcap``); its parent directory is created.
-    topics : string array
-        Topics to record, relative to the node namespace unless absolute.
-    flush_period : double
-        Seconds between flushes; bounds what a SIGKILL loses.
-    stop_on_plant_exit : bool
-        Finish and exit once ``state`` had a publisher and has had none for 1 s.
-    allow_multiple_publishers : bool
-        false (default): ``state`` and ``input`` are recorded from one publisher each (the
-        first heard), as the controller and the plant obey one; the others' messages are
-        counted, not recorded. true: every message.
+    Parameters (all read only, set at start): the ``recorder`` section of the schema
+    (ptstab_ros/parameters.yaml): ``output``, ``topics``, ``flush_period``,
+    ``stop_on_plant_exit``, ``allow_multiple_publishers`` (false: ``state`` and ``input``
+    are recorded from one publisher each, the first heard, as the controller and the plant
+    obey one; the others' messages are counted, not recorded).
 
     Raises
     ------
     RecorderError
         The output cannot be created or written at start-up.
+    ParameterError
+        A parameter the schema refuses.
 
     Notes
     -----
@@ -110,27 +105,11 @@ class RecorderNode(Node):
 
     def __init__(self, node_name: str = 'recorder', **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        self.declare_parameter('output', 'run.mcap', ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description='MCAP output file; the parent directory is created'))
-        self.declare_parameter('topics', DEFAULT_TOPICS, ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description='topics to record (relative names resolve in the node namespace); '
-                        'types of the run topics are fixed, others come from the graph'))
-        self.declare_parameter('flush_period', 0.5, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            description='seconds between flushes to the OS; a SIGKILL loses about this much',
-            floating_point_range=[_float_range(0.01, 10.0)]))
-        self.declare_parameter('stop_on_plant_exit', True, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description="finish and exit 0 when 'state' had a publisher and has none for 1 s"))
-        self.output = Path(self.get_parameter('output').value).expanduser()
-        self.declare_parameter('allow_multiple_publishers', False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description="false: record 'state' and 'input' from one publisher each (the "
-                        'first heard), as the nodes obey one; true: from every publisher'))
-        self.stop_on_plant_exit = bool(self.get_parameter('stop_on_plant_exit').value)
-        allow = bool(self.get_parameter('allow_multiple_publishers').value)
+        declare(self, PARAMETERS)
+        params = read(self, PARAMETERS)
+        self.output = Path(params['output']).expanduser()
+        self.stop_on_plant_exit = params['stop_on_plant_exit']
+        allow = params['allow_multiple_publishers']
         self._writers = {self.resolve_topic_name(name): OneWriter(name, allow, _FOLLOW_SILENCE_S)
                          for name in ONE_WRITER_TOPICS}
         self.finished = Future()
@@ -143,7 +122,7 @@ class RecorderNode(Node):
 
         self._writer = _open_writer(self.output)
 
-        for name in self.get_parameter('topics').value:
+        for name in params['topics']:
             resolved = self.resolve_topic_name(name)
             type_name = TOPIC_TYPES.get(name) or _fixed_type_for(resolved, self)
             if type_name:
@@ -154,7 +133,7 @@ class RecorderNode(Node):
         self._state_topic = self.resolve_topic_name('state')
         self._plant_seen = False
         self._plant_last_seen = 0.0
-        self.create_timer(float(self.get_parameter('flush_period').value), self._flush)
+        self.create_timer(params['flush_period'], self._flush)
         self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
         spinning.drop_parameter_events_handlers(self)  # fewer entities per executor wake-up
         self.get_logger().info(
@@ -310,12 +289,6 @@ class RecorderNode(Node):
               file=sys.stderr, flush=True)
 
 
-def _float_range(lo: float, hi: float) -> Any:
-    from rcl_interfaces.msg import FloatingPointRange
-
-    return FloatingPointRange(from_value=lo, to_value=hi, step=0.0)
-
-
 def _fixed_type_for(resolved: str, node: Node) -> str | None:
     """Type of a run topic given by its resolved name (e.g. ``/ns/state`` for ``state``)."""
     for name, type_name in TOPIC_TYPES.items():
@@ -354,6 +327,10 @@ def main(args: list[str] | None = None) -> int:
         spinning.spin(node, node.finished.done)
     except RecorderError as exc:
         print(f'recorder: {exc}', file=sys.stderr, flush=True)
+        return 2
+    except (ParameterError, ParameterException) as exc:
+        print(f"recorder: invalid parameter: {' '.join(str(exc).split())}", file=sys.stderr,
+              flush=True)
         return 2
     finally:
         if node is not None:

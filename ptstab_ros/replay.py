@@ -13,8 +13,9 @@ import warnings
 
 import numpy as np
 
-from .core.params import DESIGN_PARAMETERS, params_from_spec, parse_value
+from .core.params import params_from_spec, parse_value
 from .mcap_reader import TruncatedRunWarning
+from .param_schema import schema
 from .processes import allocate_domain, executable_command, node_env, stop
 from .protocol import CLOCK, INPUT, NS_PER_S, split_ns, stamp_ns, STATE, state_names
 from .run_loader import load_run, LoadedRun, RunRecord
@@ -30,6 +31,7 @@ REPLAY_DOMAIN_IDS = range(160, 231)
 STEP_TIMEOUT = 10.0        # s of wall time for one input before the replay gives up
 PROGRESS_PERIOD = 2.0      # s of wall time between progress lines
 STOP_TIMEOUT = 10.0
+CONTROLLER_PARAMETERS = schema().node('controller')
 
 
 def _overrides(params: Sequence[str]) -> dict[str, Any]:
@@ -75,12 +77,8 @@ def _typed(overrides: Mapping[str, Any]) -> dict[str, Any]:
     p = {}
     for name, value in overrides.items():
         # '--param eta=2' parses as an int; rcl refuses an integer for a double parameter.
-        kind = DESIGN_PARAMETERS.get(name, ('',))[0]
-        if kind == 'double' and isinstance(value, int) and not isinstance(value, bool):
-            value = float(value)
-        elif kind == 'double_array' and isinstance(value, list):
-            value = [float(v) for v in value]
-        p[name] = value
+        param = CONTROLLER_PARAMETERS.get(name)
+        p[name] = value if param is None else param.coerce(value)
     return p
 
 

@@ -112,7 +112,7 @@ def test_impossible_request_exit_2_names_what_would_work():
     'args,message',
     [
         (['design', '--param', 'T=10'], 'T = 10 is below the certified bound'),
-        (['design', '--D', '-1'], 'D (radius of the initial ball) must be a finite number > 0'),
+        (['design', '--D', '-1'], 'D must be > 0, got -1.0'),
         (
             ['design', '--param', 'A=[0,0,0,0]', '--param', 'n=2', '--param', 'B=[1,1]'],
             'not controllable',
@@ -121,7 +121,10 @@ def test_impossible_request_exit_2_names_what_would_work():
         (['design', '--params-file', '/nonexistent/file.yaml'], 'cannot read parameter file'),
         (['simulate', '--x0', '1,2'], 'x0 must have n = 4 entries, got 2'),
         (['design', '--eta', '-2'], 'eta must be >= 0'),
-        (['design', '--epsilon', '2'], 'epsilon must satisfy 0 < epsilon < 1'),
+        (['design', '--epsilon', '2'], 'epsilon must be < 1, got 2.0'),
+        (['design', '--param', 'margin=-1'], '--param margin=-1: margin must be >= 0, got -1.0'),
+        (['simulate', '--param', 'x0=[1, .nan]'], 'x0 has a non-finite entry nan (index 1)'),
+        (['design', '--param', 'gamma=1'], "--param gamma=1: no parameter 'gamma'"),
         (['design', '--sample-time', '-1'], 'sample_time must be >= 0'),
     ],
 )

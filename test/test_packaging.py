@@ -47,8 +47,10 @@ def test_colcon_installs_ament_layout(colcon_install):
     for exe in EXECUTABLES:
         assert os.access(prefix / 'lib' / PACKAGE / exe, os.X_OK), exe
     site = prefix / 'lib' / f'python{sys.version_info.major}.{sys.version_info.minor}'
+    # the nodes' parameter schema is package data, read through importlib.resources
     for module in ['plant_sim/integrator.py', 'plant_sim/plant_node.py',
-                   'ptstab_ros/__init__.py', 'ptstab_ros/core/__init__.py']:
+                   'ptstab_ros/__init__.py', 'ptstab_ros/core/__init__.py',
+                   'ptstab_ros/parameters.yaml']:
         assert (site / 'site-packages' / module).is_file(), module
     assert not list(site.glob('site-packages/test*')), 'tests must not be installed'
 
@@ -71,10 +73,14 @@ def test_colcon_installed_plant_runs_through_ament_index(colcon_install, domain_
                               '-p', 'stop_time:=0.1'], env)
     assert good.returncode == 0, good
     assert 'plant summary: steps=10' in good.stderr
-    # The sourced environment imports the installed copy, not the working tree.
-    where = subprocess.run([sys.executable, '-c', 'import plant_sim; print(plant_sim.__file__)'],
-                           env=env, cwd=tmp_path, capture_output=True, text=True, check=True)
-    assert where.stdout.startswith(str(prefix)), where.stdout
+    # The sourced environment imports the installed copy, not the working tree, and the
+    # installed schema.
+    where = subprocess.run(
+        [sys.executable, '-c', 'import plant_sim; print(plant_sim.__file__); '
+         'from importlib import resources; '
+         "print(resources.files('ptstab_ros').joinpath('parameters.yaml'))"],
+        env=env, cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert all(line.startswith(str(prefix)) for line in where.stdout.splitlines()), where.stdout
 
 
 def test_venv_install_is_an_ament_prefix():

@@ -5,6 +5,7 @@ import math
 
 from ptstab_ros.core.design import DesignSpec, SCHEDULES
 from ptstab_ros.core.law_designs import LAWS
+from ptstab_ros.core.params import DESIGN_PARAMETERS
 from ptstab_ros.param_schema import (
     NODES,
     Parameter,
@@ -154,6 +155,21 @@ def test_a_block_merged_into_two_nodes_is_one_entry():
     assert 'k' not in source.node('recorder')
 
 
+def test_plant_and_controller_read_the_one_plant_model_entry():
+    plant, controller = schema().node('plant'), schema().node('controller')
+    shared = schema().block('plant_model')
+    assert set(shared) == {'A', 'B', 'n', 'u_max'}
+    for name, param in shared.items():
+        assert plant[name] is param and controller[name] is param, name
+        assert DESIGN_PARAMETERS[name] is param
+    # the node modules declare these very sections
+    from plant_sim.plant_node import PARAMETERS as PLANT
+    from ptstab_ros.controller_node import PARAMETERS as CONTROLLER
+    assert PLANT is plant and CONTROLLER is controller
+    from ptstab_ros.node_parameters import descriptor
+    assert descriptor(plant['u_max']) == descriptor(controller['u_max'])
+
+
 def test_the_schema_file_is_package_data():
     text = resources.files('ptstab_ros').joinpath('parameters.yaml').read_text()
     assert parse(yaml.safe_load(text)).nodes.keys() == schema().nodes.keys()
@@ -176,7 +192,36 @@ def test_the_schema_agrees_with_the_code_it_describes():
     assert design['omega'].default == 'ball'
 
 
+def test_descriptors_show_ranges_read_only_and_constraints():
+    from ptstab_ros.node_parameters import descriptor
+    from rcl_interfaces.msg import ParameterType
+    controller, plant = schema().node('controller'), schema().node('plant')
+    d = descriptor(controller['D'])
+    assert (d.type, d.read_only) == (ParameterType.PARAMETER_DOUBLE, False)
+    assert [(r.from_value, r.to_value) for r in d.floating_point_range] == [(0.0, math.inf)]
+    assert d.additional_constraints == '> 0' and d.description == controller['D'].description
+    n = descriptor(plant['n'])
+    assert n.read_only and [(r.from_value, r.to_value, r.step) for r in n.integer_range] \
+        == [(0, 10000, 1)]
+    mode = descriptor(plant['mode'])
+    assert not mode.floating_point_range and not mode.integer_range
+    assert mode.additional_constraints == 'one of: lockstep, realtime'
+    assert descriptor(controller['A']).type == ParameterType.PARAMETER_DOUBLE_ARRAY
+
+
 def test_validator_objects_state_what_they_expect():
     assert Validator('bounds<>', (1e-9, 3600.0)).expects() == 'within [1e-09, 3600]'
     assert Validator('gt<>', (0.0,)).bounds() == (0.0, math.inf)
     assert Validator('one_of<>', (['x'],)).bounds() is None
+
+
+def test_cli_param_is_checked_by_the_schema(capsys):
+    from ptstab_ros import cli
+    assert cli.main(['design', '--param', 'u_max=0', '--quiet']) == 2
+    assert capsys.readouterr().err.strip() == \
+        'ptstab design: error: --param u_max=0: u_max must be > 0, got 0.0'
+    assert cli.main(['design', '--param', 'Eta=2', '--quiet']) == 2
+    err = capsys.readouterr().err
+    assert "--param Eta=2: no parameter 'Eta'; the parameters are: A, " in err
+    assert cli.main(['design', '--param', 'mode=fast', '--quiet']) == 2
+    assert "unknown mode 'fast'; expected one of: lockstep, realtime" in capsys.readouterr().err

@@ -38,7 +38,7 @@ def test_node_section_overrides_wildcard(tmp_path):
     ({'A': [0, 1, 0]}, 'A must have n\\*n = 16 entries for n = 4, got 3'),
     ({'B': [1, 0, 0]}, 'B must have n\\*m entries'),
     ({'omega': 'sphere'}, "unknown omega 'sphere'"),
-    ({'T': -1.0}, 'T must be > 0'),
+    ({'T': -1.0}, 'T must be >= 0, got -1.0'),
     ({'u_max': 'big'}, 'u_max must be a number'),
     ({'gamma0': float('nan')}, 'gamma0 must be finite'),
     ({'omega': 'ellipsoid', 'omega_Q': [1, 0, 0, 1]}, 'omega_Q must be a 4x4 matrix'),

@@ -209,9 +209,10 @@ def test_lockstep_drops_inputs_with_other_stamps(ros, node_env):
 
 
 @pytest.mark.parametrize('override, message', [
-    ('u_max:=-1.0', 'u_max: must be a finite number > 0'),
+    ('u_max:=-1.0', r'u_max must be > 0, got -1\.0'),
     ('x0:=[1.0, 2.0]', 'x0: expected 4 values'),
-    ('mode:=fast', 'mode: must be one of lockstep, realtime'),
+    ('mode:=fast', "unknown mode 'fast'; expected one of: lockstep, realtime"),
+    ('stop_time:=.inf', 'stop_time must be finite, got inf'),
     ('A:=[0, 1, 0, 0]', "'A'.*expecting type 'DOUBLE_ARRAY'"),
     ('B:=[1.0, 0.0, 0.0]', r'B: expected n\*m values'),
 ])
@@ -308,7 +309,7 @@ def test_runtime_parameters_are_validated_and_reset_applies_x0(ros, node_env):
         assert [r.successful for r in refused.results] == [False] * 4, reasons
         assert 'x0: expected 4 values' in reasons[0]
         assert 'B: expected 4 values' in reasons[1]
-        assert 'u_max: must be a finite number > 0' in reasons[2]
+        assert 'u_max must be > 0, got 0.0' in reasons[2]
         assert 'read-only' in reasons[3]
 
         accepted = call(set_params, SetParameters.Request(

@@ -1,18 +1,21 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-The parameter tables of docs/parameters.md against what the running nodes declare (over DDS).
+The running nodes declare what the parameter schema says (over DDS).
 
-`python test/test_readme.py` prints the tables from the live nodes (to paste into the page).
+Names, types, descriptions, read-only flags, ranges, constraints and defaults, as
+``ros2 param list/describe/get`` see them, against ptstab_ros/parameters.yaml. The tables of
+docs/parameters.md are generated from the same schema (test/test_docs_parameters.py).
 """
 from __future__ import annotations
 
 import contextlib
 import os
 from pathlib import Path
-import re
 import sys
 import tempfile
 
+from ptstab_ros.node_parameters import descriptor
+from ptstab_ros.param_schema import NODES, schema
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -21,15 +24,12 @@ import rosproc  # noqa: E402
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
 
-PAGE = rosproc.REPO / 'docs' / 'parameters.md'
-# Declared by rclpy itself on every node; the page says so in one sentence.
+# Declared by rclpy itself on every node.
 STANDARD = {'use_sim_time', 'start_type_description_service'}
-A = '[0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, -2.0]'
-B = '[0.0, 0.0, 0.0, 1.0]'
-# A and B have no default: start the nodes with the paper example's and show them as required.
-REQUIRED = {'A', 'B'}
-TYPES = {1: 'bool', 2: 'integer', 3: 'double', 4: 'string', 6: 'bool[]', 7: 'integer[]',
-         8: 'double[]', 9: 'string[]'}
+A = [0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, -2.0, -2.0]
+B = [0.0, 0.0, 0.0, 1.0]
+# A and B are required: the nodes start with the paper example's.
+GIVEN = {'A': A, 'B': B}
 
 
 def node_args(node: str) -> list[str]:
@@ -48,27 +48,6 @@ def _value(pv):
     return value
 
 
-def _when(node: str, name: str, read_only: bool) -> str:
-    if read_only:
-        return 'start-up (read-only)'
-    if node == 'controller':
-        from ptstab_ros.controller_node import LIVE_PARAMETERS
-        return 'live' if name in LIVE_PARAMETERS else 'next ~/start'
-    if node == 'plant' and name == 'x0':
-        return 'next ~/reset'
-    return 'live'
-
-
-def _range(desc) -> str:
-    if desc.floating_point_range:
-        r = desc.floating_point_range[0]
-        return f'[{r.from_value:g}, {r.to_value:g}]'
-    if desc.integer_range:
-        r = desc.integer_range[0]
-        return f'[{r.from_value}, {r.to_value}]'
-    return ''
-
-
 @contextlib.contextmanager
 def _in_directory(path: str):
     old = os.getcwd()
@@ -79,8 +58,8 @@ def _in_directory(path: str):
         os.chdir(old)
 
 
-def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
-    """(name, type, default, range, when, description) as the live node declares them."""
+def declared(node: str) -> tuple[list[str], list, list]:
+    """Return the live node's parameter (names, descriptors, values), rclpy's own left out."""
     from rcl_interfaces.srv import DescribeParameters, GetParameters, ListParameters
     domain = rosproc.allocate_domain_id()
     try:
@@ -115,44 +94,25 @@ def declared(node: str) -> list[tuple[str, str, str, str, str, str]]:
             ]
     finally:
         rosproc.release_domain_id(domain)
-    rows = []
+    return names, descs, values
+
+
+@pytest.mark.parametrize('node', NODES)
+def test_the_node_declares_its_schema_section(node):
+    params = schema().node(node)
+    names, descs, values = declared(node)
+    assert names == sorted(params)
     for name, desc, value in zip(names, descs, values):
-        default = ('required' if name in REQUIRED else 'unset' if not value
-                   else repr(_value(value[0])))
-        rows.append((name, TYPES.get(desc.type, str(desc.type)), default, _range(desc),
-                     _when(node, name, desc.read_only), ' '.join(desc.description.split())))
-    return rows
-
-
-def table(node: str, rows) -> str:
-    out = [
-        f'### {node}',
-        '',
-        '| parameter | type | default | range | takes effect | description |',
-        '|---|---|---|---|---|---|',
-    ]
-    out += ['| ' + ' | '.join(c.replace('|', '\\|') for c in row) + ' |' for row in rows]
-    return '\n'.join(out)
-
-
-def page_rows(node: str) -> list[tuple[str, ...]]:
-    text = PAGE.read_text()
-    match = re.search(rf'^### {node}\n\n(.*?)(?:\n\n|\Z)', text, re.S | re.M)
-    assert match, f"docs/parameters.md has no '### {node}' parameter table"
-    lines = match.group(1).splitlines()[2:]
-    return [tuple(c.strip().replace('\\|', '|') for c in re.split(r'(?<!\\)\|', line)[1:-1])
-            for line in lines]
-
-
-@pytest.mark.parametrize('node', ['controller', 'plant', 'recorder'])
-def test_parameter_table_matches_the_node(node):
-    live = [tuple(c.replace('\\|', '|') for c in row) for row in declared(node)]
-    assert page_rows(node) == live, (
-        'docs/parameters.md is out of date; regenerate with python test/test_readme.py'
-    )
-
-
-if __name__ == '__main__':
-    for n in ('controller', 'plant', 'recorder'):
-        print(table(n, declared(n)))
-        print()
+        param, want = params[name], descriptor(params[name])
+        assert (desc.type, desc.description, desc.read_only, desc.additional_constraints) == \
+            (want.type, want.description, want.read_only, want.additional_constraints), name
+        assert [(r.from_value, r.to_value) for r in desc.floating_point_range] == \
+            [(r.from_value, r.to_value) for r in want.floating_point_range], name
+        assert [(r.from_value, r.to_value, r.step) for r in desc.integer_range] == \
+            [(r.from_value, r.to_value, r.step) for r in want.integer_range], name
+        if name in GIVEN:
+            assert _value(value[0]) == GIVEN[name], name
+        elif param.is_array and not param.default:
+            assert not value or value[0].type == 0, (name, value)   # declared without a value
+        else:
+            assert _value(value[0]) == param.default, name

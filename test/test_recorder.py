@@ -252,6 +252,18 @@ def test_unwritable_output_exits_2(run, tmp_path, where):
     assert lines == [f'recorder: {expected}']
 
 
+@pytest.mark.parametrize('param, expected', [
+    ('flush_period:=100.0', 'flush_period must be within [0.01, 10], got 100.0'),
+    ('stop_on_plant_exit:=maybe', "Trying to set parameter 'stop_on_plant_exit' to 'maybe'"),
+])
+def test_bad_parameter_exits_2_with_one_line(run, param, expected):
+    rec, _ = run(param, publisher=False)
+    assert rec.wait(20.0) == 2
+    lines = [line for line in rec.stderr().splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f'recorder: invalid parameter: {expected}'), \
+        lines
+
+
 def test_write_error_during_run_is_reported_once(run):
     """Let a file size limit (RLIMIT_FSIZE, EFBIG) stand in for a disk filling up mid-run."""
     rec, pub = run('stop_on_plant_exit:=false', max_file_size=40_000)

@@ -226,8 +226,9 @@ BAD_DESIGNS: dict[str, tuple[list[str], tuple[str, Any] | None, str]] = {
     'B_inf': (['B:=[0.0, 0.0, 0.0, .inf]'], ('B', [0.0, 0.0, 0.0, _INF]),
               r'B has a non-finite entry inf'),
     'D_nan': (['D:=.nan'], ('D', _NAN), r'\bD\b.*nan'),
-    'D_zero': (['D:=0.0'], ('D', 0.0), r'D \(radius of the initial ball\) must be .*> 0'),
-    'D_negative': (['D:=-1.0'], ('D', -1.0), r'\bD out of range'),
+    'D_zero': (['D:=0.0'], ('D', 0.0), r'\bD must be > 0, got 0\.0'),
+    # At run time rclpy's range check answers first, in its own words.
+    'D_negative': (['D:=-1.0'], ('D', -1.0), r'\bD must be > 0, got -1\.0|\bD out of range'),
     'gamma0_not_admissible': (['gamma0:=0.5'], ('gamma0', 0.5),
                               r'gamma0 = 0.5 is not admissible.*largest admissible gamma0 is '
                               r'0\.08569'),
@@ -255,7 +256,7 @@ BAD_DESIGNS: dict[str, tuple[list[str], tuple[str, Any] | None, str]] = {
                      r"'D' to '2' of type 'INTEGER', expecting type 'DOUBLE': write 2\.0 for "
                      r'a double'),
     'stale_timeout_zero': (['stale_timeout:=0.0'], ('stale_timeout', 0.0),
-                           r'stale_timeout must be a finite number > 0'),
+                           r'stale_timeout must be > 0, got 0\.0'),
     'maneuver_start_negative': (['maneuver_start:=-5.0'], ('maneuver_start', -5.0),
                                 r'maneuver_start must be -1'),
     'n_read_only': ([], ('n', 2), r'read-only parameter: n\b'),
