@@ -339,7 +339,8 @@ class PlantNode(Node):
             return
         shown = matchable_subscriptions(self, self._state_pub.topic_name, PUB_QOS)
         if self._gate.ready(self._state_pub.get_subscription_count(), shown,
-                            self._input_sub.get_publisher_count()):
+                            self._input_sub.get_publisher_count(),
+                            len(self.get_node_names_and_namespaces())):
             self._started = True
             self._set_stamp()
             self._publish_state()

@@ -131,6 +131,7 @@ class RecorderNode(Node):
                 self._pending[resolved] = name
 
         self._state_topic = self.resolve_topic_name('state')
+        self._input_topic = self.resolve_topic_name('input')
         self._plant_seen = False
         self._plant_last_seen = 0.0
         self.create_timer(params['flush_period'], self._flush)
@@ -201,9 +202,11 @@ class RecorderNode(Node):
             if not self._writer.has_channel(topic):
                 self._register(topic, type_name)
             self._writer.write(topic, data, now, now)
-            if topic == self._state_topic and not self._plant_seen:
+            if not self._plant_seen and topic in (self._state_topic, self._input_topic):
                 # A plant whose whole run fell between two graph checks (a short lockstep run
-                # on a slow host) was there all the same: its end finishes the recording.
+                # on a slow host) was there all the same, even if only the controller's inputs
+                # reached the file (its states went out before this reader was matched): its
+                # end finishes the recording.
                 self._plant_seen, self._plant_last_seen = True, time.monotonic()
             if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit('/', 1)[-1] == DESIGN:
                 self._record_design(data, now)

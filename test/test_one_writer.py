@@ -166,6 +166,19 @@ def test_start_gate_restarts_the_settle_time_when_a_subscription_appears():
     assert g.ready(2, 2, 1)
 
 
+def test_start_gate_restarts_the_settle_time_when_a_node_is_discovered():
+    # A new plant discovers the running participants one by one: a recorder discovered after
+    # the controller was matched (its subscription not in the graph yet) restarts the wait.
+    g, clock = gate()
+    assert not g.ready(1, 1, 1, nodes=2)
+    clock.now = 0.4
+    assert not g.ready(1, 1, 1, nodes=3)     # the recorder's node, its reader not yet
+    clock.now = 0.85
+    assert not g.ready(1, 1, 1, nodes=3)
+    clock.now = 0.9
+    assert g.ready(1, 1, 1, nodes=3)
+
+
 def test_start_gate_needs_the_controller_and_min_subscribers():
     g, clock = gate(min_subscribers=2, settle_s=0.0)
     assert not g.ready(2, 2, 0) and 'input' in g.waiting_for()
