@@ -23,7 +23,7 @@ __all__ = [
     'VERIFY_DIGITS', 'MAX_SOLUTION_ERROR', 'ROUNDING_C', 'VERIFY_REFINE_STEPS', 'REFINED',
     'PI_PIECE_WIDTH', 'PI_TABLE_DEGREE', 'PI_TABLE_TOL', 'PI_TABLE_MAX_SEGMENTS',
     'PI_TABLE_NOISE_FLOOR', 'EXACT_STAIRCASE_MIN_GROWTH', 'EXACT_STAIRCASE_GUARD_DIGITS',
-    'EXACT_STAIRCASE_DIGITS_STEP', 'EXACT_STAIRCASE_CACHE',
+    'EXACT_STAIRCASE_DIGITS_STEP',
     'MAX_SEQUENCE_BYTES', 'GAMMA_C_MAX', 'ETA_SEARCH_MAX', 'MAX_VERTICES', 'ETA_RTOL',
     'PROFILE_STEPS', 'PROFILE_SAFETY',
     'PIECES_TO_TC', 'PIECES_AFTER_TC', 'NORM_ATOL', 'INPUT_NOISE_C', 'SAMPLE_BLOCK',
@@ -264,8 +264,6 @@ EXACT_STAIRCASE_GUARD_DIGITS = 10
 # Its working digits are rounded up to a multiple of this, so that the gammas of one
 # certificate share a cached reduction instead of one per gamma.
 EXACT_STAIRCASE_DIGITS_STEP = 20
-# The cache of exact staircases (one per NestedPLE) is emptied when it holds more than this.
-EXACT_STAIRCASE_CACHE = 8
 
 # --- the certificate (certificate.py) -------------------------------------------------------
 # Memory the per-sample matrices of a sampled certificate may take (at most half of RAM).

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 
 from .chebyshev import PiecewiseChebyshev
-from .constants import (EXACT_STAIRCASE_CACHE, EXACT_STAIRCASE_DIGITS_STEP,
+from .constants import (EXACT_STAIRCASE_DIGITS_STEP,
                         EXACT_STAIRCASE_GUARD_DIGITS, EXACT_STAIRCASE_MIN_GROWTH,
                         MAX_SOLUTION_ERROR, NOISE_FLOOR_C, PI_PIECE_WIDTH, PI_TABLE_DEGREE,
                         PI_TABLE_MAX_SEGMENTS, PI_TABLE_NOISE_FLOOR, PI_TABLE_TOL, REFINED,
@@ -250,9 +250,6 @@ class _ExactStaircase:
     B: mp.matrix
 
 
-_EXACT: dict[int, tuple[NestedPLE, _ExactStaircase]] = {}
-
-
 def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactStaircase | None:
     """
     Return the staircase frame made exact at the digits gamma needs, or None.
@@ -277,9 +274,10 @@ def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactSta
     digits = int(VERIFY_DIGITS + grow + math.log10(max(cond_m, 1.0))
                  + EXACT_STAIRCASE_GUARD_DIGITS)
     digits = EXACT_STAIRCASE_DIGITS_STEP * math.ceil(digits / EXACT_STAIRCASE_DIGITS_STEP)
-    hit = _EXACT.get(id(ple))
-    if hit is not None and hit[0] is ple and hit[1].digits >= digits:
-        return hit[1]
+    key = f'exact_staircase/{frame.key}'   # cached on the pair, like its pi_table
+    hit = ple.shared_tables.get(key)
+    if hit is not None and hit.digits >= digits:
+        return hit
     blocks = [int(np.sum(frame.levels == k)) for k in range(nb)]
     with mp.workdps(digits):
         M = _mp(frame.M)
@@ -288,9 +286,7 @@ def _exact_staircase(ple: NestedPLE, frame: FrameMap, gamma: float) -> _ExactSta
         Bw = M * _mp(ple.system.B)
         Q, H, Bw = _mp_staircase(H, Bw, blocks)
         out = _ExactStaircase(digits, Q, Q.T * M, Mi * Q, H, Bw)
-    if len(_EXACT) > EXACT_STAIRCASE_CACHE:
-        _EXACT.clear()
-    _EXACT[id(ple)] = (ple, out)
+    ple.shared_tables[key] = out
     return out
 
 
@@ -355,10 +351,8 @@ def _start(At: NDArray, Bt: NDArray, X: NDArray | None, Pi: NDArray | None
     """
     Return (X~, Pi) to start the Newton steps from.
 
-    The double solution of (At, Bt), or the given pair.
-
-    The given pair (the frame's own solution) is kept when its residual in eq. ARE is not
-    larger.
+    The double solution of (At, Bt); or the given pair (the frame's own solution) when its
+    residual in eqs. ple0 and ARE is not larger.
     """
     Xf, Pf = solve_unit_pair(At, Bt)
     if X is None or Pi is None:
