@@ -65,7 +65,7 @@ import numbers
 from typing import Any, Callable, Mapping
 
 __all__ = ['NODES', 'TYPES', 'VALIDATORS', 'Parameter', 'ParameterError', 'Schema',
-           'SchemaError', 'Validator', 'load', 'parse', 'schema']
+           'SchemaError', 'Validator', 'load', 'parse', 'read_yaml', 'schema']
 
 NODES = ('controller', 'plant', 'recorder')
 TYPES = ('bool', 'int', 'double', 'string', 'bool_array', 'int_array', 'double_array',
@@ -367,17 +367,26 @@ def parse(data: Any, source: str = SCHEMA_FILE) -> Schema:
     return Schema(nodes, blocks)
 
 
-def load(path: str) -> Schema:
-    """Return the Schema in the YAML file `path`."""
+def read_yaml(path: str, error: type[Exception], what: str = '') -> Any:
+    """
+    Return the YAML document in the file `path`.
+
+    `error` (with ``what`` before the path in its message) when the file cannot be read or
+    is not valid YAML.
+    """
     import yaml
     try:
         with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
+            return yaml.safe_load(fh)
     except OSError as exc:
-        raise SchemaError(f'cannot read {path}: {exc.strerror}') from exc
+        raise error(f'cannot read {what}{path}: {exc.strerror}') from exc
     except yaml.YAMLError as exc:
-        raise SchemaError(f'{path} is not valid YAML: {exc}') from exc
-    return parse(data, path)
+        raise error(f'{what}{path} is not valid YAML: {exc}') from exc
+
+
+def load(path: str) -> Schema:
+    """Return the Schema in the YAML file `path`."""
+    return parse(read_yaml(path, SchemaError), path)
 
 
 @functools.cache

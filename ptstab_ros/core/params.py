@@ -10,7 +10,7 @@ import numpy as np
 from .design import DesignSpec
 from .initial_sets import Ball, Ellipsoid, Omega, PointSet
 from .system import as_matrix, DesignError
-from ..param_schema import Parameter, ParameterError, schema
+from ..param_schema import Parameter, ParameterError, read_yaml, schema
 
 __all__ = ['DESIGN_PARAMETERS', 'CERTIFICATE_PARAMETERS', 'load_params_file',
            'spec_from_params', 'certified_from_params', 'x0_from_params', 'parse_value',
@@ -44,14 +44,7 @@ def load_params_file(path: str, node: str = 'controller') -> dict:
     Sections '/**' (every node) and the node's own name (with or without a leading '/')
     are merged in that order, as rcl does for a node of that name.
     """
-    import yaml
-    try:
-        with open(path, encoding='utf-8') as fh:
-            data = yaml.safe_load(fh)
-    except OSError as exc:
-        raise DesignError(f'cannot read parameter file {path}: {exc.strerror}') from exc
-    except yaml.YAMLError as exc:
-        raise DesignError(f'parameter file {path} is not valid YAML: {exc}') from exc
+    data = read_yaml(path, DesignError, 'parameter file ')
     if not isinstance(data, dict):
         raise DesignError(f'parameter file {path} must map node names to ros__parameters')
     out: dict = {}
