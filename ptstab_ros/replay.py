@@ -29,6 +29,7 @@ IDENTICAL_TOL = 1e-12
 # files are the test helpers' (test/rosproc.py), so concurrent replays never share a domain.
 REPLAY_DOMAIN_IDS = range(160, 231)
 STEP_TIMEOUT = 10.0        # s of wall time for one input before the replay gives up
+RESEND_PERIOD = 0.5        # s of wall time before an unanswered state is published again
 PROGRESS_PERIOD = 2.0      # s of wall time between progress lines
 STOP_TIMEOUT = 10.0
 CONTROLLER_PARAMETERS = schema().node('controller')
@@ -145,7 +146,8 @@ class _Replayer:
         self.clock_pub = self.node.create_publisher(Clock, CLOCK, PEER_QOS)
         self.state_pub = self.node.create_publisher(JointState, STATE, PEER_QOS)
         self.inputs: dict[int, np.ndarray] = {}
-        self.node.create_subscription(JointState, INPUT, self._on_input, PEER_QOS)
+        self.input_sub = self.node.create_subscription(JointState, INPUT, self._on_input,
+                                                       PEER_QOS)
         self.Clock, self.JointState = Clock, JointState
         self.clients = {
             'set': self.node.create_client(SetParametersAtomically,
@@ -157,9 +159,11 @@ class _Replayer:
         self.inputs.setdefault(stamp_ns(msg.header.stamp), np.array(msg.effort, dtype=float))
 
     def matched(self) -> bool:
+        # Matched both ways: the graph knowing the controller's input writer is not enough,
+        # an input written before this reader matched it is lost (volatile durability).
         return (self.state_pub.get_subscription_count() > 0
                 and self.clock_pub.get_subscription_count() > 0
-                and self.node.count_publishers(INPUT) > 0
+                and self.input_sub.get_publisher_count() > 0
                 and all(client.service_is_ready() for client in self.clients.values()))
 
     def request(self, kind: str, params: Mapping[str, Any] | None, proc: subprocess.Popen
@@ -192,6 +196,24 @@ class _Replayer:
         msg.name = names
         msg.position = [float(v) for v in x]
         self.state_pub.publish(msg)
+
+    def exchange(self, stamp_ns: int, x: np.ndarray, names: list[str],
+                 proc: subprocess.Popen) -> bool:
+        """
+        Publish the state stamped `stamp_ns` until its input comes; False after STEP_TIMEOUT s.
+
+        Re-published every RESEND_PERIOD s, as the lockstep plant does: the controller answers
+        the same stamp and x again with the same input, so a sample lost in discovery's first
+        moments delays the step instead of ending the replay.
+        """
+        deadline = time.monotonic() + STEP_TIMEOUT
+        while True:
+            self.publish(stamp_ns, x, names)
+            wait = min(RESEND_PERIOD, deadline - time.monotonic())
+            if self.spin_until(lambda: stamp_ns in self.inputs, wait, proc):
+                return True
+            if time.monotonic() >= deadline or proc.poll() is not None:
+                return False
 
     def spin_until(self, predicate, timeout: float, proc: subprocess.Popen) -> bool:
         deadline = time.monotonic() + timeout
@@ -283,8 +305,7 @@ def replay(path: str | Path, overrides: Mapping[str, Any], timeout: float,
                 while changes and changes[0][0] <= stamp:
                     for kind, params in changes.pop(0)[1]:
                         replayer.request(kind, params, proc)
-                replayer.publish(stamp, x, names)
-                if not replayer.spin_until(lambda: stamp in replayer.inputs, STEP_TIMEOUT, proc):
+                if not replayer.exchange(stamp, x, names, proc):
                     raise ValueError(
                         f'no input for the state stamped {stamp / NS_PER_S:.9f} s '
                         f'({k + 1} of {len(run.state_ns)}) within {STEP_TIMEOUT:g} s'

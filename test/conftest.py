@@ -31,6 +31,21 @@ LINT_PATHS = [str(REPO / p)
 PAPER_EXAMPLE = REPO / 'config' / 'paper_example.yaml'
 
 
+@pytest.fixture(scope='module')
+def paper_params() -> dict:
+    """Return the paper example's parameters (config/paper_example.yaml)."""
+    from ptstab_ros.core.params import load_params_file
+    return load_params_file(str(PAPER_EXAMPLE))
+
+
+@pytest.fixture(scope='module')
+def paper_design(paper_params):
+    """Return the paper example's Design, built offline once per module."""
+    from ptstab_ros.core.design import Design
+    from ptstab_ros.core.params import spec_from_params
+    return Design(spec_from_params(paper_params))
+
+
 @pytest.fixture
 def domain_id() -> Iterator[int]:
     """Yield a ROS_DOMAIN_ID no other test (of this or a parallel run) is using."""

@@ -12,6 +12,8 @@ Closed-loop runs for the tests: the certified paper example offline (in-process)
 - :func:`record_paper_run` is the same loop over DDS: ``ptstab_ros.demo.run_demo`` (plant,
   controller and recorder processes, then ``ptstab check`` on the recording). test/conftest.py
   records it once per session (fixture ``paper_run``) for every test that reads it.
+- :func:`start_loop` and :func:`wait_for_recorder`: the two double integrators' lockstep run
+  (SCENARIO) with its recorder, for the live-change and loop-guard tests.
 """
 from __future__ import annotations
 
@@ -21,10 +23,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from rosproc import NodeProcess
 
 REPO = Path(__file__).resolve().parent.parent
 PAPER_EXAMPLE = REPO / 'config' / 'paper_example.yaml'
 NS = 1_000_000_000
+# The two double integrators' scenario (dt = 2 ms) of the live-change and loop-guard runs.
+SCENARIO = REPO / 'config' / 'double_integrators.yaml'
+RECORDER_TIMEOUT = 60.0
 # The rate of the paper example's file and of the shared run over DDS.
 PAPER_DT = 0.001
 
@@ -143,3 +149,28 @@ def record_paper_run(directory: Path, dt: float = PAPER_DT) -> RecordedRun:
     summary = json.loads((run_dir / 'summary.json').read_text())
     return RecordedRun(params_file, run_dir, run_dir / summary['files']['mcap'], all_hold,
                        summary)
+
+
+def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
+    """
+    Return recorder, controller and plant processes of the SCENARIO run (not started).
+
+    The plant waits for two subscriptions of `state` (controller, recorder) before its first
+    step; :func:`wait_for_recorder` before it is started keeps every message in the recording.
+    """
+    common = ['--ros-args', '--params-file', str(SCENARIO)]
+    recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
+                           env=env)
+    controller = NodeProcess('controller', common, env=env)
+    plant = NodeProcess('plant', common + ['-p', f'stop_time:={stop_time}',
+                                           '-p', 'min_subscribers:=2'], env=env)
+    return recorder, controller, plant
+
+
+def wait_for_recorder(ros, recorder: NodeProcess) -> None:
+    """Wait until the graph shows the recorder's subscriptions (a started recorder process)."""
+    watcher = ros.node('recorder_watcher')
+    ok = ros.spin_until(lambda: all(watcher.count_subscribers(t) >= 1
+                                    for t in ('/input', '/status', '/design')),
+                        RECORDER_TIMEOUT, until_exit=recorder)
+    assert ok, recorder.output()

@@ -2,48 +2,17 @@
 """Tests of the controller node as an OS process over DDS, driven by a test-side rclpy node."""
 from __future__ import annotations
 
-import array
-import json
 import math
 import re
 
 from conftest import PAPER_EXAMPLE
 import numpy as np
+from peers import controller_args, expected, make_design, NS, Peer, stamp_of, STARTUP_TIMEOUT
 import pytest
 from rosproc import NodeProcess, run_node
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
-
-NS = 1_000_000_000
-# Any parameter change builds a Design (1-3 s); parameter and start-up waits allow for a
-# loaded machine.
-SERVICE_TIMEOUT = 30.0
-STARTUP_TIMEOUT = 60.0
-
-
-@pytest.fixture(scope='module')
-def paper_params() -> dict:
-    from ptstab_ros.core.params import load_params_file
-    return load_params_file(str(PAPER_EXAMPLE))
-
-
-def make_design(params: dict, **changes):
-    from ptstab_ros.core.design import Design
-    from ptstab_ros.core.params import spec_from_params
-    return Design(spec_from_params({**params, **changes}))
-
-
-@pytest.fixture(scope='module')
-def paper_design(paper_params):
-    return make_design(paper_params)
-
-
-def controller_args(*params: str) -> list[str]:
-    args = ['--ros-args', '--params-file', str(PAPER_EXAMPLE)]
-    for p in params:
-        args += ['-p', p]
-    return args
 
 
 # ------------------------------------------------------------------ start-up errors
@@ -61,114 +30,6 @@ def test_invalid_design_exits_2_with_one_line(node_env, params, match):
     assert lines[0].startswith('controller: invalid ')
     assert 'Traceback' not in result.stderr + result.stdout
     assert re.search(match, lines[0]), lines[0]
-
-
-# ------------------------------------------------------------------ a test-side peer
-class Peer:
-    """Publishes states to the controller and collects everything it sends back."""
-
-    def __init__(self, ros) -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from ptstab_ros.protocol import DESIGN_QOS
-        from ptstab_ros.protocol import PEER_QOS as QOS
-        from rcl_interfaces.srv import SetParameters
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-        from std_srvs.srv import Trigger
-        self.ros = ros
-        self.JointState = JointState
-        self.node = ros.node('controller_peer')
-        self.state_pub = self.node.create_publisher(JointState, 'state', QOS)
-        self.inputs: list = []
-        self.statuses: list = []
-        self.designs: list[dict] = []
-        self.diagnostics: list = []
-        self.node.create_subscription(JointState, 'input', self.inputs.append, QOS)
-        self.node.create_subscription(JointState, 'status', self.statuses.append, QOS)
-        self.node.create_subscription(String, 'design',
-                                      lambda m: self.designs.append(json.loads(m.data)),
-                                      DESIGN_QOS)
-        self.node.create_subscription(DiagnosticArray, '/diagnostics',
-                                      lambda m: self.diagnostics.append(m.status[0]), 10)
-        self.set_client = self.node.create_client(SetParameters, '/controller/set_parameters')
-        self.start_client = self.node.create_client(Trigger, '/controller/start')
-        self.stop_client = self.node.create_client(Trigger, '/controller/stop')
-        self.Trigger = Trigger
-        self.SetParameters = SetParameters
-
-    def wait_ready(self, proc: NodeProcess) -> None:
-        ok = self.ros.spin_until(
-            lambda: (self.designs and self.state_pub.get_subscription_count() > 0
-                     and self.set_client.service_is_ready()
-                     and self.start_client.service_is_ready()),
-            STARTUP_TIMEOUT, until_exit=proc)
-        assert ok, 'controller not ready\n' + proc.output()
-
-    def send(self, stamp_ns: int, x) -> None:
-        msg = self.JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS)
-        msg.name = [f'x{i + 1}' for i in range(len(x))]
-        msg.position = array.array('d', [float(v) for v in x])
-        self.state_pub.publish(msg)
-
-    def answers(self, stamp_ns: int) -> list:
-        return [m for m in self.inputs if stamp_of(m) == stamp_ns]
-
-    def exchange(self, stamp_ns: int, x) -> tuple:
-        """Send one state and wait for its input and status."""
-        self.send(stamp_ns, x)
-        ok = self.ros.spin_until(
-            lambda: self.answers(stamp_ns) and any(stamp_of(s) == stamp_ns
-                                                   for s in self.statuses), 10.0)
-        assert ok, f'no answer to the state stamped {stamp_ns} ns'
-        status = [s for s in self.statuses if stamp_of(s) == stamp_ns][-1]
-        return np.array(self.answers(stamp_ns)[-1].effort), status
-
-    def settle(self, seconds: float = 0.3) -> None:
-        self.ros.spin_until(lambda: False, seconds)
-
-    def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(request)
-        assert self.ros.spin_until(future.done, SERVICE_TIMEOUT), 'service call timed out'
-        return future.result()
-
-    def set_parameter(self, name: str, value):
-        from rclpy.parameter import Parameter
-        request = self.SetParameters.Request()
-        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
-        return self.call(self.set_client, request).results[0]
-
-    def trigger(self, which: str):
-        client = {'start': self.start_client, 'stop': self.stop_client}[which]
-        return self.call(client, self.Trigger.Request())
-
-    def diagnostic_values(self, predicate, timeout: float = 5.0) -> dict:
-        """Values of the first diagnostics report (from now on) satisfying predicate(values)."""
-        seen = len(self.diagnostics)
-
-        def found():
-            return any(predicate(values_of(s)) for s in self.diagnostics[seen:])
-        assert self.ros.spin_until(found, timeout), \
-            f'no matching diagnostics; last: {values_of(self.diagnostics[-1])}'
-        return next(values_of(s) for s in self.diagnostics[seen:] if predicate(values_of(s)))
-
-
-def stamp_of(msg) -> int:
-    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-
-
-def values_of(status) -> dict:
-    values = {kv.key: kv.value for kv in status.values}
-    values['_level'] = int.from_bytes(status.level, 'little') if isinstance(status.level, bytes) \
-        else int(status.level)
-    values['_message'] = status.message
-    return values
-
-
-def expected(design, t: float, x, eta: float | None = None):
-    from ptstab_ros.core.laws import make_law
-    return make_law(design, eta)(t, np.asarray(x, float))
 
 
 def lyapunov(design, t: float, x) -> float:
@@ -207,7 +68,7 @@ def test_inputs_equal_the_law_and_are_stamped(controller, paper_design):
     saturated = 0
     for t, x in zip(times, states):
         stamp = start + round(t * NS)
-        u, status = peer.exchange(stamp, x)
+        u, status = peer.exchange_with_status(stamp, x)
         u_ref, U_ref = expected(d, t, x)
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
         assert np.all(np.abs(u) <= d.system.u_max)
@@ -239,18 +100,18 @@ def test_bad_states_are_dropped_counted_and_never_answered(controller, paper_des
            (NS // 2, x)]                                   # backward stamp
     for stamp, state in bad:
         peer.send(stamp, state)
-    u, _ = peer.exchange(5 * NS, x)                         # still running, answers again
+    u = peer.exchange(5 * NS, x)                         # still running, answers again
     np.testing.assert_allclose(u, expected(paper_design, 4.0, x)[0], rtol=0, atol=1e-12)
     peer.settle()
     for stamp in (2 * NS, 3 * NS, 4 * NS, NS // 2):
         assert not peer.answers(stamp)
     assert len(peer.answers(1 * NS)) == 1
-    assert all(np.all(np.isfinite(m.effort)) for m in peer.inputs)
+    assert all(np.all(np.isfinite(m.effort)) for _, m in peer.inputs)
     values = peer.diagnostic_values(lambda v: v['states'] == '2')
     assert (values['dropped_length'], values['dropped_nonfinite'], values['dropped_stamp']) \
         == ('1', '2', '2')
     assert values['inputs'] == '2'
-    warned = [values_of(s) for s in peer.diagnostics if values_of(s)['dropped_stamp'] == '2']
+    warned = [v for _, v in peer.diagnostics if v['dropped_stamp'] == '2']
     assert warned[0]['_level'] == 1, 'drops since the last report give WARN'
 
     # A lockstep plant re-sends a state it got no answer to: the same answer comes again.
@@ -264,19 +125,19 @@ def test_stale_states_give_zero_input_then_recover(controller, paper_design):
     assert peer.set_parameter('stale_timeout', 0.2).successful
     assert not peer.set_parameter('stale_timeout', 0.0).successful
     x = np.array([0.2, -0.2, 0.2, -0.2])
-    u, _ = peer.exchange(1 * NS, x)
+    u = peer.exchange(1 * NS, x)
     assert abs(u[0]) > 0
     values = peer.diagnostic_values(lambda v: v['phase'] == 'stale', timeout=5.0)
     assert values['stale_events'] == '1' and values['_level'] == 1
-    zeros = [m for m in peer.inputs if stamp_of(m) != 1 * NS]
+    zeros = [m for _, m in peer.inputs if stamp_of(m) != 1 * NS]
     assert zeros and all(list(m.effort) == [0.0] for m in zeros)
-    u, _ = peer.exchange(2 * NS, x)
+    u = peer.exchange(2 * NS, x)
     np.testing.assert_allclose(u, expected(paper_design, 1.0, x)[0], rtol=0, atol=1e-12)
     # Recovered, then stale again after 0.2 s: one event per episode, not per zero input.
     values = peer.diagnostic_values(lambda v: v['stale_events'] == '2', timeout=5.0)
     peer.settle(1.5)
-    assert values_of(peer.diagnostics[-1])['stale_events'] == '2'
-    assert len([m for m in peer.inputs if stamp_of(m) not in (1 * NS, 2 * NS)]) > 5
+    assert peer.diagnostics[-1][1]['stale_events'] == '2'
+    assert len([m for _, m in peer.inputs if stamp_of(m) not in (1 * NS, 2 * NS)]) > 5
 
 
 # ------------------------------------------------------------------ parameters and services
@@ -288,7 +149,7 @@ def test_parameters_and_services(controller, paper_params, paper_design):
     # eta: live, seen in the very next input, and in the design record.
     result = peer.set_parameter('eta', 2.0)
     assert result.successful, result.reason
-    u, status = peer.exchange(11 * NS, x)
+    u, status = peer.exchange_with_status(11 * NS, x)
     u_ref, U_ref = expected(paper_design, 1.0, x, eta=2.0)
     np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
     np.testing.assert_allclose(status.position[4:], U_ref, rtol=1e-12)
@@ -304,7 +165,7 @@ def test_parameters_and_services(controller, paper_params, paper_design):
     # D = 2: accepted, pending until ~/start.
     result = peer.set_parameter('D', 2.0)
     assert result.successful, result.reason
-    u, _ = peer.exchange(12 * NS, x)
+    u = peer.exchange(12 * NS, x)
     np.testing.assert_allclose(u, expected(paper_design, 2.0, x, eta=2.0)[0], rtol=0,
                                atol=1e-12)
     assert peer.designs[-1]['gamma0'] == pytest.approx(paper_design.gamma0, rel=1e-12)
@@ -313,9 +174,9 @@ def test_parameters_and_services(controller, paper_params, paper_design):
     assert response.success and 'D=2.0' in response.message, response.message
     new = make_design(paper_params, D=2.0, eta=2.0)
     assert new.gamma0 == pytest.approx(0.0466, rel=1e-3)
-    u, _ = peer.exchange(20 * NS, x)                       # the new maneuver's t = 0
+    u = peer.exchange(20 * NS, x)                       # the new maneuver's t = 0
     np.testing.assert_allclose(u, expected(new, 0.0, x, eta=2.0)[0], rtol=0, atol=1e-12)
-    u, _ = peer.exchange(21 * NS, x)
+    u = peer.exchange(21 * NS, x)
     np.testing.assert_allclose(u, expected(new, 1.0, x, eta=2.0)[0], rtol=0, atol=1e-12)
     assert peer.ros.spin_until(lambda: peer.designs[-1]['maneuver_start'] == 20.0, 5.0)
     record = peer.designs[-1]
@@ -326,7 +187,7 @@ def test_parameters_and_services(controller, paper_params, paper_design):
     response = peer.trigger('stop')
     assert response.success
     for k in range(3):
-        u, _ = peer.exchange((22 + k) * NS, x)
+        u = peer.exchange((22 + k) * NS, x)
         assert list(u) == [0.0]
     values = peer.diagnostic_values(lambda v: v['phase'] == 'stopped')
     assert values['maneuvers'] == '2' and values['eta'] == '2.0'
@@ -340,7 +201,7 @@ def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_
     """
     proc, peer = controller
     x = np.array([0.3, -0.1, 0.2, -0.3])
-    u, status = peer.exchange(10 * NS, x)
+    u, status = peer.exchange_with_status(10 * NS, x)
     assert len(u) == 1 and len(status.position) == 5
     B2 = [0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0]           # u1 drives x3, u2 drives x4
     for name, value in [('B', B2), ('u_max', 2.0)]:
@@ -351,7 +212,7 @@ def test_design_change_to_two_inputs_resizes_input_and_status(controller, paper_
     new = make_design(paper_params, B=B2, u_max=2.0)
     assert new.m == 2
     for t in [0.0, 1.0, 5.0]:                              # the new maneuver starts at 20 s
-        u, status = peer.exchange(20 * NS + round(t * NS), 4 * x)
+        u, status = peer.exchange_with_status(20 * NS + round(t * NS), 4 * x)
         u_ref, U_ref = expected(new, t, 4 * x)
         assert len(u) == 2, u
         np.testing.assert_allclose(u, u_ref, rtol=0, atol=1e-12)
@@ -385,7 +246,7 @@ def test_certified_sample_time_warns_on_slow_states_and_bounds_eta(node_env, ros
         x = np.array([0.5, -0.5, 0.5, -0.5])
         stamps = [0, round(dt * NS), round(2 * dt * NS)]
         for stamp in stamps:
-            u, _ = peer.exchange(stamp, x)
+            u = peer.exchange(stamp, x)
             np.testing.assert_allclose(u, expected(d, stamp / NS, x)[0], rtol=0, atol=1e-12)
         values = peer.diagnostic_values(lambda v: v['states'] == '3')
         assert values['_level'] == 0 and values['slow_samples'] == '0'
@@ -418,14 +279,14 @@ def test_both_executors_answer_with_the_law_and_apply_a_design_change(node_env, 
         x = np.array([0.3, -0.1, 0.2, -0.3])
         old = make_design(paper_params)
         for k in range(3):
-            u, _ = peer.exchange((10 + k) * NS, x)
+            u = peer.exchange((10 + k) * NS, x)
             np.testing.assert_allclose(u, expected(old, float(k), x)[0], rtol=0, atol=1e-12)
         result = peer.set_parameter('D', 2.0)
         assert result.successful, result.reason
         refused = peer.set_parameter('T', 10.0)
         assert not refused.successful and 'certified bound' in refused.reason
         assert peer.trigger('start').success
-        u, _ = peer.exchange(20 * NS, x)
+        u = peer.exchange(20 * NS, x)
         new = make_design(paper_params, D=2.0)
         np.testing.assert_allclose(u, expected(new, 0.0, x)[0], rtol=0, atol=1e-12)
         assert proc.returncode is None, proc.output()

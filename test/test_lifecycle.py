@@ -3,20 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+from peers import controller_args, expected, NS, Peer, SERVICE_TIMEOUT, STARTUP_TIMEOUT
 import pytest
 from rosproc import NodeProcess
-# expected, paper_design, paper_params: fixtures, which pytest finds by name (noqa: F401 here,
-# F811 where a test takes one).
-from test_controller import (  # noqa: F401
-    controller_args,
-    expected,  # noqa: F401
-    NS,
-    paper_design,
-    paper_params,
-    Peer,
-    SERVICE_TIMEOUT,
-    STARTUP_TIMEOUT,
-)
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
@@ -106,26 +95,27 @@ def test_transitions_through_the_lifecycle_services(node_env, ros, paper_design)
         assert peer.set_parameter('T', 0.0).successful
         assert lifecycle.transition('configure') is True
         assert lifecycle.state() == 'inactive'
-        assert peer.ros.spin_until(lambda: peer.designs and input_publishers(peer) == 1
+        assert peer.ros.spin_until(lambda: peer.matched() and input_publishers(peer) == 1
                                    and peer.state_pub.get_subscription_count() == 1,
                                    SERVICE_TIMEOUT), proc.output()
         assert peer.designs[-1]['T'] == d.T
         # inactive: states are answered with u = 0, so a lockstep plant keeps going.
-        u, _ = peer.exchange(1 * NS, x)
+        u = peer.exchange(1 * NS, x)
         np.testing.assert_array_equal(u, [0.0])
         assert peer.diagnostic_values(lambda v: v['states'] == '1')['_message'] == 'inactive'
 
         assert lifecycle.transition('activate') is True
         assert lifecycle.state() == 'active'
-        u, status = peer.exchange(2 * NS, x)          # the maneuver starts at this state
+        # The maneuver starts at this state.
+        u, status = peer.exchange_with_status(2 * NS, x)
         np.testing.assert_allclose(u, expected(d, 0.0, x)[0], rtol=0, atol=1e-12)
-        u, status = peer.exchange(3 * NS, x)
+        u, status = peer.exchange_with_status(3 * NS, x)
         np.testing.assert_allclose(u, expected(d, 1.0, x)[0], rtol=0, atol=1e-12)
         assert status.position[0] == pytest.approx(1.0)
 
         assert lifecycle.transition('deactivate') is True
         assert lifecycle.state() == 'inactive'
-        u, _ = peer.exchange(4 * NS, x)
+        u = peer.exchange(4 * NS, x)
         np.testing.assert_array_equal(u, [0.0])
         assert peer.diagnostic_values(lambda v: v['states'] == '4')['phase'] == 'inactive'
         assert not peer.trigger('stop').success
@@ -134,7 +124,7 @@ def test_transitions_through_the_lifecycle_services(node_env, ros, paper_design)
         assert not peer.set_parameter('T', 10.0).successful
         assert peer.set_parameter('eta', 1.0).successful
         assert lifecycle.transition('activate') is True
-        u, _ = peer.exchange(5 * NS, x)
+        u = peer.exchange(5 * NS, x)
         np.testing.assert_allclose(u, expected(d, 0.0, x, eta=1.0)[0], rtol=0, atol=1e-12)
 
         assert lifecycle.transition('deactivate') is True

@@ -17,11 +17,11 @@ from __future__ import annotations
 from pathlib import Path
 import random
 
+from loop_runs import start_loop, wait_for_recorder
 import numpy as np
 import rosproc
 from rosproc import NodeProcess
 
-SCENARIO = rosproc.REPO / 'config' / 'double_integrators.yaml'
 NS = 1_000_000_000
 DT_NS = 2_000_000
 STOP_TIME = 30.0
@@ -100,25 +100,6 @@ class Client:
     def start(self) -> None:
         response = self.call(self.start_client, self.Trigger.Request())
         assert response.success, response.message
-
-
-def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
-    """Start recorder, controller, then the plant once the recorder has matched the controller."""
-    common = ['--ros-args', '--params-file', str(SCENARIO)]
-    recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
-                           env=env)
-    controller = NodeProcess('controller', common, env=env)
-    plant = NodeProcess('plant', common + ['-p', f'stop_time:={stop_time}',
-                                           '-p', 'min_subscribers:=2'], env=env)
-    return recorder, controller, plant
-
-
-def wait_for_recorder(ros, recorder: NodeProcess) -> None:
-    watcher = ros.node('recorder_watcher')
-    ok = ros.spin_until(lambda: all(watcher.count_subscribers(t) >= 1
-                                    for t in ('/input', '/status', '/design')),
-                        STARTUP_TIMEOUT, until_exit=recorder)
-    assert ok, recorder.output()
 
 
 def check_and_replay(path: Path, domain_id: int) -> tuple[dict, dict, object]:

@@ -17,9 +17,9 @@ import time
 
 from conftest import PAPER_EXAMPLE
 import numpy as np
+from peers import NS, Peer, ros_args, wall_stamp_ns
 import pytest
 from rosproc import NodeProcess
-from test_robustness import NS, Peer, ros_args, wall_stamp_ns
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration

@@ -17,10 +17,10 @@ from __future__ import annotations
 import array
 from pathlib import Path
 
+from loop_runs import SCENARIO, start_loop, wait_for_recorder
+from peers import STARTUP_TIMEOUT, values_of
 import pytest
 from rosproc import NodeProcess
-from test_live_changes import SCENARIO, start_loop, STARTUP_TIMEOUT, wait_for_recorder
-from test_robustness import values_of
 
 pytestmark = pytest.mark.integration
 

@@ -75,12 +75,12 @@ def declared(node: str) -> tuple[list[str], list, list]:
                 # A request sent as soon as the service is ready can lose its response: the
                 # server's response writer may not have matched this client yet (a DDS
                 # discovery race, once in 8 CI runs here). The services read only: ask again.
-                for _ in range(3):
+                for _ in range(6):
                     future = client.call_async(request)
-                    if ros.spin_until(future.done, 10.0):
+                    if ros.spin_until(future.done, 5.0):
                         return future.result()
                     client.remove_pending_request(future)
-                raise AssertionError(f'{node}/{name} did not answer 3 requests in 30 s')
+                raise AssertionError(f'{node}/{name} did not answer 6 requests in 30 s')
             listed = call(ListParameters, 'list_parameters', ListParameters.Request()).result.names
             names = sorted(name for name in listed if name not in STANDARD)
 

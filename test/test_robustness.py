@@ -8,205 +8,36 @@ after a restart, counters) are printed; run with ``-s`` to see them.
 """
 from __future__ import annotations
 
-import array
-import json
 import math
 from pathlib import Path
 import re
 import signal
 import subprocess
 import time
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Iterator, Sequence
 import warnings
 
 from conftest import PAPER_EXAMPLE
 import numpy as np
+from peers import (
+    DOUBLE_INTEGRATOR,
+    expected_input,
+    make_design,
+    no_traceback,
+    NS,
+    Peer,
+    ros_args,
+    stamp_of,
+    STARTUP_TIMEOUT,
+    wall_stamp_ns,
+    write_params,
+)
 import pytest
 import rosproc
 from rosproc import NodeProcess
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
-
-NS = 1_000_000_000
-STARTUP_TIMEOUT = 60.0
-SERVICE_TIMEOUT = 30.0
-# The double integrator of the brief: T is about 10 s, so a realtime run is short.
-DOUBLE_INTEGRATOR: dict[str, Any] = {
-    'A': [0.0, 1.0, 0.0, 0.0], 'B': [0.0, 1.0], 'n': 2, 'u_max': 1.0, 'omega': 'ball',
-    'D': 1.0, 'gamma0': 0.0, 'T': 0.0, 'T_c': 0.0, 'margin': 0.2, 'eta': 5.0,
-    'schedule': 'refined', 'law': 'xie_zhou', 'x0': [0.5, -0.3]}
-
-
-# ------------------------------------------------------------------ helpers (shared by the
-# other robustness modules: test_two_hosts.py, test_load.py)
-def write_params(path: Path, **params: Any) -> Path:
-    """Return a ROS parameter file giving `params` to every node (the /** section)."""
-    import yaml
-    path.write_text(yaml.safe_dump({'/**': {'ros__parameters': params}}, sort_keys=False))
-    return path
-
-
-def ros_args(params_file: Path | str, *overrides: str) -> list[str]:
-    args = ['--ros-args', '--params-file', str(params_file)]
-    for p in overrides:
-        args += ['-p', p]
-    return args
-
-
-def make_design(params: dict, **changes: Any):
-    from ptstab_ros.core.design import Design
-    from ptstab_ros.core.params import spec_from_params
-    return Design(spec_from_params({**params, **changes}))
-
-
-def expected_input(design, t: float, x, eta: float | None = None) -> np.ndarray:
-    from ptstab_ros.core.laws import make_law
-    return make_law(design, eta)(t, np.asarray(x, float))[0]
-
-
-def stamp_of(msg) -> int:
-    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
-
-
-def values_of(status) -> dict:
-    """Return a DiagnosticStatus as a dict of its values plus _level and _message."""
-    values = {kv.key: kv.value for kv in status.values}
-    level = status.level
-    values['_level'] = int.from_bytes(level, 'little') if isinstance(level, bytes) else int(level)
-    values['_message'] = status.message
-    return values
-
-
-def no_traceback(proc: NodeProcess) -> None:
-    text = proc.stdout() + proc.stderr()
-    assert 'Traceback' not in text, proc.output()
-
-
-class Peer:
-    """
-    A test-side node: publishes states, collects inputs, status, design and diagnostics.
-
-    Every received message is kept with its receive time (time.monotonic()).
-    """
-
-    def __init__(self, ros: rosproc.RosContext, namespace: str = '', status: bool = True,
-                 name: str = 'robustness_peer') -> None:
-        from diagnostic_msgs.msg import DiagnosticArray
-        from ptstab_ros.protocol import DESIGN_QOS
-        from ptstab_ros.protocol import PEER_QOS as QOS
-        # The readers keep what this process has not taken yet, as the recorder's do: the
-        # tests count every input, and a keep-last 10 reader of a test process starved on a
-        # loaded host lost 3 of 200 inputs once in CI.
-        from ptstab_ros.protocol import RECORDER_QOS as KEEP
-        from rcl_interfaces.srv import GetParameters, SetParameters
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import String
-        self.ros = ros
-        self.JointState = JointState
-        self.node = ros.node(name, namespace=namespace)
-        self.state_pub = self.node.create_publisher(JointState, 'state', QOS)
-        self.inputs: list = []
-        self.statuses: list = []
-        self.states: list = []
-        self.designs: list[dict] = []
-        self.diagnostics: list[tuple[float, dict]] = []
-        self.node.create_subscription(
-            JointState, 'input', lambda m: self.inputs.append((time.monotonic(), m)), KEEP)
-        if status:
-            self.node.create_subscription(JointState, 'status', self.statuses.append, KEEP)
-        self.node.create_subscription(String, 'design',
-                                      lambda m: self.designs.append(json.loads(m.data)),
-                                      DESIGN_QOS)
-        self.node.create_subscription(
-            DiagnosticArray, '/diagnostics',
-            lambda m: self.diagnostics.extend((time.monotonic(), values_of(s))
-                                              for s in m.status), 10)
-        prefix = (namespace.rstrip('/') + '/controller') if namespace else '/controller'
-        self.set_client = self.node.create_client(SetParameters, f'{prefix}/set_parameters')
-        self.get_client = self.node.create_client(GetParameters, f'{prefix}/get_parameters')
-        self.SetParameters, self.GetParameters = SetParameters, GetParameters
-
-    def subscribe_states(self) -> None:
-        """Also collect the plant's states (for closed-loop runs)."""
-        from ptstab_ros.protocol import RECORDER_QOS as KEEP
-        self.node.create_subscription(self.JointState, 'state', self.states.append, KEEP)
-
-    def wait_ready(self, proc: NodeProcess, services: bool = True) -> None:
-        ok = self.ros.spin_until(
-            lambda: (self.designs and self.state_pub.get_subscription_count() > 0
-                     and (not services or self.set_client.service_is_ready())),
-            STARTUP_TIMEOUT, until_exit=proc)
-        assert ok, 'controller not ready\n' + proc.output()
-
-    def send(self, stamp_ns: int, x: Sequence[float]) -> None:
-        msg = self.JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS)
-        msg.name = [f'x{i + 1}' for i in range(len(x))]
-        msg.position = array.array('d', [float(v) for v in x])
-        self.state_pub.publish(msg)
-
-    def answers(self, stamp_ns: int) -> list:
-        return [m for _, m in self.inputs if stamp_of(m) == stamp_ns]
-
-    def exchange(self, stamp_ns: int, x: Sequence[float]) -> np.ndarray:
-        """Send one state and wait for the input answering it."""
-        self.send(stamp_ns, x)
-        ok = self.ros.spin_until(lambda: self.answers(stamp_ns), 10.0)
-        assert ok, f'no answer to the state stamped {stamp_ns} ns'
-        return np.array(self.answers(stamp_ns)[-1].effort)
-
-    def spin(self, seconds: float) -> None:
-        self.ros.spin_until(lambda: False, seconds)
-
-    def call(self, client, request):
-        assert client.wait_for_service(timeout_sec=10.0)
-        future = client.call_async(request)
-        assert self.ros.spin_until(future.done, SERVICE_TIMEOUT), 'service call timed out'
-        return future.result()
-
-    def set_parameter(self, name: str, value: Any):
-        from rclpy.parameter import Parameter
-        request = self.SetParameters.Request()
-        request.parameters = [Parameter(name, value=value).to_parameter_msg()]
-        return self.call(self.set_client, request).results[0]
-
-    def get_parameter(self, name: str) -> Any:
-        from rclpy.parameter import parameter_value_to_python
-        request = self.GetParameters.Request(names=[name])
-        value = parameter_value_to_python(self.call(self.get_client, request).values[0])
-        return list(value) if isinstance(value, (array.array, np.ndarray)) else value
-
-    def wait_diagnostics(self, predicate: Callable[[dict], bool], timeout: float = 5.0,
-                         since: float | None = None) -> tuple[float, dict]:
-        """(receive time, values) of the first report after `since` (default: now) matching."""
-        since = time.monotonic() if since is None else since
-
-        def match():
-            return next(((t, v) for t, v in self.diagnostics if t >= since and predicate(v)),
-                        None)
-        self.ros.spin_until(lambda: match() is not None, timeout)
-        found = match()
-        last = self.diagnostics[-1][1] if self.diagnostics else None
-        assert found is not None, f'no matching diagnostics within {timeout} s; last: {last}'
-        return found
-
-
-def wall_stamp_ns() -> int:
-    """Now on the system clock, the clock of a node without use_sim_time."""
-    return time.time_ns()
-
-
-@pytest.fixture(scope='module')
-def paper_params() -> dict:
-    from ptstab_ros.core.params import load_params_file
-    return load_params_file(str(PAPER_EXAMPLE))
-
-
-@pytest.fixture(scope='module')
-def paper_design(paper_params):
-    return make_design(paper_params)
-
 
 # ------------------------------------------------------------------ 1. bad design parameters
 _ZERO16 = [0.0] * 16

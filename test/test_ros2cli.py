@@ -252,7 +252,7 @@ def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
 
 
 def test_readme_robot_commands_against_a_stand_in_robot(env, tmp_path):
-    from test_robot import check_robot_run, readme_robot_yaml, run_robot
+    from robot_run import check_robot_run, readme_robot_yaml, run_robot
     (tmp_path / 'robot.yaml').write_text(readme_robot_yaml())
     commands = block(ROBOT)
     assert [c.split()[3] for c, _ in commands] == ['recorder', 'controller']

@@ -30,11 +30,11 @@ import time
 from typing import Iterator
 
 import numpy as np
+from peers import DOUBLE_INTEGRATOR, make_design, NS, ros_args, write_params
 from ptstab_ros.core.simulate import simulate
 import pytest
 import rosproc
 from rosproc import NodeProcess
-from test_robustness import DOUBLE_INTEGRATOR, make_design, NS, ros_args, write_params
 
 # Multi-process: `make check` leaves this module out (setup.cfg markers).
 pytestmark = pytest.mark.integration
