@@ -7,6 +7,8 @@ Topics (relative, so namespaces and remaps apply):
   input   sensor_msgs/JointState in: u in ``effort``, ``header.stamp`` = stamp of the state
           it answers
   /clock  rosgraph_msgs/Clock out (lockstep only): simulated time, published before each state
+  state_readers  std_msgs/UInt32 in (lockstep only): the controller's count of the other
+          readers of ``state``, which the first state waits for (plant_sim.start_gate)
 
 Modes:
   lockstep  x_{k+1} is computed only when the input stamped t_k arrives (deterministic,
@@ -41,6 +43,7 @@ from ptstab_ros.one_writer import OneWriter
 from ptstab_ros.param_schema import ParameterError, schema
 from ptstab_ros.protocol import (
     CLOCK,
+    DESIGN_QOS,
     DIAGNOSTICS,
     INPUT,
     JointStateReader,
@@ -50,6 +53,7 @@ from ptstab_ros.protocol import (
     SerializedJointState,
     STATE,
     state_names,
+    STATE_READERS,
 )
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
@@ -62,6 +66,7 @@ from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from std_msgs.msg import UInt32
 from std_srvs.srv import Trigger
 
 __all__ = ['PlantNode', 'PlantConfigError', 'PARAMETERS', 'main']
@@ -69,6 +74,9 @@ __all__ = ['PlantNode', 'PlantConfigError', 'PARAMETERS', 'main']
 # Lockstep: re-publish the current state when no matching input came within this time,
 # so a late, restarted or message-losing controller resumes the loop.
 RESEND_TIMEOUT = 0.5
+# Lockstep start: what the first state waits for is logged after this long, then this often.
+WAIT_LOG_AFTER = 5.0
+WAIT_LOG_PERIOD = 10.0
 # After the last state, exit once every reader acknowledged it, or (lockstep) the input
 # answering it arrived, but wait no longer than this. Fast DDS acknowledges on its
 # heartbeat period (3 s by default), so the acknowledgement alone can take that long.
@@ -144,6 +152,9 @@ class PlantNode(Node):
 
         self._started = False
         self._gate = StartGate(self.min_subscribers, self.start_settle)
+        self._reported: int | None = None    # the controller's count of readers of state
+        self._start_wait = time.monotonic()
+        self._next_wait_log = self._start_wait + WAIT_LOG_AFTER
         self._final_deadline: float | None = None
         self._first_publish: float | None = None   # when x_1 went out
         self._last_publish = time.monotonic()
@@ -152,6 +163,10 @@ class PlantNode(Node):
                 Clock, CLOCK, PUB_QOS,
                 event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
             self.create_timer(min(RESEND_TIMEOUT / 2, 0.1), self._watchdog)
+            self._readers_sub = self.create_subscription(
+                UInt32, STATE_READERS, self._on_readers, DESIGN_QOS,
+                event_callbacks=SubscriptionEventCallbacks(
+                    matched=lambda _info: self._try_start(), use_default_callbacks=False))
         else:
             self._latest_u = np.zeros(self.m)
             self._latest_u_time = -math.inf
@@ -338,14 +353,32 @@ class PlantNode(Node):
         if self._started or not self.lockstep:
             return
         shown = matchable_subscriptions(self, self._state_pub.topic_name, PUB_QOS)
-        if self._gate.ready(self._state_pub.get_subscription_count(), shown,
-                            self._input_sub.get_publisher_count(),
-                            len(self.get_node_names_and_namespaces())):
+        given_up = self._gate.report_given_up
+        ready = self._gate.ready(self._state_pub.get_subscription_count(), shown,
+                                 self._input_sub.get_publisher_count(),
+                                 len(self.get_node_names_and_namespaces()),
+                                 self._reported, self._readers_sub.get_publisher_count() > 0)
+        if self._gate.report_given_up and not given_up:
+            self.get_logger().warning(
+                f'lockstep start: the controller sees {self._reported} other reader(s) of '
+                f'state, {self._gate.last[0] - 1} matched here after '
+                f'{self._gate.report_wait_s:g} s: starting without the rest')
+        if not ready:
+            now = time.monotonic()
+            if now >= self._next_wait_log:
+                self._next_wait_log = now + WAIT_LOG_PERIOD
+                self.get_logger().info(f'lockstep start: waiting {now - self._start_wait:.0f} s'
+                                       f' for {self._gate.waiting_for()}')
+        if ready:
             self._started = True
             self._set_stamp()
             self._publish_state()
             if self._stop_reached():
                 self._finish()
+
+    def _on_readers(self, msg: UInt32) -> None:
+        self._reported = int(msg.data)
+        self._try_start()
 
     def _watchdog(self) -> None:
         if not self._started:

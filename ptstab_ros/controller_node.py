@@ -59,7 +59,7 @@ from ptstab_ros.controller_core import (
 from ptstab_ros.core.params import DESIGN_PARAMETERS
 from ptstab_ros.core.system import DesignError
 from ptstab_ros.diagnostics import controller_report, DIAGNOSTIC_NAME, to_status
-from ptstab_ros.graph import graph_publishers
+from ptstab_ros.graph import graph_publishers, matchable_subscriptions
 from ptstab_ros.node_parameters import (
     check_changes,
     declare,
@@ -84,6 +84,7 @@ from ptstab_ros.protocol import (
     STATE,
     state_names,
     STATE_QOS,
+    STATE_READERS,
     STATUS,
     status_names,
 )
@@ -96,12 +97,14 @@ from rclpy.exceptions import ParameterException, ParameterUninitializedException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray, String, UInt32
 from std_srvs.srv import Trigger
 
 __all__ = ['ControllerNode', 'main', 'PARAMETERS']
 
 DIAGNOSTICS_PERIOD = 1.0
+# How often the count of the other readers of `state` (the lockstep plant's start) is checked.
+READERS_PERIOD = 0.2
 # A design build longer than this (s) logs its verdict and duration.
 SLOW_BUILD = 1.0
 PARAMETERS = schema().node('controller')
@@ -135,6 +138,8 @@ class ControllerNode(LifecycleNode):
         self._publishers_io: list[Any] = []   # the configured node's topics
         self._state_sub: Any = None
         self._command_pub: Any = None
+        self._readers_pub: Any = None
+        self._readers_sent: int | None = None
         self._bound: Any = None
         self._interface = RobotInterface()
 
@@ -152,6 +157,7 @@ class ControllerNode(LifecycleNode):
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._stale_timer = self.create_timer(self.stale_timeout / 4, self._check_stale,
                                               clock=self._steady)
+        self.create_timer(READERS_PERIOD, self._report_readers, clock=self._steady)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
 
@@ -259,6 +265,12 @@ class ControllerNode(LifecycleNode):
             # With each state's publisher GID: one writer per topic (ptstab_ros.one_writer).
             self._state_sub = spinning.create_subscription_with_gid(
                 self, JointState, STATE, self._on_state, STATE_QOS, event_callbacks=events)
+            # The other readers of `state` this node sees, for a lockstep plant's start.
+            self._readers_pub = self.create_publisher(UInt32, STATE_READERS, DESIGN_QOS,
+                                                      event_callbacks=quiet)
+            self._readers_sent = None
+            self._publishers_io.append(self._readers_pub)
+            self._report_readers()
         if interface.command_topic:
             self._command = Float64MultiArray()
             self._command_pub = self.create_publisher(
@@ -327,6 +339,7 @@ class ControllerNode(LifecycleNode):
             self.destroy_publisher(publisher)
         self._publishers_io = []
         self._command_pub = None
+        self._readers_pub = None
         self._candidate = None
         self.core.release(phase)
 
@@ -481,6 +494,22 @@ class ControllerNode(LifecycleNode):
         self._status_out.set_stamp(sec, nanosec)
         self._status_pub.publish(self._status_out.data())
         return True
+
+    def _report_readers(self) -> None:
+        """
+        Publish how many subscriptions of `state` besides this node's the graph shows.
+
+        A new lockstep plant waits until it has matched that many (plant_sim.start_gate):
+        this node discovered a running recorder long ago, the new plant may not have yet.
+        Only those the plant's QoS can reach count; sent when the count changes.
+        """
+        if self._readers_pub is None:
+            return
+        count = matchable_subscriptions(self, self._state_sub.topic_name, PUB_QOS,
+                                        exclude_node=self.get_fully_qualified_name())
+        if count != self._readers_sent:
+            self._readers_sent = count
+            self._readers_pub.publish(UInt32(data=count))
 
     def _check_stale(self) -> None:
         if self.core.check_stale(self.stale_timeout):

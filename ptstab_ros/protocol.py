@@ -37,7 +37,8 @@ from numpy.typing import NDArray
 __all__ = [
     'CLOCK', 'DESIGN', 'DESIGN_METADATA_NAME', 'DIAGNOSTICS', 'DesignRecord', 'DesignRecordError',
     'INPUT', 'JOINT_STATES', 'JOINT_TOPIC_FIELDS', 'JointStateReader', 'NS_PER_S',
-    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_VERSION', 'STATE', 'STATUS', 'STATUS_FIELDS',
+    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_VERSION', 'STATE', 'STATE_READERS', 'STATUS',
+    'STATUS_FIELDS',
     'SerializedJointState', 'TOPIC_TYPES', 'cdr_stamp_ns', 'decode_joint_state', 'decode_string',
     'input_names', 'maneuver_time', 'split_ns', 'stamp_ns', 'state_names', 'status_names',
 ]
@@ -49,6 +50,9 @@ STATE = 'state'
 INPUT = 'input'
 STATUS = 'status'
 DESIGN = 'design'
+# The controller's count of the other subscriptions of `state` it sees (std_msgs/UInt32,
+# transient local): a lockstep plant waits for that many (plant_sim.start_gate).
+STATE_READERS = 'state_readers'
 JOINT_STATES = 'joint_states'
 CLOCK = '/clock'
 DIAGNOSTICS = '/diagnostics'

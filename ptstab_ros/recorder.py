@@ -20,6 +20,7 @@ from ptstab_ros.param_schema import ParameterError, schema
 from ptstab_ros.protocol import (decode_string, DESIGN, DesignRecord, DesignRecordError, INPUT,
                                  STATE, TOPIC_TYPES)
 import rclpy
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
@@ -78,6 +79,17 @@ def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | No
     return protocol.RECORDER_QOS
 
 
+def _ignore(_event: Any) -> None:
+    """Drop a QoS event."""
+
+
+def _early_qos(topic: str, type_name: str) -> QoSProfile:
+    """Return the QoS of a subscription made before any publisher: transient local."""
+    if topic.rsplit('/', 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
+        return protocol.DESIGN_QOS
+    return protocol.RECORDER_QOS_LATCHED
+
+
 class RecorderNode(Node):
     """
     Subscribe raw to the run's topics and write every message to an MCAP file.
@@ -119,6 +131,7 @@ class RecorderNode(Node):
         self._pending: dict[str, str] = {}  # resolved topic -> requested name, type unknown yet
         self._unmatched: dict[str, str] = {}  # resolved topic -> type, no publisher seen yet
         self._recorded: dict[str, Any] = {}
+        self._early: set[str] = set()  # topics subscribed before any publisher (transient local)
 
         self._writer = _open_writer(self.output)
 
@@ -141,6 +154,7 @@ class RecorderNode(Node):
             f'recording {sorted(self._unmatched)} to {self.output}'
             + (f'; waiting for the types of {sorted(self._pending)}' if self._pending else ''))
         self._subscribe_published()
+        self._subscribe_early()
 
     # ----------------------------------------------------------------- subscriptions
 
@@ -156,17 +170,47 @@ class RecorderNode(Node):
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if offered:
                 del self._unmatched[topic]
+                if topic in self._early and _subscription_qos(
+                        topic, type_name, offered).durability == _early_qos(
+                        topic, type_name).durability:
+                    continue   # the early subscription is the adapted one
                 self._subscribe(topic, type_name, offered)
 
-    def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile]) -> None:
-        qos = _subscription_qos(topic, type_name, offered)
+    def _subscribe_early(self) -> None:
+        """
+        Subscribe, transient local, to each topic of a known type that has no publisher yet.
+
+        So the recorder's subscription of ``state`` is in the graph before the plant starts,
+        and a lockstep plant's start gate, which waits for every subscription of ``state`` it
+        has discovered (plant_sim.start_gate), waits for this one: it no longer has to
+        discover the plant, subscribe and be discovered in turn within the gate's settle time.
+        Transient local, the durability the package's publishers offer, so that their
+        history reaches the file as it does when the recorder subscribes late; a publisher
+        that offers volatile durability cannot match it, and :meth:`_subscribe_published`
+        then subscribes anew with the QoS adapted to the offers.
+        """
+        for topic, type_name in self._unmatched.items():
+            self._subscribe(topic, type_name, None)
+            self._early.add(topic)
+
+    def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile] | None) -> None:
+        """Subscribe to `topic` with the QoS adapted to `offered` (None: before any offer)."""
+        qos = (_subscription_qos(topic, type_name, offered) if offered is not None
+               else _early_qos(topic, type_name))
+        old = self._recorded.pop(topic, None)
+        if old is not None:
+            self.destroy_subscription(old)
+        # An early subscription does not match a volatile publisher, by design (see
+        # _subscribe_early): rclpy's default handler would log that as a warning.
+        events = ({} if offered is not None else
+                  {'event_callbacks': SubscriptionEventCallbacks(incompatible_qos=_ignore)})
         writer = self._writers.get(topic)
         if writer is None:
             def on_message(data: bytes, topic: str = topic, type_name: str = type_name) -> None:
                 self._record(topic, type_name, data)
 
             self._recorded[topic] = self.create_subscription(
-                _message_class(type_name), topic, on_message, qos, raw=True)
+                _message_class(type_name), topic, on_message, qos, raw=True, **events)
             return
 
         def on_obeyed(data: bytes, gid: bytes | None, topic: str = topic,
@@ -181,7 +225,7 @@ class RecorderNode(Node):
                 throttle_duration_sec=10.0)
 
         self._recorded[topic] = spinning.create_subscription_with_gid(
-            self, _message_class(type_name), topic, on_obeyed, qos)
+            self, _message_class(type_name), topic, on_obeyed, qos, **events)
 
     def _register(self, topic: str, type_name: str) -> None:
         """Channel at the first message, with the publishers' offered QoS and type hash."""

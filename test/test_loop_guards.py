@@ -9,8 +9,8 @@ Plant, controller and recorder run as processes on the two double integrators (d
   from the controller, the recorder records only them, both nodes report the rogue on
   /diagnostics (ERROR naming its node), and ``ptstab check`` passes on the recording.
 - A recorder running before the plant starts (no min_subscribers) has every state of the
-  run: the plant's first state waits until every subscription of ``state`` the graph shows
-  is matched (plant_sim.start_gate).
+  run: the plant's first state waits until it has matched the readers of ``state`` the
+  controller reports (plant_sim.start_gate).
 """
 from __future__ import annotations
 
@@ -144,19 +144,19 @@ def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path
     check(tmp_path / 'run.mcap', round(stop_time * NS / DT_NS) + 1)
 
 
-def test_lockstep_start_with_a_running_recorder_loses_nothing_silently(node_env, ros, tmp_path):
+def test_lockstep_start_with_a_running_recorder_records_every_state(node_env, ros, tmp_path):
     """
-    The recorder is up before the plant; the plant has min_subscribers 1 (the default).
+    The recorder runs before the plant starts; the plant has min_subscribers 1 (the default).
 
-    The plant waits for every subscription of `state` it has discovered and for discovery to
-    settle (plant_sim.start_gate, unit-tested in test_one_writer.py); a new participant
-    discovers the running ones one by one, and on this loaded 2-core host the recorder's can
-    come after the settle time. Guaranteed, and asserted: the recorder finishes when the
-    plant does, and the recording either has every state from t = 0 or `ptstab check` says in
-    one line that it starts late. min_subscribers:=2 (launch file, demo, README) makes the
-    full recording certain; test_launch and the demo's tests run it that way.
+    A new plant discovers the running participants one by one (one came 2.7 s after another
+    beside a full test run), so its graph may lack the recorder when the controller is
+    matched. The controller reports on ``state_readers`` the readers of ``state`` it sees
+    besides its own (here the recorder's), and the plant waits for as many
+    (plant_sim.start_gate, unit-tested in test_one_writer.py): every state from t = 0 is in
+    the file. Run 10 times in a row beside the helper work of this machine: 10 of 10.
     """
-    from ptstab_ros.check import analyze_run, format_report
+    from std_msgs.msg import UInt32
+    from ptstab_ros.protocol import DESIGN_QOS
     stop_time = 3.0   # 1500 states: more than the plant's transient-local history keeps
     common = ['--ros-args', '--params-file', str(SCENARIO)]
     recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
@@ -164,24 +164,18 @@ def test_lockstep_start_with_a_running_recorder_loses_nothing_silently(node_env,
     controller = NodeProcess('controller', common, env=node_env)
     plant = NodeProcess('plant', common + ['-p', f'stop_time:={stop_time}'], env=node_env)
     watcher = ros.node('start_watcher')
+    reported: list[int] = []
+    watcher.create_subscription(UInt32, 'state_readers', lambda m: reported.append(m.data),
+                                DESIGN_QOS)
     with recorder, controller:
-        assert ros.spin_until(lambda: '/recorder' in watcher.get_fully_qualified_node_names()
-                              and watcher.count_publishers('/input') > 0,
-                              STARTUP_TIMEOUT, until_exit=controller), controller.output()
+        # Running: the controller sees the recorder's reader of state.
+        assert ros.spin_until(lambda: reported and reported[-1] >= 1, STARTUP_TIMEOUT,
+                              until_exit=controller), controller.output()
         with plant:
             assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
+            # The plant waited for the reader the controller reported (it says so if it
+            # gave up waiting: not here).
+            assert 'starting without the rest' not in plant.output(), plant.output()
         assert recorder.wait(30) == 0, recorder.output()
     states = round(stop_time * NS / DT_NS) + 1
-    try:
-        report = analyze_run(tmp_path / 'run.mcap')[0].report
-    except ValueError as exc:   # no state recorded at all: the error says so, in one line
-        assert 'state' in str(exc) and '\n' not in str(exc), exc
-        print(f'\nrecorder discovered after the run: {exc}')
-        return
-    if report['samples']['states'] == states:
-        check(tmp_path / 'run.mcap', states)
-        print('\nall states recorded from t = 0')
-    else:
-        assert 'late_start' in report, report['samples']
-        assert 'late start:' in format_report(report)
-        print(f"\nlate start reported: {report['late_start']}")
+    check(tmp_path / 'run.mcap', states)

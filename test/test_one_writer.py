@@ -184,3 +184,69 @@ def test_start_gate_needs_the_controller_and_min_subscribers():
     assert not g.ready(2, 2, 0) and 'input' in g.waiting_for()
     assert not g.ready(1, 1, 1) and 'min_subscribers 2' in g.waiting_for()
     assert g.ready(2, 1, 1)          # the graph may lag the matches
+
+
+def test_start_gate_waits_for_the_readers_the_controller_reports():
+    # The plant's graph lacks the running recorder (discovered later); the controller, matched
+    # already, reports one reader of state besides its own: the plant waits for it.
+    g, clock = gate()
+    assert not g.ready(1, 1, 1, nodes=2, reported=None, reporter=True)   # report awaited
+    assert 'state_readers' in g.waiting_for()
+    assert not g.ready(1, 1, 1, nodes=2, reported=1, reporter=True)
+    assert '1 more matched subscription' in g.waiting_for()
+    clock.now = 2.7                     # the recorder's participant, discovered late
+    assert not g.ready(2, 2, 1, nodes=3, reported=1, reporter=True)   # the settle time starts
+    clock.now = 3.2
+    assert g.ready(2, 2, 1, nodes=3, reported=1, reporter=True)
+    assert not g.report_given_up
+
+
+def test_start_gate_gives_up_a_reported_reader_it_never_matches():
+    g, clock = gate(settle_s=0.5)
+    assert not g.ready(1, 1, 1, reported=1, reporter=True)
+    clock.now = 9.9
+    assert not g.ready(1, 1, 1, reported=1, reporter=True)
+    clock.now = 10.0                    # report_wait_s: started without it, said once
+    assert not g.ready(1, 1, 1, reported=1, reporter=True) and g.report_given_up
+    clock.now = 10.5
+    assert g.ready(1, 1, 1, reported=1, reporter=True)
+
+
+def test_start_gate_without_a_report_keeps_the_graph_rule():
+    # A controller that publishes no report (another implementation): graph and settle time.
+    g, clock = gate()
+    assert not g.ready(1, 1, 1, reported=None, reporter=False)
+    clock.now = 0.5
+    assert g.ready(1, 1, 1, reported=None, reporter=False)
+
+
+def test_start_gate_gives_up_a_reader_only_the_graph_shows():
+    # A subscription in the graph the plant never matches (its host unreachable) holds the
+    # start for report_wait_s, not for ever; min_subscribers is waited for without limit.
+    g, clock = gate(min_subscribers=1, settle_s=0.0)
+    assert not g.ready(1, 2, 1) and '2 in the graph' in g.waiting_for()
+    assert '1 more matched subscription' in g.waiting_for()
+    clock.now = 10.0
+    assert g.ready(1, 2, 1) and g.report_given_up
+    g, clock = gate(min_subscribers=2, settle_s=0.0)
+    clock.now = 100.0
+    assert not g.ready(1, 1, 1) and 'min_subscribers 2' in g.waiting_for()
+
+
+def test_reaches_compares_reliability_and_durability_only():
+    from ptstab_ros.graph import reaches
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy as D, QoSProfile, ReliabilityPolicy as R
+
+    def qos(r, d, **kw):
+        return QoSProfile(depth=10, reliability=r, durability=d, **kw)
+    writer = qos(R.RELIABLE, D.TRANSIENT_LOCAL)
+    assert reaches(writer, qos(R.RELIABLE, D.VOLATILE))
+    assert reaches(writer, qos(R.BEST_EFFORT, D.TRANSIENT_LOCAL))
+    assert not reaches(qos(R.RELIABLE, D.VOLATILE), qos(R.RELIABLE, D.TRANSIENT_LOCAL))
+    assert not reaches(qos(R.BEST_EFFORT, D.VOLATILE), qos(R.RELIABLE, D.VOLATILE))
+    # What the graph reports for a remote endpoint with default deadline and lease: rclpy's
+    # qos_check_compatible calls that an error; it matches.
+    remote = qos(R.RELIABLE, D.TRANSIENT_LOCAL, deadline=Duration(seconds=2147483647),
+                 liveliness_lease_duration=Duration(seconds=2147483647))
+    assert reaches(writer, remote)
