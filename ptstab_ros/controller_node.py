@@ -19,6 +19,9 @@ Topics (relative, so namespaces and remaps apply):
   design       std_msgs/String out (transient local): the design record
                (ptstab_ros.protocol.DesignRecord) in force from the state stamped
                ``effective_from_ns`` on
+  state_readers  std_msgs/UInt32 out (transient local): how many subscriptions of ``state``
+               besides this node's the graph shows, which a new lockstep plant waits for
+               (plant_sim.start_gate)
   /diagnostics diagnostic_msgs/DiagnosticArray out, 1 Hz of wall time
 
 Services (std_srvs/Trigger, while active): ``~/start`` restarts the maneuver at the next state

@@ -209,8 +209,7 @@ plant:
     default_value: 0.5
     read_only: true
     description: "lockstep: s for which the subscriptions of 'state' must stay matched and
-      unchanged before the first state, so that a running recorder is matched
-      (plant_sim.start_gate)"
+      unchanged before the first state (plant_sim.start_gate)"
     validation:
       bounds<>: [0.0, 60.0]
   allow_multiple_publishers:

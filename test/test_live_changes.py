@@ -3,7 +3,7 @@
 Live parameter changes during a lockstep run: the recording says which record governs which input.
 
 Plant, controller and recorder run as processes on the 14-s scenario (two double integrators,
-dt = 2 ms), stretched to 30 s. While the loop runs, a parameter client of this process changes
+dt = 2 ms), stretched to 20 s. While the loop runs, a parameter client of this process changes
 eta at 20 random simulated times, sets maneuver_start twice, calls ~/start twice and changes D
 with a ~/start once, each concurrently with the loop (the controller answers states between the
 requests). Then `ptstab check` must hold on the recording (every input recomputed from the
@@ -24,7 +24,8 @@ from rosproc import NodeProcess
 
 NS = 1_000_000_000
 DT_NS = 2_000_000
-STOP_TIME = 30.0
+STOP_TIME = 20.0
+RESTARTS_BEFORE = 6.0
 ETA_CHANGES = 20
 STARTUP_TIMEOUT = 60.0
 RUN_TIMEOUT = 300.0
@@ -35,15 +36,15 @@ def events(rng: random.Random) -> list[tuple[float, str, float]]:
     """
     Return (simulated time, kind, value), sorted.
 
-    Restarts in the first 14 s so that the last maneuver reaches T = 13 s (D = 1) or 12 s (D = 0.9)
-    before the plant stops at 30 s.
+    Restarts in the first 6 s so that the last maneuver reaches T = 13 s (D = 1) or 12 s (D = 0.9)
+    before the plant stops at 20 s.
     """
     out = [(rng.uniform(0.2, STOP_TIME - 1.0), 'eta', round(rng.uniform(0.0, 5.0), 6))
            for _ in range(ETA_CHANGES)]
-    out += [(rng.uniform(1.0, 14.0), 'maneuver_start', rng.uniform(0.0, 0.05))
+    out += [(rng.uniform(1.0, RESTARTS_BEFORE), 'maneuver_start', rng.uniform(0.0, 0.05))
             for _ in range(2)]
-    out += [(rng.uniform(1.0, 14.0), 'start', 0.0) for _ in range(2)]
-    out.append((rng.uniform(1.0, 14.0), 'D', 0.9))
+    out += [(rng.uniform(1.0, RESTARTS_BEFORE), 'start', 0.0) for _ in range(2)]
+    out.append((rng.uniform(1.0, RESTARTS_BEFORE), 'D', 0.9))
     return sorted(out)
 
 
