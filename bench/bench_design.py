@@ -6,11 +6,14 @@ Classes of plant: bench/systems.py.
 
 Run: .venv/bin/python bench/bench_design.py  (medians of 3 runs per class; n = 64 and
 reproduce: one run). Targets: chain of 10 integrators <= 10 s, n = 64 <= 10 s, reproduce <= 20 s,
-every plant of Assumption 1 up to n = 20 <= 10 s. `--random` prints only the table of the seeded
-random plants of the class (systems.random_class_set: n = 8, 12, 20, m = 1, 2, 3, 5, rotated,
-similar with cond(S) 10 .. 1e3, badly scaled), one design each with a limit of RANDOM_LIMIT s,
-the seconds of each phase (the design's own phase names, Design._enter) and of the continuous
-certificate (certificate.certify at sample time 0), or the error the design ended with.
+every plant of Assumption 1 up to n = 20 <= 10 s. `--random` prints only the machine reference
+and the table of the seeded random plants of the class (systems.random_class_set: n = 8, 12,
+20, m = 1, 2, 3, 5, rotated, similar with cond(S) 10 .. 1e3, badly scaled) and the chain of 20
+integrators, one design each with a limit of RANDOM_LIMIT s, the seconds of each phase (the
+design's own phase names, Design._enter) and of the continuous certificate
+(certificate.certify at sample time 0), or the error the design ended with. `--select TEXT`
+(with --random, repeatable) keeps the plants whose name contains one of the TEXTs, e.g.
+`--select 'n = 20, m = 1,' --select 'chain'` for the single-input 20-state ones.
 
 Baselines in the same run: the machine's speed at the kernel that dominates a design (a 64 x 64
 real Schur form, median of 200), and for the offline loop that dominates reproduce, one of its
@@ -33,7 +36,7 @@ from ptstab_ros.core.certificate import certify  # noqa: E402
 from ptstab_ros.core.design import Ball, Design, design, NestedPLEDesign  # noqa: E402
 from ptstab_ros.core.simulate import simulate  # noqa: E402
 import scipy.linalg as sla  # noqa: E402, I100
-from systems import A_PAPER, B_PAPER, chain_blocks, CLASSES, random_class_set  # noqa: E402
+from systems import A_PAPER, B_PAPER, chain, chain_blocks, CLASSES, random_class_set  # noqa: E402
 
 # The seeded random plants: one design each, stopped after this many seconds.
 RANDOM_LIMIT = 120
@@ -154,12 +157,15 @@ def phase_times(A, B, limit: float = RANDOM_LIMIT):
     return d, seconds, outcome
 
 
-def random_table():
+def random_table(select=()):
     """Print one row per seeded random plant: the seconds of each phase, total, outcome."""
     print('| plant | phase times [s]: ' + ', '.join(PHASES) + ' | total [s] | delta_c |'
           ' cond(P~) | outcome |')
     print('|---|---|---|---|---|---|')
-    for name, A, B in random_class_set():
+    plants = random_class_set() + [('chain of 20 integrators', *chain(20))]
+    for name, A, B in plants:
+        if select and not any(text in name for text in select):
+            continue
         d, sec, outcome = phase_times(A, B)
         total = sum(sec.values())
         delta = f'{d.delta_c:.6g}' if d is not None else '-'
@@ -170,11 +176,12 @@ def random_table():
 
 
 def main():
-    if '--random' in sys.argv[1:]:
-        random_table()
-        return
+    args = sys.argv[1:]
     print(f'machine reference: 64 x 64 real Schur form {schur_ms():.2f} ms (median of 200)')
     print()
+    if '--random' in args:
+        random_table([args[i + 1] for i, a in enumerate(args[:-1]) if a == '--select'])
+        return
     simulate_table()
     print('| plant | n | m | frames | gamma0 | delta_c | T_f | '
           + ' | '.join(f'{k} [s]' for k in STEPS) + ' |')

@@ -226,6 +226,7 @@ def test_a_failed_numerical_step_is_a_design_error_naming_it(monkeypatch):
         raise np.linalg.LinAlgError('Matrix is not positive definite')
     A, B = systems.mixed_single()
     monkeypatch.setattr(ple_mod, '_solve_unit', broken)
+    monkeypatch.setattr(ple_mod, '_solve_unit_dd', broken)  # the double-double solver too
     with pytest.raises(DesignError, match=r'the design failed computing gamma0 .*not positive'):
         design(A=A, B=B, omega=Ball(1.0))
 

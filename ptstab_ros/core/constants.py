@@ -23,7 +23,9 @@ __all__ = [
     'VERIFY_DIGITS', 'MAX_SOLUTION_ERROR', 'ROUNDING_C', 'VERIFY_REFINE_STEPS', 'REFINED',
     'PI_PIECE_WIDTH', 'PI_TABLE_DEGREE', 'PI_TABLE_TOL', 'PI_TABLE_MAX_SEGMENTS',
     'PI_TABLE_NOISE_FLOOR', 'EXACT_STAIRCASE_MIN_GROWTH', 'EXACT_STAIRCASE_GUARD_DIGITS',
-    'EXACT_STAIRCASE_DIGITS_STEP',
+    'EXACT_STAIRCASE_DIGITS_STEP', 'EXTENDED_CONDITION', 'EXTENDED_COND_LIMIT',
+    'EXTENDED_RETRY_CONDITION', 'EXTENDED_ROUNDING', 'EXTENDED_STEPS', 'EXTENDED_STEP_FLOOR',
+    'EXTENDED_STALL', 'INVERSE_START',
     'MAX_SEQUENCE_BYTES', 'GAMMA_C_MAX', 'ETA_SEARCH_MAX', 'MAX_VERTICES', 'ETA_RTOL',
     'PROFILE_STEPS', 'PROFILE_SAFETY',
     'PIECES_TO_TC', 'PIECES_AFTER_TC', 'NORM_ATOL', 'INPUT_NOISE_C', 'SAMPLE_BLOCK',
@@ -199,12 +201,48 @@ SWITCH_BISECTIONS = 12
 FRAME_AGREEMENT = 1e-3
 # Beyond this cond(P~) at the switch in both frames a double solve keeps no digit of the
 # smallest eigenvalues of P~ (single-input 20-state plants: 1e17 .. 1e19): the frames then
-# disagree by rounding, which the design reports as such.
+# disagree by rounding. Such pairs are solved in double-double (EXTENDED_CONDITION below), so
+# the design's refusal by this limit is the double path's last guard only.
 COND_LIMIT = 1e15
 # Multiple of eps cond(P~) the frames may disagree by where the unit problems are ill conditioned.
 FRAME_NOISE = 100.0
 # Loosest agreement of the two frames accepted.
 FRAME_AGREEMENT_MAX = 0.5
+# Unit problems in double-double (ple._solve_unit_dd, about 32 digits, NestedPLE.extended): a
+# pair whose unit solution has cond(P~) above EXTENDED_CONDITION at the frame switch or in the
+# limit gamma -> infinity (the block shift: 6.2e16 for the single-input chain of 20 states), or
+# whose frames disagree in double where cond(P~) exceeds EXTENDED_RETRY_CONDITION, is solved
+# there at every gamma: a double solve keeps only eps cond(P~) of P~'s smallest eigenvalues.
+# Multi-input plants stay below (a 20-state 3-input plant after cond(S) = 1e4: 1.9e13 at the
+# switch) and keep the double solves; single-input ones of about 19 states and more exceed
+# it. In double-double the frames' accuracy is set by cond(P~) after diagonal equilibration
+# (S^-1 P~ S^-1, S^2 = diag P~: the corrections are scaled so); above
+# EXTENDED_COND_LIMIT in the better frame at the switch double-double keeps fewer than 8
+# digits (2^-106 cond) and the design is refused.
+# cond(P~) above which the unit problems are solved in double-double.
+EXTENDED_CONDITION = 1e15
+# cond(P~) above which even double-double does not resolve P~ (the design is refused).
+EXTENDED_COND_LIMIT = 1e24
+# Frames that disagree in double where cond(P~) at the switch exceeds this are tried again in
+# double-double before the design is refused (a 16-state single-input plant in random
+# coordinates: cond 4e13, delta 3400 vs 716 in double, agreeing to 1e-12 in double-double).
+EXTENDED_RETRY_CONDITION = 1e10
+# The rounding of a double-double solution relative to a double one (2^-53): the noise floor
+# of the tables is NOISE_FLOOR_C eps times max(cond of the critical frame, this times cond of
+# the staircase frame) at the switch (NestedPLE.rounding_condition).
+EXTENDED_ROUNDING = 2.0 ** -53
+# Most Newton (refinement) steps per equation in double-double: from the double start each
+# step gains about 10 digits or doubles them, 2 to 3 steps reach 1e-31.
+EXTENDED_STEPS = 4
+# A step below this (relative to the solution, Frobenius), or one whose successor predicted
+# from the last two is, ends the refinement.
+EXTENDED_STEP_FLOOR = 1e-31
+# ... and so does a step larger than this share of the previous one (rounding reached).
+EXTENDED_STALL = 0.5
+# Newton-Schulz steps invert the whitened W = X~^-1 in double-double while ||I - G Z||
+# (Frobenius) is below this (each step squares it; from a double inverse of G near I two steps
+# reach 1e-31); else the double-double Cholesky factor does.
+INVERSE_START = 1e-3
 # Newton refinement of a homogeneous pair's unit solution: residual precision and steps
 # (quadratic convergence from a double solve: 3 steps reach the rounding of the exact one).
 # Digits of the residuals of that refinement.

@@ -31,13 +31,14 @@ import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg as sla
 
+from . import ddarith as dd
 from .chebyshev import PiecewiseChebyshev
 from .constants import (EXACT_STAIRCASE_DIGITS_STEP,
                         EXACT_STAIRCASE_GUARD_DIGITS, EXACT_STAIRCASE_MIN_GROWTH,
                         MAX_SOLUTION_ERROR, NOISE_FLOOR_C, PI_PIECE_WIDTH, PI_TABLE_DEGREE,
                         PI_TABLE_MAX_SEGMENTS, PI_TABLE_NOISE_FLOOR, PI_TABLE_TOL, REFINED,
                         ROUNDING_C, VERIFY_DIGITS, VERIFY_REFINE_STEPS)
-from .ple import NestedPLE, solve_unit_pair
+from .ple import NestedPLE, scaled_lyap, solve_unit_pair, solve_unit_pair_dd, whitening
 from .system import DesignError
 
 __all__ = ['FrameMap', 'frame_at', 'frames', 'unit_solution', 'PiTable', 'Extremes',
@@ -178,7 +179,7 @@ class PiTable:
                 self._row, u0, u1, degree=PI_TABLE_DEGREE, tol=PI_TABLE_TOL,
                 initial=initial, min_width=1e-6, max_segments=PI_TABLE_MAX_SEGMENTS,
                 noise_floor=max(PI_TABLE_NOISE_FLOOR, NOISE_FLOOR_C * EPS
-                                * float(getattr(ple, 'unit_condition', 1.0))))
+                                * float(getattr(ple, 'rounding_condition', 1.0))))
 
     def _row(self, u: float) -> NDArray:
         return unit_solution(self.ple, math.exp(u))[1][self.iu]
@@ -432,12 +433,22 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
     # Newton starts from the double solution of the exact unit problem rounded to double (the
     # frame's own Pi solves its double data, which can be far from the exact ones at large
     # gamma), or from the frame's Pi where that one is better (smaller first residual).
-    X, Pi = _start(At, _np(Bm), X if Wm is None else None, Pi0 if Wm is None else None)
+    # A pair whose unit problems are solved in double-double (NestedPLE.extended) starts
+    # from the double-double solution of the exact unit problem, its corrections scaled to
+    # the unit diagonal of the solution (ptstab_ros.core.ple.scaled_lyap): unscaled double
+    # corrections gain no digits where cond(Pi) approaches 1/eps.
+    extended = bool(getattr(ple, 'extended', False))
     try:
-        L = np.linalg.cholesky(Pi)
+        if extended:
+            Xs, Ps = solve_unit_pair_dd(At, _np(Bm))
+            X, Pi = dd.to_double(Xs), dd.to_double(Ps)
+            Li = whitening(Ps)   # Li Pi Li^T near I: the metric of Pi
+        else:
+            X, Pi = _start(At, _np(Bm), X if Wm is None else None,
+                           Pi0 if Wm is None else None)
+            Li = sla.solve_triangular(np.linalg.cholesky(Pi), I, lower=True)
     except np.linalg.LinAlgError as exc:
         raise DesignError(f'P({gamma:.6g}) is not positive definite in its frame') from exc
-    Li = sla.solve_triangular(L, I, lower=True)
 
     def metric(E: NDArray) -> float:
         return float(np.linalg.norm(Li @ E @ Li.T, 2))
@@ -448,15 +459,23 @@ def verified_extremes(ple: NestedPLE, gamma: float, Pi_used: NDArray | None = No
     # its own metric), only by the convergence of the steps.
     solution_error = math.inf
     with mp.workdps(VERIFY_DIGITS):
-        Xm, Pm = _mp(X), _mp(Pi)
+        if extended:
+            Xm, Pm = _mp(Xs[0]) + _mp(Xs[1]), _mp(Ps[0]) + _mp(Ps[1])
+        else:
+            Xm, Pm = _mp(X), _mp(Pi)
     try:
         for _ in range(VERIFY_REFINE_STEPS):
             with mp.workdps(VERIFY_DIGITS):
                 rX = _np(Am.T * Xm + Xm * Am + Xm * BBm * Xm - Xm)
                 rP = _np((Am + half).T * Pm + Pm * (Am + half) - Pm * BBm * Pm + 2 * Xm)
             X, Pi = _np(Xm), _np(Pm)
-            dX = _lyap((At + BB @ X - 0.5 * I).T, -rX)
-            dP = _lyap((At + 0.5 * I - BB @ Pi).T, -rP - 2.0 * dX)
+            if extended:
+                dX = 0.5 * (lambda Z: Z + Z.T)(scaled_lyap(At + BB @ X - 0.5 * I, -rX, X))
+                dP = 0.5 * (lambda Z: Z + Z.T)(scaled_lyap(At + 0.5 * I - BB @ Pi,
+                                                           -rP - 2.0 * dX, Pi))
+            else:
+                dX = _lyap((At + BB @ X - 0.5 * I).T, -rX)
+                dP = _lyap((At + 0.5 * I - BB @ Pi).T, -rP - 2.0 * dX)
             step = metric(dP)
             with mp.workdps(VERIFY_DIGITS):
                 Xm, Pm = Xm + _mp(dX), Pm + _mp(dP)

@@ -27,7 +27,8 @@ __all__ = ['LawDesign', 'NestedPLEDesign', 'Song2017Design', 'Zhou2020Design', '
 def noise_floor(ple: NestedPLE) -> float:
     """Return the noise floor of the adaptive tables of functions computed from ple's frames."""
     return max(TABLE_NOISE_FLOOR,
-               NOISE_FLOOR_C * np.finfo(float).eps * float(getattr(ple, 'unit_condition', 1.0)))
+               NOISE_FLOOR_C * np.finfo(float).eps
+               * float(getattr(ple, 'rounding_condition', 1.0)))
 
 
 def _even_pieces(lo: float, hi: float, width: float) -> list[float]:

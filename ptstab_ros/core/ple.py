@@ -12,15 +12,19 @@ from numpy.typing import NDArray
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
-from .constants import (AXIS_C, CLUSTER_C, COND_LIMIT, FRAME_AGREEMENT, FRAME_AGREEMENT_MAX,
-                        FRAME_NOISE, HOMOGENEOUS_TOL, NEWTON_FLOOR, NEWTON_RESIDUAL, NEWTON_STEPS,
-                        PERTURB, PERTURB_SEED, PERTURB_TRIALS, RANK_NOISE, RANK_TOL, REFINE_DIGITS,
-                        SPLIT_SHIFT, SWITCH_BISECTIONS, SWITCH_DECADES, UNCONTROLLABLE_DISTANCE,
-                        UNIT_REFINE_STEPS, ZERO_LIMIT_POINTS)
+from . import ddarith as dd
+from .constants import (AXIS_C, CLUSTER_C, COND_LIMIT, EXTENDED_COND_LIMIT, EXTENDED_CONDITION,
+                        EXTENDED_RETRY_CONDITION, EXTENDED_ROUNDING, EXTENDED_STALL,
+                        EXTENDED_STEP_FLOOR, EXTENDED_STEPS, FRAME_AGREEMENT, FRAME_AGREEMENT_MAX,
+                        FRAME_NOISE, HOMOGENEOUS_TOL, INVERSE_START, NEWTON_FLOOR,
+                        NEWTON_RESIDUAL, NEWTON_STEPS, PERTURB, PERTURB_SEED, PERTURB_TRIALS,
+                        RANK_NOISE, RANK_TOL, REFINE_DIGITS, SPLIT_SHIFT, SWITCH_BISECTIONS,
+                        SWITCH_DECADES, UNCONTROLLABLE_DISTANCE, UNIT_REFINE_STEPS,
+                        ZERO_LIMIT_POINTS)
 from .system import DesignError, LinearSystem
 
 __all__ = ['PLESolution', 'HStats', 'NestedPLE', 'CriticalFrame', 'naive_P', 'delta_bar',
-           'PerturbedSolveWarning']
+           'PerturbedSolveWarning', 'solve_unit_pair_dd', 'whitening', 'scaled_lyap']
 
 
 class PerturbedSolveWarning(RuntimeWarning):
@@ -233,6 +237,294 @@ def solve_unit_pair(At: NDArray, Bt: NDArray) -> tuple[NDArray, NDArray]:
     """Return X~, P~ of the nested PLEs at gamma = 1 for the pair (At, Bt), symmetrized."""
     X, P, _, _ = _solve_unit(At, Bt, derivatives=False)
     return _sym(X), _sym(P)
+
+
+# --- the unit problem in double-double (single-input plants of many states) ------------------
+DDUnit = tuple[dd.DD, dd.DD, 'dd.DD | None', 'dd.DD | None']
+
+
+def _neg(x: dd.DD) -> dd.DD:
+    return -x[0], -x[1]
+
+
+def _lyap_residual(FT: dd.DD, Z: dd.DD, rest: dd.DD) -> dd.DD:
+    """Return F^T Z + Z F + rest in double-double (Z symmetric)."""
+    FZ = dd.matmul(FT, Z)
+    return dd.add(dd.add(FZ, dd.transpose(FZ)), rest)
+
+
+def _refine(Z: dd.DD, residual, correction) -> dd.DD:
+    """
+    Newton (or iterative-refinement) steps Z <- Z + correction(residual(Z)) in double-double.
+
+    The residual is evaluated in double-double and rounded, the correction solved in double;
+    at most EXTENDED_STEPS steps, stopping when a step falls below EXTENDED_STEP_FLOOR of
+    ||Z|| or stops falling (quadratic or, for the linear equations, eps kappa convergence).
+    """
+    last = math.inf
+    for _ in range(EXTENDED_STEPS):
+        C = _sym(correction(dd.to_double(residual(Z)), dd.to_double(Z)))
+        Z = dd.sym(dd.add(Z, dd.dd(C)))
+        step = float(np.linalg.norm(C)) / max(dd.norm(Z), np.finfo(float).tiny)
+        if not np.isfinite(step):
+            raise np.linalg.LinAlgError('double-double refinement: non-finite step')
+        # Done when the step, or the next one predicted from the ratio of the last two (at
+        # least linear convergence), is below the floor, or when the steps stop falling.
+        if (step <= EXTENDED_STEP_FLOOR or step > EXTENDED_STALL * last
+                or (last < math.inf and step * step <= EXTENDED_STEP_FLOOR * last)):
+            break
+        last = step
+    return Z
+
+
+def _hamiltonian_start(F: NDArray, BB: NDArray, X: NDArray) -> NDArray:
+    """
+    Return the stabilizing solution of F^T P + P F - P BB P + 2 X = 0 in double, or NaN.
+
+    P = U21 U11^-1 from the ordered real Schur form of the Hamiltonian matrix [[F, -BB],
+    [-2X, -F^T]] after a diagonal balancing D (its stable invariant subspace is D U): a start
+    for the Newton steps, not accurate in itself.
+    """
+    n = F.shape[0]
+    H = np.block([[F, -BB], [-2.0 * X, -F.T]])
+    try:
+        with np.errstate(all='ignore'):
+            _, (d, _) = sla.matrix_balance(H, permute=False, separate=True)
+            _, U, sdim = sla.schur(H * d[None, :] / d[:, None], output='real', sort='lhp')
+            if sdim != n:
+                return np.full((n, n), np.nan)
+            U = d[:, None] * U
+            return _sym(np.linalg.solve(U[:n, :n].T, U[n:, :n].T).T)
+    except (np.linalg.LinAlgError, ValueError):
+        return np.full((n, n), np.nan)
+
+
+def _whitening(P: dd.DD) -> NDArray | None:
+    """
+    Return a double T with T P T^T near I: L^-1 S^-1, L L^T the Cholesky of S^-1 P S^-1.
+
+    S = diag(w), powers of two with w^2 near diag P (an exact scaling). None when the rounded
+    S^-1 P S^-1 is not numerically positive definite. T is an exact double matrix: a
+    congruence with it formed in double-double loses nothing, however accurate T is.
+    """
+    w = _weights(dd.to_double(P))
+    try:
+        L = np.linalg.cholesky(dd.to_double(P) / np.outer(w, w))
+    except np.linalg.LinAlgError:
+        return None
+    n = L.shape[0]
+    return sla.solve_triangular(L, np.eye(n), lower=True) / w[None, :]
+
+
+def _congruence(T: NDArray, Z: dd.DD) -> dd.DD:
+    """Return T Z T^T in double-double."""
+    T_ = dd.dd(T)
+    return dd.sym(dd.matmul(dd.matmul(T_, Z), dd.transpose(T_)))
+
+
+def _inverse_spd_dd(W: dd.DD) -> dd.DD:
+    """
+    W^-1 in double-double for a symmetric positive definite W.
+
+    With T = _whitening(W): W^-1 = T^T G^-1 T, G = T W T^T near I, inverted by Newton-Schulz
+    steps Z <- Z + Z (I - G Z) from the double inverse of G (each squares ||I - G Z||). Where
+    double cannot whiten W, the Cholesky factor of S^-1 W S^-1 in double-double, inverted.
+    """
+    n = W[0].shape[0]
+    T = _whitening(W)
+    if T is not None:
+        G = _congruence(T, W)
+        eye = dd.dd(np.eye(n))
+        Z = dd.dd(_sym(np.linalg.inv(dd.to_double(G))))
+        for _ in range(EXTENDED_STEPS):
+            E = dd.add(eye, _neg(dd.matmul(G, Z)))
+            size = float(np.linalg.norm(dd.to_double(E)))
+            if not size <= INVERSE_START:
+                break
+            Z = dd.add(Z, dd.matmul(Z, E))
+            if size * size <= EXTENDED_STEP_FLOOR:
+                return _congruence(T.T, Z)
+    w = _weights(dd.to_double(W))
+    s = 1.0 / np.outer(w, w)
+    Li = dd.solve_lower(dd.cholesky((W[0] * s, W[1] * s)), dd.dd(np.eye(n)))
+    Wi = dd.matmul(dd.transpose(Li), Li)
+    return dd.sym((Wi[0] * s, Wi[1] * s))
+
+
+def _weights(Z: NDArray) -> NDArray:
+    """Return powers of two near sqrt(|diag Z|): the diagonal scaling of Z's corrections."""
+    d = np.abs(np.diag(Z))
+    d = np.where(d > 0.0, d, max(float(np.max(d)), 1.0))
+    return np.exp2(np.round(0.5 * np.log2(d)))
+
+
+class _ScaledSchur:
+    """
+    Solve F^T Z + Z F = Q as Z = S Z' S, S = diag(w), G^T Z' + Z' G = S^-1 Q S^-1, G = S F S^-1.
+
+    w are powers of two (exact scalings): Z' is Z with its diagonal near 1, whose solve in
+    double is accurate to eps relative to Z' (a graded P~ spans 1e17 on its diagonal, the
+    unscaled correction would be accurate only to eps of its largest entries). The Schur form
+    of G is computed once, for every right-hand side.
+    """
+
+    def __init__(self, F: NDArray, w: NDArray) -> None:
+        self.w = w
+        self.S = _Schur(F * w[:, None] / w[None, :])
+
+    def lyap(self, Q: NDArray) -> NDArray:
+        w = self.w
+        return self.S.lyap(Q / w[:, None] / w[None, :], transpose=True) * w[:, None] * w[None, :]
+
+
+def _solve_unit_dd(At: NDArray, Bt: NDArray, derivatives: bool = True) -> DDUnit:
+    """
+    X~, P~ (and dX~, dP~) at gamma = 1 for (At, Bt), in double-double (about 32 digits).
+
+    For unit problems whose P~ is too ill conditioned for double (cond(P~) of a single-input
+    chain of 20 states is 6e16). The data (At, Bt) are taken as exact; every residual is
+    evaluated in double-double, every correction is one double Lyapunov solve scaled by
+    powers of two to the solution's unit diagonal (_ScaledSchur):
+
+    - W = X~^-1 of eq. lyap0, (At - I/2) W + W (At - I/2)^T + B B^T = 0, refined from its
+      double solution, and X~ its inverse in double-double (a Newton step on the Riccati form
+      of eq. ple0 would use the closed loop At + B B^T X - I/2, whose Lyapunov operator is too
+      ill conditioned for its corrections to gain digits);
+    - P~ by Newton steps on eq. ARE from the Schur-method Riccati solver's double solution;
+    - dX~ = -X~ dW X~ with (At - I/2) dW + dW (At - I/2)^T = W (the derivative of eq. lyap0),
+      and dP~ refined on its equation Ac^T dP + dP Ac = -(P + 2 X) - 2 dX, Ac = At + I/2 -
+      B B^T P (proof of Item 6).
+
+    np.linalg.LinAlgError (or ValueError) when a step fails.
+    """
+    n, m = Bt.shape
+    I = np.eye(n)  # noqa: E741  (I: the identity, as in the paper's formulas)
+    BB = Bt @ Bt.T
+    B_ = dd.dd(Bt)
+    Fw = At - 0.5 * I
+    Fw_ = dd.dd(Fw)
+    W0 = _sym(_Schur(At).lyap(-BB, shift=-0.5))
+    SW = _ScaledSchur(Fw.T, _weights(W0))
+    W = _refine(dd.dd(W0), lambda W: _lyap_residual(Fw_, W, dd.dd(BB)),
+                lambda R, _: SW.lyap(-R))
+    X = _inverse_spd_dd(W)
+    Xd = dd.to_double(X)
+    F = At + 0.5 * I
+    F_T = dd.dd(F.T)
+    X2 = dd.scale(X, 2.0)
+    SP: list[_ScaledSchur] = []
+
+    def p_residual(P: dd.DD) -> dd.DD:
+        PB = dd.matmul(P, B_)
+        return _lyap_residual(F_T, P, dd.add(_neg(dd.matmul(PB, dd.transpose(PB))), X2))
+
+    def p_correction(R: NDArray, Pd: NDArray) -> NDArray:
+        SP[:] = [_ScaledSchur(F - BB @ Pd, _weights(Pd))]
+        return SP[0].lyap(-R)
+
+    def newton(P0: NDArray) -> dd.DD | None:
+        if not np.all(np.isfinite(P0)):
+            return None
+        try:
+            P = _refine(dd.dd(P0), p_residual, p_correction)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        # The stabilizing solution (Item 1): the last step's closed loop is Hurwitz.
+        return P if SP and SP[0].S.max_real_eigenvalue() < 0.0 else None
+    # The start: the Schur method on the balanced Hamiltonian matrix (a quarter of the cost of
+    # scipy's QZ-based solver, as accurate: eps cond(P~) relative to ||P~||), else scipy's
+    # Riccati solver, else _solve_unit's solution (Y - X and double Newton steps).
+    P = newton(_hamiltonian_start(F, BB, Xd))
+    if P is None:
+        try:
+            with np.errstate(all='ignore'):
+                P = newton(_sym(sla.solve_continuous_are(F, Bt, 2.0 * Xd, np.eye(m))))
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+    if P is None:
+        try:
+            P = newton(_solve_unit(At, Bt, derivatives=False)[1])
+        except (np.linalg.LinAlgError, ValueError):
+            pass
+    if P is None:
+        raise np.linalg.LinAlgError('no stabilizing solution of eq. ARE in double-double')
+    if not derivatives:
+        return X, P, None, None
+    dW = _refine(dd.dd(_sym(SW.lyap(dd.to_double(W)))),
+                 lambda Z: _lyap_residual(Fw_, Z, _neg(W)), lambda R, _: SW.lyap(-R))
+    dX = _neg(dd.sym(dd.matmul(dd.matmul(X, dW), X)))
+    # The closed loop of the last Newton step (its P is within the last step of the result).
+    S = SP[0]
+    AcT = dd.add(F_T, _neg(dd.matmul(dd.matmul(P, B_), dd.dd(Bt.T))))
+    rest = dd.add(P, dd.add(X2, dd.scale(dX, 2.0)))
+    dP = _refine(dd.dd(_sym(S.lyap(-dd.to_double(rest)))),
+                 lambda Z: _lyap_residual(AcT, Z, rest), lambda R, _: S.lyap(-R))
+    return X, P, dX, dP
+
+
+def solve_unit_pair_dd(At: NDArray, Bt: NDArray) -> tuple[dd.DD, dd.DD]:
+    """Return X~, P~ of the nested PLEs at gamma = 1 for (At, Bt) in double-double."""
+    X, P, _, _ = _solve_unit_dd(At, Bt, derivatives=False)
+    return X, P
+
+
+def whitening(P: dd.DD) -> NDArray:
+    """
+    Return a double T with T P T^T near I for a double-double P > 0.
+
+    _whitening, else from the double-double Cholesky factor of S^-1 P S^-1, inverted and
+    rounded. np.linalg.LinAlgError when P is not positive definite in double-double.
+    """
+    T = _whitening(P)
+    if T is None:
+        n = P[0].shape[0]
+        w = _weights(dd.to_double(P))
+        s = 1.0 / np.outer(w, w)
+        L = dd.cholesky((P[0] * s, P[1] * s))
+        T = dd.to_double(dd.solve_lower(L, dd.dd(np.eye(n)))) / w[None, :]
+    return T
+
+
+def scaled_lyap(F: NDArray, Q: NDArray, Z: NDArray) -> NDArray:
+    """Solve F^T C + C F = Q scaled by powers of two to the unit diagonal of Z (_ScaledSchur)."""
+    return _ScaledSchur(F, _weights(Z)).lyap(Q)
+
+
+def _h_matrix_dd(P: dd.DD, dP: dd.DD) -> tuple[NDArray, NDArray]:
+    """
+    (T dP T^T, T P T^T) rounded to double, for an exact double T with T P T^T near I.
+
+    The pencil's generalized eigenvalues are those of P^-1 dP (an exact congruence formed in
+    double-double), and its second matrix is well conditioned: rounding both to double costs
+    nothing. T from _whitening, else from the double-double Cholesky factor of S^-1 P S^-1
+    (S = diag(w), powers of two), inverted and rounded. np.linalg.LinAlgError when P is not
+    positive definite in double-double.
+    """
+    T = whitening(P)
+    return dd.to_double(_congruence(T, dP)), dd.to_double(_congruence(T, P))
+
+
+def _condition_dd(P: dd.DD, equilibrated: bool = False) -> float:
+    """
+    Return cond(P) = lambda_max(P) lambda_max(P^-1) of a double-double P (inf if not > 0).
+
+    With `equilibrated`, that of S^-1 P S^-1 for S = diag(w) (powers of two, w^2 near the
+    diagonal of P).
+    """
+    if equilibrated:
+        w = _weights(dd.to_double(P))
+        s = 1.0 / np.outer(w, w)
+        P = (P[0] * s, P[1] * s)
+    try:
+        Pi = dd.to_double(_inverse_spd_dd(P))
+    except np.linalg.LinAlgError:
+        return math.inf
+    return float(np.linalg.eigvalsh(dd.to_double(P))[-1] * np.linalg.eigvalsh(Pi)[-1])
+
+
+def _round_unit(sol: DDUnit) -> tuple[NDArray, NDArray, NDArray | None, NDArray | None]:
+    """Return a double-double unit solution rounded to double."""
+    return tuple(None if z is None else dd.to_double(z) for z in sol)  # type: ignore[return-value]
 
 
 def _refine_unit(At: NDArray, Bt: NDArray, X: NDArray, P: NDArray) -> tuple[NDArray, NDArray]:
@@ -674,7 +966,13 @@ class NestedPLE:
             self._Ms = Q.T
         self.Ah, self.Bh = Ah, Bh
         self._unit: tuple[NDArray, NDArray, NDArray, NDArray] | None = None
+        self._unit_dd: DDUnit | None = None
+        self._unit_stats: HStats | None = None
         self.critical: CriticalFrame | None = None
+        # The unit problems in double-double (_solve_unit_dd) where double does not resolve
+        # them (cond(P~) > EXTENDED_CONDITION); `rounding_condition` is the cond(P~) whose eps
+        # multiple is the rounding of what the frames return (the noise floor of the tables).
+        self.extended = False
         if self.homogeneous:
             # P_h(gamma)_ij = gamma^(1 + s_i + s_j) Pi_ij exactly, so dP/dgamma in the frame is
             # (1 + s_i + s_j) Pi_ij: no derivative equations to lose digits in.
@@ -684,6 +982,12 @@ class NestedPLE:
             self._unit = (X, Pi, grade * X, grade * Pi)
             ev = np.linalg.eigvalsh(Pi)
             self.unit_condition = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
+            if not self.unit_condition <= EXTENDED_CONDITION:
+                self.extended = True
+                Xe, Pe, _, _ = _solve_unit_dd(At, Bh, derivatives=False)
+                self._unit_dd = (Xe, Pe, dd.mul(Xe, grade), dd.mul(Pe, grade))
+                self._unit = _round_unit(self._unit_dd)  # type: ignore[assignment]
+                self.unit_condition = _condition_dd(Pe)
         else:
             self.unit_condition = 1.0
             self.critical = CriticalFrame.build(system.A, system.B, scale)
@@ -693,8 +997,13 @@ class NestedPLE:
         # of gamma computed from the frames (the design's adaptive tables stop refining at it).
         self.gamma_switch = self._switch_point()
         self.frame_disagreement = 0.0
+        self.rounding_condition = math.nan
         if not self.homogeneous:
             self._check_frames_agree()
+        if not self.extended or math.isnan(self.rounding_condition):
+            self.rounding_condition = self.unit_condition
+        if self.extended and self.homogeneous:
+            self.rounding_condition = max(1.0, self.unit_condition * EXTENDED_ROUNDING)
         # Tables other modules compute from this pair, by name, shared by the designs that
         # share it (ptstab_ros.core.framed.pi_table).
         self.shared_tables: dict[str, Any] = {}
@@ -774,6 +1083,18 @@ class NestedPLE:
             return math.inf
         return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
 
+    def _equilibrated_condition(self, gamma: float, frame: str) -> float:
+        """cond(S^-1 P~ S^-1), S^2 = diag(P~), of the double-double unit solution (inf if none)."""
+        At, Bt = self._unit_pair(gamma, frame)
+        if not (np.all(np.isfinite(At)) and np.all(np.isfinite(Bt))):
+            return math.inf
+        try:
+            with np.errstate(all='ignore'):
+                return _condition_dd(_solve_unit_dd(At, Bt, derivatives=False)[1],
+                                     equilibrated=True)
+        except (np.linalg.LinAlgError, ValueError):
+            return math.inf
+
     def _switch_point(self) -> float:
         """
         Where the staircase frame takes over from the critical one.
@@ -787,7 +1108,16 @@ class NestedPLE:
         """
         if self.homogeneous:
             return 0.0
-        if self._crit.nilpotent:
+        if self.extended:
+            # In double-double the accuracy of a frame is set by its P~ after diagonal
+            # equilibration (the scaled corrections, _ScaledSchur): the staircase frame's
+            # graded P~ has a small one far below the frequency scale, the critical frame's
+            # grows with gamma.
+            def staircase_better(g):
+                return (self._equilibrated_condition(g, 'staircase')
+                        <= self._equilibrated_condition(g, 'critical'))
+            width, steps = SWITCH_DECADES * math.log(10.0), SWITCH_BISECTIONS
+        elif self._crit.nilpotent:
             def staircase_better(g):
                 stair, crit = self._frame_size(g)
                 return stair <= crit
@@ -813,17 +1143,63 @@ class NestedPLE:
         deltas, conds = [], []
         for frame in ('critical', 'staircase'):
             try:
+                if self.extended:
+                    _, Pe, _, dPe = _solve_unit_dd(*self._unit_pair(g, frame))
+                    deltas.append(self._stats_dd(Pe, dPe).delta)
+                    conds.append(_condition_dd(Pe, equilibrated=True))
+                    continue
                 _, PiP, _, dP = _solve_unit(*self._unit_pair(g, frame))
                 deltas.append(self._stats(PiP, dP).delta)
                 ev = np.linalg.eigvalsh(PiP)
             except (np.linalg.LinAlgError, ValueError, DesignError):
-                return   # a frame that cannot be solved here fails where it is used, by name
+                if self.extended:
+                    return   # a frame that cannot be solved here fails where it is used, by name
+                deltas.append(math.nan)
+                ev = np.array([-1.0])
             conds.append(float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf)
         a, b = deltas
-        self.unit_condition = max(conds)
-        self.frame_disagreement = abs(a - b) / max(abs(a), abs(b))
+        disagreement = abs(a - b) / max(abs(a), abs(b))
         tol = min(FRAME_AGREEMENT_MAX,
                   max(FRAME_AGREEMENT, FRAME_NOISE * np.finfo(float).eps * max(conds)))
+        if not self.extended and (
+                not max(conds + [self._limit_condition()]) <= EXTENDED_CONDITION
+                or (not disagreement <= tol and not max(conds) <= EXTENDED_RETRY_CONDITION)):
+            # Double keeps too few digits of P~ at the switch or in the limit gamma -> inf
+            # (where P~ tends to the block shift's, e.g. 6.2e16 for a single-input 20-state
+            # plant), or the frames disagree where P~ is ill conditioned: every unit problem
+            # is solved in double-double from here on.
+            self.extended = True
+            self.gamma_switch = self._switch_point()
+            self._check_frames_agree()
+            return
+        self.unit_condition = max(conds)
+        self.frame_disagreement = disagreement
+        if self.extended:
+            # cond(P~) after equilibration (the staircase frame's graded P~ has a raw one of
+            # 1e40 and more at the switch, which says nothing about its accuracy). The
+            # rounding of the frames: the critical frame's corrections are counted as double
+            # solves (about eps cond(P~)), the staircase frame's as double-double ones.
+            self.rounding_condition = max(1.0, conds[0], conds[1] * EXTENDED_ROUNDING)
+            tol = FRAME_AGREEMENT
+            if not min(conds) <= EXTENDED_COND_LIMIT:
+                dist = self.system.uncontrollability_distance()
+                raise DesignError(
+                    f'the nested PLEs cannot be solved in double-double precision for this'
+                    f' pair: cond(P~) (equilibrated) = {min(conds):.2g} in the better of the'
+                    f' two frames at gamma = {g:.6g}, expected at most'
+                    f' {EXTENDED_COND_LIMIT:g}, although (A, B) is not close to'
+                    f' uncontrollable (distance to uncontrollability {dist:.2g} relative to'
+                    ' ||A|| + ||B||); more inputs or a model with fewer states per input may'
+                    ' help')
+            if not self.frame_disagreement <= tol:
+                raise DesignError(
+                    f'the small- and the large-gamma frame disagree at gamma = {g:.6g} (delta'
+                    f' = {a:.10g} vs {b:.10g}, relative {self.frame_disagreement:.2g} >'
+                    f' {tol:.2g}, both frames in double-double, cond(P~) (equilibrated) ='
+                    f' {max(conds):.2g}): the Jordan structure of the imaginary-axis'
+                    ' eigenvalues of A could not be resolved in floating point; a better'
+                    ' scaled state basis may help')
+            return
         if not self.frame_disagreement <= tol and min(conds) > COND_LIMIT:
             dist = self.system.uncontrollability_distance()
             raise DesignError(
@@ -840,6 +1216,16 @@ class NestedPLE:
                 f' cond(P~) = {max(conds):.2g}): the Jordan structure of the imaginary-axis'
                 ' eigenvalues of A could not be resolved in floating point; a better scaled'
                 ' state basis may help')
+
+    def _limit_condition(self) -> float:
+        """Return cond(P~) (double solve) of the staircase frame's limit gamma -> inf."""
+        try:
+            with np.errstate(all='ignore'):
+                ev = np.linalg.eigvalsh(_solve_unit(self._staircase_scaled(np.inf, np.inf),
+                                                    self.Bh, derivatives=False)[1])
+        except (np.linalg.LinAlgError, ValueError):
+            return math.inf
+        return float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
 
     # --- frames -----------------------------------------------------------------------------
     def _staircase_scaled(self, gamma: float, rho: float) -> NDArray:
@@ -861,8 +1247,11 @@ class NestedPLE:
         (X~, P~, X~', P~', Bw, D, M).
 
         P = gamma M^T (D D^T * P~) M, dP = M^T (D D^T * P~') M, Bw = D * (M B) the input matrix in
-        the frame (for the gain).
+        the frame (for the gain). In double-double mode (`extended`) the rounded solution.
         """
+        if self.extended:
+            sol, Bw, D, M = self._frame_dd(gamma, derivatives)
+            return (*_round_unit(sol), Bw, D, M)
         if self.homogeneous:
             D = np.power(gamma, self.s) if np.isfinite(gamma) else None
             return (*self._unit_solution, self.Bh, D, self._M)
@@ -872,6 +1261,29 @@ class NestedPLE:
                                  derivatives=derivatives), self.Bh, D, self._Ms)
         At, Bt, D = self._crit.scaled(gamma)
         return (*_solve_unit(At, Bt, derivatives=derivatives), Bt, D, self._crit.Zi)
+
+    def _frame_dd(self, gamma: float, derivatives: bool = True):
+        """Return ((X~, P~, X~', P~') in double-double, Bw, D, M): _frame in `extended` mode."""
+        D = np.power(gamma, self.s) if np.isfinite(gamma) else None
+        if self.homogeneous:
+            assert self._unit_dd is not None
+            return self._unit_dd, self.Bh, D, self._M
+        if gamma >= self.gamma_switch:
+            return (_solve_unit_dd(self._staircase_scaled(gamma, gamma), self.Bh,
+                                   derivatives=derivatives), self.Bh, D, self._Ms)
+        At, Bt, D = self._crit.scaled(gamma)
+        return _solve_unit_dd(At, Bt, derivatives=derivatives), Bt, D, self._crit.Zi
+
+    def _gain_in_frame(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """(P~, Bw^T P~, Bw, D M) at gamma, Bw^T P~ formed in double-double when `extended`."""
+        if self.extended:
+            sol, Bw, D, M = self._frame_dd(gamma, derivatives=False)
+            PiP = dd.to_double(sol[1])
+            row = dd.to_double(dd.matmul(dd.dd(Bw.T), sol[1]))
+        else:
+            _, PiP, _, _, Bw, D, M = self._frame(gamma, derivatives=False)
+            row = Bw.T @ PiP
+        return PiP, row, Bw, D[:, None] * M
 
     def _check_gamma(self, gamma) -> float:
         gamma = float(gamma)
@@ -912,8 +1324,8 @@ class NestedPLE:
         of P~ instead of that of the system-coordinate P.
         """
         gamma = self._check_gamma(gamma)
-        _, PiP, _, _, Bw, D, M = self._frame(gamma, derivatives=False)
-        return gamma * (Bw.T @ PiP) @ (D[:, None] * M)
+        _, row, _, DM = self._gain_in_frame(gamma)
+        return gamma * row @ DM
 
     def gain_table_row(self, gamma: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
         """
@@ -925,11 +1337,10 @@ class NestedPLE:
         to eps ||P||, and the table is built to that accuracy, not beyond.
         """
         gamma = self._check_gamma(gamma)
-        _, PiP, _, _, Bw, D, M = self._frame(gamma, derivatives=False)
-        DM = D[:, None] * M
+        PiP, row, Bw, DM = self._gain_in_frame(gamma)
         P = gamma * _sym(DM.T @ PiP @ DM)
         Pb = gamma * (np.abs(DM).T @ np.abs(PiP) @ np.abs(DM))
-        K = gamma * (Bw.T @ PiP) @ DM
+        K = gamma * row @ DM
         Kb = gamma * (np.abs(Bw).T @ np.abs(PiP)) @ np.abs(DM)
         return P, K, Pb, Kb
 
@@ -943,6 +1354,8 @@ class NestedPLE:
         gamma = ZERO_LIMIT_POINTS * rho_ref.
         """
         gamma = float(gamma)
+        if self.extended:
+            return self._h_stats_dd(gamma)
         if self.homogeneous:
             _, PiP, _, dP = self._unit_solution
         elif np.isinf(gamma):
@@ -956,6 +1369,37 @@ class NestedPLE:
             frame = self._frame(gamma)
             PiP, dP = frame[1], frame[3]
         return self._stats(PiP, dP)
+
+    def _h_stats_dd(self, gamma: float) -> HStats:
+        """h_stats_at in `extended` mode: the unit solutions and H in double-double."""
+        if self.homogeneous:
+            if self._unit_stats is None:
+                assert self._unit_dd is not None
+                self._unit_stats = self._stats_dd(self._unit_dd[1], self._unit_dd[3])
+            return self._unit_stats
+        if np.isinf(gamma):
+            sol = _solve_unit_dd(self._staircase_scaled(np.inf, np.inf), self.Bh)
+        elif gamma == 0.0:
+            if not self._crit.nilpotent:
+                return self._extrapolated_zero_limit()
+            sol = _solve_unit_dd(*self._crit.limit())
+        else:
+            sol = self._frame_dd(gamma)[0]
+        assert sol[1] is not None and sol[3] is not None
+        return self._stats_dd(sol[1], sol[3])
+
+    def _stats_dd(self, PiP: dd.DD, dP: dd.DD | None) -> HStats:
+        assert dP is not None
+        try:
+            H, G = _h_matrix_dd(PiP, dP)
+            ev = sla.eigh(2.0 * self.n * H, G, eigvals_only=True)
+        except np.linalg.LinAlgError as exc:
+            dist = self.system.uncontrollability_distance()
+            raise DesignError(
+                'P(gamma) is numerically singular in its scaled frame even in double-double'
+                f' precision; distance to uncontrollability {dist:.2g} relative to'
+                f' ||A|| + ||B|| (threshold {UNCONTROLLABLE_DISTANCE:g})') from exc
+        return HStats(float(ev[-1]), float(ev.sum()), float(np.sum(ev ** 2)))
 
     def _stats(self, PiP: NDArray, dP: NDArray) -> HStats:
         try:
