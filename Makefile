@@ -100,7 +100,7 @@ lint: venv
 KERNELS ?= Prescott Nehalem Sandybridge Haswell SkylakeX Zen
 CORE_TESTS := test/test_ple.py test/test_classes.py test/test_design.py \
 	test/test_certificate.py test/test_certificate_general.py test/test_laws.py \
-	test/test_system.py
+	test/test_system.py test/test_extended.py
 check-kernels: venv
 	status=0; for kernel in $(KERNELS); do \
 		if ! (OPENBLAS_CORETYPE=$$kernel $(PY) -c \

@@ -272,3 +272,24 @@ def test_bad_requests():
         C.certified_design(spec, -1.0)
     with pytest.raises(DesignError, match='law xie_zhou'):
         C.certify(Design(DesignSpec(A=A, B=B, law='song2017')), 0.0)
+
+
+def test_a_gamma0_chosen_too_close_to_the_level_is_lowered_by_the_verified_excess(monkeypatch):
+    # Without its margin, gamma0 puts the double level of Omega at 4 exactly; the verified
+    # level (40-digit factor of P(gamma0), its rounding allowance) is then above 4, and
+    # certified_design lowers the automatic gamma0 by four times that excess.
+    import importlib
+    design_module = importlib.import_module('ptstab_ros.core.design')
+    spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0)
+    monkeypatch.setattr(design_module, 'GAMMA0_LEVEL_MARGIN', 0.0)
+    unlowered = Design(spec).gamma0
+    with pytest.raises(C.LevelExcess) as err:
+        C.certify_continuous(Design(spec))
+    excess = err.value.level / C.LEVEL - 1.0
+    assert 0.0 < excess < 1e-6
+    design, cert = C.certified_design(spec)
+    assert cert.omega_level <= C.LEVEL
+    assert unlowered * (1 - 5 * excess - 1e-9) < design.gamma0 < unlowered
+    # A gamma0 the user gave is certified as it is, or refused with what to do.
+    with pytest.raises(DesignError, match='choose a smaller gamma0'):
+        C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, gamma0=unlowered))

@@ -27,7 +27,8 @@ import mpmath as mp
 import numpy as np
 from numpy.typing import NDArray
 
-from .constants import (ETA_RTOL, ETA_SEARCH_MAX, GAMMA_C_MAX, MAX_SEQUENCE_BYTES, MAX_VERTICES,
+from .constants import (ETA_RTOL, ETA_SEARCH_MAX, GAMMA0_LEVEL_MARGIN, GAMMA0_RETRIES,
+                        GAMMA0_RETRY_MAX_EXCESS, GAMMA_C_MAX, MAX_SEQUENCE_BYTES, MAX_VERTICES,
                         PROFILE_SAFETY, PROFILE_STEPS, ROUNDING_C, VERIFY_DIGITS)
 from .design import Design, DesignSpec
 from .framed import (dd_matmul, EPS, estimated_lmin, Extremes, frames, pi_table, unit_solution,
@@ -555,10 +556,18 @@ def _omega_level(design: Design, ext: Extremes) -> float:
     return 2 * n * g0 * g0 * top * grow
 
 
+class LevelExcess(DesignError):
+    """The verified max of V(0) over Omega is above the level limit (``level``: by how much)."""
+
+    def __init__(self, level: float) -> None:
+        super().__init__('the initial set is not inside E(gamma0) within rounding: the max of'
+                         f' V(0) over it is {level:.12g} > {LEVEL:g}; choose a smaller gamma0')
+        self.level = level
+
+
 def _check_level(level: float) -> None:
     if not level <= LEVEL:
-        raise DesignError('the initial set is not inside E(gamma0) within rounding: the max'
-                          f' of V(0) over it is {level:.12g} > {LEVEL:g}; choose a smaller gamma0')
+        raise LevelExcess(level)
 
 
 def _refuse_degenerate(cert: 'Certificate') -> None:
@@ -849,10 +858,24 @@ def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float 
     _check_law(base)
     fixed_tc = spec.T_c is not None and spec.T_c != 0
     auto_T = spec.T is None or spec.T == 0
+    auto_gamma0 = spec.gamma0 is None or spec.gamma0 == 0
     try:
-        if sample_time == 0:
-            return _continuous_design(base, epsilon, fixed_tc, auto_T)
-        return _sampled_design(base, sample_time, epsilon, eta is None, fixed_tc, auto_T)
+        for retry in range(GAMMA0_RETRIES + 1):
+            try:
+                if sample_time == 0:
+                    return _continuous_design(base, epsilon, fixed_tc, auto_T)
+                return _sampled_design(base, sample_time, epsilon, eta is None, fixed_tc,
+                                       auto_T)
+            except LevelExcess as exc:
+                # The double level that chose gamma0 was off by more than its margin: lower
+                # the automatic gamma0 by four times the verified excess and design again.
+                excess = exc.level / LEVEL - 1.0
+                if not auto_gamma0 or retry == GAMMA0_RETRIES or \
+                        excess > GAMMA0_RETRY_MAX_EXCESS:
+                    raise
+                gamma0 = base.gamma0 * (1.0 - 4.0 * excess - GAMMA0_LEVEL_MARGIN)
+                base = Design(replace(base.spec, gamma0=gamma0))
+        raise AssertionError('unreachable')   # pragma: no cover
     except MemoryError:
         raise DesignError(f'the certificate ran out of memory (n = {base.n}, T = {base.T:g} s,'
                           f' dt = {sample_time:g} s); a larger sample time or a shorter T'

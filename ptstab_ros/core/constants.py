@@ -50,6 +50,16 @@ GAMMA0_BRACKET_LIMIT = 60.0
 # gamma0 is the largest gamma whose E(gamma) holds Omega at this relative margin inside the
 # level (the certificate's verified level carries an allowance of about 1e-11).
 GAMMA0_LEVEL_MARGIN = 1e-9
+# The same for a pair whose nested PLEs are solved in double-double (NestedPLE.extended):
+# P(gamma0) in system coordinates is rounded from a frame of condition up to 1e19 (measured:
+# the double level 1.7e-9 below the verified one on an 18-state single-input plant).
+GAMMA0_LEVEL_MARGIN_EXTENDED = 1e-7
+# When the certificate's verified level exceeds the limit by at most this (relative): P(gamma0)
+# in system coordinates carries more rounding than that margin (single-input plants of 18-20
+# states, whose nested PLEs are solved in double-double), and gamma0 is lowered by four times
+# the excess, at most GAMMA0_RETRIES times (an automatic gamma0 only).
+GAMMA0_RETRY_MAX_EXCESS = 1e-6
+GAMMA0_RETRIES = 2
 # Local refinement of a supremum in v = ln(gamma): the maximum is flat, so 1e-10 in v leaves
 # an error of order 1e-20 in the value.
 SUP_XTOL = 1e-10

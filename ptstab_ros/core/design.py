@@ -15,7 +15,8 @@ from scipy.optimize import brentq
 from .chebyshev import PiecewiseChebyshev
 from .constants import (BOUND_SHARE, DT_BISECTIONS, DT_LIMIT, DT_START, GAIN_TOL,
                         GAMMA0_BRACKET_LIMIT, GAMMA0_BRACKET_START, GAMMA0_BRACKET_STEP,
-                        GAMMA0_LEVEL_MARGIN, RUN_MIN_WIDTH, RUN_PIECE_WIDTH, RUN_TABLE_DEGREE,
+                        GAMMA0_LEVEL_MARGIN, GAMMA0_LEVEL_MARGIN_EXTENDED,
+                        RUN_MIN_WIDTH, RUN_PIECE_WIDTH, RUN_TABLE_DEGREE,
                         UNCONTROLLABLE_DISTANCE)
 from .initial_sets import Ball, Ellipsoid, Omega, omega_from_dict, PointSet
 from .law_designs import (LAW_DESIGNS, LawDesign, LAWS, NESTED_PLE_LAWS, NestedPLEDesign,
@@ -210,7 +211,9 @@ class Design:
             return scale * g * spec.omega.level(method.P(g))
         # Strictly inside: the certificate bounds the level with its rounding allowance
         # (ptstab_ros.core.certificate), which must still find it <= the limit.
-        largest = _largest_admissible(level, method.level_limit * (1.0 - GAMMA0_LEVEL_MARGIN),
+        extended = getattr(getattr(method, 'ple', None), 'extended', False)
+        margin = GAMMA0_LEVEL_MARGIN_EXTENDED if extended else GAMMA0_LEVEL_MARGIN
+        largest = _largest_admissible(level, method.level_limit * (1.0 - margin),
                                       method.level_set)
         if spec.gamma0 is None or spec.gamma0 == 0:
             return largest, largest
