@@ -178,19 +178,20 @@ class RecorderNode(Node):
 
     def _subscribe_early(self) -> None:
         """
-        Subscribe, transient local, to each topic of a known type that has no publisher yet.
+        Subscribe to ``state`` at once, transient local, if it has no publisher yet.
 
-        So the recorder's subscription of ``state`` is in the graph before the plant starts,
-        and a lockstep plant's start gate, which waits for every subscription of ``state`` it
-        has discovered (plant_sim.start_gate), waits for this one: it no longer has to
-        discover the plant, subscribe and be discovered in turn within the gate's settle time.
-        Transient local, the durability the package's publishers offer, so that their
+        So the recorder's reader of ``state`` is in the graph before a plant starts: the
+        controller counts it on ``state_readers`` and a new lockstep plant waits for it
+        (plant_sim.start_gate). Transient local, the durability the plant offers, so that its
         history reaches the file as it does when the recorder subscribes late; a publisher
         that offers volatile durability cannot match it, and :meth:`_subscribe_published`
-        then subscribes anew with the QoS adapted to the offers.
+        then subscribes anew with the QoS adapted to the offers. The other topics are
+        subscribed once they have a publisher, as rosbag2 does (so a subscription of
+        ``input`` in the graph says that the recorder has seen the controller).
         """
-        for topic, type_name in self._unmatched.items():
-            self._subscribe(topic, type_name, None)
+        topic = self._state_topic
+        if topic in self._unmatched:
+            self._subscribe(topic, self._unmatched[topic], None)
             self._early.add(topic)
 
     def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile] | None) -> None:

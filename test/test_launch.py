@@ -135,17 +135,19 @@ def test_ros2_launch_ends_on_ctrl_c_with_every_process_exiting_0(cli_env, params
     with ros2_launch([f'params_file:={params_file}', f'output:={out}',
                       'mode:=realtime'], cli_env, tmp_path) as proc:
         # Realtime runs on the wall clock: stop it a few seconds in, well before stop_time.
+        # The file must hold a design: read on until the loop runs and the recorder says it
+        # stored the design record (DDS matched it with the controller 2 s and more after the
+        # start here under load; its subscription in the graph is not a match).
         deadline = time.monotonic() + 60
         lines = []
+        seen: set[str] = set()
         for line in proc.stdout:
             lines.append(line)
-            if 'maneuver 1 starts' in line or time.monotonic() > deadline:
+            seen.update(key for key in ('maneuver 1 starts', 'design record 1 stored')
+                        if key in line)
+            if len(seen) == 2 or time.monotonic() > deadline:
                 break
-        # The file must hold a design: wait until the recorder has subscribed to it (it does
-        # once DDS has matched it with the controller, 2 s and more here under load).
-        with rosproc.RosContext(int(cli_env['ROS_DOMAIN_ID'])) as ros:
-            watcher = ros.node('watcher')
-            assert ros.spin_until(lambda: watcher.count_subscribers('/design') >= 1, 60.0)
+        assert len(seen) == 2, ''.join(lines)
         time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)
         rest, _ = proc.communicate(timeout=60)

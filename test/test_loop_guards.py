@@ -36,17 +36,22 @@ class Rogues:
 
     def __init__(self, ros) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
-        from ptstab_ros.protocol import PEER_QOS, PUB_QOS
-        from rosgraph_msgs.msg import Clock
+        from ptstab_ros.protocol import DESIGN_QOS, PUB_QOS, RECORDER_QOS
         from sensor_msgs.msg import JointState
+        from std_msgs.msg import UInt32
         self.JointState = JointState
         self.clock_ns = -1
+        self.readers: list[int] = []   # the controller's count of the readers of state
         self.active = False
         self.state_pub = self.input_pub = None
         self.sent = 0
         self.errors: dict[str, list[str]] = {}   # diagnostic name -> its ERROR messages
         watcher = ros.node('rogue_watcher')
-        watcher.create_subscription(Clock, '/clock', self._on_clock, PEER_QOS)
+        # The plant's time from its states: a reader of state, which the controller reports and
+        # the lockstep plant waits for, so this process is discovered before the run starts.
+        watcher.create_subscription(JointState, 'state', self._on_state, RECORDER_QOS)
+        watcher.create_subscription(UInt32, 'state_readers',
+                                    lambda m: self.readers.append(m.data), DESIGN_QOS)
         watcher.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 50)
         # Reliable and transient local, as the plant and the controller publish: the recorder
         # (whose subscription takes transient local when every publisher offers it) gets it too.
@@ -62,8 +67,10 @@ class Rogues:
         self.input_pub = self.input_node.create_publisher(self.JointState, 'input', self.qos)
         self.active = True
 
-    def _on_clock(self, msg) -> None:
-        self.clock_ns = msg.clock.sec * NS + msg.clock.nanosec
+    def _on_state(self, msg) -> None:
+        stamp = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        if stamp % DT_NS == 0:   # the plant's (k dt), not this process's rogue (+ dt/2)
+            self.clock_ns = max(self.clock_ns, stamp)
 
     def _on_diagnostics(self, msg) -> None:
         for status in msg.status:
@@ -114,11 +121,16 @@ def check(path: Path, states: int) -> dict:
 
 
 def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path):
-    stop_time = 10.0
+    # 30 s of simulated time, 4 to 9 s of wall time here: long enough for both nodes' 1-Hz
+    # diagnostics to name the rogue during the run.
+    stop_time = 30.0
     rogues = Rogues(ros)
     recorder, controller, plant = start_loop(node_env, tmp_path, stop_time)
     with recorder, controller:
         wait_for_recorder(ros, recorder)
+        # The controller sees both readers of state (recorder, this process's watcher).
+        assert ros.spin_until(lambda: rogues.readers and rogues.readers[-1] >= 2,
+                              STARTUP_TIMEOUT, until_exit=controller), controller.output()
         with plant:
             assert ros.spin_until(lambda: rogues.clock_ns >= NS // 2, STARTUP_TIMEOUT,
                                   until_exit=plant), plant.output()
