@@ -495,8 +495,11 @@ def main(args: list[str] | None = None) -> int:
         return 0
     except (PlantConfigError, ParameterError, ParameterException) as exc:
         print(f'plant: error: {exc}'.splitlines()[0], file=sys.stderr)
+        spinning.exit_within(2)
         return 2
     finally:
+        # Tearing down DDS can hang on a loaded host (ptstab_ros.spinning.exit_within).
+        spinning.exit_within(0 if sys.exc_info()[0] is None else 1)
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name
             node.destroy_node()

@@ -640,13 +640,16 @@ def main(args: Iterable[str] | None = None) -> int:
             node = ControllerNode()
         except DesignError as exc:
             print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
+            spinning.exit_within(2)
             return 2
         except (ParameterException, ParameterError, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
+            spinning.exit_within(2)
             return 2
         if node.autostart:
             if not node.start_up():
                 print(f'controller: {node.configure_error}', file=sys.stderr)
+                spinning.exit_within(2)
                 node.destroy_node()
                 node = None
                 return 2
@@ -654,6 +657,8 @@ def main(args: Iterable[str] | None = None) -> int:
             node.get_logger().info('unconfigured (autostart false): waiting for configure')
         spinning.spin(node, lambda: node.finalized)
     finally:
+        # The code of an exit armed above (2) stands; an exception on its way out exits 1.
+        spinning.exit_within(0 if sys.exc_info()[0] is None else 1)
         if node is not None:
             summary, logger_name = node.summary(), node.get_logger().name
             node.destroy_node()

@@ -384,6 +384,7 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.finish()
             exit_code = node.exit_code
+            spinning.exit_within(exit_code)   # the file is finished: nothing left to lose
             node.destroy_node()
         rclpy.try_shutdown()
     if node is not None:

@@ -34,10 +34,13 @@ bench/bench_pingpong.py), and :func:`serve_until` blocks (the loop waits for a b
 from __future__ import annotations
 
 from contextlib import ExitStack
+import faulthandler
 import operator
 import os
 import signal
+import sys
 import threading
+import time
 from typing import Any, Callable, Iterable
 import weakref
 
@@ -52,6 +55,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 __all__ = ['create_subscription_with_gid', 'Dispatcher', 'EXECUTORS', 'executor_choice',
+           'exit_within',
            'StopSignals', 'drop_parameter_events_handlers', 'init', 'serve_until', 'spin']
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -63,6 +67,43 @@ _WITH_GID: 'weakref.WeakKeyDictionary[Subscription, tuple[Any, Callable[..., Non
     weakref.WeakKeyDictionary()
 # The Dispatcher spinning each node (serve_until uses it) and its stop test.
 _SPINNING: dict[int, tuple['Dispatcher', Callable[[], bool]]] = {}
+
+
+# Once a node's main has decided to end, the process ends within this many seconds even if
+# its clean-up hangs (destroying the node, the design worker, rclpy's shutdown, atexit).
+EXIT_GRACE_S = 10.0
+_exit_armed = threading.Event()
+
+
+def exit_within(code: int, grace_s: float = EXIT_GRACE_S) -> None:
+    """
+    End the process with `code` after `grace_s` s unless it has ended by then.
+
+    Called where a main knows its exit code, before its clean-up: the one line it printed and
+    its code stand even if the clean-up hangs (once in CI a controller that had printed its
+    start-up error did not exit within 60 s; not reproduced in 60 runs). If it fires, the
+    threads' tracebacks go to ``$ROS_LOG_DIR/ptstab_exit_<pid>.txt`` (nothing on the console).
+    """
+    if _exit_armed.is_set():
+        return
+    _exit_armed.set()
+
+    def fire() -> None:
+        time.sleep(grace_s)
+        log_dir = os.environ.get('ROS_LOG_DIR')
+        if log_dir:
+            try:
+                with open(os.path.join(log_dir, f'ptstab_exit_{os.getpid()}.txt'), 'w') as f:
+                    faulthandler.dump_traceback(f, all_threads=True)
+            except OSError:
+                pass
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):
+                pass
+        os._exit(code)
+    threading.Thread(target=fire, daemon=True, name='exit-watchdog').start()
 
 
 def executor_choice(value: str | None = None) -> str:

@@ -150,3 +150,25 @@ def test_dispatcher_runs_callbacks_and_follows_the_nodes_entities(ros, domain_id
             node.destroy_node()
         context.try_shutdown()
     assert not alive, 'wake() did not end the wait'
+
+
+@pytest.mark.parametrize('hang', [True, False], ids=['hung_cleanup', 'clean_exit'])
+def test_exit_within_ends_a_hung_exit_with_its_code(tmp_path, hang):
+    # A main that armed its exit code and then hangs in its clean-up ends with that code after
+    # the grace time, quietly, with the threads' tracebacks in ROS_LOG_DIR; one that exits in
+    # time keeps its own code.
+    import subprocess
+    import sys
+    code = ('import sys, time\nfrom ptstab_ros import spinning\n'
+            'spinning.exit_within(3, grace_s=0.5)\n'
+            + ('time.sleep(60)\n' if hang else 'sys.exit(4)\n'))
+    began = time.monotonic()
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=30, env=dict(os.environ, ROS_LOG_DIR=str(tmp_path)))
+    assert result.returncode == (3 if hang else 4), result.stderr
+    assert result.stderr == ''
+    assert time.monotonic() - began < 20
+    reports = list(tmp_path.glob('ptstab_exit_*.txt'))
+    assert len(reports) == (1 if hang else 0)
+    if hang:   # the main thread's frame where it hung: the sleep on line 4
+        assert 'File "<string>", line 4 in <module>' in reports[0].read_text()
