@@ -92,28 +92,6 @@ def unit_solution(ple: NestedPLE, gamma: float) -> tuple[FrameMap, NDArray, NDAr
 
 
 # --- double-double products --------------------------------------------------------------------
-_SPLIT = 134217729.0   # 2^27 + 1 (Dekker)
-
-
-def _split(a: NDArray) -> tuple[NDArray, NDArray]:
-    c = _SPLIT * a
-    hi = c - (c - a)
-    return hi, a - hi
-
-
-def _two_prod(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
-    p = a * b
-    ah, al = _split(a)
-    bh, bl = _split(b)
-    return p, ((ah * bh - p) + ah * bl + al * bh) + al * bl
-
-
-def _two_sum(a: NDArray, b: NDArray) -> tuple[NDArray, NDArray]:
-    s = a + b
-    bb = s - a
-    return s, (a - (s - bb)) + (b - bb)
-
-
 def dd_matmul(K: NDArray, W_hi: NDArray, W_lo: NDArray) -> NDArray:
     """
     K @ W for doubles K (..., p, n) and W = W_hi + W_lo given as a double-double (n, q).
@@ -125,8 +103,8 @@ def dd_matmul(K: NDArray, W_hi: NDArray, W_lo: NDArray) -> NDArray:
     s = np.zeros(K.shape[:-1] + (W_hi.shape[1],))
     e = np.zeros_like(s)
     for j in range(K.shape[-1]):
-        p, q = _two_prod(K[..., j:j + 1], W_hi[j][None, :] if K.ndim == 2 else W_hi[j])
-        s, c = _two_sum(s, p)
+        p, q = dd.two_prod(K[..., j:j + 1], W_hi[j][None, :] if K.ndim == 2 else W_hi[j])
+        s, c = dd.two_sum(s, p)
         e = e + c + q + K[..., j:j + 1] * W_lo[j]
     return s + e
 
