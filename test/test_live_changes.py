@@ -3,11 +3,11 @@
 Live parameter changes during a lockstep run: the recording says which record governs which input.
 
 Plant, controller and recorder run as processes on the 14-s scenario (two double integrators,
-dt = 2 ms), stretched to 20 s. While the loop runs, a parameter client of this process changes
-eta at 20 random simulated times, sets maneuver_start twice, calls ~/start twice and changes D
-with a ~/start once, each concurrently with the loop (the controller answers states between the
-requests). Then `ptstab check` must hold on the recording (every input recomputed from the
-record that governs its stamp) and `ptstab replay` must reproduce every input within 1e-12.
+dt = 2 ms), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
+client of this process changes eta at 20 random simulated times, sets maneuver_start twice,
+calls ~/start twice and changes D with a ~/start once, each concurrently with the loop (the
+controller answers states between the requests). Then `ptstab check` must hold on the
+recording (every input recomputed from the record that governs its stamp) and `ptstab replay` must reproduce every input within 1e-12.
 The same through the official ros2cli (`ros2 param set`, `ros2 service call`) where it is
 installed. A copy of the run whose records are stamped one state late must fail the check: the
 attribution is by stamp.
@@ -24,8 +24,13 @@ from rosproc import NodeProcess
 
 NS = 1_000_000_000
 DT_NS = 2_000_000
+# The plan's span in simulated time: eta changes until STOP_TIME - 1, restarts and the D change
+# before RESTARTS_BEFORE. The plant stops once the last maneuver has passed its T (13 s for
+# D = 1, 12 s for D = 0.9) by a second: in lockstep the loop runs on while a request is served
+# (the D change's design takes 1-3 s of wall time, several seconds simulated).
 STOP_TIME = 20.0
 RESTARTS_BEFORE = 6.0
+LAST_T = 13.0
 ETA_CHANGES = 20
 STARTUP_TIMEOUT = 60.0
 RUN_TIMEOUT = 300.0
@@ -36,8 +41,7 @@ def events(rng: random.Random) -> list[tuple[float, str, float]]:
     """
     Return (simulated time, kind, value), sorted.
 
-    Restarts in the first 6 s so that the last maneuver reaches T = 13 s (D = 1) or 12 s (D = 0.9)
-    before the plant stops at 20 s.
+    Restarts requested before RESTARTS_BEFORE, eta changes until STOP_TIME - 1 (simulated s).
     """
     out = [(rng.uniform(0.2, STOP_TIME - 1.0), 'eta', round(rng.uniform(0.0, 5.0), 6))
            for _ in range(ETA_CHANGES)]
@@ -133,8 +137,9 @@ def assert_exact(report: dict, replayed: dict, run) -> None:
 def test_random_live_changes_keep_check_and_replay_exact(node_env, ros, domain_id, tmp_path):
     plan = events(random.Random(SEED))
     client = Client(ros)
-    recorder, controller, plant = start_loop(node_env, tmp_path, STOP_TIME)
+    recorder, controller, plant = start_loop(node_env, tmp_path, 3600.0)
     done = []
+    restarted = 0.0   # simulated time by which the last maneuver had started
     with recorder, controller:
         wait_for_recorder(ros, recorder)
         assert ros.spin_until(client.ready, STARTUP_TIMEOUT, until_exit=controller), \
@@ -156,7 +161,10 @@ def test_random_live_changes_keep_check_and_replay_exact(node_env, ros, domain_i
                     client.start()
                 # One request per record: the next request waits for a state in between.
                 client.in_force(records, plant)
+                if kind != 'eta':
+                    restarted = client.now
                 done.append((client.now, kind, value))
+            client.set('stop_time', max(client.now, restarted + LAST_T) + 1.0, node='plant')
             assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
         assert recorder.wait(30) == 0, recorder.output()
     assert len(done) == len(plan)
