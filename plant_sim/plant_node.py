@@ -77,9 +77,10 @@ RESEND_TIMEOUT = 0.5
 # Lockstep start: what the first state waits for is logged after this long, then this often.
 WAIT_LOG_AFTER = 5.0
 WAIT_LOG_PERIOD = 10.0
-# After the last state, exit once every reader acknowledged it, or (lockstep) the input
-# answering it arrived, but wait no longer than this. Fast DDS acknowledges on its
-# heartbeat period (3 s by default), so the acknowledgement alone can take that long.
+# After the last state, exit once every reader acknowledged it, or (lockstep, the controller
+# the only reader) the input answering it arrived, but wait no longer than this. Fast DDS
+# acknowledges on its heartbeat period (3 s by default), so the acknowledgement alone can take
+# that long.
 FINAL_ACK_TIMEOUT = 3.5
 WARN_THROTTLE = 1.0
 # The controller followed on `input` is let go after this long without an input (s), so that
@@ -326,7 +327,12 @@ class PlantNode(Node):
             self.dropped += 1
             return
         if self._final_deadline is not None:
-            self._set_finished()  # the answer to the last state proves its delivery
+            # The answer to the last state proves its delivery to the controller; another
+            # reader of state (a recorder) may not have it yet: its acknowledgement decides
+            # (_poll_final). Exiting on the answer alone lost a recorder's last 5 states once
+            # in CI (the writer went with them).
+            if self._state_pub.get_subscription_count() <= 1:
+                self._set_finished()
             return
         if not self._load_input(effort):
             return
