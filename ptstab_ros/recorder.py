@@ -83,13 +83,6 @@ def _ignore(_event: Any) -> None:
     """Drop a QoS event."""
 
 
-def _early_qos(topic: str, type_name: str) -> QoSProfile:
-    """Return the QoS of a subscription made before any publisher: transient local."""
-    if topic.rsplit('/', 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
-        return protocol.DESIGN_QOS
-    return protocol.RECORDER_QOS_LATCHED
-
-
 class RecorderNode(Node):
     """
     Subscribe raw to the run's topics and write every message to an MCAP file.
@@ -131,7 +124,7 @@ class RecorderNode(Node):
         self._pending: dict[str, str] = {}  # resolved topic -> requested name, type unknown yet
         self._unmatched: dict[str, str] = {}  # resolved topic -> type, no publisher seen yet
         self._recorded: dict[str, Any] = {}
-        self._early: set[str] = set()  # topics subscribed before any publisher (transient local)
+        self._state_early = False   # state subscribed before any publisher (transient local)
 
         self._writer = _open_writer(self.output)
 
@@ -170,9 +163,9 @@ class RecorderNode(Node):
             offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
             if offered:
                 del self._unmatched[topic]
-                if topic in self._early and _subscription_qos(
-                        topic, type_name, offered).durability == _early_qos(
-                        topic, type_name).durability:
+                if (topic == self._state_topic and self._state_early
+                        and _subscription_qos(topic, type_name, offered).durability
+                        == protocol.RECORDER_QOS_LATCHED.durability):
                     continue   # the early subscription is the adapted one
                 self._subscribe(topic, type_name, offered)
 
@@ -192,12 +185,12 @@ class RecorderNode(Node):
         topic = self._state_topic
         if topic in self._unmatched:
             self._subscribe(topic, self._unmatched[topic], None)
-            self._early.add(topic)
+            self._state_early = True
 
     def _subscribe(self, topic: str, type_name: str, offered: list[QoSProfile] | None) -> None:
         """Subscribe to `topic` with the QoS adapted to `offered` (None: before any offer)."""
         qos = (_subscription_qos(topic, type_name, offered) if offered is not None
-               else _early_qos(topic, type_name))
+               else protocol.RECORDER_QOS_LATCHED)
         old = self._recorded.pop(topic, None)
         if old is not None:
             self.destroy_subscription(old)
