@@ -554,16 +554,27 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     raw: dict[str, list[bytes]] = {'state': [], 'input': [], 'status': []}
     for topic, store in raw.items():
         node.create_subscription(JointState, topic, store.append, QOS, raw=True)
-    with NodeProcess('controller', ros_args(params), node_env) as controller, \
-            NodeProcess('plant', ros_args(params), node_env) as plant:
-        assert ros.spin_until(lambda: plant.returncode is not None, 120.0), 'plant still runs'
-        assert plant.returncode == 0, plant.output()
-        ros.spin_until(lambda: False, 0.5)
-        assert controller.returncode is None, controller.output()
-        no_traceback(controller)
-        no_traceback(plant)
-        summary = re.search(r'plant summary: .*', plant.stderr() + plant.stdout())
-        assert summary, plant.output()
+    # Every state from t = 0: the plant starts once the controller reports this reader of
+    # state (the lockstep plant waits for the readers the controller reports); a plant started
+    # at once may not have discovered it yet and begin without it (once: a window after T
+    # without any state).
+    from ptstab_ros.protocol import DESIGN_QOS
+    from std_msgs.msg import UInt32
+    reported: list[int] = []
+    node.create_subscription(UInt32, 'state_readers', lambda m: reported.append(m.data),
+                             DESIGN_QOS)
+    with NodeProcess('controller', ros_args(params), node_env) as controller:
+        assert ros.spin_until(lambda: reported and reported[-1] >= 1, 60.0,
+                              until_exit=controller), controller.output()
+        with NodeProcess('plant', ros_args(params), node_env) as plant:
+            assert ros.spin_until(lambda: plant.returncode is not None, 120.0), 'plant runs'
+            assert plant.returncode == 0, plant.output()
+            ros.spin_until(lambda: False, 0.5)
+            assert controller.returncode is None, controller.output()
+            no_traceback(controller)
+            no_traceback(plant)
+            summary = re.search(r'plant summary: .*', plant.stderr() + plant.stdout())
+            assert summary, plant.output()
     steps = round(3 * T / dt)
     assert f'steps={steps} ' in summary.group(0), summary.group(0)
     assert 'nonfinite=0 ' in summary.group(0) and 'malformed=0 ' in summary.group(0)
@@ -576,7 +587,9 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     status = np.array([m.position for m in msgs['status']])
     # Everything the test saw is finite, from t = 0 to 3 T.
     assert np.isfinite(x).all() and np.isfinite(u).all() and np.isfinite(status).all()
-    assert t_state[-1] == pytest.approx(3 * T)
+    assert t_state[0] == 0.0 and t_state[-1] == pytest.approx(3 * T), (t_state[0], t_state[-1])
+    # All of them (a state the plant re-sent while its answer was on the way comes twice).
+    assert len(np.unique(t_state)) == steps + 1, f'{len(np.unique(t_state))} of {steps + 1}'
     after = status[:, 0] >= T
     assert after.sum() > 0.5 * (2 * T / dt), 'too few status messages after T'
     frozen = status[:, 0] >= design.T_c
