@@ -11,6 +11,8 @@
 #   make lint    only the linters: ament_flake8, ament_pep257 and mypy on ptstab_ros/core
 #                (ROS 2 style; the same tools and paths as the linter tests)
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
+#   make bench-suite BASELINE=<rev>  `make test` of <rev> and of HEAD (3 times) on fresh
+#                clones, back to back, in one table (docs/testing.md)
 #   make check-kernels  the core numerics tests (in-process, slow ones included) once per
 #                OpenBLAS kernel (OPENBLAS_CORETYPE), a summary line per kernel
 #   make demo    run the demo
@@ -27,7 +29,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE
 ROS2_TOOLS ?= ../shared/ros2-tools
 ROS2_TOOLS_WHEELS := $(sort $(wildcard $(ROS2_TOOLS)/*.whl))
 
-.PHONY: venv test test-xslow check lint bench demo check-kernels
+.PHONY: venv test test-xslow check lint bench bench-suite demo check-kernels
 
 venv: $(VENV)/.stamp-package $(if $(ROS2_TOOLS_WHEELS),$(VENV)/.stamp-ros2-tools)
 
@@ -72,8 +74,11 @@ $(VENV)/.stamp-ros2-tools: $(VENV)/.stamp-requirements $(ROS2_TOOLS_WHEELS) \
 	$(PY) -m pip install -r $(ROS2_TOOLS)/requirements.txt
 	touch $@
 
+# Parallel workers (pytest-xdist): one group per test module (test/conftest.py), so a module's
+# fixtures are built once and the session's recorded paper run is recorded once.
+TEST_WORKERS ?= 3
 test: venv
-	$(PY) -m pytest -q --durations=25 -m "not xslow" test
+	$(PY) -m pytest -q --durations=25 -n $(TEST_WORKERS) --dist loadgroup -m "not xslow" test
 
 test-xslow: venv
 	$(PY) -m pytest -q --durations=25 -m xslow test
@@ -113,8 +118,14 @@ check-kernels: venv
 		echo "OPENBLAS_CORETYPE=$$kernel (kernel $$used): $$result"; \
 	done; exit $$status
 
+# bench_test_suite.py runs whole test suites (a baseline revision's and this one's, on fresh
+# clones): not part of `make bench`; `make bench-suite BASELINE=<revision>`.
 bench: venv
-	for script in bench/*.py; do $(PY) $$script || exit 1; done
+	for script in $(filter-out bench/bench_test_suite.py,$(wildcard bench/bench_*.py)); do \
+		$(PY) $$script || exit 1; done
+
+bench-suite: venv
+	$(PY) bench/bench_test_suite.py --baseline $(BASELINE) $(if $(RUNS),--runs $(RUNS))
 
 demo: venv
 	$(PY) -m $(PACKAGE).demo

@@ -14,7 +14,7 @@ The subtraction P = Y - X is harmless at that precision.
 from functools import lru_cache
 from math import comb
 
-from mp_reference import _lyap
+from mp_reference import lyap_kronecker as _lyap
 import mpmath as mp
 import numpy as np
 

@@ -96,8 +96,42 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory):
 _MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id', 'paper_run'}
 
 
+# `make test` runs the suite on parallel workers (pytest-xdist, --dist loadgroup): each test
+# module is one group, so its module-scoped fixtures (a start-up batch, a recorded fixture
+# run) are built once; the modules that read the session's recorded paper run share a group,
+# so it is recorded once. The modules that take longest (--durations) are handed out first,
+# so that none of them starts last on an otherwise idle machine.
+_SHARED_GROUPS = {'paper_run': 'paper_run'}
+_LONGEST_FIRST = ('test_robustness', 'test_ros2cli', 'test_live_changes', 'test_closed_loop',
+                  'test_certified_loop', 'test_certificate_general', 'test_controller',
+                  'test_loop_guards', 'test_replay', 'test_check', 'test_extended', 'test_cli',
+                  'test_plant', 'test_recorder', 'test_classes', 'test_launch', 'test_robot')
+
+
+def _group(item: pytest.Item) -> str:
+    """Return the xdist group of a test: its module's, or a shared fixture's."""
+    module = item.module.__name__ if getattr(item, 'module', None) else item.nodeid
+    return next((group for fixture, group in _SHARED_GROUPS.items()
+                 if fixture in getattr(item, 'fixturenames', ())), module)
+
+
+@pytest.hookimpl(tryfirst=True)   # before xdist's worker reads the groups into the node ids
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark every test on a ROS 2 domain as integration (see setup.cfg's markers)."""
+    """Mark every test on a ROS 2 domain as integration; group and order them for xdist."""
     for item in items:
         if _MULTI_PROCESS_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.integration)
+    groups = {item.nodeid: _group(item) for item in items}
+    # A module with a test of a shared group goes to that group as a whole.
+    shared = {item.module.__name__: groups[item.nodeid] for item in items
+              if groups[item.nodeid] in _SHARED_GROUPS.values()}
+    for item in items:
+        group = shared.get(item.module.__name__, groups[item.nodeid])
+        groups[item.nodeid] = group
+        item.add_marker(pytest.mark.xdist_group(group))
+
+    def rank(item: pytest.Item) -> int:
+        name = item.module.__name__
+        return next((k for k, m in enumerate(_LONGEST_FIRST)
+                     if m == name or shared.get(m) == groups[item.nodeid]), len(_LONGEST_FIRST))
+    items.sort(key=rank)   # stable: a module's tests keep their order

@@ -3,9 +3,14 @@
 P(gamma) for any small (A, B) in 60-digit arithmetic, independent of ptstab_ros.core.
 
 The paper's own construction (eqs. lyap0, lyap00): W = X^-1 and W_Y = Y^-1 from two
-Lyapunov equations solved in Kronecker form, P = Y - X. In double precision this loses the
-digits the package's frames exist to keep; at 60 digits the subtraction and the inverses are
-harmless for the plants of the tests (n <= 8), so it is an oracle for every class.
+Lyapunov equations, P = Y - X. In double precision this loses the digits the package's frames
+exist to keep; at 60 digits the subtraction and the inverses are harmless for the plants of
+the tests (n <= 8; more digits for larger ones), so it is an oracle for every class.
+
+The Lyapunov equations are solved by Bartels-Stewart on mpmath's complex Schur form (O(n^3)
+per solve: a 16-state pair at 100 digits in about a second); `lyap_kronecker`, the same
+equation as one linear system of the n(n+1)/2 unknowns (O(n^6)), is the check of that solver
+(test/test_mp_reference.py).
 """
 import mpmath as mp
 import numpy as np
@@ -14,6 +19,30 @@ DIGITS = 60
 
 
 def _lyap(F, C):
+    """Solve F W + W F^T = C (real, C symmetric) in mpmath: Bartels-Stewart, complex Schur."""
+    n = F.rows
+    Q, T = mp.schur(F)   # F = Q T Q^H, T upper triangular
+    Ct = Q.H * C * Q
+    Z = mp.zeros(n, n)
+    # (T Z + Z T^H)_ij = Ct_ij: T_ik = 0 for k < i and conj(T_jk) = 0 for k < j, so Z_ij
+    # follows from the Z_kj (k > i) and Z_ik (k > j) already solved.
+    for j in range(n - 1, -1, -1):
+        for i in range(n - 1, -1, -1):
+            acc = Ct[i, j]
+            for k in range(i + 1, n):
+                acc -= T[i, k] * Z[k, j]
+            for k in range(j + 1, n):
+                acc -= Z[i, k] * mp.conj(T[j, k])
+            Z[i, j] = acc / (T[i, i] + mp.conj(T[j, j]))
+    W = Q * Z * Q.H
+    R = mp.zeros(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            R[i, j] = R[j, i] = mp.re(W[i, j] + W[j, i]) / 2
+    return R
+
+
+def lyap_kronecker(F, C):
     """Solve F W + W F^T = C in mpmath (Kronecker form over the upper triangle)."""
     n = F.rows
     idx = [(i, j) for i in range(n) for j in range(i, n)]
