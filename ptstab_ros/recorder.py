@@ -239,6 +239,8 @@ class RecorderNode(Node):
         try:
             if not self._writer.has_channel(topic):
                 self._register(topic, type_name)
+                if topic == self._state_topic:   # the loop's data reach the file from now on
+                    self.get_logger().info(f'first {topic} message recorded')
             self._writer.write(topic, data, now, now)
             if not self._plant_seen and topic in (self._state_topic, self._input_topic):
                 # A plant whose whole run fell between two graph checks (a short lockstep run

@@ -123,6 +123,10 @@ def test_installed_launch_file_is_the_working_tree():
     assert installed.read_text() == LAUNCH_FILE.read_text(), 'run `make venv`'
 
 
+# The lines that say the realtime loop runs and reaches the recorder's file.
+RUNNING = ('maneuver 1 starts', 'design record 1 stored', 'first /state message recorded')
+
+
 def finished_cleanly(output: str) -> set[str]:
     return {name for name in NODES
             if any(line.startswith(f'[INFO] [{name}-') and 'process has finished cleanly' in line
@@ -135,19 +139,20 @@ def test_ros2_launch_ends_on_ctrl_c_with_every_process_exiting_0(cli_env, params
     with ros2_launch([f'params_file:={params_file}', f'output:={out}',
                       'mode:=realtime'], cli_env, tmp_path) as proc:
         # Realtime runs on the wall clock: stop it a few seconds in, well before stop_time.
-        # The file must hold a design: read on until the loop runs and the recorder says it
-        # stored the design record (DDS matched it with the controller 2 s and more after the
-        # start here under load; its subscription in the graph is not a match).
+        # The file must hold a design and states: read on until the loop runs and the recorder
+        # says it stored the design record and its first state (DDS matched it with the
+        # controller 2 s and more after the start here under load, and once with the plant
+        # later than 1 s after the design: a file without states; a subscription in the graph
+        # is not a match).
         deadline = time.monotonic() + 60
         lines = []
         seen: set[str] = set()
         for line in proc.stdout:
             lines.append(line)
-            seen.update(key for key in ('maneuver 1 starts', 'design record 1 stored')
-                        if key in line)
-            if len(seen) == 2 or time.monotonic() > deadline:
+            seen.update(key for key in RUNNING if key in line)
+            if len(seen) == len(RUNNING) or time.monotonic() > deadline:
                 break
-        assert len(seen) == 2, ''.join(lines)
+        assert len(seen) == len(RUNNING), ''.join(lines)
         time.sleep(1.0)
         os.killpg(proc.pid, signal.SIGINT)
         rest, _ = proc.communicate(timeout=60)

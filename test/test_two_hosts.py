@@ -20,6 +20,7 @@ its faults are tested on one host (test_robustness.py, section 4).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from pathlib import Path
@@ -55,7 +56,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import String, UInt32
 
 def out(**kv):
     print(json.dumps(kv), flush=True)
@@ -81,6 +82,8 @@ latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPoli
 node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 10)
 node.create_subscription(JointState, 'state', on_state, reliable)
 node.create_subscription(String, 'design', lambda m: out(kind='design', **json.loads(m.data)),
+                         latched)
+node.create_subscription(UInt32, 'state_readers', lambda m: out(kind='readers', count=m.data),
                          latched)
 try:
     rclpy.spin(node)
@@ -211,8 +214,15 @@ def test_controller_and_plant_on_two_hosts_converge_and_survive_a_link_cut(names
     reader_cmd = ns.exec_prefix(0) + [sys.executable, '-c', READER, str(10 * round(dt * NS))]
     with NodeProcess(reader_cmd, [], env) as reader_proc, \
             NodeProcess(controller_cmd, ros_args(params), env) as controller, \
-            NodeProcess(plant_cmd, ros_args(params), env) as plant:
+            contextlib.ExitStack() as plant_stack:
         reader = Lines(reader_proc)
+        # Every state from t = 0: the plant starts once the controller reports the reader of
+        # state (the lockstep plant waits for the readers the controller reports); started
+        # with the others, it could begin before the controller saw the reader (once: the
+        # reader's first state came after T).
+        reader.wait(lambda d: d['kind'] == 'readers' and d['count'] >= 1, STARTUP_TIMEOUT,
+                    "the controller's report of the reader of state")
+        plant = plant_stack.enter_context(NodeProcess(plant_cmd, ros_args(params), env))
         rx_start = ns.rx_bytes()
         try:
             started = reader.wait(lambda d: d['kind'] == 'design' and d['maneuver_start'] >= 0,
