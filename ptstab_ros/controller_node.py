@@ -122,6 +122,13 @@ class ControllerNode(LifecycleNode):
         # The design worker first: its process forks from a forkserver, not from this one.
         self._builder = DesignBuilder()
         self._builder.start()
+        try:
+            self._init(node_name, **kwargs)
+        except BaseException:
+            self._builder.close()   # a refused start-up leaves no worker behind
+            raise
+
+    def _init(self, node_name: str, **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
         declare(self, PARAMETERS)
         start = read(self, {name: PARAMETERS[name] for name in _START_UP})
@@ -640,19 +647,16 @@ def main(args: Iterable[str] | None = None) -> int:
             node = ControllerNode()
         except DesignError as exc:
             print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
-            spinning.exit_within(2)
-            return 2
+            spinning.refused_start_up()
         except (ParameterException, ParameterError, CommandLineParameterError) as exc:
             print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
-            spinning.exit_within(2)
-            return 2
+            spinning.refused_start_up()
         if node.autostart:
             if not node.start_up():
                 print(f'controller: {node.configure_error}', file=sys.stderr)
                 spinning.exit_within(2)
                 node.destroy_node()
-                node = None
-                return 2
+                spinning.refused_start_up()
         else:
             node.get_logger().info('unconfigured (autostart false): waiting for configure')
         spinning.spin(node, lambda: node.finalized)

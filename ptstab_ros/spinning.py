@@ -41,7 +41,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, NoReturn
 import weakref
 
 import rclpy
@@ -104,6 +104,23 @@ def exit_within(code: int, grace_s: float = EXIT_GRACE_S) -> None:
                 pass
         os._exit(code)
     threading.Thread(target=fire, daemon=True, name='exit-watchdog').start()
+
+
+def refused_start_up(code: int = 2) -> NoReturn:
+    """
+    End a node that refused to start (its one line printed, its own resources released).
+
+    Nothing of the process is worth a clean-up that could hang: ``os._exit`` after flushing
+    the console, without rclpy's shutdown and the interpreter's and DDS's tear-down at exit,
+    where a Python watchdog cannot run (twice in CI a controller that had printed its start-up
+    error was still running 60 s later, and :func:`exit_within` had not fired).
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def executor_choice(value: str | None = None) -> str:

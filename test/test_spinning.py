@@ -172,3 +172,20 @@ def test_exit_within_ends_a_hung_exit_with_its_code(tmp_path, hang):
     assert len(reports) == (1 if hang else 0)
     if hang:   # the main thread's frame where it hung: the sleep on line 4
         assert 'File "<string>", line 4 in <module>' in reports[0].read_text()
+
+
+def test_refused_start_up_exits_at_once_past_any_clean_up():
+    # A refused start-up ends with its code and its printed line, at once: neither a thread
+    # that never ends (a normal exit waits for it: a hang) nor an atexit hook runs.
+    import subprocess
+    import sys
+    code = ('import atexit, sys, threading, time\nfrom ptstab_ros import spinning\n'
+            'threading.Thread(target=time.sleep, args=(60,)).start()\n'
+            "atexit.register(lambda: print('atexit ran'))\n"
+            "print('controller: invalid design: the reason', file=sys.stderr)\n"
+            'spinning.refused_start_up()\n')
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=30)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr == 'controller: invalid design: the reason\n'
+    assert result.stdout == ''
