@@ -75,6 +75,14 @@ EXIT_GRACE_S = 10.0
 _exit_armed = threading.Event()
 
 
+def _flush_console() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+
+
 def exit_within(code: int, grace_s: float = EXIT_GRACE_S) -> None:
     """
     End the process with `code` after `grace_s` s unless it has ended by then.
@@ -97,11 +105,7 @@ def exit_within(code: int, grace_s: float = EXIT_GRACE_S) -> None:
                     faulthandler.dump_traceback(f, all_threads=True)
             except OSError:
                 pass
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):
-                pass
+        _flush_console()
         os._exit(code)
     threading.Thread(target=fire, daemon=True, name='exit-watchdog').start()
 
@@ -115,11 +119,7 @@ def refused_start_up(code: int = 2) -> NoReturn:
     where a Python watchdog cannot run (twice in CI a controller that had printed its start-up
     error was still running 60 s later, and :func:`exit_within` had not fired).
     """
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):
-            pass
+    _flush_console()
     os._exit(code)
 
 
