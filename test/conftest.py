@@ -101,18 +101,15 @@ _MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id', 'paper_run'}
 # run) are built once; the modules that read the session's recorded paper run share a group,
 # so it is recorded once. The modules that take longest (--durations) are handed out first,
 # so that none of them starts last on an otherwise idle machine.
-_SHARED_GROUPS = {'paper_run': 'paper_run'}
+_SHARED_FIXTURE = 'paper_run'
 _LONGEST_FIRST = ('test_robustness', 'test_ros2cli', 'test_live_changes', 'test_closed_loop',
                   'test_certified_loop', 'test_certificate_general', 'test_controller',
                   'test_loop_guards', 'test_replay', 'test_check', 'test_extended', 'test_cli',
                   'test_plant', 'test_recorder', 'test_classes', 'test_launch', 'test_robot')
 
 
-def _group(item: pytest.Item) -> str:
-    """Return the xdist group of a test: its module's, or a shared fixture's."""
-    module = item.module.__name__ if getattr(item, 'module', None) else item.nodeid
-    return next((group for fixture, group in _SHARED_GROUPS.items()
-                 if fixture in getattr(item, 'fixturenames', ())), module)
+def _module(item: pytest.Item) -> str:
+    return item.module.__name__ if getattr(item, 'module', None) else item.nodeid
 
 
 @pytest.hookimpl(tryfirst=True)   # before xdist's worker reads the groups into the node ids
@@ -121,17 +118,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _MULTI_PROCESS_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.integration)
-    groups = {item.nodeid: _group(item) for item in items}
-    # A module with a test of a shared group goes to that group as a whole.
-    shared = {item.module.__name__: groups[item.nodeid] for item in items
-              if groups[item.nodeid] in _SHARED_GROUPS.values()}
+    # A module with a test of the shared fixture goes to its group as a whole.
+    shared = {_module(item): _SHARED_FIXTURE for item in items
+              if _SHARED_FIXTURE in getattr(item, 'fixturenames', ())}
+    rank: dict[str, int] = {}   # group -> place of its first module in _LONGEST_FIRST
+    for k, module in enumerate(_LONGEST_FIRST):
+        rank.setdefault(shared.get(module, module), k)
+    groups = {item.nodeid: shared.get(_module(item), _module(item)) for item in items}
     for item in items:
-        group = shared.get(item.module.__name__, groups[item.nodeid])
-        groups[item.nodeid] = group
-        item.add_marker(pytest.mark.xdist_group(group))
-
-    def rank(item: pytest.Item) -> int:
-        name = item.module.__name__
-        return next((k for k, m in enumerate(_LONGEST_FIRST)
-                     if m == name or shared.get(m) == groups[item.nodeid]), len(_LONGEST_FIRST))
-    items.sort(key=rank)   # stable: a module's tests keep their order
+        item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+    # Stable: a module's tests keep their order.
+    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(_LONGEST_FIRST)))
