@@ -637,28 +637,55 @@ def _double_hint(kind: str, value: Any, text: str) -> str:
     return ''
 
 
+class StartUpRefused(Exception):
+    """
+    A controller that refuses to start: ``line`` is the one stderr line of its exit 2.
+
+    ``node`` is the unconfigured node of a refused configure (autostart), for the caller to
+    destroy; None when the node could not be created.
+    """
+
+    def __init__(self, line: str, node: ControllerNode | None = None) -> None:
+        super().__init__(line)
+        self.line, self.node = line, node
+
+
+def start_node(args: Iterable[str] | None = None, **node_kwargs: Any) -> ControllerNode:
+    """
+    Return the controller of the command line `args` (rclpy initialized with them).
+
+    With autostart the node is configured and active. Raises StartUpRefused with the one line
+    `main` prints for a bad parameter or design. The start-up path of the executable, in
+    process: `node_kwargs` (e.g. an rclpy ``context``) go to the node.
+    """
+    try:
+        _check_command_line_types(args)
+        node = ControllerNode(**node_kwargs)
+    except DesignError as exc:
+        raise StartUpRefused(f'controller: invalid design: {_one_line(exc)}') from None
+    except (ParameterException, ParameterError, CommandLineParameterError) as exc:
+        raise StartUpRefused(f'controller: invalid parameter: {_one_line(exc)}') from None
+    if node.autostart:
+        if not node.start_up():
+            raise StartUpRefused(f'controller: {node.configure_error}', node)
+    else:
+        node.get_logger().info('unconfigured (autostart false): waiting for configure')
+    return node
+
+
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
     spinning.init(args)
     node = None
     try:
         try:
-            _check_command_line_types(args)
-            node = ControllerNode()
-        except DesignError as exc:
-            print(f'controller: invalid design: {_one_line(exc)}', file=sys.stderr)
-            spinning.refused_start_up()
-        except (ParameterException, ParameterError, CommandLineParameterError) as exc:
-            print(f'controller: invalid parameter: {_one_line(exc)}', file=sys.stderr)
-            spinning.refused_start_up()
-        if node.autostart:
-            if not node.start_up():
-                print(f'controller: {node.configure_error}', file=sys.stderr)
+            node = start_node(args)
+        except StartUpRefused as refusal:
+            print(refusal.line, file=sys.stderr)
+            if refusal.node is not None:
                 spinning.exit_within(2)
-                node.destroy_node()
-                spinning.refused_start_up()
-        else:
-            node.get_logger().info('unconfigured (autostart false): waiting for configure')
+                refusal.node.destroy_node()
+            spinning.refused_start_up()
         spinning.spin(node, lambda: node.finalized)
     finally:
         # The code of an exit armed above (2) stands; an exception on its way out exits 1.

@@ -167,6 +167,29 @@ def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
     return recorder, controller, plant
 
 
+def set_plant_stop_time(ros, stop_time: float) -> None:
+    """Set the running plant's stop_time (simulated s): the run ends at the first k dt >= it."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    node = ros.node('stop_time_client')
+    client = node.create_client(SetParameters, '/plant/set_parameters')
+    assert client.wait_for_service(timeout_sec=30.0), 'no /plant/set_parameters'
+    request = SetParameters.Request()
+    request.parameters = [Parameter('stop_time', value=float(stop_time)).to_parameter_msg()]
+    future = client.call_async(request)
+    assert ros.spin_until(future.done, 30.0), 'set stop_time: the call timed out'
+    result = future.result().results[0]
+    assert result.successful, result.reason
+
+
+def plant_end_time(output: str) -> float:
+    """Return the simulated time of the plant's last state (its summary line's t=)."""
+    import re
+    times = re.findall(r'plant summary: steps=\d+ t=(\S+) ', output)
+    assert len(times) == 1, output
+    return float(times[0])
+
+
 def wait_for_recorder(ros, recorder: NodeProcess) -> None:
     """Wait until the graph shows the recorder's subscriptions (a started recorder process)."""
     watcher = ros.node('recorder_watcher')

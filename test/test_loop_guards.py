@@ -17,7 +17,8 @@ from __future__ import annotations
 import array
 from pathlib import Path
 
-from loop_runs import SCENARIO, start_loop, wait_for_recorder
+from loop_runs import (plant_end_time, SCENARIO, set_plant_stop_time, start_loop,
+                       wait_for_recorder)
 from peers import STARTUP_TIMEOUT, values_of
 import pytest
 from rosproc import NodeProcess
@@ -121,8 +122,10 @@ def check(path: Path, states: int) -> dict:
 
 
 def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path):
-    # 30 s of simulated time, 4 to 9 s of wall time here: long enough for both nodes' 1-Hz
-    # diagnostics to name the rogue during the run.
+    # At most 30 s of simulated time (4 to 9 s of wall time here): long enough for both
+    # nodes' 1-Hz diagnostics to name the rogue during the run. Once both have, the plant
+    # stops 1 s of simulated time later (after the rogues left): the recording ends with a
+    # stretch of the loop without them.
     stop_time = 30.0
     rogues = Rogues(ros)
     recorder, controller, plant = start_loop(node_env, tmp_path, stop_time)
@@ -140,8 +143,11 @@ def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path
                            or rogues.clock_ns >= (stop_time - 2.0) * NS, RUN_TIMEOUT,
                            until_exit=plant)
             rogues.stop()
+            if rogues.reported():
+                set_plant_stop_time(ros, min(rogues.clock_ns / NS + 1.0, stop_time))
             assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
             plant_log = plant.stdout() + plant.stderr()
+            end = plant_end_time(plant_log)
         assert recorder.wait(30) == 0, recorder.output()
         controller_log = controller.stdout() + controller.stderr()
         recorder_log = recorder.stderr()
@@ -153,7 +159,9 @@ def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path
     assert 'refused=0 ' not in plant_log and 'input: a second publisher (' in plant_log, \
         plant_log
     assert 'not recorded (another publisher)' in recorder_log, recorder_log
-    check(tmp_path / 'run.mcap', round(stop_time * NS / DT_NS) + 1)
+    # Every state of the plant's run, from t = 0 to its last (summary line), is recorded.
+    assert 0 < end <= stop_time, end
+    check(tmp_path / 'run.mcap', round(end * NS / DT_NS) + 1)
 
 
 def test_lockstep_start_with_a_running_recorder_records_every_state(node_env, ros, tmp_path):
