@@ -192,3 +192,24 @@ def test_the_checks_find_what_they_look_for():
                      'def f(ple):\n    _M = ple._M\n    ple._t = _M\n    return ple._frame(1.0)\n')
     found = _foreign_private_uses({'ple': other, 'framed': user})
     assert sorted(f.split(': ')[1] for f in found) == ['._M', '._crit', '._frame', '._t']
+
+
+def test_the_nodes_start_without_scipy_optimize_and_integrate():
+    """
+    The nodes' modules import neither scipy.optimize nor scipy.integrate (0.3-0.5 s each).
+
+    Every node process, and the controller's design worker's forkserver (which preloads
+    controller_core), pays for its imports at start-up; the design and the offline loop
+    import those scipy packages where they use them (core/dop853.py). A fresh interpreter:
+    this process has imported them already.
+    """
+    import subprocess
+    import sys
+    code = ('import sys; import plant_sim.plant_node, ptstab_ros.controller_node, '
+            'ptstab_ros.controller_core, ptstab_ros.recorder; '
+            "print(sorted(m for m in sys.modules if m.split('.')[:2] in "
+            "(['scipy', 'optimize'], ['scipy', 'integrate'])))")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                            timeout=120, cwd=CORE.parents[1])
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == '[]', result.stdout

@@ -127,7 +127,7 @@ def test_batched_integrator_is_scipys_dop853(paper_run, law):
     # (t in [0, 8]) and one across T_c.
     from scipy.integrate import solve_ivp
     from ptstab_ros.core.laws import make_law
-    from ptstab_ros.core.simulate import _ClosedLoopDOP853
+    from ptstab_ros.core.dop853 import ClosedLoopDOP853
     d = paper_run[0] if law == 'xie_zhou' else paper_run[0].with_law('song2017')
     f = make_law(d)
     A_, B_ = d.system.A, d.system.B
@@ -150,13 +150,13 @@ def test_batched_integrator_is_scipys_dop853(paper_run, law):
     for (a, b), x in (((0.0, 8.0), 4 * X0), ((d.T_c - 2.0, d.T_c + 0.1), 1e-6 * X0)):
         opts = {'rtol': 1e-10, 'atol': 1e-13 * np.linalg.norm(x), 'dense_output': True}
         grid = np.linspace(a, b, 97)
-        same = solve_ivp(same_rows, (a, b), x, method=_ClosedLoopDOP853,
+        same = solve_ivp(same_rows, (a, b), x, method=ClosedLoopDOP853,
                          closed_loop=(A_, B_, RowByRow), **opts)
         ref = solve_ivp(same_rows, (a, b), x, method='DOP853', **opts)
         assert same.success and ref.t.size > 20
         assert np.array_equal(same.t, ref.t) and np.array_equal(same.y, ref.y)
         assert np.array_equal(same.sol(grid), ref.sol(grid))
-        new = solve_ivp(same_rows, (a, b), x, method=_ClosedLoopDOP853,
+        new = solve_ivp(same_rows, (a, b), x, method=ClosedLoopDOP853,
                         closed_loop=(A_, B_, f), **opts)
         per_call = solve_ivp(lambda t, y: A_ @ y + B_ @ f(t, y)[0], (a, b), x,
                              method='DOP853', **opts)

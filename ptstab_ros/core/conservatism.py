@@ -14,9 +14,7 @@ from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 import scipy.linalg as sla
-from scipy.optimize import linprog
 
 from .constants import PLOT_ATOL, QUANTILE_CLIP, RATIO_FLOOR
 from .design import Design
@@ -176,6 +174,7 @@ def _integrate(law: StretchedLaw, X0: NDArray, t_end: float, *, rtol: float, ato
         X = y.reshape(p, n)
         return (X @ A.T + law(t, X) @ B.T).ravel()
 
+    from scipy.integrate import solve_ivp   # on use (see core/dop853.py)
     y = X0.ravel().copy()
     sols = []
     for a, b in ((0.0, min(law.T_c, t_end)), (law.T_c, t_end)):
@@ -439,6 +438,7 @@ def _zoh_lp(A: NDArray, Bs: NDArray, a: NDArray, T: float,
         M = Phi @ M
     G = G.transpose(1, 0, 2).reshape(n, steps * m)
     ones = np.ones((n, 1))
+    from scipy.optimize import linprog   # on first use: scipy.optimize takes 0.2 s to import
     res = linprog(
         np.r_[np.zeros(steps * m), 1.0],
         A_ub=np.block([[G, -ones], [-G, -ones]]),

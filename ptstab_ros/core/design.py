@@ -10,7 +10,6 @@ from typing import Any, Callable, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 from .chebyshev import PiecewiseChebyshev
 from .constants import (BOUND_SHARE, DT_BISECTIONS, DT_LIMIT, DT_START, GAIN_TOL,
@@ -90,6 +89,7 @@ def _largest_admissible(level: Callable[[float], float], limit: float, what: str
         hi += GAMMA0_BRACKET_STEP
         if hi > GAMMA0_BRACKET_LIMIT:
             break
+    from scipy.optimize import brentq   # 0.2 s to import: not in every process that imports core
     v = brentq(phi, lo, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
     g = math.exp(v)
     while level(g) > limit:  # land on the admissible side of the boundary
@@ -243,6 +243,7 @@ class Design:
         target = self.T_f * (self.T - t) / self.T
         if target >= self.T_f:
             return self.gamma0
+        from scipy.optimize import brentq
         integral = self.method.psi_integral
         u = brentq(lambda u: integral(u) - target, 0.0, 1.0 / self.gamma0, xtol=1e-16,
                    rtol=4 * np.finfo(float).eps)

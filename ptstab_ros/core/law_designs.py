@@ -7,7 +7,6 @@ from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq, minimize_scalar
 
 from .chebyshev import PiecewiseChebyshev
 from .constants import (FLOOR_RETREAT_SHARE, FLOOR_RETREAT_STEP, KINK_GRID, KINK_TOL,
@@ -39,6 +38,7 @@ def _even_pieces(lo: float, hi: float, width: float) -> list[float]:
 
 def _sup_on_log_grid(func: Callable[[float], float], lo: float, hi: float, count: int) -> float:
     """Sup of func(gamma) over [lo, hi]: log grid, then a local refinement around the best."""
+    from scipy.optimize import minimize_scalar   # 0.2 s to import: on first use
     logs = np.linspace(math.log(lo), math.log(hi), count)
     vals = np.array([func(math.exp(v)) for v in logs])
     k = int(np.argmax(vals))
@@ -224,6 +224,8 @@ class NestedPLEDesign(LawDesign):
                 continue
             lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, logs.size - 1)]
             if hi > lo:
+                from scipy.optimize import minimize_scalar
+
                 def neg_delta(v: float) -> float:
                     try:
                         return -ple.h_stats_at(math.exp(v)).delta
@@ -243,6 +245,7 @@ class NestedPLEDesign(LawDesign):
         bounded, monotone integrand (1 <= psi_f <= 1 + delta_c/2n) on a finite interval,
         including the limit gamma -> infinity at u = 0.
         """
+        from scipy.optimize import brentq
         u0 = 1.0 / self.gamma0
         # f has kinks where delta-bar_c crosses delta_c: split there so psi is smooth per piece.
         # A crossing counts when the gap changes sign by more than the tables' accuracy (for

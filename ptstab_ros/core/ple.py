@@ -10,7 +10,6 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 import scipy.linalg as sla
-from scipy.optimize import linear_sum_assignment
 
 from . import ddarith as dd
 from .constants import (AXIS_C, CLUSTER_C, COND_LIMIT, EXTENDED_COND_LIMIT, EXTENDED_CONDITION,
@@ -605,6 +604,7 @@ class _Perturbed:
     """
 
     def __init__(self, A: NDArray, ev: NDArray, scale: float):
+        from scipy.optimize import linear_sum_assignment   # 0.2 s to import: on first use
         rng = np.random.default_rng(PERTURB_SEED)
         self.ev = ev
         self.trials = []
