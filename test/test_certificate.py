@@ -293,3 +293,37 @@ def test_a_gamma0_chosen_too_close_to_the_level_is_lowered_by_the_verified_exces
     # A gamma0 the user gave is certified as it is, or refused with what to do.
     with pytest.raises(DesignError, match='choose a smaller gamma0'):
         C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0, gamma0=unlowered))
+
+
+def test_the_forms_of_blocks_are_those_of_all_pairs_at_once(paper, monkeypatch):
+    # _forms splits the sample pairs into blocks of FORMS_BLOCK: the same arithmetic per pair,
+    # so the same bits as one block of every pair (and so the same certificate).
+    seq = C.sampled_sequence(paper, 0.05)
+    now, nxt = np.arange(seq.ts.size - 1), np.arange(1, seq.ts.size)
+    whole = C._block_forms(seq, now, nxt)
+    monkeypatch.setattr(C, 'FORMS_BLOCK', 97)   # not a divisor of the 1280 pairs
+    assert now.size % 97 and now.size > 97
+    blocks = C._forms(seq, now, nxt)
+    assert len(blocks) == len(whole) and blocks[-1] == whole[-1] == paper.n
+    for got, want in zip(blocks[:-1], whole[:-1]):
+        assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_the_tables_many_points_evaluation_is_each_points():
+    # PiecewiseChebyshev.many (per piece, one basis and one matrix product) against __call__
+    # at each point (its own recurrence and dot product): the same polynomial to a few ulps,
+    # at unsorted points of several pieces, outside the range (clamped) and in a 2-d array.
+    from ptstab_ros.core.chebyshev import PiecewiseChebyshev
+    rng = np.random.default_rng(3)
+    table = PiecewiseChebyshev.fit(lambda s: np.array([np.sin(3 * s), np.exp(s), s ** 5]),
+                                   -1.0, 2.0, degree=12, tol=1e-13)
+    assert table.segments >= 3
+    s = np.concatenate([rng.uniform(-1.5, 2.5, 500), table.breaks])
+    got = table.many(s)
+    want = np.array([table(v) for v in s])
+    assert got.shape == want.shape == (s.size, 3)
+    tol = 8 * np.finfo(float).eps * np.max(np.abs(want), axis=0)
+    assert np.all(np.abs(got - want) <= tol)
+    square = table.many(s[:504].reshape(24, 21))
+    assert square.shape == (24, 21, 3)
+    assert np.all(np.abs(square.reshape(-1, 3) - want[:504]) <= tol)

@@ -120,19 +120,32 @@ class PiecewiseChebyshev:
         return np.dot(self.basis(max(-1.0, min(1.0, x))), self.coefs[i])
 
     def many(self, s: NDArray) -> NDArray:
-        """Vectorized evaluation at many points (for plots and tables)."""
+        """
+        Vectorized evaluation at many points (shape s.shape + (columns,)).
+
+        Grouped by segment: per segment one recurrence for the basis of its points and one
+        matrix product with its coefficients (gathering each point's coefficients instead
+        moved (points, degree + 1, columns) doubles: 1.8 GB for a 20-state table at 287,000
+        sample times).
+        """
         s = np.clip(np.asarray(s, float), self._lo, self._hi)
-        idx = np.clip(np.searchsorted(self.breaks, s, side='right') - 1, 0, self.segments - 1)
-        lo = np.array(self.breaks)[idx]
-        hi = np.array(self.breaks)[idx + 1]
-        x = (2.0 * s - lo - hi) / (hi - lo)
-        T = np.empty((self.degree + 1,) + s.shape)
-        T[0] = 1.0
-        if self.degree:
-            T[1] = x
-        for j in range(2, self.degree + 1):
-            T[j] = 2.0 * x * T[j - 1] - T[j - 2]
-        return np.einsum('j...,...jc->...c', T, self.coefs[idx])
+        flat = s.ravel()
+        idx = np.clip(np.searchsorted(self.breaks, flat, side='right') - 1, 0, self.segments - 1)
+        out = np.empty((flat.size, self.coefs.shape[2]))
+        order = np.argsort(idx, kind='stable')
+        bounds = np.searchsorted(idx[order], np.arange(self.segments + 1))
+        for i in np.nonzero(np.diff(bounds))[0]:
+            sel = order[bounds[i]:bounds[i + 1]]
+            lo, hi = self.breaks[i], self.breaks[i + 1]
+            x = (2.0 * flat[sel] - lo - hi) / (hi - lo)
+            T = np.empty((self.degree + 1, sel.size))
+            T[0] = 1.0
+            if self.degree:
+                T[1] = x
+            for j in range(2, self.degree + 1):
+                T[j] = 2.0 * x * T[j - 1] - T[j - 2]
+            out[sel] = T.T @ self.coefs[i]
+        return out.reshape(s.shape + (self.coefs.shape[2],))
 
     def integral(self) -> 'PiecewiseChebyshev':
         """Return the antiderivative F(s) = integral from a to s, again piecewise Chebyshev."""
