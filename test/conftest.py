@@ -96,20 +96,30 @@ def paper_run(tmp_path_factory: pytest.TempPathFactory):
 _MULTI_PROCESS_FIXTURES = {'node_env', 'ros', 'domain_id', 'paper_run'}
 
 
-# `make test` runs the suite on parallel workers (pytest-xdist, --dist loadgroup): each test
-# module is one group, so its module-scoped fixtures (a start-up batch, a recorded fixture
-# run) are built once; the modules that read the session's recorded paper run share a group,
-# so it is recorded once. The modules that take longest (--durations) are handed out first,
-# so that none of them starts last on an otherwise idle machine.
+# `make test` runs the suite on parallel workers (pytest-xdist, --dist loadgroup): the tests
+# of a module that use a module-scoped fixture (a start-up batch, the analyses of the
+# recorded fixtures) are one group, so that fixture is built once; the tests that read the
+# session's recorded paper run share a group, so it is recorded once; every other test goes
+# to whichever worker is free (the 28 certificate references of test_certificate_general do
+# not run one after another). The shared run and the modules that take longest
+# (--durations) are handed out first, so that none of them starts last on an idle machine.
 _SHARED_FIXTURE = 'paper_run'
-_LONGEST_FIRST = ('test_robustness', 'test_ros2cli', 'test_live_changes', 'test_closed_loop',
-                  'test_certified_loop', 'test_certificate_general', 'test_controller',
-                  'test_loop_guards', 'test_replay', 'test_check', 'test_extended', 'test_cli',
-                  'test_plant', 'test_recorder', 'test_classes', 'test_launch', 'test_robot')
+_LONGEST_FIRST = ('test_certificate_general', 'test_robustness', 'test_ros2cli',
+                  'test_live_changes', 'test_closed_loop', 'test_certified_loop',
+                  'test_controller', 'test_loop_guards', 'test_replay', 'test_check',
+                  'test_extended', 'test_cli', 'test_plant', 'test_recorder', 'test_classes',
+                  'test_launch', 'test_robot')
 
 
 def _module(item: pytest.Item) -> str:
     return item.module.__name__ if getattr(item, 'module', None) else item.nodeid
+
+
+def _module_scoped(item: pytest.Item) -> bool:
+    """Return whether the item uses a fixture built once per module (or class)."""
+    info = getattr(item, '_fixtureinfo', None)
+    defs = info.name2fixturedefs.values() if info is not None else ()
+    return any(d.scope in ('module', 'class', 'package') for chain in defs for d in chain)
 
 
 @pytest.hookimpl(tryfirst=True)   # before xdist's worker reads the groups into the node ids
@@ -118,14 +128,19 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _MULTI_PROCESS_FIXTURES & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.integration)
-    # A module with a test of the shared fixture goes to its group as a whole.
-    shared = {_module(item): _SHARED_FIXTURE for item in items
-              if _SHARED_FIXTURE in getattr(item, 'fixturenames', ())}
-    rank: dict[str, int] = {}   # group -> place of its first module in _LONGEST_FIRST
-    for k, module in enumerate(_LONGEST_FIRST):
-        rank.setdefault(shared.get(module, module), k)
-    groups = {item.nodeid: shared.get(_module(item), _module(item)) for item in items}
+    # The tests of the shared fixture share a group; a module with a module-scoped fixture
+    # has a group for the tests that use it; every other test goes to any worker.
+    groups: dict[str, str] = {}   # node id -> group
     for item in items:
-        item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+        if _SHARED_FIXTURE in getattr(item, 'fixturenames', ()):
+            groups[item.nodeid] = _SHARED_FIXTURE
+        elif _module_scoped(item):
+            groups[item.nodeid] = _module(item)
+    for item in items:
+        if item.nodeid in groups:
+            item.add_marker(pytest.mark.xdist_group(groups[item.nodeid]))
+    rank = {module: k for k, module in enumerate(_LONGEST_FIRST)}
+    # The shared run first (its recording is the longest set-up), then the longest modules.
     # Stable: a module's tests keep their order.
-    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(_LONGEST_FIRST)))
+    items.sort(key=lambda item: -1 if groups.get(item.nodeid) == _SHARED_FIXTURE
+               else rank.get(_module(item).rpartition('.')[2], len(_LONGEST_FIRST)))

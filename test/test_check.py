@@ -73,8 +73,10 @@ def test_fixture_claims(analyses, name):
     assert report['all_hold'] is converges
 
 
+# One fixture per exit code through the command line (each run redoes the analysis and
+# the plot); the verdict of every fixture is test_fixture_claims' (all_hold), in process.
 @pytest.mark.integration  # runs the ptstab command line
-@pytest.mark.parametrize('name', FIXTURES)
+@pytest.mark.parametrize('name', ['paper_eta0_dt0.01', 'two_di_dt0.02'])
 def test_cli_json_and_exit_code(name, tmp_path):
     converges = FIXTURES[name][4]
     plot = tmp_path / 'run.png'
