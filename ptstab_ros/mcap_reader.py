@@ -28,7 +28,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .mcap_writer import split_type_name
-from .protocol import decode_joint_state, DESIGN_METADATA_NAME, JOINT_TOPIC_FIELDS
+from .protocol import (decode_joint_state, DESIGN_METADATA_NAME, JOINT_TOPIC_FIELDS,
+                       JointStateTemplate)
 
 __all__ = [
     'JointSeries',
@@ -89,7 +90,14 @@ def _joint_series(records: list[tuple[int, bytes]], value_field: str) -> JointSe
     index: dict[str, int] = {}
     rows = []
     stamps = np.empty(len(records))
+    template, cols = None, []
     for k, (_, data) in enumerate(records):
+        # A loop's messages differ only in stamp and values: decoded from the last full
+        # decode's template (the same result, JointStateTemplate.matches).
+        if template is not None and template.matches(data):
+            stamps[k] = template.stamp(data)
+            rows.append((cols, template.values(data)[:len(template.names)]))
+            continue
         stamp, msg_names, arrays = decode_joint_state(data)
         stamps[k] = stamp
         values = arrays[value_field]
@@ -98,6 +106,7 @@ def _joint_series(records: list[tuple[int, bytes]], value_field: str) -> JointSe
                 index[name] = len(names)
                 names.append(name)
         rows.append(([index[n] for n in msg_names[: len(values)]], values[: len(msg_names)]))
+        template, cols = JointStateTemplate.of(data, value_field), rows[-1][0]
     table = np.full((len(records), len(names)), np.nan)
     for k, (cols, values) in enumerate(rows):
         table[k, cols] = values

@@ -39,7 +39,8 @@ __all__ = [
     'INPUT', 'JOINT_STATES', 'JOINT_TOPIC_FIELDS', 'JointStateReader', 'NS_PER_S',
     'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_VERSION', 'STATE', 'STATE_READERS', 'STATUS',
     'STATUS_FIELDS',
-    'SerializedJointState', 'TOPIC_TYPES', 'cdr_stamp_ns', 'decode_joint_state', 'decode_string',
+    'JointStateTemplate', 'SerializedJointState', 'TOPIC_TYPES', 'cdr_stamp_ns',
+    'decode_joint_state', 'decode_string',
     'input_names', 'maneuver_time', 'split_ns', 'stamp_ns', 'state_names', 'status_names',
 ]
 
@@ -164,6 +165,16 @@ _STAMP_OFFSET = 4              # header.stamp is the first field, right after th
 _VALUES_FROM = _STAMP_OFFSET + _STAMP.size   # frame_id and what follows: a loop's fixed layout
 
 
+def _values_offset(start: int) -> int:
+    """
+    Return the offset in a message of the values of an array whose length is at `start`.
+
+    `start` counts from the end of the 4-byte encapsulation header; the values start
+    8-aligned after the 4-byte length.
+    """
+    return 4 + start + 4 + (-(start + 4) % 8)
+
+
 def cdr_stamp_ns(data: bytes) -> int:
     """``header.stamp`` in integer ns of a CDR message that starts with a std_msgs/Header."""
     end = '<' if data[1] & 1 else '>'
@@ -230,6 +241,64 @@ def decode_joint_state(data: bytes) -> tuple[float, list[str], dict[str, NDArray
     return sec + nanosec * 1e-9, names, arrays
 
 
+class JointStateTemplate:
+    """
+    A decoded CDR JointState whose copies but for stamp and values decode without a parse.
+
+    The messages that differ from it only in ``header.stamp`` and the values of `field`:
+    :meth:`matches` compares every other byte (encapsulation header, frame_id, names, the
+    array's length, the other arrays), so a match decodes exactly as
+    :func:`decode_joint_state` would: the template's names and other arrays, the message's
+    stamp and values (:meth:`stamp`, :meth:`values`). Little-endian messages with a nonempty
+    array only (:meth:`of` returns None otherwise).
+    """
+
+    __slots__ = ('names', 'count', '_head', '_layout', '_offset', '_tail_from', '_tail')
+
+    def __init__(self, data: bytes, names: list[str], count: int, offset: int) -> None:
+        self.names, self.count = names, count
+        self._head = bytes(data[:_STAMP_OFFSET])
+        self._layout = bytes(data[_VALUES_FROM:offset])
+        self._offset = offset
+        self._tail_from = offset + 8 * count
+        self._tail = bytes(data[self._tail_from:])
+
+    @classmethod
+    def of(cls, data: bytes, field: str) -> 'JointStateTemplate | None':
+        """Return the template of a message (ValueError if malformed), None if it has none."""
+        if field not in _ARRAYS:
+            raise ValueError(f'field must be position, velocity or effort, got {field!r}')
+        try:
+            cdr = _CdrReader(data)
+            cdr.i32()
+            cdr.u32()
+            cdr.string()
+            names = cdr.strings()
+            for _ in range(_ARRAYS.index(field)):
+                cdr.doubles()
+            start = cdr.pos
+            count = len(cdr.doubles())
+        except (struct.error, UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
+        if cdr.end != '<' or count == 0:
+            return None
+        return cls(data, names, count, _values_offset(start))
+
+    def matches(self, data: bytes) -> bool:
+        """Return whether `data` is this message but for its stamp and values."""
+        return (data[_VALUES_FROM:self._offset] == self._layout
+                and data[self._tail_from:] == self._tail and data[:_STAMP_OFFSET] == self._head)
+
+    def stamp(self, data: bytes) -> float:
+        """Return header.stamp in s (sec + nanosec 1e-9, as decode_joint_state)."""
+        sec, nanosec = _STAMP.unpack_from(data, _STAMP_OFFSET)
+        return sec + nanosec * 1e-9
+
+    def values(self, data: bytes) -> NDArray[np.float64]:
+        """Return the values of the template's field in a matching message."""
+        return np.frombuffer(data, dtype='<f8', count=self.count, offset=self._offset)
+
+
 def decode_string(data: bytes) -> str:
     """Decode CDR ``std_msgs/msg/String``."""
     return _CdrReader(data).string()
@@ -271,8 +340,7 @@ class JointStateReader:
         except (struct.error, UnicodeDecodeError, ValueError) as exc:
             raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
         if cdr.end == '<' and len(values):
-            # The values start 8-aligned after the length field.
-            self._offset = 4 + start + 4 + (-(start + 4) % 8)
+            self._offset = _values_offset(start)
             self._count = len(values)
             self._layout = bytes(data[_VALUES_FROM:self._offset])
         return sec * NS_PER_S + nanosec, values

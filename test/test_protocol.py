@@ -8,9 +8,11 @@ independent ``rosbags`` CDR deserializer read the bytes back into the fields tha
 
 import numpy as np
 from ptstab_ros.protocol import (
+    decode_joint_state,
     DesignRecord,
     DesignRecordError,
     JointStateReader,
+    JointStateTemplate,
     SerializedJointState,
 )
 import pytest
@@ -123,6 +125,48 @@ def test_reader_empty_array_and_malformed_bytes():
         reader.read(b'\x00\x01\x00\x00\x05')
     with pytest.raises(ValueError, match='position, velocity or effort'):
         JointStateReader('positions')
+
+
+@pytest.mark.parametrize('field', ['position', 'velocity', 'effort'])
+def test_template_decodes_a_match_as_the_full_decoder_and_matches_nothing_else(field):
+    """Reference: decode_joint_state (the full parse) of each message."""
+    def message(stamp, names=('x1', 'x2', 'x3'), frame='', **arrays):
+        values = {'position': [], 'velocity': [], 'effort': [], **arrays}
+        return joint_state_bytes(names, stamp, frame, **values)
+
+    base = message(10, **{field: [1.0, 2.0, 3.0]})
+    template = JointStateTemplate.of(base, field)
+    assert template is not None and template.names == ['x1', 'x2', 'x3']
+    same = message(1_797_185_481_193_708_116, **{field: [-4.0, 5.5, 1e300]})
+    assert template.matches(same)
+    stamp, names, arrays = decode_joint_state(same)
+    assert template.stamp(same) == stamp and names == template.names
+    assert np.array_equal(template.values(same), arrays[field])
+    others = {'names': message(10, names=('x1', 'x2', 'y3'), **{field: [1.0, 2.0, 3.0]}),
+              'frame_id': message(10, frame='w', **{field: [1.0, 2.0, 3.0]}),
+              'length': message(10, names=('x1', 'x2', 'x3'), **{field: [1.0, 2.0]})}
+    for other in ('position', 'velocity', 'effort'):
+        if other != field:   # another array of the message is not empty
+            others[other] = message(10, **{field: [1.0, 2.0, 3.0], other: [7.0]})
+    big_endian = bytearray(base)
+    big_endian[1] = 0
+    others['endianness'] = bytes(big_endian)
+    for what, data in others.items():
+        assert not template.matches(data), what
+    # No template for an empty array or a big-endian message (rosbags' serializer); malformed
+    # bytes are refused.
+    assert JointStateTemplate.of(message(3), field) is None
+    types = TYPESTORE.types
+    header = types['std_msgs/msg/Header'](stamp=types['builtin_interfaces/msg/Time'](
+        sec=0, nanosec=10), frame_id='')
+    arrays = {name: np.array([1.0, 2.0, 3.0] if name == field else [])
+              for name in ('position', 'velocity', 'effort')}
+    msg = types['sensor_msgs/msg/JointState'](header=header, name=['x1', 'x2', 'x3'], **arrays)
+    big = TYPESTORE.serialize_cdr(msg, 'sensor_msgs/msg/JointState', little_endian=False)
+    assert decode_joint_state(bytes(big))[2][field].tolist() == [1.0, 2.0, 3.0]
+    assert JointStateTemplate.of(bytes(big), field) is None
+    with pytest.raises(ValueError, match='malformed JointState'):
+        JointStateTemplate.of(b'\x00\x01\x00\x00\x05', field)
 
 
 # ---------------------------------------------------------------- DesignRecord
