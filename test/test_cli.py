@@ -24,6 +24,19 @@ def ptstab(*args, timeout=300, progress_after=None):
                           capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def ptstab_in_process(capsys, monkeypatch, *args) -> subprocess.CompletedProcess:
+    """Run ``ptstab *args`` in this process (``cli.main``): its exit code, stdout and stderr."""
+    from ptstab_ros import cli
+    monkeypatch.setenv(THRESHOLD_ENV, '1e9')
+    capsys.readouterr()
+    try:
+        code = cli.main(list(args))
+    except SystemExit as exc:   # argparse's usage errors
+        code = exc.code
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(['ptstab', *args], code, out, err)
+
+
 def test_design_json_keys_exactly():
     r = ptstab('design', '--params-file', str(PAPER_EXAMPLE), '--json')
     assert r.returncode == 0, r.stderr
@@ -128,12 +141,25 @@ def test_impossible_request_exit_2_names_what_would_work():
         (['design', '--sample-time', '-1'], 'sample_time must be >= 0'),
     ],
 )
-def test_bad_input_exit_2_one_line(args, message):
-    r = ptstab(*args)
+def test_bad_input_exit_2_one_line(args, message, capsys, monkeypatch):
+    # In process (cli.main); test_bad_input_as_the_command_line runs two as the command.
+    r = ptstab_in_process(capsys, monkeypatch, *args)
     assert r.returncode == 2
     lines = [line for line in r.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and message in lines[0], r.stderr
     assert 'Traceback' not in r.stderr
+
+
+@pytest.mark.parametrize('args,message', [
+    (['design', '--D', '-1'], 'D must be > 0, got -1.0'),                # the design refuses
+    (['simulate', '--x0', '1,2'], 'x0 must have n = 4 entries, got 2'),  # the input refused
+])
+def test_bad_input_as_the_command_line(args, message):
+    r = ptstab(*args)
+    assert r.returncode == 2
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+    assert lines[0].startswith(f'ptstab {args[0]}: error: ') and 'Traceback' not in r.stderr
 
 
 REPRODUCE_KEYS = ['D', 'gamma0', 'T_f', 'T', 'T_c', 'gamma_c', 'delta_c', 'u_max', 'E_u',
