@@ -167,19 +167,28 @@ def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
     return recorder, controller, plant
 
 
-def set_plant_stop_time(ros, stop_time: float) -> None:
-    """Set the running plant's stop_time (simulated s): the run ends at the first k dt >= it."""
+def set_plant_stop_time(ros, stop_time: float, plant: NodeProcess) -> bool:
+    """
+    Set the running plant's stop_time (simulated s): the run ends at the first k dt >= it.
+
+    False if the plant ended first (its run is over either way).
+    """
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     node = ros.node('stop_time_client')
     client = node.create_client(SetParameters, '/plant/set_parameters')
-    assert client.wait_for_service(timeout_sec=30.0), 'no /plant/set_parameters'
+    if not ros.spin_until(client.service_is_ready, 30.0, until_exit=plant):
+        assert plant.returncode is not None, 'no /plant/set_parameters'
+        return False
     request = SetParameters.Request()
     request.parameters = [Parameter('stop_time', value=float(stop_time)).to_parameter_msg()]
     future = client.call_async(request)
-    assert ros.spin_until(future.done, 30.0), 'set stop_time: the call timed out'
+    if not ros.spin_until(future.done, 30.0, until_exit=plant):
+        assert plant.returncode is not None, 'set stop_time: the call timed out'
+        return False
     result = future.result().results[0]
     assert result.successful, result.reason
+    return True
 
 
 def plant_end_time(output: str) -> float:

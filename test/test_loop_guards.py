@@ -144,7 +144,7 @@ def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path
                            until_exit=plant)
             rogues.stop()
             if rogues.reported():
-                set_plant_stop_time(ros, min(rogues.clock_ns / NS + 1.0, stop_time))
+                set_plant_stop_time(ros, min(rogues.clock_ns / NS + 1.0, stop_time), plant)
             assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
             plant_log = plant.stdout() + plant.stderr()
             end = plant_end_time(plant_log)
