@@ -83,6 +83,7 @@ from ptstab_ros.protocol import (
     NS_PER_S,
     PEER_QOS,
     PUB_QOS,
+    RECORD_QOS,
     SerializedJointState,
     STATE,
     state_names,
@@ -253,7 +254,7 @@ class ControllerNode(LifecycleNode):
                                                 event_callbacks=quiet)
         self._status_pub = self.create_publisher(JointState, STATUS, PUB_QOS,
                                                  event_callbacks=quiet)
-        self._design_pub = self.create_publisher(String, DESIGN, DESIGN_QOS,
+        self._design_pub = self.create_publisher(String, DESIGN, RECORD_QOS,
                                                  event_callbacks=quiet)
         self._publishers_io = [self._input_pub, self._status_pub, self._design_pub]
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos,

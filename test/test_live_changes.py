@@ -20,8 +20,14 @@ import random
 
 from loop_runs import start_loop, wait_for_recorder
 import numpy as np
+import pytest
 import rosproc
 from rosproc import NodeProcess
+
+# Both scenarios on one worker, one after the other (make test's xdist groups): each is a
+# lockstep loop running flat out while this process serves a parameter client (or ros2cli
+# runs), and the two at once beside the other workers starved a recorder of a 2-core host.
+pytestmark = pytest.mark.xdist_group('test_live_changes')
 
 NS = 1_000_000_000
 DT_NS = 2_000_000
