@@ -96,6 +96,31 @@ def test_venv_install_is_an_ament_prefix():
     assert resolve_executable('plant', env) == [str(Path(sys.prefix) / 'lib' / PACKAGE / 'plant')]
 
 
-def test_launch_file_compiles():
+def test_launch_file_declares_its_arguments_and_starts_the_three_nodes():
+    """
+    Read the launch file's AST: what it starts and takes, where launch is not installed.
+
+    Its entry point, the arguments its docstring's command line names, and one Node per
+    executable of this package; test_launch.py runs it with the official launch tools.
+    """
+    import ast
     source = (REPO / 'launch' / 'closed_loop.launch.py').read_text()
-    compile(source, 'closed_loop.launch.py', 'exec')
+    tree = ast.parse(source, 'closed_loop.launch.py')
+    functions = {node.name for node in tree.body if isinstance(node, ast.FunctionDef)}
+    assert 'generate_launch_description' in functions, functions
+    calls = [node for node in ast.walk(tree) if isinstance(node, ast.Call)
+             and isinstance(node.func, ast.Name)]
+
+    def first_args(name: str) -> list:
+        return [node.args[0].value for node in calls if node.func.id == name
+                and node.args and isinstance(node.args[0], ast.Constant)]
+
+    def keywords(name: str, key: str) -> list:
+        return [kw.value.value for node in calls if node.func.id == name
+                for kw in node.keywords if kw.arg == key and isinstance(kw.value, ast.Constant)]
+    arguments = first_args('DeclareLaunchArgument')
+    assert sorted(arguments) == ['mode', 'output', 'params_file'], arguments
+    for argument in arguments:
+        assert f'{argument}:=' in ast.get_docstring(tree), argument
+    assert sorted(keywords('Node', 'executable')) == ['controller', 'plant', 'recorder']
+    assert set(keywords('Node', 'package')) == {PACKAGE}
