@@ -83,7 +83,6 @@ from ptstab_ros.protocol import (
     NS_PER_S,
     PEER_QOS,
     PUB_QOS,
-    RECORD_QOS,
     SerializedJointState,
     STATE,
     state_names,
@@ -254,7 +253,7 @@ class ControllerNode(LifecycleNode):
                                                 event_callbacks=quiet)
         self._status_pub = self.create_publisher(JointState, STATUS, PUB_QOS,
                                                  event_callbacks=quiet)
-        self._design_pub = self.create_publisher(String, DESIGN, RECORD_QOS,
+        self._design_pub = self.create_publisher(String, DESIGN, DESIGN_QOS,
                                                  event_callbacks=quiet)
         self._publishers_io = [self._input_pub, self._status_pub, self._design_pub]
         events = SubscriptionEventCallbacks(incompatible_qos=self._on_incompatible_qos,

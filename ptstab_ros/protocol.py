@@ -4,9 +4,9 @@ The run protocol: topic names and types, QoS, stamps, CDR access and the design 
 
 Every node, the recorder, ``ptstab check`` and ``ptstab replay`` take these from here.
 
-QoS profiles (``PUB_QOS``, ``PEER_QOS``, ``STATE_QOS``, ``DESIGN_QOS``, ``RECORD_QOS``,
-``RECORDER_QOS``, ``RECORDER_QOS_LATCHED``) are rclpy objects built on first use, so that
-reading a recording (``ptstab check``) needs no rclpy.
+QoS profiles (``PUB_QOS``, ``PEER_QOS``, ``STATE_QOS``, ``DESIGN_QOS``, ``RECORDER_QOS``,
+``RECORDER_QOS_LATCHED``) are rclpy objects built on first use, so that reading a recording
+(``ptstab check``) needs no rclpy.
 
 CDR: ``publisher.publish(msg)`` converts the Python message to its C struct and serializes it at
 every call (7 us for a JointState with five names on this machine); ``publish(bytes)`` hands CDR
@@ -37,8 +37,8 @@ from numpy.typing import NDArray
 __all__ = [
     'CLOCK', 'DESIGN', 'DESIGN_METADATA_NAME', 'DIAGNOSTICS', 'DesignRecord', 'DesignRecordError',
     'INPUT', 'JOINT_STATES', 'JOINT_TOPIC_FIELDS', 'JointStateReader', 'NS_PER_S',
-    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_QOS_DEPTH', 'RECORD_VERSION', 'STATE',
-    'STATE_READERS', 'STATUS', 'STATUS_FIELDS',
+    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_VERSION', 'STATE', 'STATE_READERS', 'STATUS',
+    'STATUS_FIELDS',
     'JointStateTemplate', 'SerializedJointState', 'TOPIC_TYPES', 'cdr_stamp_ns',
     'decode_joint_state', 'decode_string',
     'input_names', 'maneuver_time', 'split_ns', 'stamp_ns', 'state_names', 'status_names',
@@ -90,16 +90,13 @@ def status_names(m: int) -> list[str]:
 
 # ----------------------------------------------------------------------------- QoS
 # Every writer of the run's topics (state and /clock of the plant, input and status of the
-# controller) keeps as many samples as the recorder's readers (RECORDER_QOS_DEPTH): a reliable
-# keep-last writer drops the oldest sample a reader has not acknowledged when its history is
-# full, whatever that reader's own depth, so the writer's depth bounds how far a recorder may
-# fall behind. With 1000 a recorder starved on a loaded 2-core host for 0.4 s of a
-# 3000-steps/s lockstep run lost 179 states, inputs and statuses (a fresh-clone `make test`);
-# 10000 holds 3 s of such a run, 10 s at 1 kHz. Transient local: a reader that matches late
-# (the recorder discovering a participant after the loop has started, 0.7 s once in the demo)
-# and asks for it gets those samples; volatile readers (the controller, the plant) get none
-# of the past and are compatible.
-PUB_QOS_DEPTH = 10000   # = RECORDER_QOS_DEPTH (below)
+# controller) keeps 1000 samples for its readers: a reliable keep-last writer drops the oldest
+# unacknowledged sample when its history is full, so a recorder that stalled 100 ms writing a
+# chunk (measured: 19 states lost at 1 kHz with depth 10) loses nothing up to 1 s at 1 kHz.
+# Transient local: a reader that matches late (the recorder discovering a participant after
+# the loop has started, 0.7 s once in the demo) and asks for it gets those 1000 samples;
+# volatile readers (the controller, the plant) get none of the past and are compatible.
+PUB_QOS_DEPTH = 1000
 # The nodes' readers of each other (plant: input; replay, tests) and the robot command writer:
 # in lockstep one sample is in flight at a time, in realtime the newest one counts.
 PEER_QOS_DEPTH = 10
@@ -112,25 +109,14 @@ STATE_QOS_DEPTH = 100
 # what the executor has not taken yet. 1000 (0.57 s of a 1750-steps/s lockstep run) lost about
 # 100 states, inputs and statuses twice in CI; 10000 holds 5 s of such a run (2 MB per topic).
 RECORDER_QOS_DEPTH = 10000
-assert PUB_QOS_DEPTH == RECORDER_QOS_DEPTH
 
-# The design records (`design`): the controller's writer and the recorder's reader keep 100.
-# With depth 1 a recorder behind the loop by a few records (parameter changes 2-6 ms of
-# simulated time apart in a lockstep run, on a loaded host) lost the older ones: inputs
-# governed by a record the file does not hold (a fresh-clone `make test`). Changes come one
-# request each, so 100 covers any burst a recorder can fall behind by; a reader that matches
-# late gets the last 100 records, the newest last.
-RECORD_QOS_DEPTH = 100
-
-# name -> (depth, transient local); all reliable keep-last. DESIGN_QOS is latched: a reader
-# started later still gets the last sample (the record in force, the readers count); the
-# recorder reads `design` with RECORD_QOS, every record.
+# name -> (depth, transient local); all reliable keep-last. DESIGN_QOS is latched: a recorder
+# or checker started later still gets the record in force.
 _QOS = {
     'PUB_QOS': (PUB_QOS_DEPTH, True),
     'PEER_QOS': (PEER_QOS_DEPTH, False),
     'STATE_QOS': (STATE_QOS_DEPTH, False),
     'DESIGN_QOS': (1, True),
-    'RECORD_QOS': (RECORD_QOS_DEPTH, True),
     'RECORDER_QOS': (RECORDER_QOS_DEPTH, False),
     'RECORDER_QOS_LATCHED': (RECORDER_QOS_DEPTH, True),
 }

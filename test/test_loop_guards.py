@@ -177,10 +177,7 @@ def test_lockstep_start_with_a_running_recorder_records_every_state(node_env, ro
     """
     from std_msgs.msg import UInt32
     from ptstab_ros.protocol import DESIGN_QOS
-    from ptstab_ros.protocol import PUB_QOS_DEPTH
-    # More states than the plant's transient-local history keeps (10,000): a recorder that
-    # matched only after the start would miss the first ones.
-    stop_time = (PUB_QOS_DEPTH + 500) * DT_NS / NS
+    stop_time = 3.0   # 1500 states: more than the plant's transient-local history keeps
     common = ['--ros-args', '--params-file', str(SCENARIO)]
     recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
                            env=node_env)

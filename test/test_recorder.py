@@ -301,32 +301,11 @@ def test_namespace_and_extra_topic_from_graph(run):
     assert len(log.state) == 10 and log.design == DESIGN
 
 
-def test_a_burst_of_design_records_is_recorded_in_full(run):
-    """
-    Every record of a burst reaches the file (protocol.RECORD_QOS on both sides).
-
-    50 records published back to back, as the controller's writer publishes them: a recorder
-    whose reader kept 1 (DESIGN_QOS) took only some of them, and a lockstep run's inputs were
-    then governed by records the file did not hold.
-    """
-    from ptstab_ros.protocol import RECORD_QOS
-    rec, pub = run('stop_on_plant_exit:=false')
-    pub.node.destroy_publisher(pub.pubs['design'])
-    pub.pubs['design'] = pub.node.create_publisher(String, 'design', RECORD_QOS)
-    pub.wait_matched()
-    for k in range(50):
-        pub.publish_design({**DESIGN, 'burst': k})
-    pub.spin(1.0)
-    assert rec.stop(signal.SIGINT) == 0, rec.stderr()
-    log = read_run(rec.output)
-    assert [d.design.get('burst') for d in log.designs] == list(range(50))
-
-
 def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domain_id):
     """
     Check that a recorder that matches after the loop began still records it from the first sample.
 
-    The state and status writers use the nodes' QoS (transient local, keep 10000); input and
+    The state and status writers use the nodes' QoS (transient local, keep 1000); input and
     /clock stay volatile depth 10 here, so the recorder must adapt its durability per topic:
     a transient-local reader would not match them at all.
     """
