@@ -4,9 +4,9 @@ The run protocol: topic names and types, QoS, stamps, CDR access and the design 
 
 Every node, the recorder, ``ptstab check`` and ``ptstab replay`` take these from here.
 
-QoS profiles (``PUB_QOS``, ``PEER_QOS``, ``STATE_QOS``, ``DESIGN_QOS``, ``RECORDER_QOS``,
-``RECORDER_QOS_LATCHED``) are rclpy objects built on first use, so that reading a recording
-(``ptstab check``) needs no rclpy.
+QoS profiles (``PUB_QOS``, ``PEER_QOS``, ``STATE_QOS``, ``DESIGN_QOS``, ``RECORD_QOS``,
+``RECORDER_QOS``, ``RECORDER_QOS_LATCHED``) are rclpy objects built on first use, so that
+reading a recording (``ptstab check``) needs no rclpy.
 
 CDR: ``publisher.publish(msg)`` converts the Python message to its C struct and serializes it at
 every call (7 us for a JointState with five names on this machine); ``publish(bytes)`` hands CDR
@@ -37,8 +37,8 @@ from numpy.typing import NDArray
 __all__ = [
     'CLOCK', 'DESIGN', 'DESIGN_METADATA_NAME', 'DIAGNOSTICS', 'DesignRecord', 'DesignRecordError',
     'INPUT', 'JOINT_STATES', 'JOINT_TOPIC_FIELDS', 'JointStateReader', 'NS_PER_S',
-    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_VERSION', 'STATE', 'STATE_READERS', 'STATUS',
-    'STATUS_FIELDS',
+    'PARAMETER_EVENTS', 'PUB_QOS_DEPTH', 'RECORD_QOS_DEPTH', 'RECORD_VERSION', 'STATE',
+    'STATE_READERS', 'STATUS', 'STATUS_FIELDS',
     'JointStateTemplate', 'SerializedJointState', 'TOPIC_TYPES', 'cdr_stamp_ns',
     'decode_joint_state', 'decode_string',
     'input_names', 'maneuver_time', 'split_ns', 'stamp_ns', 'state_names', 'status_names',
@@ -110,6 +110,14 @@ STATE_QOS_DEPTH = 100
 # 100 states, inputs and statuses twice in CI; 10000 holds 5 s of such a run (2 MB per topic).
 RECORDER_QOS_DEPTH = 10000
 
+# The recorder's reader of the design records keeps 100: with 1, a recorder starved while a
+# burst of parameter changes came (records 2-6 ms of simulated time apart in a lockstep run)
+# kept only the last of them, and the file held inputs governed by records it did not have
+# (a fresh-clone `make test`). The controller's writer keeps 1 (DESIGN_QOS): a deeper writer
+# history changes how DDS treats its readers (10000-sample writers delayed a restarted
+# controller's loop by the killed reader's 20-s lease).
+RECORD_QOS_DEPTH = 100
+
 # name -> (depth, transient local); all reliable keep-last. DESIGN_QOS is latched: a recorder
 # or checker started later still gets the record in force.
 _QOS = {
@@ -117,6 +125,7 @@ _QOS = {
     'PEER_QOS': (PEER_QOS_DEPTH, False),
     'STATE_QOS': (STATE_QOS_DEPTH, False),
     'DESIGN_QOS': (1, True),
+    'RECORD_QOS': (RECORD_QOS_DEPTH, True),
     'RECORDER_QOS': (RECORDER_QOS_DEPTH, False),
     'RECORDER_QOS_LATCHED': (RECORDER_QOS_DEPTH, True),
 }

@@ -73,7 +73,7 @@ def _subscription_qos(topic: str, type_name: str, offered: list[QoSProfile] | No
     rclpy logs an incompatible-QoS warning if a publisher offers only best effort.
     """
     if topic.rsplit('/', 1)[-1] == DESIGN and type_name == TOPIC_TYPES[DESIGN]:
-        return protocol.DESIGN_QOS
+        return protocol.RECORD_QOS   # every record of a burst (protocol.RECORD_QOS_DEPTH)
     if offered and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered):
         return protocol.RECORDER_QOS_LATCHED
     return protocol.RECORDER_QOS

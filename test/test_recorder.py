@@ -301,6 +301,27 @@ def test_namespace_and_extra_topic_from_graph(run):
     assert len(log.state) == 10 and log.design == DESIGN
 
 
+def test_a_burst_of_design_records_is_recorded_in_full(run):
+    """
+    Every record of a burst reaches the file (the recorder's reader: protocol.RECORD_QOS).
+
+    50 records published back to back by a writer with the controller's QoS (DESIGN_QOS): a
+    recorder whose reader kept 1 recorded 2 of them, and a lockstep run's inputs were then
+    governed by records the file did not hold.
+    """
+    from ptstab_ros.protocol import DESIGN_QOS
+    rec, pub = run('stop_on_plant_exit:=false')
+    pub.node.destroy_publisher(pub.pubs['design'])
+    pub.pubs['design'] = pub.node.create_publisher(String, 'design', DESIGN_QOS)
+    pub.wait_matched()
+    for k in range(50):
+        pub.publish_design({**DESIGN, 'burst': k})
+    pub.spin(1.0)
+    assert rec.stop(signal.SIGINT) == 0, rec.stderr()
+    log = read_run(rec.output)
+    assert [d.design.get('burst') for d in log.designs] == list(range(50))
+
+
 def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domain_id):
     """
     Check that a recorder that matches after the loop began still records it from the first sample.
