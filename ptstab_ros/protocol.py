@@ -174,16 +174,6 @@ _STAMP_OFFSET = 4              # header.stamp is the first field, right after th
 _VALUES_FROM = _STAMP_OFFSET + _STAMP.size   # frame_id and what follows: a loop's fixed layout
 
 
-def _values_offset(start: int) -> int:
-    """
-    Return the offset in a message of the values of an array whose length is at `start`.
-
-    `start` counts from the end of the 4-byte encapsulation header; the values start
-    8-aligned after the 4-byte length.
-    """
-    return 4 + start + 4 + (-(start + 4) % 8)
-
-
 def cdr_stamp_ns(data: bytes) -> int:
     """``header.stamp`` in integer ns of a CDR message that starts with a std_msgs/Header."""
     end = '<' if data[1] & 1 else '>'
@@ -239,6 +229,37 @@ class _CdrReader:
         return values.astype(np.float64)
 
 
+def _array_index(field: str) -> int:
+    """Return the place of a JointState array in the message; ValueError naming the choices."""
+    if field not in _ARRAYS:
+        raise ValueError(f'field must be position, velocity or effort, got {field!r}')
+    return _ARRAYS.index(field)
+
+
+def _read_field(data: bytes, index: int) -> tuple[int, int, list[str], NDArray[np.float64],
+                                                  int | None]:
+    """
+    Parse a CDR JointState up to its array `index`: (sec, nanosec, names, values, offset).
+
+    `offset` is where the values start in `data` (8-aligned after their 4-byte length, after
+    the 4-byte encapsulation header), None for a big-endian message or an empty array.
+    ValueError for a malformed message.
+    """
+    try:
+        cdr = _CdrReader(data)
+        sec, nanosec = cdr.i32(), cdr.u32()
+        cdr.string()
+        names = cdr.strings()
+        for _ in range(index):
+            cdr.doubles()
+        start = cdr.pos
+        values = cdr.doubles()
+    except (struct.error, UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
+    offset = 4 + start + 4 + (-(start + 4) % 8) if cdr.end == '<' and len(values) else None
+    return sec, nanosec, names, values, offset
+
+
 def decode_joint_state(data: bytes) -> tuple[float, list[str], dict[str, NDArray[np.float64]]]:
     """Decode CDR ``sensor_msgs/msg/JointState``: (stamp in s, names, {field: values})."""
     cdr = _CdrReader(data)
@@ -275,23 +296,8 @@ class JointStateTemplate:
     @classmethod
     def of(cls, data: bytes, field: str) -> 'JointStateTemplate | None':
         """Return the template of a message (ValueError if malformed), None if it has none."""
-        if field not in _ARRAYS:
-            raise ValueError(f'field must be position, velocity or effort, got {field!r}')
-        try:
-            cdr = _CdrReader(data)
-            cdr.i32()
-            cdr.u32()
-            cdr.string()
-            names = cdr.strings()
-            for _ in range(_ARRAYS.index(field)):
-                cdr.doubles()
-            start = cdr.pos
-            count = len(cdr.doubles())
-        except (struct.error, UnicodeDecodeError, ValueError) as exc:
-            raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
-        if cdr.end != '<' or count == 0:
-            return None
-        return cls(data, names, count, _values_offset(start))
+        _, _, names, values, offset = _read_field(data, _array_index(field))
+        return None if offset is None else cls(data, names, len(values), offset)
 
     def matches(self, data: bytes) -> bool:
         """Return whether `data` is this message but for its stamp and values."""
@@ -323,9 +329,7 @@ class JointStateReader:
     """
 
     def __init__(self, field: str) -> None:
-        if field not in _ARRAYS:
-            raise ValueError(f'field must be position, velocity or effort, got {field!r}')
-        self._index = _ARRAYS.index(field)
+        self._index = _array_index(field)
         self._layout = b''
         self._offset = 0
         self._count = 0
@@ -337,21 +341,11 @@ class JointStateReader:
             sec, nanosec = _STAMP.unpack_from(data, _STAMP_OFFSET)
             values = np.frombuffer(data, dtype='<f8', count=self._count, offset=offset)
             return sec * NS_PER_S + nanosec, values
-        try:
-            cdr = _CdrReader(data)
-            sec, nanosec = cdr.i32(), cdr.u32()
-            cdr.string()
-            cdr.strings()
-            for _ in range(self._index):
-                cdr.doubles()
-            start = cdr.pos
-            values = cdr.doubles()
-        except (struct.error, UnicodeDecodeError, ValueError) as exc:
-            raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
-        if cdr.end == '<' and len(values):
-            self._offset = _values_offset(start)
+        sec, nanosec, _, values, offset = _read_field(data, self._index)
+        if offset is not None:
+            self._offset = offset
             self._count = len(values)
-            self._layout = bytes(data[_VALUES_FROM:self._offset])
+            self._layout = bytes(data[_VALUES_FROM:offset])
         return sec * NS_PER_S + nanosec, values
 
 
@@ -367,8 +361,7 @@ class SerializedJointState:
         from rclpy.serialization import serialize_message
         from sensor_msgs.msg import JointState
 
-        if field not in _ARRAYS:
-            raise ValueError(f'field must be position, velocity or effort, got {field!r}')
+        _array_index(field)   # ValueError for another field
         count = len(names)
         if count == 0:
             raise ValueError('a SerializedJointState needs at least one name')

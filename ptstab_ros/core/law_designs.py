@@ -180,6 +180,7 @@ class NestedPLEDesign(LawDesign):
         and compared with the exact limits at gamma -> inf (block shift) and gamma -> 0
         (critical frame).
         """
+        from scipy.optimize import minimize_scalar   # 0.2 s to import: on first use
         ple = self.ple
         top = math.log(self.gamma0)
         floor = math.log(min(LOW_GAMMA_FLOOR * ple.rho_ref, LOW_GAMMA_SHARE * self.gamma0))
@@ -224,8 +225,6 @@ class NestedPLEDesign(LawDesign):
                 continue
             lo, hi = logs[max(k - 1, 0)], logs[min(k + 1, logs.size - 1)]
             if hi > lo:
-                from scipy.optimize import minimize_scalar
-
                 def neg_delta(v: float) -> float:
                     try:
                         return -ple.h_stats_at(math.exp(v)).delta
