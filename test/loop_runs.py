@@ -191,12 +191,12 @@ def set_plant_stop_time(ros, stop_time: float, plant: NodeProcess) -> bool:
     return True
 
 
-def plant_end_time(output: str) -> float:
-    """Return the simulated time of the plant's last state (its summary line's t=)."""
+def plant_summary(output: str) -> dict[str, str]:
+    """Return the fields of the plant's summary line (steps, t, dropped, ...) in its output."""
     import re
-    times = re.findall(r'plant summary: steps=\d+ t=(\S+) ', output)
-    assert len(times) == 1, output
-    return float(times[0])
+    lines = re.findall(r'plant summary: (.*)', output)
+    assert len(lines) == 1, output
+    return dict(field.split('=', 1) for field in lines[0].split() if '=' in field)
 
 
 def wait_for_recorder(ros, recorder: NodeProcess) -> None:

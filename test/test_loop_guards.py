@@ -17,7 +17,7 @@ from __future__ import annotations
 import array
 from pathlib import Path
 
-from loop_runs import (plant_end_time, SCENARIO, set_plant_stop_time, start_loop,
+from loop_runs import (plant_summary, SCENARIO, set_plant_stop_time, start_loop,
                        wait_for_recorder)
 from peers import STARTUP_TIMEOUT, values_of
 import pytest
@@ -147,7 +147,7 @@ def test_rogue_publishers_of_state_and_input_are_refused(node_env, ros, tmp_path
                 set_plant_stop_time(ros, min(rogues.clock_ns / NS + 1.0, stop_time), plant)
             assert plant.wait(RUN_TIMEOUT) == 0, plant.output()
             plant_log = plant.stdout() + plant.stderr()
-            end = plant_end_time(plant_log)
+            end = float(plant_summary(plant_log)['t'])
         assert recorder.wait(30) == 0, recorder.output()
         controller_log = controller.stdout() + controller.stderr()
         recorder_log = recorder.stderr()

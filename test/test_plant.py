@@ -6,6 +6,7 @@ import math
 import re
 
 from conftest import PAPER_EXAMPLE
+from loop_runs import plant_summary
 import numpy as np
 from plant_sim.integrator import as_matrix, infer_dimensions, zoh_matrices, ZOHPlant
 import pytest
@@ -147,7 +148,7 @@ def run_lockstep(ros, node_env, answers, *overrides, final_ns=1_000_000_000):
 
 
 def summary_count(log: str, name: str) -> int:
-    return int(re.search(rf'plant summary:.* {name}=(\d+)', log).group(1))
+    return int(plant_summary(log)[name])
 
 
 def test_lockstep_matches_exact_trajectory_and_rejects_nonfinite(ros, node_env):
