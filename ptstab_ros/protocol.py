@@ -236,14 +236,16 @@ def _array_index(field: str) -> int:
     return _ARRAYS.index(field)
 
 
-def _read_field(data: bytes, index: int) -> tuple[int, int, list[str], NDArray[np.float64],
-                                                  int | None]:
+def _read_field(data: bytes, index: int, through: bool = False
+                ) -> tuple[int, int, list[str], NDArray[np.float64], int | None, int]:
     """
-    Parse a CDR JointState up to its array `index`: (sec, nanosec, names, values, offset).
+    Parse a CDR JointState up to its array `index`: (sec, nanosec, names, values, offset, end).
 
     `offset` is where the values start in `data` (8-aligned after their 4-byte length, after
-    the 4-byte encapsulation header), None for a big-endian message or an empty array.
-    ValueError for a malformed message.
+    the 4-byte encapsulation header), None for a big-endian message or an empty array; `end`
+    where the parse stopped: after the array, or with `through` after the message's last
+    array (what follows is padding, whose bytes the serializer need not set). ValueError for
+    a malformed message.
     """
     try:
         cdr = _CdrReader(data)
@@ -254,10 +256,12 @@ def _read_field(data: bytes, index: int) -> tuple[int, int, list[str], NDArray[n
             cdr.doubles()
         start = cdr.pos
         values = cdr.doubles()
+        for _ in range(len(_ARRAYS) - index - 1 if through else 0):
+            cdr.doubles()
     except (struct.error, UnicodeDecodeError, ValueError) as exc:
         raise ValueError(f'malformed JointState ({len(data)} bytes): {exc}') from None
     offset = 4 + start + 4 + (-(start + 4) % 8) if cdr.end == '<' and len(values) else None
-    return sec, nanosec, names, values, offset
+    return sec, nanosec, names, values, offset, 4 + cdr.pos
 
 
 def decode_joint_state(data: bytes) -> tuple[float, list[str], dict[str, NDArray[np.float64]]]:
@@ -285,24 +289,26 @@ class JointStateTemplate:
 
     __slots__ = ('names', 'count', '_head', '_layout', '_offset', '_tail_from', '_tail')
 
-    def __init__(self, data: bytes, names: list[str], count: int, offset: int) -> None:
+    def __init__(self, data: bytes, names: list[str], count: int, offset: int,
+                 end: int) -> None:
         self.names, self.count = names, count
         self._head = bytes(data[:_STAMP_OFFSET])
         self._layout = bytes(data[_VALUES_FROM:offset])
         self._offset = offset
         self._tail_from = offset + 8 * count
-        self._tail = bytes(data[self._tail_from:])
+        self._tail = bytes(data[self._tail_from:end])   # the arrays after, not the padding
 
     @classmethod
     def of(cls, data: bytes, field: str) -> 'JointStateTemplate | None':
         """Return the template of a message (ValueError if malformed), None if it has none."""
-        _, _, names, values, offset = _read_field(data, _array_index(field))
-        return None if offset is None else cls(data, names, len(values), offset)
+        _, _, names, values, offset, end = _read_field(data, _array_index(field), through=True)
+        return None if offset is None else cls(data, names, len(values), offset, end)
 
     def matches(self, data: bytes) -> bool:
         """Return whether `data` is this message but for its stamp and values."""
         return (data[_VALUES_FROM:self._offset] == self._layout
-                and data[self._tail_from:] == self._tail and data[:_STAMP_OFFSET] == self._head)
+                and data[self._tail_from:self._tail_from + len(self._tail)] == self._tail
+                and data[:_STAMP_OFFSET] == self._head)
 
     def stamp(self, data: bytes) -> float:
         """Return header.stamp in s (sec + nanosec 1e-9, as decode_joint_state)."""
@@ -341,7 +347,7 @@ class JointStateReader:
             sec, nanosec = _STAMP.unpack_from(data, _STAMP_OFFSET)
             values = np.frombuffer(data, dtype='<f8', count=self._count, offset=offset)
             return sec * NS_PER_S + nanosec, values
-        sec, nanosec, _, values, offset = _read_field(data, self._index)
+        sec, nanosec, _, values, offset, _ = _read_field(data, self._index)
         if offset is not None:
             self._offset = offset
             self._count = len(values)

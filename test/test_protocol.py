@@ -139,6 +139,9 @@ def test_template_decodes_a_match_as_the_full_decoder_and_matches_nothing_else(f
     assert template is not None and template.names == ['x1', 'x2', 'x3']
     same = message(1_797_185_481_193_708_116, **{field: [-4.0, 5.5, 1e300]})
     assert template.matches(same)
+    # What follows the last array is padding, which rclpy's serializer leaves unset: ignored,
+    # as the full decode ignores it.
+    assert template.matches(bytes(same) + b'\xa5' * 8)
     stamp, names, arrays = decode_joint_state(same)
     assert template.stamp(same) == stamp and names == template.names
     assert np.array_equal(template.values(same), arrays[field])
