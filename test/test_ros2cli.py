@@ -237,8 +237,9 @@ def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(en
 # activate` waited 60 s for a response that never came. rmw_fastrtps sends a service response
 # only if the client's response reader has matched within 100 ms, otherwise it drops it
 # ("client will not receive response", ros2/rmw_fastrtps#706, PR #467); ros2cli's fresh client
-# then waits forever. A failure of both runs fails the suite.
-@pytest.mark.flaky(reruns=1, reruns_delay=2)
+# then waits forever. Seen in both runs of one fresh-clone `make test` in a slow phase: two
+# reruns; a failure of all three fails the suite.
+@pytest.mark.flaky(reruns=2, reruns_delay=2)
 def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
     (run_controller, _), *commands = block(LIFECYCLE)
     assert run_controller.startswith('ros2 run ptstab_ros controller')
