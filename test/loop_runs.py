@@ -31,8 +31,12 @@ NS = 1_000_000_000
 # The two double integrators' scenario (dt = 2 ms) of the live-change and loop-guard runs.
 SCENARIO = REPO / 'config' / 'double_integrators.yaml'
 RECORDER_TIMEOUT = 60.0
-# The rate of the paper example's file and of the shared run over DDS.
+# The rate of the paper example's file (the demo's); the in-process loop runs it
+# (test_certified_loop.py).
 PAPER_DT = 0.001
+# The rate of the session's shared run of the paper example over DDS: 200 Hz, a robot loop's
+# rate, 13,000 lockstep steps to T + 1 s (at 1 ms: 65,000 steps and about 70 CPU-s).
+SHARED_DT = 0.005
 
 
 def certified_params_file(directory: Path, dt: float) -> Path:
@@ -141,7 +145,7 @@ class RecordedRun:
     summary: dict
 
 
-def record_paper_run(directory: Path, dt: float = PAPER_DT) -> RecordedRun:
+def record_paper_run(directory: Path, dt: float = SHARED_DT) -> RecordedRun:
     """Run plant, controller and recorder on the paper example certified at `dt`, lockstep."""
     from ptstab_ros.demo import run_demo
     params_file = certified_params_file(directory, dt)

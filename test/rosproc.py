@@ -120,10 +120,11 @@ class Ros2Cli:
         subprocess.run([self.exe, 'daemon', verb], env=self.env, cwd=self.cwd,
                        capture_output=True, timeout=self.TIMEOUT)
 
-    def run_once(self, args: Sequence[str]) -> tuple[int, str]:
-        """Run ``ros2 *args`` once: (exit code, stdout + stderr)."""
+    def run_once(self, args: Sequence[str], timeout: float | None = None) -> tuple[int, str]:
+        """Run ``ros2 *args`` once: (exit code, stdout + stderr); TimeoutExpired after `timeout`."""
         result = subprocess.run([self.exe, *args], env=self.env, cwd=self.cwd,
-                                capture_output=True, text=True, timeout=self.TIMEOUT)
+                                capture_output=True, text=True,
+                                timeout=self.TIMEOUT if timeout is None else timeout)
         return result.returncode, result.stdout + result.stderr
 
     def run(self, args: Sequence[str]) -> tuple[int, str]:

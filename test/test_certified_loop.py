@@ -3,13 +3,14 @@
 The paper example's loop with the design certified for each sample time: every claim holds.
 
 `ptstab check` (``ptstab_ros.check.analyze_run``) on a recording of the loop: every claim
-holds, observed ||x(T)||/||x(0)|| <= certified epsilon. At 2, 5, 10 and 20 ms the loop runs
-in-process: the certified design (what the controller designs at configure), the offline
-zero-order-hold loop (``ptstab_ros.core.simulate``) and an MCAP written by the package's writer
-as the recorder writes a run (test/loop_runs.py). The DDS loop is that loop sample by sample
-(test_closed_loop.py, at 1e-9); at 1 ms, the paper example's rate, plant, controller and
-recorder run over DDS (the session's shared run, fixture ``paper_run``); the xslow tier
-(`make test-xslow`) runs the other rates over DDS too. The table of every rate with wall times:
+holds, observed ||x(T)||/||x(0)|| <= certified epsilon. At 1 ms (the paper example's rate,
+the demo's), 2, 10 and 20 ms the loop runs in-process: the certified design (what the
+controller designs at configure), the offline zero-order-hold loop
+(``ptstab_ros.core.simulate``) and an MCAP written by the package's writer as the recorder
+writes a run (test/loop_runs.py). The DDS loop is that loop sample by sample
+(test_closed_loop.py, at 1e-9); at 5 ms (200 Hz) plant, controller and recorder run over DDS
+(the session's shared run, fixture ``paper_run``); the xslow tier (`make test-xslow`) runs the
+other rates over DDS too. The table of every rate with wall times:
 bench/bench_certified_loop.py.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ import loop_runs
 import pytest
 
 # Each rate's design certification and check take seconds.
-OFFLINE_SAMPLE_TIMES = (0.002, 0.005, 0.01, 0.02)
+OFFLINE_SAMPLE_TIMES = (loop_runs.PAPER_DT, 0.002, 0.01, 0.02)
 
 
 def assert_certified_claims(checks: dict, dt: float) -> None:
@@ -50,10 +51,10 @@ def test_certified_loop_offline(tmp_path, dt):
 
 
 @pytest.mark.integration
-@pytest.mark.timeout(900)   # the shared run of the paper example over DDS (65,000 steps)
+@pytest.mark.timeout(900)   # the shared run of the paper example over DDS (13,000 steps)
 def test_certified_loop_over_dds(paper_run):
     assert paper_run.all_hold, paper_run.summary['checks']
-    assert_certified_claims(paper_run.summary['checks'], loop_runs.PAPER_DT)
+    assert_certified_claims(paper_run.summary['checks'], loop_runs.SHARED_DT)
 
 
 @pytest.mark.integration

@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """
-Closed loop over DDS: plant and controller processes on the paper example, lockstep, 1 ms.
+Closed loop over DDS: plant and controller processes on the paper example, lockstep, 5 ms.
 
 The session's shared run (fixture ``paper_run``: plant, controller and recorder, the paper
-example certified for 1 ms, to T + 1 s) is held against the offline sampled-loop simulation of
+example certified for 5 ms, to T + 1 s) is held against the offline sampled-loop simulation of
 the same design (ptstab_ros.core.simulate): every state, input and status, as the recorder's
 readers (depth 10000, reliable) received them. The loop's rate against a bare rclpy ping-pong
 is a benchmark: bench/bench_pingpong.py --controller config/paper_example.yaml.
@@ -16,11 +16,11 @@ import loop_runs
 import numpy as np
 import pytest
 
-# Multi-process, and the first test to run records the shared run of 65,000 steps.
+# Multi-process, and the first test to run records the shared run of 13,000 steps.
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(900)]
 
 NS = loop_runs.NS
-DT = loop_runs.PAPER_DT
+DT = loop_runs.SHARED_DT
 
 
 @dataclass

@@ -233,25 +233,74 @@ def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(en
         controller.close()
 
 
-# One rerun: once (a fresh-clone CI rehearsal on a loaded host) `ros2 lifecycle set /controller
-# activate` waited 60 s for a response that never came. rmw_fastrtps sends a service response
-# only if the client's response reader has matched within 100 ms, otherwise it drops it
-# ("client will not receive response", ros2/rmw_fastrtps#706, PR #467); ros2cli's fresh client
-# then waits forever. Seen in both runs of one fresh-clone `make test` in a slow phase: two
-# reruns; a failure of all three fails the suite.
-@pytest.mark.flaky(reruns=2, reruns_delay=2)
+# What a transition leaves the node in (the lifecycle's primary states).
+TRANSITION_TARGET = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
+                     'cleanup': 'unconfigured'}
+# A `ros2 lifecycle set` that has not answered in this time lost its response (below).
+SET_TIMEOUT = 15.0
+
+
+def lifecycle_set(command: str, env: dict[str, str], cwd: Path,
+                  session: Session) -> str | None:
+    """
+    Run a README ``ros2 lifecycle set`` as a user does: its output, None if it never answered.
+
+    rmw_fastrtps sends a service response only if the client's response reader has matched
+    within 100 ms, otherwise it drops it ("client will not receive response",
+    ros2/rmw_fastrtps#706, PR #467), and ros2cli's fresh client then waits forever: seen on
+    loaded hosts (fresh-clone `make test` runs) for configure, activate and cleanup. A user
+    stops the command after a while and asks the node for its state: if the transition was
+    made (the response was lost), that state is the answer (None: nothing printed to check);
+    if not (the request was lost), the command is typed again.
+    """
+    cli = rosproc.Ros2Cli(env, cwd)
+    transition = command.split()[-1]
+    for _ in range(3):
+        try:
+            code, output = cli.run_once(argv(command, '')[1:], timeout=SET_TIMEOUT)
+        except subprocess.TimeoutExpired:
+            if transition == 'shutdown':   # the node exits on shutdown: its exit is the answer
+                if session.proc.poll() is not None:
+                    return None
+                continue
+            state = run('ros2 lifecycle get /controller', '', env, cwd)
+            if state.startswith(TRANSITION_TARGET[transition] + ' ['):
+                print(f'{command}: no response in {SET_TIMEOUT:g} s; the node is {state}')
+                return None
+            continue
+        if cli.NOT_FOUND not in output:
+            assert 'Traceback' not in output, f'{command}\n{output}'
+            return output
+        time.sleep(0.5)
+    raise AssertionError(f'{command}: no answer and no transition in 3 attempts\n'
+                         f'{session.output()}')
+
+
 def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
     (run_controller, _), *commands = block(LIFECYCLE)
     assert run_controller.startswith('ros2 run ptstab_ros controller')
     assert 'autostart:=false' in run_controller
     assert commands[-1][0] == 'ros2 lifecycle set /controller shutdown'
+    assert {c.split()[-1] for c, _ in commands if c.startswith('ros2 lifecycle set ')} \
+        == set(TRANSITION_TARGET) | {'shutdown'}
     controller = Session(argv(run_controller, cfg_path(env)), env, tmp_path)
     try:
         wait_for_node('/controller', env, tmp_path, controller,
                       lister='ros2 lifecycle nodes', service='get_state',
                       probe='ros2 lifecycle get /controller')
+        answered = 0
         for command, comment in commands:
-            check_quoted(command, comment, run(command, '', env, tmp_path))
+            if command.startswith('ros2 lifecycle set '):
+                output = lifecycle_set(command, env, tmp_path, controller)
+                if output is None:
+                    continue
+                answered += 1
+            else:
+                output = run(command, '', env, tmp_path)
+            check_quoted(command, comment, output)
+        # Every get was checked; a lost response (one set of a run, when seen) leaves most
+        # sets answered, and each answer printed what README quotes.
+        assert answered >= 3
         assert controller.proc.wait(30) == 0, controller.output()
         assert 'shut down from unconfigured' in controller.output()
     finally:
