@@ -121,7 +121,7 @@ class Ros2Cli:
                        capture_output=True, timeout=self.TIMEOUT)
 
     def run_once(self, args: Sequence[str], timeout: float | None = None) -> tuple[int, str]:
-        """Run ``ros2 *args`` once: (exit code, stdout + stderr); TimeoutExpired after `timeout`."""
+        """Run ``ros2 *args`` once: (exit code, stdout + stderr); TimeoutExpired past `timeout`."""
         result = subprocess.run([self.exe, *args], env=self.env, cwd=self.cwd,
                                 capture_output=True, text=True,
                                 timeout=self.TIMEOUT if timeout is None else timeout)

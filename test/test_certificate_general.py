@@ -11,6 +11,7 @@ n = 3..8, m = 1..3, Jordan blocks on the imaginary axis included, and issue 20's
 Every printed certificate must be >= the exact chain evaluated with the exact quantities.
 """
 import math
+import re
 import subprocess
 import sys
 
@@ -196,7 +197,9 @@ def test_omega_level_of_ellipsoids_and_point_sets_bounds_the_exact_level(scale):
 
 # Plants of n = 12..20 in random coordinates (cond(S) 10-100), m = 1, 2, 3: every request
 # either certifies or is refused with one line naming the reason (issue 20: `Singular
-# matrix`, `Matrix is not positive definite` and a 36 GB allocation were crashes).
+# matrix`, `Matrix is not positive definite` and a 36 GB allocation were crashes). Each
+# request's outcome is pinned (the reason of a refusal, or the certificate's line), so a
+# command line the design never sees (a refused argument) fails the test.
 BIG = [
     (['zero', 'osc', 'stable_pair', 'stable_pair', 'osc', 'stable', 'stable_pair', 'stable',
       'osc', 'stable_pair', 'stable', 'stable', 'stable'], 1, 10.0, 31),
@@ -207,6 +210,13 @@ BIG = [
     (['zero', 'osc', 'stable_pair', 'stable', 'stable_pair', 'jordan0', 'stable', 'stable'],
      2, 100.0, 24),
 ]
+# What each request gives, by BIG's order (measured 2026-12-24, the same under every OpenBLAS
+# kernel's rounding: the refused quantities are far from their limits, 55 against 1e-6):
+# None certifies; a string is the refusal's reason (a regular expression).
+_NOT_RESOLVED = r'is not resolved in double precision in its frame'
+_NO_DECREASE = r'at dt = 0\.01 s and eta = 5 no sample of the schedule has a verified decrease'
+BIG_OUTCOMES = {'--epsilon': [_NOT_RESOLVED, None, None, None],
+                '--sample-time': [_NO_DECREASE, _NO_DECREASE, None, None]}
 
 
 def _matrix_arg(M):
@@ -215,30 +225,39 @@ def _matrix_arg(M):
 
 def _big_cases():
     for request_ in (('--epsilon', '1e-6'), ('--sample-time', '0.01')):
-        for case in BIG:
+        for case, outcome in zip(BIG, BIG_OUTCOMES[request_[0]]):
             n = sum(GP.block_size(k) for k in case[0])
             name = f"{request_[0].lstrip('-')}-n{n}m{case[1]}"
-            # the sampled certificate of the 20-state 3-input plant: 100-160 s (xslow)
-            marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 and case[1] == 3 \
-                else []
-            yield pytest.param(case, request_, id=name, marks=marks)
+            # the sampled 20-state requests take 12-91 s each (xslow); the 12-state one and
+            # every continuous request (2-18 s) run in `make test`
+            marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 else []
+            yield pytest.param(case, request_, outcome, id=name, marks=marks)
 
 
 @pytest.mark.slow
+@pytest.mark.integration   # the `ptstab design` command line
 @pytest.mark.timeout(900)
-@pytest.mark.parametrize('case, request_', list(_big_cases()))
-def test_large_plants_certify_or_refuse_with_one_line(case, request_):
+@pytest.mark.parametrize('case, request_, outcome', list(_big_cases()))
+def test_large_plants_certify_or_refuse_with_one_line(case, request_, outcome):
     A, B = GP.plant(*case)
-    assert 12 <= A.shape[0] <= 20
+    n, m = B.shape
+    assert 12 <= n <= 20
     r = subprocess.run(
         [sys.executable, '-m', 'ptstab_ros.cli', 'design', '--quiet', '--param',
-         f'n={A.shape[0]}', '--param', f'm={B.shape[1]}', '--param', f'A={_matrix_arg(A)}',
-         '--param', f'B={_matrix_arg(B)}', '--D', '1', *request_],
+         f'n={n}', '--param', f'A={_matrix_arg(A)}', '--param', f'B={_matrix_arg(B)}',
+         '--D', '1', *request_],
         capture_output=True, text=True, timeout=850)
     assert 'Traceback' not in r.stderr, r.stderr[-3000:]
-    if r.returncode == 0:
-        assert 'certified ||x(T)|| <=' in r.stdout and r.stderr == ''
+    if outcome is None:
+        assert r.returncode == 0 and r.stderr == '', r.stderr[-3000:]
+        assert r.stdout.startswith(f'design for n = {n}, m = {m} '), r.stdout[:200]
+        line = 'certified ||x(T)|| <= ' + ('1e-06 ||x(0)|| (continuous time;'
+                                           if request_[0] == '--epsilon' else '')
+        assert line in r.stdout, r.stdout
+        if request_[0] == '--sample-time':
+            assert '(sampled at dt = 0.01 s;' in r.stdout, r.stdout
     else:
-        assert r.returncode == 2, r.stderr[-3000:]
+        assert r.returncode == 2, (r.stdout[-3000:], r.stderr[-3000:])
         lines = r.stderr.splitlines()
         assert len(lines) == 1 and lines[0].startswith('ptstab design: error: '), r.stderr
+        assert re.search(outcome, lines[0]), lines[0]

@@ -193,7 +193,7 @@ def test_reproduce_one_column_json_and_files(tmp_path):
     check_reproduce_files(tmp_path, out)
 
 
-@pytest.mark.xslow   # all four columns: 16-36 s here (bench/bench_design.py times it)
+@pytest.mark.xslow   # all four columns: 5-10 s here; the table is bench/bench_design.py's
 def test_reproduce_json_and_files(tmp_path):
     r = ptstab('reproduce', '--out', str(tmp_path), '--json', timeout=600)
     assert r.returncode == 0, r.stderr

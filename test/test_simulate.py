@@ -10,14 +10,14 @@ X0 = 0.5 * np.array([1.0, -1.0, 1.0, -1.0])
 
 
 @pytest.fixture(scope='module')
-def paper_run():
+def paper_sim():
     d = design(A=A, B=B, omega=Ball(1.0), gamma0=0.0856)
     return d, simulate(d, X0)
 
 
 @pytest.mark.slow
-def test_paper_example_claims(paper_run):
-    d, r = paper_run
+def test_paper_example_claims(paper_sim):
+    d, r = paper_sim
     assert np.all(np.abs(r.u) <= 1.0)
     m = r.metrics
     assert m['x_norm_T_rel'] <= 1e-8                       # converged at T
@@ -29,8 +29,8 @@ def test_paper_example_claims(paper_run):
 
 
 @pytest.mark.slow
-def test_sampled_loop_agrees_with_continuous(paper_run):
-    d, r = paper_run
+def test_sampled_loop_agrees_with_continuous(paper_sim):
+    d, r = paper_sim
     s = simulate(d, X0, dt=1e-3)
     assert s.metrics['E_u'] == pytest.approx(r.metrics['E_u'], rel=1e-2)
     assert s.metrics['u_max'] == pytest.approx(r.metrics['u_max'], rel=1e-2)
@@ -38,9 +38,9 @@ def test_sampled_loop_agrees_with_continuous(paper_run):
 
 
 @pytest.mark.slow
-def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_run):
+def test_coarse_sampling_is_flagged_by_the_spectral_radius(paper_sim):
     """Check that the radius of the frozen-gain loop predicts which sampled runs converge."""
-    d, _ = paper_run
+    d, _ = paper_sim
     assert d.eta == 5.0
     assert d.sampled_spectral_radius(1e-3) < 1.0 < d.sampled_spectral_radius(2e-3)
     bad = simulate(d, X0, dt=2e-3)
@@ -117,7 +117,7 @@ def test_ellipsoid_initial_set_other_than_a_ball():
 
 
 @pytest.mark.parametrize('law', ['xie_zhou', 'song2017'])
-def test_batched_integrator_is_scipys_dop853(paper_run, law):
+def test_batched_integrator_is_scipys_dop853(paper_sim, law):
     # Reference: scipy's own DOP853 (solve_ivp, method='DOP853') on dx/dt = A x + B u(t, x).
     # simulate's integrator is the same method with the gains of a step taken in one call.
     # (1) With gain rows that are the same numbers on both sides (Law.gains at one t at a
@@ -128,7 +128,7 @@ def test_batched_integrator_is_scipys_dop853(paper_run, law):
     from scipy.integrate import solve_ivp
     from ptstab_ros.core.laws import make_law
     from ptstab_ros.core.dop853 import ClosedLoopDOP853
-    d = paper_run[0] if law == 'xie_zhou' else paper_run[0].with_law('song2017')
+    d = paper_sim[0] if law == 'xie_zhou' else paper_sim[0].with_law('song2017')
     f = make_law(d)
     A_, B_ = d.system.A, d.system.B
 
