@@ -84,8 +84,10 @@ test-xslow: venv
 	$(PY) -m pytest -q --durations=25 -m xslow test
 
 # The markers are registered in setup.cfg; test/conftest.py marks every test on a ROS domain.
+# Two workers: the linter tests (flake8, mypy: 10-15 s each) beside the unit tests.
+CHECK_WORKERS ?= 2
 check: venv
-	$(PY) -m pytest -q -m "not integration and not slow" test
+	$(PY) -m pytest -q -n $(CHECK_WORKERS) -m "not integration and not slow" test
 
 # Every tool runs; the target fails when any of them finds something. The linter tests
 # (pytest -m linter) check the same paths (test/conftest.py LINT_PATHS).

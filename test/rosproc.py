@@ -95,6 +95,16 @@ class Ros2Cli:
     retypes the command; :meth:`run` does the same while the output is that message (at
     most `NOT_FOUND_RETRIES` times, 0.5 s apart), and returns the first other answer.
 
+    A command that calls a service can wait forever: rmw_fastrtps sends a response only if
+    the client's response reader has matched within 100 ms, otherwise it drops it ("client
+    will not receive response", ros2/rmw_fastrtps#706, PR #467), and ros2cli's client waits
+    on (seen on loaded hosts for ``ros2 lifecycle get``/``set`` and ``ros2 param get``).
+    ros2cli waits for the service before it calls, so the request arrives: what is lost is
+    the answer. A user stops such a command after a while and types it again, or, for a
+    command that changes something, first looks whether it took effect: :meth:`run` stops a
+    command after `HANG_TIMEOUT` and retypes it (at most `HANG_RETRIES` times) unless its
+    `applied` says the change is there.
+
     On entry a daemon left on this domain id by an earlier test (domain ids are reused) is
     stopped and a fresh one started; on exit it is stopped.
     """
@@ -102,6 +112,8 @@ class Ros2Cli:
     NOT_FOUND = 'Node not found'
     NOT_FOUND_RETRIES = 40
     TIMEOUT = 60.0
+    HANG_TIMEOUT = 15.0
+    HANG_RETRIES = 3
 
     def __init__(self, env: Mapping[str, str], cwd: os.PathLike | str | None = None) -> None:
         self.env = dict(env)
@@ -127,10 +139,30 @@ class Ros2Cli:
                                 timeout=self.TIMEOUT if timeout is None else timeout)
         return result.returncode, result.stdout + result.stderr
 
-    def run(self, args: Sequence[str]) -> tuple[int, str]:
-        """Run ``ros2 *args``, retyped while it says "Node not found": (exit code, output)."""
+    def run(self, args: Sequence[str],
+            applied: Callable[[], bool] | None = None) -> tuple[int | None, str]:
+        """
+        Run ``ros2 *args`` as a user does: (exit code, output).
+
+        Retyped while it says "Node not found", and when it has not answered in
+        `HANG_TIMEOUT` (a lost response), unless `applied()` then says that its change is
+        there: (None, a line saying so) in that case, as nothing was printed to check.
+        """
+        code: int | None = None
+        output = ''
+        hangs = 0
         for _ in range(self.NOT_FOUND_RETRIES):
-            code, output = self.run_once(args)
+            try:
+                code, output = self.run_once(args, timeout=self.HANG_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                hangs += 1
+                if applied is not None and applied():
+                    return None, f'ros2 {" ".join(args)}: no answer in {self.HANG_TIMEOUT:g} s; ' \
+                        'its change is there'
+                if hangs == self.HANG_RETRIES:
+                    raise AssertionError(f'ros2 {" ".join(args)}: no answer in '
+                                         f'{self.HANG_TIMEOUT:g} s, {hangs} times') from None
+                continue
             if self.NOT_FOUND not in output:
                 return code, output
             time.sleep(0.5)
@@ -141,7 +173,10 @@ class Ros2Cli:
         deadline = time.monotonic() + self.TIMEOUT
         output = ''
         while time.monotonic() < deadline:
-            output = self.run_once(probe)[1]
+            try:
+                output = self.run_once(probe, timeout=self.HANG_TIMEOUT)[1]
+            except subprocess.TimeoutExpired:   # a lost response (above): asked again
+                continue
             if found in output:
                 return output
             time.sleep(0.5)

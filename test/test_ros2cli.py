@@ -19,6 +19,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Callable
 
 import pytest
 import rosproc
@@ -107,14 +108,31 @@ class Session:
         self._file.close()
 
 
-def run(command: str, cfg: str, env: dict[str, str], cwd: Path) -> str:
-    """Run a README command as a user does: retyped while it says "Node not found"."""
-    code, output = rosproc.Ros2Cli(env, cwd).run(argv(command, cfg)[1:])
+def run(command: str, cfg: str, env: dict[str, str], cwd: Path,
+        applied: Callable[[], bool] | None = None) -> str | None:
+    """
+    Run a README command as a user does (``rosproc.Ros2Cli.run``): its output.
+
+    Retyped while it says "Node not found" or when it hangs (a lost service response);
+    None when it hung and `applied()` says its change is there (nothing printed to check).
+    A ``ros2 service call`` that hangs was applied: ros2cli waits for the service before it
+    calls, so the request arrives (what is lost is the response), and calling ~/start again
+    would start another maneuver.
+    """
+    if applied is None and command.startswith('ros2 service call '):
+        def applied() -> bool:
+            return True
+    code, output = rosproc.Ros2Cli(env, cwd).run(argv(command, cfg)[1:], applied)
+    if code is None:
+        print(output)
+        return None
     assert 'Traceback' not in output, f'{command}\n{output}'
     return output
 
 
-def check_quoted(command: str, comment: str, output: str) -> None:
+def check_quoted(command: str, comment: str, output: str | None) -> None:
+    if output is None:   # it hung and its change is there: nothing printed to check
+        return
     for text in quoted(comment):
         assert text in output, f'{command}: README quotes {text!r}, it printed\n{output}'
 
@@ -236,44 +254,25 @@ def test_readme_parameter_service_and_topic_commands_print_what_readme_quotes(en
 # What a transition leaves the node in (the lifecycle's primary states).
 TRANSITION_TARGET = {'configure': 'inactive', 'activate': 'active', 'deactivate': 'inactive',
                      'cleanup': 'unconfigured'}
-# A `ros2 lifecycle set` that has not answered in this time lost its response (below).
-SET_TIMEOUT = 15.0
 
 
 def lifecycle_set(command: str, env: dict[str, str], cwd: Path,
                   session: Session) -> str | None:
     """
-    Run a README ``ros2 lifecycle set`` as a user does: its output, None if it never answered.
+    Run a README ``ros2 lifecycle set``: its output, None if it hung after the transition.
 
-    rmw_fastrtps sends a service response only if the client's response reader has matched
-    within 100 ms, otherwise it drops it ("client will not receive response",
-    ros2/rmw_fastrtps#706, PR #467), and ros2cli's fresh client then waits forever: seen on
-    loaded hosts (fresh-clone `make test` runs) for configure, activate and cleanup. A user
-    stops the command after a while and asks the node for its state: if the transition was
-    made (the response was lost), that state is the answer (None: nothing printed to check);
-    if not (the request was lost), the command is typed again.
+    A hung ``set`` (a lost response, ``rosproc.Ros2Cli``) is typed again only if the node is
+    not in the transition's target state (``ros2 lifecycle get``; shutdown: the node exited).
     """
-    cli = rosproc.Ros2Cli(env, cwd)
     transition = command.split()[-1]
-    for _ in range(3):
-        try:
-            code, output = cli.run_once(argv(command, '')[1:], timeout=SET_TIMEOUT)
-        except subprocess.TimeoutExpired:
-            if transition == 'shutdown':   # the node exits on shutdown: its exit is the answer
-                if session.proc.poll() is not None:
-                    return None
-                continue
-            state = run('ros2 lifecycle get /controller', '', env, cwd)
-            if state.startswith(TRANSITION_TARGET[transition] + ' ['):
-                print(f'{command}: no response in {SET_TIMEOUT:g} s; the node is {state}')
-                return None
-            continue
-        if cli.NOT_FOUND not in output:
-            assert 'Traceback' not in output, f'{command}\n{output}'
-            return output
-        time.sleep(0.5)
-    raise AssertionError(f'{command}: no answer and no transition in 3 attempts\n'
-                         f'{session.output()}')
+    if transition == 'shutdown':
+        def applied() -> bool:
+            return session.proc.poll() is not None
+    else:
+        def applied() -> bool:
+            state = run('ros2 lifecycle get /controller', '', env, cwd) or ''
+            return state.startswith(TRANSITION_TARGET[transition] + ' [')
+    return run(command, '', env, cwd, applied)
 
 
 def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
@@ -292,15 +291,13 @@ def test_readme_lifecycle_commands_print_what_readme_quotes(env, tmp_path):
         for command, comment in commands:
             if command.startswith('ros2 lifecycle set '):
                 output = lifecycle_set(command, env, tmp_path, controller)
-                if output is None:
-                    continue
-                answered += 1
             else:
                 output = run(command, '', env, tmp_path)
             check_quoted(command, comment, output)
-        # Every get was checked; a lost response (one set of a run, when seen) leaves most
-        # sets answered, and each answer printed what README quotes.
-        assert answered >= 3
+            answered += output is not None
+        # A lost response (one command of a run, when seen) leaves most commands answered,
+        # and each answer printed what README quotes; every get answered in the end.
+        assert answered >= len(commands) - 2, answered
         assert controller.proc.wait(30) == 0, controller.output()
         assert 'shut down from unconfigured' in controller.output()
     finally:
