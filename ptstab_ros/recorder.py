@@ -30,6 +30,11 @@ __all__ = ['PARAMETERS', 'RecorderNode', 'main']
 
 PARAMETERS = schema().node('recorder')
 _PLANT_GONE_S = 1.0
+# A plant known only by its messages (the graph has not shown its publisher of state yet):
+# gone after this long without one in the graph. With 1 s, a recorder that matched the
+# controller's inputs before its own discovery showed the plant finished a running realtime
+# launch 1 s in, with no state recorded (a fresh-clone `make test` on a loaded host).
+_PLANT_UNSEEN_S = 10.0
 _GRAPH_PERIOD_S = 0.1   # rosbag2's default topic polling interval
 # The topics a node obeys (the controller `state`, the plant `input`): recorded from one
 # publisher each, as the nodes follow one (ptstab_ros.one_writer); let go after this silence.
@@ -139,6 +144,7 @@ class RecorderNode(Node):
         self._state_topic = self.resolve_topic_name('state')
         self._input_topic = self.resolve_topic_name('input')
         self._plant_seen = False
+        self._plant_in_graph = False
         self._plant_last_seen = 0.0
         self.create_timer(params['flush_period'], self._flush)
         self.create_timer(_GRAPH_PERIOD_S, self._watch_graph)
@@ -246,7 +252,7 @@ class RecorderNode(Node):
                 # A plant whose whole run fell between two graph checks (a short lockstep run
                 # on a slow host) was there all the same, even if only the controller's inputs
                 # reached the file (its states went out before this reader was matched): its
-                # end finishes the recording.
+                # end finishes the recording, _PLANT_UNSEEN_S on if the graph never showed it.
                 self._plant_seen, self._plant_last_seen = True, time.monotonic()
             if type_name == TOPIC_TYPES[DESIGN] and topic.rsplit('/', 1)[-1] == DESIGN:
                 self._record_design(data, now)
@@ -300,9 +306,10 @@ class RecorderNode(Node):
             return
         now = time.monotonic()
         if self.count_publishers(self._state_topic) > 0:
-            self._plant_seen = True
+            self._plant_seen = self._plant_in_graph = True
             self._plant_last_seen = now
-        elif self._plant_seen and now - self._plant_last_seen > _PLANT_GONE_S:
+        elif self._plant_seen and now - self._plant_last_seen > (
+                _PLANT_GONE_S if self._plant_in_graph else _PLANT_UNSEEN_S):
             self.get_logger().info(f'{self._state_topic} has no publisher any more: finishing')
             self.finished.set_result(True)
 

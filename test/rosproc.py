@@ -99,11 +99,13 @@ class Ros2Cli:
     the client's response reader has matched within 100 ms, otherwise it drops it ("client
     will not receive response", ros2/rmw_fastrtps#706, PR #467), and ros2cli's client waits
     on (seen on loaded hosts for ``ros2 lifecycle get``/``set`` and ``ros2 param get``).
-    ros2cli waits for the service before it calls, so the request arrives: what is lost is
-    the answer. A user stops such a command after a while and types it again, or, for a
-    command that changes something, first looks whether it took effect: :meth:`run` stops a
-    command after `HANG_TIMEOUT` and retypes it (at most `HANG_RETRIES` times) unless its
-    `applied` says the change is there.
+    ros2cli waits for the service before it calls, so its request arrives; what is lost is
+    an answer, and ``ros2 lifecycle set`` asks for the available transitions first, so a
+    lost answer to that leaves the transition undone. On a loaded 2-core host one command
+    in a run has hung three times in a row. A user stops such a command after a while and
+    types it again, or, for a command that changes something, first looks whether it took
+    effect: :meth:`run` stops a command after `HANG_TIMEOUT` and retypes it (at most
+    `HANG_RETRIES` times) unless its `applied` says the change is there.
 
     On entry a daemon left on this domain id by an earlier test (domain ids are reused) is
     stopped and a fresh one started; on exit it is stopped.
@@ -112,8 +114,8 @@ class Ros2Cli:
     NOT_FOUND = 'Node not found'
     NOT_FOUND_RETRIES = 40
     TIMEOUT = 60.0
-    HANG_TIMEOUT = 15.0
-    HANG_RETRIES = 3
+    HANG_TIMEOUT = 10.0   # answered commands took 1.1-1.5 s each in the run that hung
+    HANG_RETRIES = 6
 
     def __init__(self, env: Mapping[str, str], cwd: os.PathLike | str | None = None) -> None:
         self.env = dict(env)

@@ -354,3 +354,31 @@ def test_late_recorder_gets_the_history_of_transient_local_publishers(run, domai
     assert log.status.column('U1').tolist() == pytest.approx([0.1 * k for k in range(210)])
     counts = rosbags_counts(rec.output)
     assert counts['/input'] == 10 and counts['/clock'] == 10, counts   # volatile: after match
+
+
+def test_a_plant_known_only_by_its_messages_is_given_time_to_appear_in_the_graph(ros, tmp_path):
+    """
+    stop_on_plant_exit: 1 s without a publisher of state once the graph showed one; 10 s if not.
+
+    The recorder's logic in process, on a domain of its own (no publisher of state): a plant
+    known only from recorded messages (the controller's inputs reached the file before this
+    recorder's discovery showed the plant: a realtime launch was finished 1 s in, with no
+    state recorded) is not taken for gone after 1 s.
+    """
+    import time
+    from ptstab_ros import recorder as R
+    from rclpy.parameter import Parameter
+    node = R.RecorderNode(context=ros.context, parameter_overrides=[
+        Parameter('output', value=str(tmp_path / 'run.mcap'))])
+    try:
+        for in_graph, quiet_s, gone in ((False, 2.0, False), (False, R._PLANT_UNSEEN_S + 1, True),
+                                        (True, R._PLANT_GONE_S + 0.5, True),
+                                        (True, R._PLANT_GONE_S - 0.5, False)):
+            node.finished = R.Future()
+            node._plant_seen, node._plant_in_graph = True, in_graph
+            node._plant_last_seen = time.monotonic() - quiet_s
+            node._watch_graph()
+            assert node.finished.done() == gone, (in_graph, quiet_s)
+    finally:
+        node._writer.abort()
+        node.destroy_node()
