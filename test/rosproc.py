@@ -105,7 +105,9 @@ class Ros2Cli:
     in a run has hung three times in a row. A user stops such a command after a while and
     types it again, or, for a command that changes something, first looks whether it took
     effect: :meth:`run` stops a command after `HANG_TIMEOUT` and retypes it (at most
-    `HANG_RETRIES` times) unless its `applied` says the change is there.
+    `HANG_RETRIES` times) unless its `applied` says the change is there. A hung
+    ``ros2 service call`` is taken as applied (its one request arrived; calling ~/start
+    again would start another maneuver).
 
     On entry a daemon left on this domain id by an earlier test (domain ids are reused) is
     stopped and a fresh one started; on exit it is stopped.
@@ -150,6 +152,9 @@ class Ros2Cli:
         `HANG_TIMEOUT` (a lost response), unless `applied()` then says that its change is
         there: (None, a line saying so) in that case, as nothing was printed to check.
         """
+        if applied is None and args[0] == 'service':   # its request arrived (above)
+            def applied() -> bool:
+                return True
         code: int | None = None
         output = ''
         hangs = 0

@@ -228,7 +228,7 @@ def _big_cases():
         for case, outcome in zip(BIG, BIG_OUTCOMES[request_[0]]):
             n = sum(GP.block_size(k) for k in case[0])
             name = f"{request_[0].lstrip('-')}-n{n}m{case[1]}"
-            # the sampled 20-state requests take 12-91 s each (xslow); the 12-state one and
+            # the sampled 20-state requests take 12-110 s each (xslow); the 12-state one and
             # every continuous request (2-18 s) run in `make test`
             marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 else []
             yield pytest.param(case, request_, outcome, id=name, marks=marks)

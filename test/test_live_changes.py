@@ -214,11 +214,11 @@ def applied(cli: rosproc.Ros2Cli, command: list[str]):
     """
     Whether a hung `command` made its change: it is then not typed again (another record).
 
-    A ``param set``: the controller has the value (``ros2 param get``). A ``service call``:
-    yes, ros2cli waits for the service before it calls, so the request arrives.
+    A ``param set``: the controller has the value (``ros2 param get``); a hung
+    ``service call`` is applied by ``rosproc.Ros2Cli.run`` itself (None here).
     """
     if command[0] == 'service':
-        return lambda: True
+        return None
     node, name, value = command[2:]
 
     def has_value() -> bool:

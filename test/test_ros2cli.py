@@ -114,14 +114,9 @@ def run(command: str, cfg: str, env: dict[str, str], cwd: Path,
     Run a README command as a user does (``rosproc.Ros2Cli.run``): its output.
 
     Retyped while it says "Node not found" or when it hangs (a lost service response);
-    None when it hung and `applied()` says its change is there (nothing printed to check).
-    A ``ros2 service call`` that hangs was applied: ros2cli waits for the service before it
-    calls, so the request arrives (what is lost is the response), and calling ~/start again
-    would start another maneuver.
+    None when it hung and `applied()` says its change is there (nothing printed to check;
+    a hung ``ros2 service call`` always is).
     """
-    if applied is None and command.startswith('ros2 service call '):
-        def applied() -> bool:
-            return True
     code, output = rosproc.Ros2Cli(env, cwd).run(argv(command, cfg)[1:], applied)
     if code is None:
         print(output)
