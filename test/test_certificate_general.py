@@ -84,6 +84,15 @@ def _check(design, cert, digits=DIGITS, rho_tol=1e-4):
     assert cert.lambda_max_P0 <= lmax0 * (1 + 1e-6)
     assert cert.lambda_min_Pc >= lminc * (1 - 1e-6)
     assert cert.epsilon_certified >= _chain(cert, lmax0, lminc)
+    if cert.sample_time > 0:
+        # ||x(T_c)||/||x(0)|| from the certified envelope of V at the first sample at or after
+        # T_c (frozen: gamma_c, the V of the last sample) with the exact extreme eigenvalues.
+        ts = C.sample_times(cert.T, cert.sample_time)
+        k_c = min(int(np.searchsorted(ts, cert.T_c, side='left')), ts.size - 1)
+        exact_tc = math.sqrt(cert.gamma0 * float(lmax0) * math.exp(cert.log_envelope[k_c])
+                             / (cert.gamma_c * float(lminc)))
+        assert cert.x_Tc_bound >= exact_tc
+        assert cert.x_Tc_bound <= exact_tc * (1 + 1e-6)
     assert cert.epsilon_certified == pytest.approx(cert.chain(), rel=1e-12)
     # Continuous: Omega inside E(gamma0) (Theorem 1), level <= 4 enforced. Sampled: the chain's
     # sector is computed on {V_0 <= max(4, omega_level)}, and omega_level exceeds 4 only by

@@ -179,7 +179,6 @@ class SampledSequence:
     Li: NDArray          # inverse Cholesky factor of Ps
     cond_L: NDArray      # ||L||_F ||L^-1||_F of each sample
     lo: NDArray          # (k, m) lower sector factor min(1/2, 1/s_ik)
-    lmin: NDArray        # lambda_min(P_k) (double; verified where the chain ends)
     trans: _Transitions
     step: tuple
     step_now: NDArray    # the sample each step starts from
@@ -191,6 +190,24 @@ class SampledSequence:
     def frame_map(self, k: int) -> NDArray:
         """Return G_k = D_k M with y = G_k x the frame coordinates of sample k."""
         return self.Dl[k][:, None] * self.trans.frames[self.trans.keys[self.fidx[k]]].M
+
+    def lmin_estimate(self, idx: NDArray) -> NDArray:
+        """
+        lambda_min(P_k) at the samples idx in double (for searches; not verified).
+
+        1/sigma_max(M^-1 D_k^-1 L_k^-T)^2 with L_k L_k^T = Ps_k = g_k Pi_k: the same quantity
+        as `estimated_lmin` (g_k / sigma_max(M^-1 D_k^-1 Lpi_k^-T)^2), from the factor the
+        sequence holds, for the few samples a search asks about.
+        """
+        idx = np.atleast_1d(np.asarray(idx, dtype=int))
+        out = np.empty(idx.size)
+        for f in np.unique(self.fidx[idx]):
+            sel = self.fidx[idx] == f
+            k = idx[sel]
+            R = self.trans.Minv[f][0][None] @ (np.swapaxes(self.Li[k], -1, -2)
+                                               / self.Dl[k][:, :, None])
+            out[sel] = 1.0 / np.linalg.norm(R, 2, axis=(-2, -1)) ** 2
+        return out
 
     def P_system(self, k: int) -> NDArray:
         """
@@ -255,11 +272,19 @@ def _forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple:
     Return `_block_forms` of the sample pairs, FORMS_BLOCK pairs at a time.
 
     The same arithmetic per pair; blocks keep the temporaries in cache (2.4x faster for a
-    10-state plant at 287,000 samples than all pairs at once).
+    10-state plant at 287,000 samples than all pairs at once); each block is written into the
+    result in place (no list of blocks to concatenate: half the peak memory).
     """
-    parts = [_block_forms(seq, now[i:i + FORMS_BLOCK], nxt[i:i + FORMS_BLOCK])
-             for i in range(0, max(len(now), 1), FORMS_BLOCK)]
-    return tuple(np.concatenate([p[j] for p in parts]) for j in range(5)) + (parts[0][5],)
+    out: list[NDArray] = []
+    size = None
+    for i in range(0, max(len(now), 1), FORMS_BLOCK):
+        part = _block_forms(seq, now[i:i + FORMS_BLOCK], nxt[i:i + FORMS_BLOCK])
+        if not out:
+            out = [np.empty((len(now),) + p.shape[1:]) for p in part[:5]]
+            size = part[5]
+        for o, p in zip(out, part[:5]):
+            o[i:i + len(p)] = p
+    return tuple(out) + (size,)
 
 
 def _block_forms(seq: SampledSequence, now: NDArray, nxt: NDArray) -> tuple:
@@ -379,11 +404,10 @@ def sampled_sequence(design: Design, dt: float, ts: NDArray | None = None,
     s = np.sqrt(level * kk / (2 * n * g[:, None]))
     s = s * (1.0 + ROUNDING_C * (n + 2) * EPS * (1.0 + cond_L[:, None]))
     lo = np.minimum(0.5, 1.0 / s)
-    lmin = estimated_lmin(design.ple, g, Pi, keys)
     if pairs is None:
         k = np.arange(ts.size - 1)
         pairs = (k, k + 1)
-    seq = SampledSequence(ts, g, K, fidx, Dl, Kt, Ps, Li, cond_L, lo, lmin, trans, (),
+    seq = SampledSequence(ts, g, K, fidx, Dl, Kt, Ps, Li, cond_L, lo, trans, (),
                           pairs[0], _vertex_sets(design.m), float(dt), float(level))
     seq.step = _forms(seq, *pairs)
     return seq
@@ -678,9 +702,16 @@ def certify(design: Design, sample_time: float, epsilon: float | None = None,
     lmax0 = e0.lmax * max(1.0, float(seq.gamma[0]) / g0)
     decay = math.exp(log_T)
     at_t = math.sqrt(g0 * lmax0 * decay / (design.gamma_c * ec.lmin))
+    # ||x(T_c)||: the first sample at or after T_c is frozen (gamma_c, K_c), its V that of the
+    # last sample, whose lambda_min is verified (ec); another V gets its own verification.
     k_b = min(k_c, k_t)
+    if seq.gamma[k_b] == seq.gamma[k_t] and np.array_equal(seq.Ps[k_b], seq.Ps[k_t]):
+        lmin_b = ec.lmin
+    else:
+        lmin_b = verified_extremes(design.ple, float(seq.gamma[k_b]),
+                                   Pi_used=seq.Ps[k_b] / seq.gamma[k_b]).lmin
     cert = Certificate(seq.dt, eta, eta_max, epsilon, at_t,
-                       _bound_at(seq, log_env, k_b, g0 * lmax0), design.gamma_c, design.T,
+                       _bound_at(seq, log_env, k_b, g0 * lmax0, lmin_b), design.gamma_c, design.T,
                        design.T_c, level, rho_max, rho_c, log_envelope=log_env, gamma0=g0,
                        lambda_max_P0=lmax0, lambda_min_Pc=ec.lmin, decay_factor=decay,
                        rounding=max(e0.error, ec.error))
@@ -688,9 +719,14 @@ def certify(design: Design, sample_time: float, epsilon: float | None = None,
     return cert
 
 
-def _bound_at(seq: SampledSequence, log_env: NDArray, k: int, g_lmax0: float) -> float:
-    """||x(t_k)||/||x(0)|| <= sqrt(g_0 lmax(P_0) e^(log_env_k) / (g_k lmin(P_k))) (estimate)."""
-    return math.sqrt(g_lmax0 * math.exp(log_env[k]) / (seq.gamma[k] * seq.lmin[k]))
+def _bound_at(seq: SampledSequence, log_env: NDArray, k: int, g_lmax0: float,
+              lmin: float) -> float:
+    """
+    ||x(t_k)||/||x(0)|| <= sqrt(g_0 lmax(P_0) e^(log_env_k) / (g_k lmin(P_k))).
+
+    Verified when g_lmax0 and lmin are (certify); an estimate in the searches.
+    """
+    return math.sqrt(g_lmax0 * math.exp(log_env[k]) / (seq.gamma[k] * lmin))
 
 
 def _evaluate(design: Design, seq: SampledSequence, eta: float):
@@ -721,13 +757,19 @@ def _eta_max(design: Design, seq: SampledSequence, epsilon: float | None) -> flo
 
     -1 when none is. Monotone: the sector boxes [lo, 1/2 + eta] are nested in eta.
     """
+    k_t = seq.ts.size - 1
+    estimates: list[float] = []
+
     def ok(eta: float) -> bool:
         res = _evaluate(design, seq, eta)
         if isinstance(res, str):
             return False
-        g_lmax0 = seq.gamma[0] * _lmax_estimate(design, float(seq.gamma[0]))
-        return epsilon is None or _bound_at(seq, res[0], seq.ts.size - 1, g_lmax0) <= (
-            epsilon * (1.0 - 1e-6))
+        if epsilon is None:
+            return True
+        if not estimates:
+            estimates.extend([seq.gamma[0] * _lmax_estimate(design, float(seq.gamma[0])),
+                              float(seq.lmin_estimate(np.array([k_t]))[0])])
+        return _bound_at(seq, res[0], k_t, *estimates) <= epsilon * (1.0 - 1e-6)
     return _largest(ok, 0.0, ETA_SEARCH_MAX)
 
 
@@ -767,6 +809,7 @@ class _Profile:
         j = np.arange(self.idx.size)
         self.seq = sampled_sequence(design, dt, times, pairs=(j, j + self.idx.size))
         self.g_lmax0 = float(self.seq.gamma[0]) * _lmax_estimate(design, float(self.seq.gamma[0]))
+        self.lmin = self.seq.lmin_estimate(np.arange(self.seq.ts.size))
         self.k_t = self.ts.size - 1
 
     def truncation(self, eta: float, epsilon: float | None):
@@ -793,7 +836,7 @@ class _Profile:
             return None
         k = idx[j]
         with np.errstate(divide='ignore', invalid='ignore'):
-            logb2 = (math.log(self.g_lmax0) - np.log(seq.gamma[j] * seq.lmin[j])
+            logb2 = (math.log(self.g_lmax0) - np.log(seq.gamma[j] * self.lmin[j])
                      + cum[j] + (self.k_t - k) * np.log(np.where(ok, hold, 1.0)))
         logb2[~ok] = np.inf
         bounds = np.exp(0.5 * logb2)
