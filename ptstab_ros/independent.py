@@ -26,6 +26,7 @@ number cond(P_z) sets the tolerance (:func:`IndependentLaw.tolerance`).
 """
 from __future__ import annotations
 
+import bisect
 import copy
 import math
 from typing import Any, Mapping
@@ -145,6 +146,7 @@ class IndependentLaw:
         self.T_f_recorded = results.get('T_f')
         self.T_f: float | None = None
         self._frame_logs: dict[float, NDArray] = {}
+        self._frame_sorted: list[float] = []   # the keys of _frame_logs, sorted (bisect)
         self._cache: dict[float, tuple[NDArray, NDArray, float]] = {}
         self._u_path: Any = None
         self.closure = 0.0
@@ -200,15 +202,33 @@ class IndependentLaw:
             ref = max(np.linalg.norm(self.A, 2), np.linalg.norm(self.B, 2) ** 2, 1e-300)
             D, _ = self._adapt(ref, np.ones(self.n))
             logs[math.log(ref)] = D
-        start = min(logs, key=lambda v: abs(v - lg))
+            self._frame_sorted.append(math.log(ref))
+        start = self._nearest(lg)
         D = logs[start]
         steps = max(1, int(math.ceil(abs(lg - start) / math.log(FRAME_STEP))))
         for k in range(1, steps + 1):
             D, solved = self._adapt(math.exp(start + (lg - start) * k / steps), D)
         if len(logs) < MAX_FRAMES:
+            if lg not in logs:
+                bisect.insort(self._frame_sorted, lg)
             logs[lg] = D
         X, P, Az, Bz = solved
         return D, X, P, Az, Bz
+
+    def _nearest(self, lg: float) -> float:
+        """
+        Return the solved ln gamma nearest lg: min(logs, key=|v - lg|) in O(log frames).
+
+        A tie goes to the key solved first, as min over the dict (insertion order) gives.
+        """
+        keys = self._frame_sorted
+        i = bisect.bisect_left(keys, lg)
+        near = keys[max(i - 1, 0):i + 1]
+        best = min(abs(v - lg) for v in near)
+        tied = [v for v in near if abs(v - lg) == best]
+        if len(tied) == 1:
+            return tied[0]
+        return next(v for v in self._frame_logs if v in tied)
 
     def gain(self, gamma: float) -> tuple[NDArray, NDArray, float]:
         """

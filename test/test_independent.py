@@ -64,7 +64,7 @@ def test_module_imports_no_design_code():
             assert node.level == 0, 'a relative import'
             names.add(node.module)
     top = {name.split('.')[0] for name in names}
-    assert top <= {'__future__', 'copy', 'math', 'typing', 'numpy', 'scipy'}, top
+    assert top <= {'__future__', 'bisect', 'copy', 'math', 'typing', 'numpy', 'scipy'}, top
 
 
 @pytest.mark.parametrize('gamma', [1e-3, 0.0857, 1.0, 43.3, 1e3])
