@@ -355,15 +355,21 @@ def state_at(peer: Peer, stamp_ns: int):
     return min(peer.states, key=lambda m: abs(stamp_of(m) - stamp_ns))
 
 
-# Realtime: the loop's convergence after the restart depends on how long the host takes to
-# start the second controller (its design and discovery); in one CI run in a slow phase of the
-# host it reached 4.1e-3 instead of the usual ~1e-5. One rerun (see test_load.py); a failure
-# of both runs fails the suite.
+# Realtime: the second controller must be up before T on the wall clock. Its start (a process,
+# the design, discovery) took 0.1 s on an idle host and 3.0-4.8 s beside two busy loops
+# (measured 2026-12-24); with the automatic T = 10 s a slow phase of `make test` could pass T
+# before it answered. T = 15 s leaves 13 s after the kill, and the test says so when it does
+# not. The one rerun stays until fresh-clone runs show none is used (see test_load.py); a
+# failure of both runs fails the suite.
+RESTART_T = 15.0
+
+
 @pytest.mark.flaky(reruns=1, reruns_delay=5)
 def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node_env, ros,
                                                                             tmp_path):
-    params = realtime_params(tmp_path)
-    design = make_design(DOUBLE_INTEGRATOR)
+    params = realtime_params(tmp_path, T=RESTART_T)
+    design = make_design({**DOUBLE_INTEGRATOR, 'T': RESTART_T})
+    assert design.T == RESTART_T
     peer = Peer(ros, status=False)
     peer.subscribe_states()
     first = NodeProcess('controller', ros_args(params), node_env)
@@ -399,6 +405,9 @@ def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node
                     STARTUP_TIMEOUT, until_exit=second), second.output()
                 resumed = next(t for t, m in peer.inputs if t > killed and m.effort[0] != 0.0)
                 t_resumed = (stamp_of(peer.states[-1]) - start_ns) / NS
+                assert t_resumed < design.T_c, (
+                    f'the restarted controller answered at t = {t_resumed:.2f} s, after T_c ='
+                    f' {design.T_c:g} s: the host took {resumed - killed:.1f} s to start it')
                 x_resumed = np.array(peer.states[-1].position)
                 end_ns = start_ns + round((design.T + 0.3) * NS)
                 assert peer.ros.spin_until(lambda: stamp_of(peer.states[-1]) >= end_ns,
