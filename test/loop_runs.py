@@ -155,9 +155,11 @@ def record_paper_run(directory: Path, dt: float = SHARED_DT) -> RecordedRun:
                        summary)
 
 
-def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
+def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float, dt: float | None = None):
     """
     Return recorder, controller and plant processes of the SCENARIO run (not started).
+
+    dt: the sample time of controller and plant, SCENARIO's (2 ms) unless given.
 
     The plant waits for two subscriptions of `state` (controller, recorder) before its first
     step; :func:`wait_for_recorder` before it is started keeps every message in the recording.
@@ -165,6 +167,8 @@ def start_loop(env: dict[str, str], tmp_path: Path, stop_time: float):
     common = ['--ros-args', '--params-file', str(SCENARIO)]
     recorder = NodeProcess('recorder', common + ['-p', f'output:={tmp_path / "run.mcap"}'],
                            env=env)
+    if dt is not None:
+        common += ['-p', f'dt:={float(dt)!r}']
     controller = NodeProcess('controller', common, env=env)
     plant = NodeProcess('plant', common + ['-p', f'stop_time:={stop_time}',
                                            '-p', 'min_subscribers:=2'], env=env)

@@ -2,8 +2,8 @@
 """
 Live parameter changes during a lockstep run: the recording says which record governs which input.
 
-Plant, controller and recorder run as processes on the 14-s scenario (two double integrators,
-dt = 2 ms), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
+Plant, controller and recorder run as processes on the 14-s scenario (two double integrators)
+at dt = 5 ms (200 Hz), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
 client of this process changes eta at 20 random simulated times, sets maneuver_start twice,
 calls ~/start twice and changes D with a ~/start once, each concurrently with the loop (the
 controller answers states between the requests). Then `ptstab check` must hold on the
@@ -30,7 +30,11 @@ from rosproc import NodeProcess
 pytestmark = pytest.mark.xdist_group('test_live_changes')
 
 NS = 1_000_000_000
-DT_NS = 2_000_000
+# 5 ms, not the scenario's 2 ms: what is checked (which record governs which input, check and
+# replay exact) does not depend on the rate, and 2.5 times fewer steps cross DDS, the
+# recorder, the replay and the recompute (measured: CPU below).
+DT_NS = 5_000_000
+DT = DT_NS / NS
 # The plan's span in simulated time: eta changes until STOP_TIME - 1, restarts and the D change
 # before RESTARTS_BEFORE. The plant stops once the last maneuver has passed its T (13 s for
 # D = 1, 12 s for D = 0.9) by a second: in lockstep the loop runs on while a request is served
@@ -144,7 +148,7 @@ def assert_exact(report: dict, replayed: dict, run) -> None:
 def test_random_live_changes_keep_check_and_replay_exact(node_env, ros, domain_id, tmp_path):
     plan = events(random.Random(SEED))
     client = Client(ros)
-    recorder, controller, plant = start_loop(node_env, tmp_path, 3600.0)
+    recorder, controller, plant = start_loop(node_env, tmp_path, 3600.0, DT)
     done = []
     restarted = 0.0   # simulated time by which the last maneuver had started
     with recorder, controller:
@@ -239,7 +243,7 @@ def test_ros2_param_set_during_a_run_keeps_check_and_replay_exact(domain_id, tmp
                 ['param', 'set', '/controller', 'eta', '1.5'],
                 ['param', 'set', '/controller', 'eta', '3.25']]
     # The plant runs until the commands are done, then 1 s of simulated time more.
-    recorder, controller, plant = start_loop(env, tmp_path, 3600.0)
+    recorder, controller, plant = start_loop(env, tmp_path, 3600.0, DT)
     with rosproc.Ros2Cli(env, tmp_path) as cli, rosproc.RosContext(domain_id) as ros, \
             recorder, controller:
         wait_for_recorder(ros, recorder)
