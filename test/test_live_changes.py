@@ -3,7 +3,7 @@
 Live parameter changes during a lockstep run: the recording says which record governs which input.
 
 Plant, controller and recorder run as processes on the 14-s scenario (two double integrators)
-at dt = 5 ms (200 Hz), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
+at dt = 4 ms (250 Hz), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
 client of this process changes eta at 20 random simulated times, sets maneuver_start twice,
 calls ~/start twice and changes D with a ~/start once, each concurrently with the loop (the
 controller answers states between the requests). Then `ptstab check` must hold on the
@@ -30,10 +30,12 @@ from rosproc import NodeProcess
 pytestmark = pytest.mark.xdist_group('test_live_changes')
 
 NS = 1_000_000_000
-# 5 ms, not the scenario's 2 ms: what is checked (which record governs which input, check and
-# replay exact) does not depend on the rate, and 2.5 times fewer steps cross DDS, the
-# recorder, the replay and the recompute (measured: CPU below).
-DT_NS = 5_000_000
+# 4 ms, not the scenario's 2 ms: what is checked (which record governs which input, check and
+# replay exact) does not depend on the rate, and half the steps cross DDS, the recorder, the
+# replay and the recompute. Not 5 ms: there the loop frozen at T_c is unstable for eta near 5
+# (largest |eigenvalue| of the ZOH loop 1.38); at 4 ms at most 0.914 for every eta in [0, 5]
+# and both D (0.957 at 2 ms).
+DT_NS = 4_000_000
 DT = DT_NS / NS
 # The plan's span in simulated time: eta changes until STOP_TIME - 1, restarts and the D change
 # before RESTARTS_BEFORE. The plant stops once the last maneuver has passed its T (13 s for
