@@ -3,12 +3,12 @@
 Live parameter changes during a lockstep run: the recording says which record governs which input.
 
 Plant, controller and recorder run as processes on the 14-s scenario (two double integrators)
-at dt = 4 ms (250 Hz), run until the last maneuver is 1 s past its T. While the loop runs, a parameter
-client of this process changes eta at 20 random simulated times, sets maneuver_start twice,
-calls ~/start twice and changes D with a ~/start once, each concurrently with the loop (the
-controller answers states between the requests). Then `ptstab check` must hold on the
-recording (every input recomputed from the record that governs its stamp) and `ptstab
-replay` must reproduce every input within 1e-12.
+at dt = 4 ms (250 Hz), run until the last maneuver is 1 s past its T. While the loop runs, a
+parameter client of this process changes eta at 20 random simulated times, sets
+maneuver_start twice, calls ~/start twice and changes D with a ~/start once, each concurrently
+with the loop (the controller answers states between the requests). Then `ptstab check` must
+hold on the recording (every input recomputed from the record that governs its stamp) and
+`ptstab replay` must reproduce every input within 1e-12.
 The same through the official ros2cli (`ros2 param set`, `ros2 service call`) where it is
 installed. A copy of the run whose records are stamped one state late must fail the check: the
 attribution is by stamp.
