@@ -318,8 +318,14 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
             assert plant.wait(10.0) == -signal.SIGKILL
             killed = time.monotonic()
             killed_ns = wall_stamp_ns()
-        _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'stale', timeout=5.0)
-        assert values['stale_events'] == '1', values
+        # A realtime plant starved for more than stale_timeout on a loaded host makes a stale
+        # episode before the kill (seen once in CI: stale_events 2 after the kill): the kill's
+        # episode is the one reported after it, counted on top of those before.
+        before = int(peer.diagnostics[-1][1]['stale_events']) if peer.diagnostics else 0
+        _, values = peer.wait_diagnostics(
+            lambda v: v['phase'] == 'stale' and int(v['stale_events']) > before, timeout=5.0,
+            since=killed)
+        assert int(values['stale_events']) >= before + 1, (before, values)
         # By stamp, not by arrival (a slow host delivers answers to the last states late):
         # every state is stamped before the kill, so every input stamped after it is a stale
         # u = 0, and there are some.
@@ -345,7 +351,8 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
         no_traceback(controller)
         seen = phases(peer, 0.0)
         assert seen[-2:] == ['stale', 'running'] and 'running' in seen[:-2], seen
-        print(f'\nplant SIGKILL + restart: controller phases {" -> ".join(seen)}; first zero '
+        print(f'\nplant SIGKILL + restart: stale episodes before the kill: {before}; controller '
+              f'phases {" -> ".join(seen)}; first zero '
               f'input {latency * 1e3:.0f} ms after the kill; {len(back)} nonzero inputs '
               f'from the restarted loop')
 
