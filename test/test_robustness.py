@@ -362,10 +362,10 @@ def state_at(peer: Peer, stamp_ns: int):
     return min(peer.states, key=lambda m: abs(stamp_of(m) - stamp_ns))
 
 
-# Realtime: the second controller must be up before T on the wall clock. Its start (a process,
-# the design, discovery) took 0.1 s on an idle host and 3.0-4.8 s beside two busy loops
-# (measured 2026-12-24); with the automatic T = 10 s a slow phase of `make test` could pass T
-# before it answered. T = 15 s leaves 13 s after the kill, and the test says so when it does
+# Realtime: the second controller must be up before T_c on the wall clock. Its start (a
+# process, the design, discovery) took up to 4.8 s beside two busy loops (measured
+# 2026-12-24); with the automatic T = 10 s a slow phase of `make test` could pass T_c before
+# it answered. T = 15 s leaves 13 s after the kill, and the test says so when it does
 # not. The one rerun stays until fresh-clone runs show none is used (see test_load.py); a
 # failure of both runs fails the suite.
 RESTART_T = 15.0
