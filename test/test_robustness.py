@@ -322,10 +322,9 @@ def test_plant_killed_and_restarted_controller_goes_stale_and_resumes(node_env, 
         # episode before the kill (seen once in CI: stale_events 2 after the kill): the kill's
         # episode is the one reported after it, counted on top of those before.
         before = int(peer.diagnostics[-1][1]['stale_events']) if peer.diagnostics else 0
-        _, values = peer.wait_diagnostics(
+        peer.wait_diagnostics(
             lambda v: v['phase'] == 'stale' and int(v['stale_events']) > before, timeout=5.0,
             since=killed)
-        assert int(values['stale_events']) >= before + 1, (before, values)
         # By stamp, not by arrival (a slow host delivers answers to the last states late):
         # every state is stamped before the kill, so every input stamped after it is a stale
         # u = 0, and there are some.
@@ -375,7 +374,7 @@ RESTART_T = 15.0
 def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node_env, ros,
                                                                             tmp_path):
     params = realtime_params(tmp_path, T=RESTART_T)
-    design = make_design({**DOUBLE_INTEGRATOR, 'T': RESTART_T})
+    design = make_design(DOUBLE_INTEGRATOR, T=RESTART_T)
     assert design.T == RESTART_T
     peer = Peer(ros, status=False)
     peer.subscribe_states()

@@ -191,24 +191,6 @@ class SampledSequence:
         """Return G_k = D_k M with y = G_k x the frame coordinates of sample k."""
         return self.Dl[k][:, None] * self.trans.frames[self.trans.keys[self.fidx[k]]].M
 
-    def lmin_estimate(self, idx: NDArray) -> NDArray:
-        """
-        lambda_min(P_k) at the samples idx in double (for searches; not verified).
-
-        1/sigma_max(M^-1 D_k^-1 L_k^-T)^2 with L_k L_k^T = Ps_k = g_k Pi_k: the same quantity
-        as `estimated_lmin` (g_k / sigma_max(M^-1 D_k^-1 Lpi_k^-T)^2), from the factor the
-        sequence holds, for the few samples a search asks about.
-        """
-        idx = np.atleast_1d(np.asarray(idx, dtype=int))
-        out = np.empty(idx.size)
-        for f in np.unique(self.fidx[idx]):
-            sel = self.fidx[idx] == f
-            k = idx[sel]
-            R = self.trans.Minv[f][0][None] @ (np.swapaxes(self.Li[k], -1, -2)
-                                               / self.Dl[k][:, :, None])
-            out[sel] = 1.0 / np.linalg.norm(R, 2, axis=(-2, -1)) ** 2
-        return out
-
     def P_system(self, k: int) -> NDArray:
         """
         Return P_k = G_k^T Ps_k G_k in system coordinates, formed in double.
@@ -479,6 +461,14 @@ def _lmax_estimate(design: Design, gamma: float) -> float:
     frame, Pi, _ = unit_solution(design.ple, gamma)
     R = np.linalg.cholesky(Pi).T @ (frame.D(gamma)[:, None] * frame.M)
     return float(gamma * np.linalg.norm(R, 2) ** 2)
+
+
+def _sequence_lmin(design: Design, seq: SampledSequence, idx: NDArray) -> NDArray:
+    """lambda_min(P_k) at the samples idx of seq (searches; not verified), as `estimated_lmin`."""
+    idx = np.atleast_1d(np.asarray(idx, dtype=int))
+    g = seq.gamma[idx]
+    keys = np.array(seq.trans.keys, dtype=object)[seq.fidx[idx]]
+    return estimated_lmin(design.ple, g, seq.Ps[idx] / g[:, None, None], keys)
 
 
 def _lmin_estimates(design: Design, gammas: NDArray) -> NDArray:
@@ -758,18 +748,16 @@ def _eta_max(design: Design, seq: SampledSequence, epsilon: float | None) -> flo
     -1 when none is. Monotone: the sector boxes [lo, 1/2 + eta] are nested in eta.
     """
     k_t = seq.ts.size - 1
-    estimates: list[float] = []
+    if epsilon is not None:
+        g_lmax0 = seq.gamma[0] * _lmax_estimate(design, float(seq.gamma[0]))
+        lmin_t = float(_sequence_lmin(design, seq, np.array([k_t]))[0])
 
     def ok(eta: float) -> bool:
         res = _evaluate(design, seq, eta)
         if isinstance(res, str):
             return False
-        if epsilon is None:
-            return True
-        if not estimates:
-            estimates.extend([seq.gamma[0] * _lmax_estimate(design, float(seq.gamma[0])),
-                              float(seq.lmin_estimate(np.array([k_t]))[0])])
-        return _bound_at(seq, res[0], k_t, *estimates) <= epsilon * (1.0 - 1e-6)
+        return epsilon is None or (_bound_at(seq, res[0], k_t, g_lmax0, lmin_t)
+                                   <= epsilon * (1.0 - 1e-6))
     return _largest(ok, 0.0, ETA_SEARCH_MAX)
 
 
@@ -809,7 +797,7 @@ class _Profile:
         j = np.arange(self.idx.size)
         self.seq = sampled_sequence(design, dt, times, pairs=(j, j + self.idx.size))
         self.g_lmax0 = float(self.seq.gamma[0]) * _lmax_estimate(design, float(self.seq.gamma[0]))
-        self.lmin = self.seq.lmin_estimate(np.arange(self.seq.ts.size))
+        self.lmin = _sequence_lmin(design, self.seq, np.arange(self.seq.ts.size))
         self.k_t = self.ts.size - 1
 
     def truncation(self, eta: float, epsilon: float | None):
