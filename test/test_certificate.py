@@ -5,6 +5,7 @@ The certificate (ptstab_ros.core.certificate) against closed forms, precision an
 Closed forms, 50-digit arithmetic and brute force (sampled runs from the boundary of Omega).
 """
 import math
+import sys
 
 import mpmath as mp
 import numpy as np
@@ -187,6 +188,31 @@ def test_retimed_with_the_same_T_fits_only_the_new_last_pieces(paper):
         top = hi - (math.ceil((hi - lo) / w - 1e-9) - 1) * w
         assert calls and all(math.log(paper.T - t) <= top + 1e-12 for t in calls), calls
         assert len(calls) < fresh.run_table.segments * (fresh.run_table.degree + 1) / 2
+
+
+@pytest.mark.slow
+def test_a_deferred_table_is_built_on_first_use_and_equals_the_eager_one(paper):
+    # Reference: the eager Design of the same spec (and retimed copy), bit for bit. The
+    # certificate defers the tables of the designs it searches from; the one it returns has
+    # its table built before it is returned.
+    design_module = sys.modules[Design.__module__]   # the package's `design` is the function
+    phases = []
+    design_module.progress_hook = phases.append
+    try:
+        lazy = Design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), defer_table=True)
+        assert lazy._run is None and not any('run-stage table' in p for p in phases)
+        assert np.array_equal(lazy.run_table.coefs, paper.run_table.coefs)
+        assert np.array_equal(lazy.P_table.coefs, paper.P_table.coefs)
+        assert np.array_equal(lazy.K_c, paper.K_c)
+        assert sum('run-stage table' in p for p in phases) == 1
+        again = lazy.retimed(70.0, 69.5, 1.0, defer_table=True)
+        assert again._run is None
+        eager = paper.retimed(70.0, 69.5, 1.0)
+        assert np.array_equal(again.run_table.coefs, eager.run_table.coefs)
+    finally:
+        design_module.progress_hook = None
+    d, _ = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), 0.0, 1e-6)
+    assert d._run is not None
 
 
 def _sampled_runs(design, X0, dt, t_end):

@@ -837,7 +837,9 @@ class _Profile:
 
 
 def _retimed(design: Design, T: float, T_c: float, eta: float) -> Design:
-    return design.retimed(T, T_c, eta)
+    # Deferred: certified_design builds the table of the design it returns; the others are
+    # only searched from, or refused before a table is needed.
+    return design.retimed(T, T_c, eta, defer_table=True)
 
 
 def _continuous_truncation(design: Design, T: float, epsilon: float) -> float | None:
@@ -900,7 +902,7 @@ def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float 
         raise DesignError(f'epsilon must satisfy 0 < epsilon < 1, got {epsilon}')
     if sample_time > 0 and round(sample_time * 1e9) < 1:
         raise DesignError(f'sample_time must be at least 1 ns, got {sample_time}')
-    base = Design(spec if eta is None else replace(spec, eta=float(eta)))
+    base = Design(spec if eta is None else replace(spec, eta=float(eta)), defer_table=True)
     _check_law(base)
     fixed_tc = spec.T_c is not None and spec.T_c != 0
     auto_T = spec.T is None or spec.T == 0
@@ -909,9 +911,14 @@ def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float 
         for retry in range(GAMMA0_RETRIES + 1):
             try:
                 if sample_time == 0:
-                    return _continuous_design(base, epsilon, fixed_tc, auto_T)
-                return _sampled_design(base, sample_time, epsilon, eta is None, fixed_tc,
-                                       auto_T)
+                    design, cert = _continuous_design(base, epsilon, fixed_tc, auto_T)
+                else:
+                    design, cert = _sampled_design(base, sample_time, epsilon, eta is None,
+                                                   fixed_tc, auto_T)
+                # Deferred run tables (the base's, the searches'): the design returned has
+                # its own, built here (a controller's state thread never builds one).
+                design.run
+                return design, cert
             except LevelExcess as exc:
                 # The double level that chose gamma0 was off by more than its margin: lower
                 # the automatic gamma0 by four times the verified excess and design again.
@@ -920,7 +927,7 @@ def certified_design(spec: DesignSpec, sample_time: float = 0.0, epsilon: float 
                         excess > GAMMA0_RETRY_MAX_EXCESS:
                     raise
                 gamma0 = base.gamma0 * (1.0 - 4.0 * excess - GAMMA0_LEVEL_MARGIN)
-                base = Design(replace(base.spec, gamma0=gamma0))
+                base = Design(replace(base.spec, gamma0=gamma0), defer_table=True)
         raise AssertionError('unreachable')   # pragma: no cover
     except MemoryError:
         raise DesignError(f'the certificate ran out of memory (n = {base.n}, T = {base.T:g} s,'

@@ -112,10 +112,23 @@ class Design:
     `method` is the law's LawDesign.
     """
 
-    def __init__(self, spec: DesignSpec):
+    def __init__(self, spec: DesignSpec, defer_table: bool = False):
+        """
+        Design for spec, its run-stage table built now or, with defer_table, on first use.
+
+        The table is most of a large plant's design (16 of 20 s for a 20-state one). The
+        certificate (ptstab_ros.core.certificate.certified_design) defers it: a design it only
+        searches from (another T) never builds one, and a P(gamma) it cannot verify is
+        refused before any table. A deferred table is built on the thread that first reads
+        it: every design a caller receives has its table (certified_design builds it).
+        """
         self._step = 'the inputs'
+        self._run: RunTable | None = None
+        self._guarded(lambda: self._build(spec, defer_table))
+
+    def _guarded(self, build: Callable[[], None]) -> None:
         try:
-            self._build(spec)
+            build()
         except DesignError:
             raise
         except (np.linalg.LinAlgError, ValueError, ArithmeticError, RuntimeError) as exc:
@@ -148,7 +161,7 @@ class Design:
         if progress_hook is not None:
             progress_hook(step)
 
-    def _build(self, spec: DesignSpec) -> None:
+    def _build(self, spec: DesignSpec, defer_table: bool) -> None:
         if not isinstance(spec.omega, Omega):
             raise DesignError('omega must be an initial set (Ball, Ellipsoid or PointSet), got'
                               f' {spec.omega!r}')
@@ -198,9 +211,24 @@ class Design:
         if not (np.isfinite(self.T_c) and 0 < self.T_c < self.T):
             raise DesignError(f'T_c must satisfy 0 < T_c < T = {self.T:g}, got T_c = {self.T_c:g}')
         self.gamma_c = self.gamma_of_t(self.T_c)
-        self._enter('the run-stage table of B^T P(gamma_bar(t))')
         self._run_pieces: dict[tuple[float, float, float], PiecewiseChebyshev] = {}
-        self._build_run_table()
+        if not defer_table:
+            self._table()
+
+    def _table(self) -> RunTable:
+        if self._run is None:
+            self._guarded(self._build_run_table)
+        assert self._run is not None
+        return self._run
+
+    @property
+    def run(self) -> RunTable:
+        """Return the run-stage table (built here on first use when the design deferred it)."""
+        return self._table()
+
+    @run.setter
+    def run(self, value: RunTable) -> None:
+        self._run = value
 
     def _gamma0(self, spec: DesignSpec) -> tuple[float, float]:
         """(largest admissible gamma0, the design's gamma0): Omega inside E(gamma0)."""
@@ -297,6 +325,7 @@ class Design:
         u = 0), so in s the entries are smooth exponentials of bounded rate (up to 2 mu_c - 1):
         segments of equal width in s, no crowding near T_c.
         """
+        self._enter('the run-stage table of B^T P(gamma_bar(t))')
         n, m = self.n, self.m
         nk = m * n
         lo, hi = math.log(self.T - self.T_c), math.log(self.T)
@@ -343,7 +372,7 @@ class Design:
         row = self._gain_row(self.T_c)
         Pc = np.zeros((n, n))
         Pc[iu] = row[1 + nk:nv]
-        self.run = RunTable(
+        self._run = RunTable(
             law=self.law, system=self.system, normalized=self.normalized, eta=self.eta,
             gamma0=self.gamma0, T=self.T, T_c=self.T_c, gamma_c=self.gamma_c,
             level_factor=float(self.method.level_factor), gain_table=gain_table,
@@ -420,7 +449,8 @@ class Design:
         new.run = replace(self.run, law=law, level_factor=float(method.level_factor))
         return new
 
-    def retimed(self, T: float, T_c: float, eta: float | None = None) -> 'Design':
+    def retimed(self, T: float, T_c: float, eta: float | None = None,
+                defer_table: bool = False) -> 'Design':
         """
         Return this design with another T, T_c (and eta): only the schedule's run table is rebuilt.
 
@@ -428,7 +458,7 @@ class Design:
         Design(spec with T, T_c, eta) at a fraction of its cost (used by the certificate's
         choice of T_c and T, ptstab_ros.core.certificate). With the same T, the table's pieces
         this design (or another copy) already fitted are reused: only the pieces near the new
-        T_c are fitted.
+        T_c are fitted. defer_table: the table is built on first use (as in Design).
         """
         T, T_c = float(T), float(T_c)
         spec = replace(self.spec, T=T, T_c=T_c, eta=self.eta if eta is None else check_eta(eta))
@@ -439,7 +469,9 @@ class Design:
         new = copy.copy(self)
         new.spec, new.T, new.T_c, new.eta = spec, T, T_c, float(spec.eta)
         new.gamma_c = new.gamma_of_t(new.T_c)
-        new._build_run_table()
+        new._run = None
+        if not defer_table:
+            new._table()
         return new
 
     # --- output -----------------------------------------------------------------------------
