@@ -35,7 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from plant_sim.integrator import as_vector, infer_dimensions, zoh_matrices
 from plant_sim.start_gate import StartGate
-from ptstab_ros import spinning
+from ptstab_ros import param_docs, spinning
 from ptstab_ros.diagnostics import OK, PLANT_DIAGNOSTIC_NAME, publishers_report, to_status
 from ptstab_ros.graph import graph_publishers, matchable_subscriptions
 from ptstab_ros.node_parameters import check_changes, declare, read
@@ -489,6 +489,7 @@ class PlantNode(Node):
 
 def main(args: list[str] | None = None) -> int:
     """Entry point of the `plant` executable; exit 0 at stop_time or Ctrl-C, 2 on bad input."""
+    param_docs.exit_on_help('plant', args)
     try:
         spinning.init(args)
     except Exception as exc:  # rcl reports malformed --ros-args as a generic RCLError

@@ -51,7 +51,7 @@ from typing import Any, Iterable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
-from ptstab_ros import protocol, spinning
+from ptstab_ros import param_docs, protocol, spinning
 from ptstab_ros.controller_core import (
     ControllerCore,
     DESIGN_CHANGE_PARAMETERS,
@@ -675,6 +675,7 @@ def start_node(args: Iterable[str] | None = None, **node_kwargs: Any) -> Control
 
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
+    param_docs.exit_on_help('controller', args)
     spinning.init(args)
     node = None
     try:

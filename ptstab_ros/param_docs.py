@@ -11,14 +11,16 @@ checks that they are the generated text.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 import sys
-from typing import Sequence
+from typing import Iterable, Sequence
 
 from ptstab_ros.controller_core import DESIGN_CHANGE_PARAMETERS
 from ptstab_ros.param_schema import NODES, Parameter, Schema, schema
 
-__all__ = ['BEGIN', 'END', 'PAGE', 'page_with_tables', 'table', 'tables', 'takes_effect']
+__all__ = ['BEGIN', 'END', 'exit_on_help', 'PAGE', 'page_with_tables', 'table', 'tables',
+           'takes_effect', 'usage']
 
 PAGE = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
 BEGIN = ('<!-- generated from ptstab_ros/parameters.yaml by '
@@ -70,6 +72,50 @@ def table(node: str, source: Schema | None = None) -> str:
                  p.description)
         out.append('| ' + ' | '.join(_cell(c) for c in cells) + ' |')
     return '\n'.join(out)
+
+
+# What each node does, the first line of its --help.
+_PURPOSE = {
+    'controller': 'Publishes the saturated input u = sat(-(1/2 + eta) B^T P(gamma(t)) x) of the'
+                  ' certified design for each state it receives.',
+    'plant': 'Integrates dx/dt = A x + B u (inputs held between states) and publishes the state.',
+    'recorder': 'Records the run (states, inputs, design records, diagnostics) to an MCAP file.',
+}
+
+
+def usage(node: str, source: Schema | None = None) -> str:
+    """Return the --help text of executable `node`: how to start it and its parameters."""
+    params = (source or schema()).node(node)
+    out = [f'usage: ros2 run ptstab_ros {node} [--ros-args [-p NAME:=VALUE]...'
+           ' [--params-file FILE]]', '', _PURPOSE[node], '',
+           f'parameters (docs/parameters.md; at run time: ros2 param set /{node} NAME VALUE):']
+    width = max(len(name) for name in params)
+    for name in sorted(params):
+        p = params[name]
+        facts = [TYPE_NAMES[p.kind], _default(p)]
+        if p.expects():
+            facts.append(p.expects())
+        facts.append(takes_effect(node, p))
+        out.append(f'  {name:<{width}}  {p.description} ({"; ".join(facts)})')
+    return '\n'.join(out)
+
+
+def exit_on_help(node: str, args: Iterable[str] | None = None) -> None:
+    """
+    Print usage(node) and exit 0 when the arguments outside --ros-args ask for help.
+
+    `args` as rclpy.init takes them (the program name first; None: sys.argv).
+    """
+    argv = list(sys.argv if args is None else args)[1:]
+    if '--ros-args' in argv:
+        argv = argv[:argv.index('--ros-args')]
+    if '-h' in argv or '--help' in argv:
+        try:
+            print(usage(node), flush=True)
+        except BrokenPipeError:
+            # A reader that stopped early (`--help | head`): no traceback at exit.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        raise SystemExit(0)
 
 
 def _shared(source: Schema) -> str:

@@ -11,7 +11,7 @@ import sys
 import time
 from typing import Any
 
-from ptstab_ros import protocol, spinning
+from ptstab_ros import param_docs, protocol, spinning
 from ptstab_ros.graph import graph_publishers
 from ptstab_ros.mcap_writer import McapRunWriter, qos_profiles_yaml
 from ptstab_ros.node_parameters import declare, read
@@ -369,6 +369,7 @@ def _os_error_text(path: Path, exc: OSError) -> str:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point: record until SIGINT/SIGTERM or until the plant stops; finish the file."""
+    param_docs.exit_on_help('recorder', args)
     spinning.init(args)
     node = None
     exit_code = 0

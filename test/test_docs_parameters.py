@@ -65,3 +65,21 @@ def test_a_page_without_the_markers_is_refused():
 def test_the_command_prints_the_tables(capsys):
     assert param_docs.main([]) == 0
     assert capsys.readouterr().out == param_docs.tables()
+
+
+@pytest.mark.parametrize('node', param_docs.NODES)
+def test_help_lists_every_parameter_and_exits_0(node, capsys):
+    with pytest.raises(SystemExit) as done:
+        param_docs.exit_on_help(node, [node, '--help', '--ros-args', '-p', 'eta:=1.0'])
+    assert done.value.code == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f'usage: ros2 run ptstab_ros {node} [--ros-args')
+    params = schema().node(node)
+    listed = [line.split()[0] for line in out.splitlines() if line.startswith('  ')]
+    assert listed == sorted(params)
+    for name, p in params.items():
+        assert p.description in out, name
+    # Not help: no flag before --ros-args ('--help' here is a parameter value).
+    param_docs.exit_on_help(node, [node, '--ros-args', '-p', 'output:=--help'])
+    param_docs.exit_on_help(node, [node])
+    assert capsys.readouterr().out == ''

@@ -83,6 +83,18 @@ def test_colcon_installed_plant_runs_through_ament_index(colcon_install, domain_
     assert all(line.startswith(str(prefix)) for line in where.stdout.splitlines()), where.stdout
 
 
+@pytest.mark.parametrize('exe', ['controller', 'plant', 'recorder'])
+def test_node_help_prints_usage_and_starts_nothing(exe, domain_id, tmp_path):
+    # As `ros2 run ptstab_ros <exe> --help` runs it: usage on stdout, exit 0, no node (the
+    # recorder would write run.mcap in the current folder), nothing on stderr.
+    env = child_env(domain_id, {'ROS_LOG_DIR': str(tmp_path / 'log')})
+    r = subprocess.run(resolve_executable(exe, env) + ['--help'], env=env, cwd=tmp_path,
+                       stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stderr == '', r
+    assert r.stdout.startswith(f'usage: ros2 run {PACKAGE} {exe} [--ros-args'), r.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == [], list(tmp_path.iterdir())
+
+
 def test_venv_install_is_an_ament_prefix():
     """After `make venv` the venv has the same lib/<pkg>/<exe> layout as a colcon install."""
     try:
