@@ -18,11 +18,13 @@ import json
 import os
 from pathlib import Path
 import struct
-from typing import Any
+from typing import Any, Callable
 import warnings
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Footer, Header, Message, Metadata, Schema
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 import numpy as np
 from numpy.typing import NDArray
@@ -293,25 +295,38 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     raw: dict[str, list[tuple[int, bytes]]] = {}
     designs: list[LoggedDesign] = []
     header = Header(profile='', library='')
-    reader = StreamReader(io.BytesIO(data[len(MCAP_MAGIC):good_end]), skip_magic=True)
+    # Chunks come whole (emit_chunks) and their messages are parsed here, a few struct calls
+    # each: the reader's record objects cost most of the time of a long run's file.
+    reader = StreamReader(io.BytesIO(data[len(MCAP_MAGIC):good_end]), skip_magic=True,
+                          emit_chunks=True)
+    messages: dict[int, list[tuple[int, bytes]]] = {}   # by channel id: raw[topic]
+
+    def message_list(channel_id: int) -> list[tuple[int, bytes]]:
+        found = messages.get(channel_id)
+        if found is None:
+            raise RunLogError(f'{path}: message on channel {channel_id} before its channel record')
+        return found
+
+    def take(record: Schema | Channel) -> None:
+        """Register a schema or channel record (in a chunk or not)."""
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+            return
+        channels[record.id] = record
+        schema = schemas.get(record.schema_id)
+        types[record.topic] = schema.name if schema else ''
+        messages[record.id] = raw.setdefault(record.topic, [])
+
     try:
         for record in reader.records:
-            if isinstance(record, Header):
+            if isinstance(record, Chunk):
+                _chunk_records(path, record, messages, message_list, take)
+            elif isinstance(record, Header):
                 header = record
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-                schema = schemas.get(record.schema_id)
-                types[record.topic] = schema.name if schema else ''
-                raw.setdefault(record.topic, [])
+            elif isinstance(record, (Schema, Channel)):
+                take(record)
             elif isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    raise RunLogError(
-                        f'{path}: message on channel {record.channel_id} before its channel record'
-                    )
-                raw[channel.topic].append((record.log_time, record.data))
+                message_list(record.channel_id).append((record.log_time, record.data))
             elif isinstance(record, Metadata) and record.name == DESIGN_METADATA_NAME:
                 designs.append(_design_record(path, record))
             elif isinstance(record, Footer):
@@ -349,6 +364,59 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
         truncated=not complete,
         warning=warning,
     )
+
+
+def _chunk_content(path: Path, chunk: Chunk) -> bytes:
+    """Return the records of a chunk, decompressed as mcap's reader does (no CRC check)."""
+    if chunk.compression == 'zstd':
+        import zstandard
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == 'lz4':
+        import lz4.frame
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression == '':
+        return chunk.data
+    raise RunLogError(f'{path}: chunk compression {chunk.compression!r} is not supported'
+                      " (expected 'zstd', 'lz4' or none)")
+
+
+def _chunk_records(path: Path, chunk: Chunk, messages: dict[int, list[tuple[int, bytes]]],
+                   message_list: Callable[[int], list[tuple[int, bytes]]],
+                   take: Callable[[Schema | Channel], None]) -> None:
+    """
+    Append the chunk's messages to their channels' lists; its schemas and channels go to take.
+
+    A message record is opcode (1 byte), length (8), channel id (2), sequence (4), log time (8),
+    publish time (8) and the data (MCAP specification, little endian); other record kinds in a
+    chunk are skipped, as mcap's reader skips them.
+    """
+    content = _chunk_content(path, chunk)
+    size = len(content)
+    unpack = struct.unpack_from
+    pos = 0
+    while pos < size:
+        if pos + 9 > size:
+            raise RunLogError(f'{path}: corrupt MCAP record: a chunk ends inside a record header')
+        opcode = content[pos]
+        (length,) = unpack('<Q', content, pos + 1)
+        start = pos + 9
+        end = start + length
+        if end > size:
+            raise RunLogError(f'{path}: corrupt MCAP record: a chunk record runs past its chunk'
+                              f' ({length} bytes at offset {pos} of {size})')
+        if opcode == Opcode.MESSAGE:
+            if length < 22:
+                raise RunLogError(f'{path}: corrupt MCAP record: a message of {length} bytes')
+            channel_id, _, log_time, _ = unpack('<HIQQ', content, start)
+            target = messages.get(channel_id)
+            if target is None:
+                target = message_list(channel_id)
+            target.append((log_time, content[start + 22:end]))
+        elif opcode == Opcode.SCHEMA:
+            take(Schema.read(ReadDataStream(io.BytesIO(content[start:end]))))
+        elif opcode == Opcode.CHANNEL:
+            take(Channel.read(ReadDataStream(io.BytesIO(content[start:end]))))
+        pos = end
 
 
 def _design_record(path: Path, record: Metadata) -> LoggedDesign:

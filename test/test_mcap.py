@@ -251,6 +251,72 @@ def test_truncated_inside_summary_keeps_all_messages(tmp_path):
     assert run.counts()['/state'] == N
 
 
+def _rewritten(src, dst, **writer_options):
+    """Copy every record of `src` through mcap's own Writer with other chunk options."""
+    from mcap.writer import Writer
+    with open(src, 'rb') as f, open(dst, 'wb') as g:
+        reader = make_reader(f)
+        writer = Writer(g, **writer_options)
+        header = reader.get_header()
+        writer.start(profile=header.profile, library=header.library)
+        summary = reader.get_summary()
+        schemas = {sid: writer.register_schema(s.name, s.encoding, s.data)
+                   for sid, s in summary.schemas.items()}
+        channels = {cid: writer.register_channel(c.topic, c.message_encoding,
+                                                 schemas.get(c.schema_id, 0), c.metadata)
+                    for cid, c in summary.channels.items()}
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            writer.add_message(channels[channel.id], message.log_time, message.data,
+                               message.publish_time, message.sequence)
+        writer.finish()
+
+
+@pytest.mark.parametrize('options', [{'compression': 'lz4'}, {'compression': ''},
+                                     {'use_chunking': False}],
+                         ids=['lz4', 'uncompressed', 'unchunked'])
+def test_read_run_reads_what_mcap_reads_in_any_chunk_layout(run_file, tmp_path, options):
+    # Reference: mcap's own reader of the same file (every message, by channel, in file
+    # order). mcap's Writer puts the schema and channel records inside the chunks, before
+    # their first messages (the package's writer puts them before the chunks).
+    from mcap.writer import CompressionType
+    if 'compression' in options:
+        options = {'compression': {'lz4': CompressionType.LZ4,
+                                   '': CompressionType.NONE}[options['compression']],
+                   'chunk_size': 4096}
+    path = tmp_path / 'rewritten.mcap'
+    _rewritten(run_file, path, **options)
+    run = read_run(path)
+    with open(path, 'rb') as f:
+        expected: dict = {}
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            expected.setdefault(channel.topic, []).append((message.log_time, message.data))
+    assert run.raw == expected
+    assert run.counts()['/state'] == N and run.design == DESIGN
+    np.testing.assert_array_equal(run.state.values, [x_of(i) for i in range(N)])
+
+
+def test_corrupt_chunk_record_is_one_error(run_file, tmp_path):
+    # A chunk record whose length runs past its chunk (uncompressed chunk, length field of
+    # its first inner record overwritten): RunLogError naming the file, no traceback.
+    from mcap.writer import CompressionType
+    path = tmp_path / 'plain.mcap'
+    _rewritten(run_file, path, compression=CompressionType.NONE, chunk_size=4096)
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while data[pos] != 0x06:   # the first chunk
+        pos += 9 + int.from_bytes(data[pos + 1:pos + 9], 'little')
+    # Chunk: start, end, uncompressed size, crc, compression '' (4-byte length), records
+    # length (8), then the first inner record: opcode and its length.
+    inner = pos + 9 + 8 + 8 + 8 + 4 + 4 + 8
+    data[inner + 1:inner + 9] = (1 << 40).to_bytes(8, 'little')
+    bad = tmp_path / 'bad.mcap'
+    bad.write_bytes(bytes(data))
+    with pytest.raises(RunLogError, match=r'bad.mcap: corrupt MCAP record: a chunk record runs'):
+        read_run(bad)
+
+
 def test_writer_rejects_type_change(tmp_path):
     writer = McapRunWriter(tmp_path / 'w.mcap')
     assert writer.add_channel('/a', 'std_msgs/msg/String') == writer.add_channel(
