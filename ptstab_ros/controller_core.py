@@ -47,6 +47,10 @@ COUNTERS = ('states', 'inputs', 'dropped_length', 'dropped_nonfinite', 'dropped_
 # the sampled-data certificate (counted as slow_samples, WARN in /diagnostics); the share
 # covers the whole-ns rounding of stamps.
 SAMPLE_TIME_TOLERANCE = 1e-3
+# A continuous-time design's frozen loop (gain K_c after T_c) is evaluated at the observed
+# state interval, binned by this relative width (a realtime loop's jitter stays in one bin:
+# one eigenvalue computation per bin, not per state).
+RATE_BIN = 0.02
 
 # log(level, message): level is 'info', 'warning' or 'error'.
 Log = Callable[[str, str], None]
@@ -131,6 +135,14 @@ def _quiet(_level: str, _message: str) -> None:
     pass
 
 
+def rate_warning(dt: float, radius: float) -> str:
+    """Return the warning of a continuous design run at a state interval it is unstable at."""
+    return (f'the continuous-time design is not stable at the state interval {dt * 1e3:.4g} ms'
+            f' after T_c (frozen-loop spectral radius {radius:.4g} >= 1: the loop does not'
+            f' converge); set sample_time: {dt:.6g} for a design certified at this rate, or a'
+            ' smaller eta')
+
+
 class ControllerCore:
     """
     The maneuver state machine of the controller (see the module docstring).
@@ -156,6 +168,8 @@ class ControllerCore:
         self.start_ns: int | None = None
         self.last_stamp_ns: int | None = None
         self.max_interval_ns = 0
+        self.last_interval_ns = 0      # between the last two accepted states
+        self._rate: tuple[Any, ...] | None = None   # (design, eta, bin, interval, radius)
         self.last_state_wall = clock()
         self.stale_episode = False
         self.n = 0
@@ -176,6 +190,36 @@ class ControllerCore:
             return
         self._warned[key] = now
         self.log(level, message)
+
+    def frozen_loop_at_rate(self) -> tuple[float, float] | None:
+        """
+        (state interval in s, spectral radius of the frozen loop there) of a continuous design.
+
+        The continuous-time design says nothing about a sampled loop: after T_c the
+        zero-order-hold loop x+ = (Ad - c Bd K_c) x is stable near the origin only if that
+        radius is < 1 (Design.sampled_spectral_radius; the frozen gain is the schedule's
+        largest). None for a design certified at a sample time (slow_samples covers it), before
+        two states, outside a maneuver (phases other than running and frozen), or for a law
+        without that loop. Computed once per design, eta and interval bin (RATE_BIN), logged
+        as a warning when >= 1.
+        """
+        snap, interval = self.active, self.last_interval_ns
+        if snap is None or snap.sample_ns or interval <= 0 or \
+                self.phase not in ('running', 'frozen'):
+            return None
+        bin_ = round(math.log(interval) / math.log1p(RATE_BIN))
+        cached = self._rate
+        if cached is not None and cached[0] is snap.design and cached[1:3] == (snap.eta, bin_):
+            return cached[3], cached[4]
+        dt = interval / NS_PER_S
+        try:
+            radius = snap.design.sampled_spectral_radius(dt, snap.eta)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            return None
+        self._rate = (snap.design, snap.eta, bin_, dt, radius)
+        if not radius < 1.0:
+            self.log('warning', rate_warning(dt, radius))
+        return dt, radius
 
     # ---------------------------------------------------------------- lifecycle
     def configure(self, maneuver: Maneuver, start_ns: int | None) -> DesignRecord:
@@ -326,6 +370,8 @@ class ControllerCore:
             return None, None
         assert self.active is not None
         sample_ns = self.active.sample_ns
+        if last is not None:
+            self.last_interval_ns = stamp_ns - last
         if last is not None and sample_ns and stamp_ns - last > sample_ns:
             c['slow_samples'] += 1
             self.max_interval_ns = max(self.max_interval_ns, stamp_ns - last)

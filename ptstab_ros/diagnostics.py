@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from ptstab_ros.controller_core import ControllerCore, COUNTERS
+from ptstab_ros.controller_core import ControllerCore, COUNTERS, rate_warning
 from ptstab_ros.protocol import NS_PER_S
 
 __all__ = ['controller_report', 'DIAGNOSTIC_NAME', 'ERROR', 'OK', 'PLANT_DIAGNOSTIC_NAME',
@@ -44,6 +44,10 @@ def controller_report(core: ControllerCore, reported: Mapping[str, int],
         level = WARN
         message = f'{phase}: {since["slow_samples"]} state intervals above the certified ' \
                   'sample time'
+    rate = core.frozen_loop_at_rate()
+    if rate is not None and not rate[1] < 1.0 and level == OK:
+        level = WARN
+        message = f'{phase}: {rate_warning(*rate)}'
     if since['nonfinite_inputs']:
         level = ERROR
     values: list[tuple[str, Any]] = [('phase', phase)]
@@ -60,6 +64,8 @@ def controller_report(core: ControllerCore, reported: Mapping[str, int],
                        ('epsilon_certified', cert.epsilon_certified),
                        ('eta_max', cert.eta_max),
                        ('max_state_interval', core.max_interval_ns / NS_PER_S)]
+        if rate is not None:
+            values += [('state_interval', rate[0]), ('frozen_loop_spectral_radius', rate[1])]
     elif configure_error:
         level = ERROR
         message = f'{phase}: configure failed: {configure_error}'

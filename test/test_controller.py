@@ -83,7 +83,11 @@ def test_inputs_equal_the_law_and_are_stamped(controller, paper_design):
     assert saturated >= 1
     assert all(len(peer.answers(start + round(t * NS))) == 1 for t in times)
     values = peer.diagnostic_values(lambda v: v['states'] == str(len(times)))
-    assert values['phase'] == 'frozen' and values['_message'] == 'frozen'
+    # States 6 s apart (the last two): a rate the continuous design's frozen loop is far from
+    # stable at, which the report says (test_controller_core.py checks the radius).
+    assert values['phase'] == 'frozen' and values['_message'].startswith(
+        'frozen: the continuous-time design is not stable at the state interval 6000 ms'), values
+    assert float(values['state_interval']) == pytest.approx(times[-1] - times[-2], abs=1e-9)
     assert values['saturated_steps'] == str(saturated)
     assert float(values['gamma_c']) == pytest.approx(d.gamma_c, rel=1e-12)
     assert values['maneuvers'] == '1'

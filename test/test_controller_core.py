@@ -226,6 +226,50 @@ def test_slow_samples_against_the_certified_sample_time(paper):
     assert core.counters['slow_samples'] == 1 and core.max_interval_ns == 50_000_000
 
 
+def test_continuous_design_at_a_rate_it_is_unstable_at_warns(paper):
+    # Reference: the frozen loop x+ = (Ad - (1/2 + eta) Bd K_c) x with the zero-order hold
+    # from scipy's expm of [[A, B], [0, 0]] dt (docs/classes.md: the paper example at eta = 5
+    # is stable up to dt = 1.05 ms).
+    from ptstab_ros.diagnostics import controller_report, OK, WARN
+    from scipy.linalg import expm
+    design = paper[1][0]
+    n, m = design.n, design.m
+
+    def radius(dt):
+        E = np.zeros((n + m, n + m))
+        E[:n, :n], E[:n, n:] = design.system.A, design.system.B * design.system.u_max
+        F = expm(E * dt)
+        return max(abs(np.linalg.eigvals(F[:n, :n] - 5.5 * F[:n, n:] @ design.K_c)))
+    for dt_ns, expected in ((1_000_000, OK), (2_000_000, WARN)):
+        core, logs, *_ = make_core(paper[1])
+        core.restart(None)
+        assert core.frozen_loop_at_rate() is None            # no interval yet
+        for k in range(40):
+            core.answer(k * dt_ns, X)
+        level, message, values = controller_report(core, dict(core.counters))
+        v = dict(values)
+        assert v['state_interval'] == dt_ns / NS
+        assert v['frozen_loop_spectral_radius'] == pytest.approx(radius(dt_ns / NS), rel=1e-9)
+        assert level == expected and (radius(dt_ns / NS) < 1.0) == (expected == OK)
+        warned = [msg for lvl, msg in logs if 'not stable at the state interval' in msg]
+        if expected == WARN:
+            assert 'set sample_time: 0.002 ' in message and len(warned) == 1, message
+            # The same bin again (1 % jitter): no second computation, no second warning.
+            core.answer(39 * dt_ns + int(1.01 * dt_ns), X)
+            controller_report(core, dict(core.counters))
+            assert len([msg for _, msg in logs if 'not stable at the state' in msg]) == 1
+        else:
+            assert message == 'running' and not warned
+    # A design certified at its sample time: its own check (slow_samples), not this one.
+    from ptstab_ros.controller_core import build_design
+    core, *_ = make_core(build_design({**paper[0], 'sample_time': 0.02}))
+    core.restart(None)
+    for k in range(3):
+        core.answer(k * 20_000_000, X)
+    assert core.frozen_loop_at_rate() is None
+    assert 'frozen_loop_spectral_radius' not in dict(controller_report(core, {})[2])
+
+
 def test_diagnostics_report_levels(paper):
     from ptstab_ros.diagnostics import controller_report, ERROR, OK, WARN
     core, *_ = make_core(paper[1])

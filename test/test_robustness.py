@@ -259,7 +259,11 @@ def test_stale_states_give_zero_input_and_stale_diagnostics_then_recover(paper_c
     # Reports during the second burst say running again (after it, the next episode starts).
     _, values = peer.wait_diagnostics(lambda v: v['phase'] == 'running', timeout=5.0,
                                       since=second[0][0])
-    assert values['stale_events'] == '1' and values['_level'] == 0, values
+    # Not stale any more; WARN only for the rate: 100 Hz is far above what the continuous
+    # design's frozen loop is stable at (eta = 5: dt <= 1.05 ms, docs/classes.md).
+    assert values['stale_events'] == '1' and values['_message'].startswith('running: the'
+                                                                           ' continuous'), values
+    assert values['_level'] == 1 and float(values['frozen_loop_spectral_radius']) > 1.0, values
 
     stamps = {s for _, s in first + second}
     # The answer to the last state may arrive after the 'running' report (seen on a slow host).
