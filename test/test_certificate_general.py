@@ -238,7 +238,7 @@ def _big_cases():
             n = sum(GP.block_size(k) for k in case[0])
             name = f"{request_[0].lstrip('-')}-n{n}m{case[1]}"
             # the sampled 20-state requests take 12-110 s each (xslow); the 12-state one and
-            # every continuous request (2-18 s) run in `make test`
+            # every continuous request (2-10 s of CPU) run in `make test`
             marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 else []
             yield pytest.param(case, request_, outcome, id=name, marks=marks)
 

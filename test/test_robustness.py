@@ -583,7 +583,9 @@ def test_maneuver_clock_past_T_answers_with_the_frozen_gain(node_env, ros, tmp_p
     Documented behaviour: a maneuver_start far in the past is accepted.
 
     every state is answered with u = sat(-(1/2 + eta) B^T P(gamma_c) x), the gain frozen at T_c,
-    phase 'frozen', without a warning (the guarantee of the design no longer applies).
+    phase 'frozen', without a warning about the clock (the guarantee of the design no longer
+    applies; the report warns of the states' 1-s interval, at which the frozen loop is not
+    stable).
     """
     design = make_design(DOUBLE_INTEGRATOR)
     params = write_params(tmp_path / 'di.yaml', **DOUBLE_INTEGRATOR)

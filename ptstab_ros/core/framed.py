@@ -178,9 +178,11 @@ class PiTable:
         for key, table in self.tables.items():
             sel = keys == key
             if sel.any():
-                U = np.zeros((int(sel.sum()), n, n))
-                U[:, self.iu[0], self.iu[1]] = table.many(np.log(g[sel]))
-                Pi[sel] = U + np.triu(U, 1).transpose(0, 2, 1)
+                upper = table.many(np.log(g[sel]))
+                U = np.empty((int(sel.sum()), n, n))
+                U[:, self.iu[1], self.iu[0]] = upper     # the lower triangle, mirrored
+                U[:, self.iu[0], self.iu[1]] = upper
+                Pi[sel] = U
         return keys, Pi
 
 
