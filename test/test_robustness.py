@@ -369,12 +369,11 @@ def state_at(peer: Peer, stamp_ns: int):
 # process, the design, discovery) took up to 4.8 s beside two busy loops (measured
 # 2026-12-24); with the automatic T = 10 s a slow phase of `make test` could pass T_c before
 # it answered. T = 15 s leaves 13 s after the kill, and the test says so when it does
-# not. The one rerun stays until fresh-clone runs show none is used (see test_load.py); a
-# failure of both runs fails the suite.
+# not. No rerun: nine full runs since T = 15 s (fresh clones, `.ci/run`, two beside other work)
+# passed it the first time.
 RESTART_T = 15.0
 
 
-@pytest.mark.flaky(reruns=1, reruns_delay=5)
 def test_controller_killed_and_restarted_resumes_the_maneuver_and_converges(node_env, ros,
                                                                             tmp_path):
     params = realtime_params(tmp_path, T=RESTART_T)
