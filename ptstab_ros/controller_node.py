@@ -675,6 +675,7 @@ def start_node(args: Iterable[str] | None = None, **node_kwargs: Any) -> Control
 
 def main(args: Iterable[str] | None = None) -> int:
     """Entry point of the `controller` executable; exit 2 (one stderr line) on a bad design."""
+    args = None if args is None else list(args)    # read twice: help, then rclpy
     param_docs.exit_on_help('controller', args)
     spinning.init(args)
     node = None

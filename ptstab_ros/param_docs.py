@@ -14,7 +14,7 @@ import argparse
 import os
 from pathlib import Path
 import sys
-from typing import Iterable, Sequence
+from typing import Sequence
 
 from ptstab_ros.controller_core import DESIGN_CHANGE_PARAMETERS
 from ptstab_ros.param_schema import NODES, Parameter, Schema, schema
@@ -100,7 +100,7 @@ def usage(node: str, source: Schema | None = None) -> str:
     return '\n'.join(out)
 
 
-def exit_on_help(node: str, args: Iterable[str] | None = None) -> None:
+def exit_on_help(node: str, args: Sequence[str] | None = None) -> None:
     """
     Print usage(node) and exit 0 when the arguments outside --ros-args ask for help.
 
