@@ -290,7 +290,6 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
         )
     good_end, complete = _complete_prefix(data)
     schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
     types: dict[str, str] = {}
     raw: dict[str, list[tuple[int, bytes]]] = {}
     designs: list[LoggedDesign] = []
@@ -312,7 +311,6 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
         if isinstance(record, Schema):
             schemas[record.id] = record
             return
-        channels[record.id] = record
         schema = schemas.get(record.schema_id)
         types[record.topic] = schema.name if schema else ''
         messages[record.id] = raw.setdefault(record.topic, [])
@@ -320,7 +318,7 @@ def read_run(path: str | os.PathLike[str], *, require_design: bool = True) -> Ru
     try:
         for record in reader.records:
             if isinstance(record, Chunk):
-                _chunk_records(path, record, messages, message_list, take)
+                _chunk_records(path, record, message_list, take)
             elif isinstance(record, Header):
                 header = record
             elif isinstance(record, (Schema, Channel)):
@@ -380,7 +378,7 @@ def _chunk_content(path: Path, chunk: Chunk) -> bytes:
                       " (expected 'zstd', 'lz4' or none)")
 
 
-def _chunk_records(path: Path, chunk: Chunk, messages: dict[int, list[tuple[int, bytes]]],
+def _chunk_records(path: Path, chunk: Chunk,
                    message_list: Callable[[int], list[tuple[int, bytes]]],
                    take: Callable[[Schema | Channel], None]) -> None:
     """
@@ -408,10 +406,7 @@ def _chunk_records(path: Path, chunk: Chunk, messages: dict[int, list[tuple[int,
             if length < 22:
                 raise RunLogError(f'{path}: corrupt MCAP record: a message of {length} bytes')
             channel_id, _, log_time, _ = unpack('<HIQQ', content, start)
-            target = messages.get(channel_id)
-            if target is None:
-                target = message_list(channel_id)
-            target.append((log_time, content[start + 22:end]))
+            message_list(channel_id).append((log_time, content[start + 22:end]))
         elif opcode == Opcode.SCHEMA:
             take(Schema.read(ReadDataStream(io.BytesIO(content[start:end]))))
         elif opcode == Opcode.CHANNEL:
