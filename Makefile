@@ -4,8 +4,9 @@
 #   make test    run the test suite (real node processes, localhost-only DDS), the linters
 #                included (test/test_flake8.py, test_pep257.py, test_mypy.py), not the
 #                xslow tier; lists the 25 slowest tests
-#   make test-xslow  only the xslow tier (minutes per test: before a release, or after a
-#                change to what those tests run; setup.cfg's markers)
+#   make test-xslow  only the xslow tier (the longest runs and the extra cases of a claim
+#                `make test` checks on its hardest case; CI runs it after `make test`;
+#                setup.cfg's markers)
 #   make check   the unit tests only (in-process and quick: not integration, not slow), the
 #                linters included
 #   make lint    only the linters: ament_flake8, ament_pep257 and mypy on ptstab_ros/core
@@ -13,7 +14,7 @@
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
 #   make bench-suite BASELINE=<rev>  `make test` of <rev> and of HEAD (3 times) on fresh
 #                clones, back to back, in one table (docs/testing.md)
-#   make check-kernels  the core numerics tests (in-process, slow ones included) once per
+#   make check-kernels  the core numerics tests (in-process, slow and xslow ones included) once per
 #                OpenBLAS kernel (OPENBLAS_CORETYPE), a summary line per kernel
 #   make demo    run the demo
 PYTHON ?= python3.11
@@ -116,7 +117,7 @@ check-kernels: venv
 		used=$$(OPENBLAS_CORETYPE=$$kernel OPENBLAS_VERBOSE=2 $(PY) -c 'import numpy' 2>&1 \
 			| sed -n 's/^Core: //p' | head -n 1); \
 		result=$$(OPENBLAS_CORETYPE=$$kernel $(PY) -m pytest -q -p no:cacheprovider \
-			-m 'not integration and not xslow' $(CORE_TESTS) 2>&1 | tail -n 1) || status=1; \
+			-m 'not integration' $(CORE_TESTS) 2>&1 | tail -n 1) || status=1; \
 		echo "OPENBLAS_CORETYPE=$$kernel (kernel $$used): $$result"; \
 	done; exit $$status
 

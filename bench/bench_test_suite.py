@@ -8,10 +8,13 @@ Clones the repository once per run into a sibling of its folder (so that ``../sh
 the ROS 2 tools is found as from the repository itself), runs ``make venv`` and then
 ``make test`` there with localhost-only discovery, and prints a Markdown table: per run the
 revision, the set-up time (a new venv from the pinned requirements), the time of
-``make test`` (wall) and pytest's own figure, pytest's counts, the exit code, and the ratio
-of the test time to the baseline's. The baseline runs first, then the revision --runs times
-in a row (this host's speed changes 2-4x between phases: compare within one table). The
-machine reference of bench_design.py (64 x 64 real Schur form) is printed before and after.
+``make test`` (wall) and pytest's own figure, the host's busy CPU time during ``make test``
+(``/proc/stat``, every process of the host: run it on an otherwise idle host) and that time
+over the cores (the least wall time the same work can take here), pytest's counts, the exit
+code, and the ratio of the test time to the baseline's. The baseline runs first, then the
+revision --runs times in a row (this host's speed changes 2-4x between phases: compare within
+one table). The machine reference of bench_design.py (64 x 64 real Schur form) is printed
+before and after.
 The logs stay in the clones with --keep (``make-test.log``). Not part of ``make bench``
 (it takes the length of several suites): ``make bench-suite BASELINE=REV``.
 """
@@ -36,13 +39,24 @@ from bench_design import schur_ms  # noqa: E402
 SUMMARY = re.compile(r'^=*\s*(?P<counts>(?:\d+ \w+(?:, )?)+).* in (?P<secs>[\d.]+)s', re.M)
 
 
-def _run(cmd: list[str], cwd: Path, log: Path) -> tuple[int, float]:
+def busy_cpu_s() -> float:
+    """Return the host's CPU seconds so far (/proc/stat: user, nice, system, irq, softirq)."""
+    try:
+        fields = Path('/proc/stat').read_text().splitlines()[0].split()[1:]
+    except OSError:
+        return float('nan')
+    user, nice, system, _idle, _iowait, irq, softirq = (int(v) for v in fields[:7])
+    return (user + nice + system + irq + softirq) / os.sysconf('SC_CLK_TCK')
+
+
+def _run(cmd: list[str], cwd: Path, log: Path) -> tuple[int, float, float]:
+    """Run `cmd` in `cwd`, output to `log`: (exit code, wall s, host busy CPU s)."""
     env = {**os.environ, 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    began = time.monotonic()
+    began, cpu = time.monotonic(), busy_cpu_s()
     with open(log, 'a') as out:
         code = subprocess.call(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT,
                                stdin=subprocess.DEVNULL)
-    return code, time.monotonic() - began
+    return code, time.monotonic() - began, busy_cpu_s() - cpu
 
 
 def one_run(label: str, revision: str, k: int, keep: bool) -> dict:
@@ -55,13 +69,14 @@ def one_run(label: str, revision: str, k: int, keep: bool) -> dict:
     subprocess.check_call(['git', '-C', str(clone), 'checkout', '-q', sha])
     log = clone / 'make-test.log'
     try:
-        venv_code, venv_s = _run(['make', 'venv'], clone, log)
-        code, test_s = _run(['make', 'test'], clone, log) if venv_code == 0 else (venv_code, 0)
+        venv_code, venv_s, _ = _run(['make', 'venv'], clone, log)
+        code, test_s, cpu_s = (_run(['make', 'test'], clone, log) if venv_code == 0
+                               else (venv_code, 0.0, float('nan')))
         text = log.read_text(errors='replace')
         found = SUMMARY.findall(text)
         counts, pytest_s = (found[-1][0], float(found[-1][1])) if found else ('no summary', 0)
         return {'label': label, 'sha': sha, 'venv_s': venv_s, 'test_s': test_s,
-                'pytest_s': pytest_s, 'counts': counts, 'code': code,
+                'pytest_s': pytest_s, 'cpu_s': cpu_s, 'counts': counts, 'code': code,
                 'log': str(log) if keep else ''}
     finally:
         if not keep:
@@ -89,13 +104,15 @@ def main() -> int:
     print(f'\n`python bench/bench_test_suite.py --baseline {args.baseline} --runs {args.runs}`, '
           f'{platform.machine()}, {os.cpu_count()} cores, '
           f'{started:%Y-%m-%d %H:%M} UTC; machine reference after: {after:.2f} ms\n')
-    print('| run | revision | make venv (s) | make test (s) | pytest (s) | ratio | exit | '
-          'pytest counts |')
-    print('|---|---|---:|---:|---:|---:|---:|---|')
+    cores = os.cpu_count() or 1
+    print('| run | revision | make venv (s) | make test (s) | pytest (s) | host CPU (s) | '
+          f'CPU / {cores} cores (s) | ratio | exit | pytest counts |')
+    print('|---|---|---:|---:|---:|---:|---:|---:|---:|---|')
     base = rows[0]['test_s'] or float('nan')
     for r in rows:
         print(f"| {r['label']} | {r['sha']} | {r['venv_s']:.0f} | {r['test_s']:.0f} | "
-              f"{r['pytest_s']:.0f} | {r['test_s'] / base:.2f} | {r['code']} | {r['counts']} |")
+              f"{r['pytest_s']:.0f} | {r['cpu_s']:.0f} | {r['cpu_s'] / cores:.0f} | "
+              f"{r['test_s'] / base:.2f} | {r['code']} | {r['counts']} |")
     for r in rows:
         if r['log']:
             print(f"log of {r['label']}: {r['log']}")

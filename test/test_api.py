@@ -54,6 +54,7 @@ def readme_python_block() -> str:
     return blocks[0]
 
 
+@pytest.mark.slow   # seconds: `make test`, not `make check`
 def test_readme_python_block_runs_and_prints_what_it_quotes(tmp_path, monkeypatch):
     """Each `print(...)  # numbers` line prints the quoted numbers (to their digits)."""
     import matplotlib
@@ -80,6 +81,7 @@ def test_readme_python_block_runs_and_prints_what_it_quotes(tmp_path, monkeypatc
     assert (tmp_path / 'run.png').stat().st_size > 10_000
 
 
+@pytest.mark.slow   # seconds: `make test`, not `make check`
 def test_docs_api_examples_run():
     result = doctest.testfile(str(REPO / 'docs' / 'api.md'), module_relative=False,
                               optionflags=FLAGS)
@@ -215,6 +217,7 @@ def test_plot_and_to_pandas(di_sampled, tmp_path):
     assert np.array_equal(frame['x2'].to_numpy(), r.x[:, 1])
 
 
+@pytest.mark.slow   # seconds: `make test`, not `make check`
 def test_margin_of_the_api_is_ptstab_margin():
     from ptstab_ros.core.conservatism import conservatism
     d = design(A2, B2, D=1.0)

@@ -131,9 +131,17 @@ SINGLE_INPUT = [
 ]
 
 
+def _single_input_cases():
+    # `make test` runs the hardest (n = 10: the largest amplification, 20-50 s of wall time
+    # here); the n = 9 and n = 7 plants (10-25 s each) are the xslow tier's (CI runs it).
+    for case in SINGLE_INPUT:
+        n = sum(map(GP.block_size, case[0]))
+        yield pytest.param(case, id=f'n{n}-seed{case[3]}',
+                           marks=[] if n == 10 else [pytest.mark.xslow])
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize('case', SINGLE_INPUT, ids=lambda c: f'n{sum(map(GP.block_size, c[0]))}'
-                         f'-seed{c[3]}')
+@pytest.mark.parametrize('case', list(_single_input_cases()))
 def test_single_input_plants_certify_against_a_160_digit_reference(case):
     A, B = GP.plant(*case)
     spec = DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0)
@@ -238,8 +246,10 @@ def _big_cases():
             n = sum(GP.block_size(k) for k in case[0])
             name = f"{request_[0].lstrip('-')}-n{n}m{case[1]}"
             # the sampled 20-state requests take 12-110 s each (xslow); the 12-state one and
-            # every continuous request (2-10 s of CPU) run in `make test`
-            marks = [pytest.mark.xslow] if request_[1] == '0.01' and n == 20 else []
+            # the continuous requests (2-10 s of CPU) run in `make test`, but for the 2-input
+            # 20-state one (certified as the 3-input one is: xslow, which CI runs)
+            marks = [pytest.mark.xslow] if n == 20 and (
+                request_[1] == '0.01' or case[1] == 2) else []
             yield pytest.param(case, request_, outcome, id=name, marks=marks)
 
 

@@ -189,6 +189,7 @@ def rewrite(src, dst, design=None, tamper=None, drop_before_ns=None):
     return dst
 
 
+@pytest.mark.slow   # three checks of a run: `make test`, not `make check`
 def test_late_start_is_one_line(tmp_path, capsys):
     """A recording without the maneuver's first second says so; the full recording does not."""
     src = fixture('two_di_dt0.02')

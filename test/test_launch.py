@@ -32,8 +32,11 @@ import launch_pytest  # noqa: E402
 pytestmark = pytest.mark.integration
 
 LAUNCH_FILE = rosproc.REPO / 'launch' / 'closed_loop.launch.py'
-# Two decoupled double integrators (T = 13 s), lockstep at 2 ms: 7000 steps, a few seconds.
+# Two decoupled double integrators (T = 13 s), lockstep at 4 ms (the file's 2 ms halved: what
+# is checked, the launch and its ending, does not depend on the rate; `ptstab check` holds
+# there, as in test_live_changes.py): 3500 steps, a few seconds.
 DOUBLE_INTEGRATORS = rosproc.REPO / 'config' / 'double_integrators.yaml'
+LAUNCH_DT = 0.004
 RUN_TIMEOUT = 180.0
 NODES = ('plant', 'controller', 'recorder')
 
@@ -41,7 +44,9 @@ NODES = ('plant', 'controller', 'recorder')
 @pytest.fixture
 def params_file(tmp_path: Path) -> Path:
     path = tmp_path / 'double_integrators.yaml'
-    path.write_text(DOUBLE_INTEGRATORS.read_text())
+    text = DOUBLE_INTEGRATORS.read_text()
+    assert '    dt: 0.002\n' in text
+    path.write_text(text.replace('    dt: 0.002\n', f'    dt: {LAUNCH_DT}\n'))
     return path
 
 
@@ -97,7 +102,10 @@ async def test_launch_ends_when_the_plant_finishes(launch_service, exits, tmp_pa
     assert exits == dict.fromkeys(NODES, 0)
     report = ptstab_check(tmp_path / 'out' / 'run.mcap', launch_env)
     assert report['all_hold'] is True, report
-    assert report['samples']['states'] == 7001, report
+    import yaml
+    stop_time = yaml.safe_load(DOUBLE_INTEGRATORS.read_text())['/**']['ros__parameters'][
+        'stop_time']
+    assert report['samples']['states'] == round(stop_time / LAUNCH_DT) + 1, report
     print(f'launch ended by itself after {time.monotonic() - started:.1f} s')
 
 

@@ -510,7 +510,10 @@ def test_signal_to_every_node_ends_the_run_cleanly(node_env, ros, tmp_path, sig,
 def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros, tmp_path):
     design = make_design(DOUBLE_INTEGRATOR)
     T = design.T
-    dt = 0.002
+    # 4 ms (7,500 steps to 3 T): the claims below hold with the same bounds at this rate
+    # (the offline sampled loop: ||x(T)|| = 3.6e-9 ||x(0)||, 7.6e-44 per T/2 window after T;
+    # the frozen loop's |eigenvalue| 0.924, 0.955 at 2 ms, 1.43 at 5 ms: unstable there).
+    dt = 0.004
     params = write_params(tmp_path / 'lockstep.yaml', **{
         **DOUBLE_INTEGRATOR, 'dt': dt, 'mode': 'lockstep', 'stop_time': 3 * T})
     # The recorder's depth: a keep-last 10 reader of a starved test process loses samples.
@@ -562,9 +565,9 @@ def test_lockstep_run_to_three_T_stays_finite_frozen_and_decaying(node_env, ros,
     frozen = status[:, 0] >= design.T_c
     assert np.all(status[frozen, 1] == design.gamma_c), 'gamma_bar != gamma_c after T_c'
     assert np.all(status[~frozen, 1] < design.gamma_c)
-    # Lockstep is the offline sampled loop (test_closed_loop.py): ||x(T)|| = 3.7e-9 ||x(0)||
-    # at dt = 2 ms. After T the frozen-gain loop contracts by about 1e-50 per T/2 = 5 s
-    # (README quotes both); the state's norm over each T/2 window is at most 1e-40 of the
+    # Lockstep is the offline sampled loop (test_closed_loop.py): ||x(T)|| = 3.6e-9 ||x(0)||
+    # at dt = 4 ms. After T the frozen-gain loop contracts by about 7.6e-44 per T/2 = 5 s
+    # (1e-50 at 2 ms); the state's norm over each T/2 window is at most 1e-40 of the
     # previous one's (or exactly 0 after underflow).
     norms = np.linalg.norm(x, axis=1)
     windows = [norms[(t_state >= a) & (t_state < a + T / 2)].max()

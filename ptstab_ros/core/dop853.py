@@ -7,6 +7,8 @@ imports scipy.optimize: about 0.3 s of every node's start-up); simulate imports 
 """
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import DOP853
@@ -27,7 +29,8 @@ class ClosedLoopDOP853(DOP853):
     most of the cost of a run.
     """
 
-    def __init__(self, fun, t0, y0, t_bound, *, closed_loop, **options):
+    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, *, closed_loop: Any,
+                 **options: Any) -> None:
         super().__init__(fun, t0, y0, t_bound, **options)
         self._A, self._B, law = closed_loop
         self._gains = law.gains

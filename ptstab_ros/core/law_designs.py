@@ -151,7 +151,7 @@ class NestedPLEDesign(LawDesign):
             return self.T_theorem2, '(2n + delta_c)/(2n gamma0) of Theorem 2'
         return self.T_f, 'T_f(gamma0) of Remark 1'
 
-    def certify(self, gamma0, step):
+    def certify(self, gamma0: float, step: Callable[[str], None]) -> None:
         n = self.n
         self.gamma0 = gamma0
         step('delta_c (the supremum of delta(gamma) over gamma > 0)')
@@ -379,7 +379,7 @@ class Zhou2020Design(LawDesign):
     def bound(self, schedule):
         return self.T_theorem2, '(1 + delta_0)/gamma0 of the Zhou 2020 law'
 
-    def certify(self, gamma0, step):
+    def certify(self, gamma0: float, step: Callable[[str], None]) -> None:
         step('delta_0 (the supremum of delta(gamma) over gamma >= gamma0, Zhou 2020)')
         # The bound uses dP0/dgamma along the schedule only: gamma >= gamma0.
         top = ZHOU_TOP * max(self.ple.rho_ref, gamma0)
