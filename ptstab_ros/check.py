@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .core.system import DesignError
-from .independent import IndependentLaw, NotRecomputable, select_samples
+from .independent import IndependentLaw, NotRecomputable, NotSolved, select_samples
 from .mcap_reader import TruncatedRunWarning
 from .protocol import maneuver_time, NS_PER_S, STATUS
 from .run_loader import load_run, LoadedRun, run_error, stamps_ns
@@ -121,7 +121,10 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
     Per governing record: every input of the first second, those within a second of T_c and
     an even spread of the rest (independent.select_samples). Each input against the law
     recomputed from the record's spec and results: |u_logged - u| <= its own tolerance
-    (IndependentLaw.tolerance, which grows with cond(P) in the scaled frame).
+    (IndependentLaw.tolerance, which grows with cond(P) in the scaled frame). An input whose
+    P(gamma) the recompute cannot solve (independent.NotSolved: a plant in general
+    coordinates at a large gamma), or every input of a record whose refined schedule needs
+    such a P, is not compared and counted in 'not_compared': no verdict on it either way.
     """
     out: dict[str, Any] = {'count': 0, 'max_deviation': None, 'tolerance': None,
                            'max_ratio': None, 'at_t': None, 'holds': None}
@@ -135,19 +138,34 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
     groups: dict[int, list] = {}
     for item in recomputed:
         groups.setdefault(id(item[1]), []).append(item)
+    unsolved: list[NotSolved] = []
+
+    def not_compared(exc: NotSolved, count: int) -> None:
+        unsolved.extend([exc] * count)
     try:
         for items in groups.values():
             rec = items[0][1]
             key = json.dumps([{k: v for k, v in rec.record.spec.items() if k != 'eta'},
                               {k: rec.record.results.get(k) for k in INDEPENDENT_RESULTS}],
                              sort_keys=True)
-            if key not in laws:
-                laws[key] = IndependentLaw(rec.record.spec, rec.record.results, rec.eta)
-            law = laws[key].at_eta(rec.eta)
             ts = np.array([item[0] for item in items])
+            if key not in laws:
+                try:
+                    laws[key] = IndependentLaw(rec.record.spec, rec.record.results, rec.eta)
+                except NotSolved as exc:   # the refined schedule (or gamma_c) needs it
+                    laws[key] = exc
+            if isinstance(laws[key], NotSolved):
+                T_c = float(rec.record.results.get('T_c', math.inf))
+                not_compared(laws[key], len(select_samples(ts, T_c)))
+                continue
+            law = laws[key].at_eta(rec.eta)
             for i in select_samples(ts, law.T_c):
                 t, _, j, u = items[i]
-                u_ind, tol, gamma = law(t, run.x[j])
+                try:
+                    u_ind, tol, gamma = law(t, run.x[j])
+                except NotSolved as exc:
+                    not_compared(exc, 1)
+                    continue
                 dev = float(np.max(np.abs(u - u_ind)))
                 ratio = dev / tol if tol > 0 else (0.0 if dev == 0 else math.inf)
                 if ratio > worst[0]:
@@ -168,6 +186,14 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
     except (np.linalg.LinAlgError, ArithmeticError) as exc:
         return {**out, 'holds': False,
                 'reason': f'the independent solve failed ({exc}): the law is not verified'}
+    out['not_compared'] = len(unsolved)
+    if unsolved:
+        first = min(unsolved, key=lambda exc: exc.gamma)
+        out['not_compared_from_gamma'] = first.gamma
+        out['not_compared_reason'] = str(first)
+    if not out['count']:
+        why = out.get('not_compared_reason', 'no input was selected')
+        return {**out, 'reason': f'not verified: {why}'}
     out.update(tolerance=worst[2], max_ratio=worst[0], at_t=worst[3],
                max_cond_P=max_cond, gamma_bar_status_rel_deviation=worst_gamma,
                T_f_rel_deviation=T_f_dev, schedule_closure=closure,
@@ -407,6 +433,9 @@ def format_report(report: dict[str, Any]) -> str:
         if ind['count']:
             value = (f"max |du| = {_fmt(ind['max_deviation'])} ({ind['count']} inputs), "
                      f"max |du|/tol = {_fmt(ind['max_ratio'])}")
+            if ind.get('not_compared'):
+                value += (f"; {ind['not_compared']} not compared (P(gamma) not solvable in "
+                          f"double precision from gamma = {ind['not_compared_from_gamma']:.4g})")
         else:
             value = ind.get('reason', '-')
         rows.append(('u = independent P(gamma_bar(t)) (scipy), |du| <= tol(cond P)', value,

@@ -8,7 +8,7 @@ wrong design record, but not a wrong table or law: both sides would share the bu
 shares no code with ptstab_ros.core (it imports neither the design, the PLE solver, the tables
 nor the laws): from the recorded A, B, u_max, eta, law, schedule, gamma0, T, T_c and delta_c it
 solves the paper's nested PLEs (Theorem 1) at gamma_bar(t) with scipy's Riccati and Lyapunov
-solvers, forms B^T P, saturates and compares. See docs/check.md.
+solvers, forms B^T P, saturates and compares. See docs/recordings.md.
 
 Numerics
 --------
@@ -36,8 +36,8 @@ from numpy.typing import NDArray
 import scipy.integrate
 import scipy.linalg
 
-__all__ = ['IndependentLaw', 'NotRecomputable', 'LAW_RTOL', 'ROUNDING_FACTOR', 'GAMMA_RTOL',
-           'select_samples']
+__all__ = ['IndependentLaw', 'NotRecomputable', 'NotSolved', 'LAW_RTOL', 'ROUNDING_FACTOR',
+           'GAMMA_RTOL', 'select_samples']
 
 EPS = float(np.finfo(float).eps)
 # The controller's law is an interpolation: its run table claims each entry of B^T P to 1e-12
@@ -46,7 +46,7 @@ EPS = float(np.finfo(float).eps)
 LAW_RTOL = 1e-10
 # Rounding of the two Riccati solves, the frame change and the products, relative to the
 # natural scale, per unit of n eps cond(P_z). Measured on the fixtures and the paper example:
-# docs/check.md.
+# docs/recordings.md (`ptstab check`).
 ROUNDING_FACTOR = 100.0
 # Relative accuracy this module's refined schedule reaches (the quadrature of T_f and the
 # integration of the schedule ODE both to 1e-13, amplified up to T/(T - T_c) near T_c).
@@ -70,6 +70,22 @@ U_FLOOR = 1e-8
 
 class NotRecomputable(ValueError):
     """The record names a law this module does not recompute (song2017: not a P feedback)."""
+
+
+class NotSolved(ArithmeticError):
+    """
+    scipy's solvers found no P(gamma) in double precision in this module's diagonal frames.
+
+    A plant in general coordinates at a large gamma: no diagonal scaling grades its P, and
+    the gamma-normalized pair is numerically uncontrollable there. It says nothing about
+    the run (the law of the record is not recomputed at that gamma), only that this
+    recompute cannot check it.
+    """
+
+    def __init__(self, gamma: float, what: str, cause: Exception | str) -> None:
+        self.gamma = float(gamma)
+        super().__init__(f'{what} at gamma = {gamma:.6g} is not solvable in double precision '
+                         f'in a diagonal frame ({cause})')
 
 
 def _matrix(value: Any, name: str) -> NDArray:
@@ -168,12 +184,17 @@ class IndependentLaw:
         Bg = Bz / math.sqrt(gamma)
         eye = np.eye(self.n)
         R = np.eye(self.m)
-        if self.law == 'zhou2020':
-            X = np.zeros((self.n, self.n))
-        else:
-            X = scipy.linalg.solve_continuous_are(0.5 * eye - An, Bg, np.zeros_like(An), R)
-            X = 0.5 * (X + X.T)
-        P = scipy.linalg.solve_continuous_are(An + 0.5 * eye, Bg, 2.0 * X, R)
+        try:
+            if self.law == 'zhou2020':
+                X = np.zeros((self.n, self.n))
+            else:
+                X = scipy.linalg.solve_continuous_are(0.5 * eye - An, Bg, np.zeros_like(An), R)
+                X = 0.5 * (X + X.T)
+            P = scipy.linalg.solve_continuous_are(An + 0.5 * eye, Bg, 2.0 * X, R)
+        except (ValueError, np.linalg.LinAlgError) as exc:   # scipy's numerical refusals
+            raise NotSolved(gamma, 'P(gamma)', exc) from None
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(P))):
+            raise NotSolved(gamma, 'P(gamma)', 'a non-finite solution')
         return 0.5 * (X + X.T), 0.5 * (P + P.T), Az, Bz
 
     def _adapt(self, gamma: float, D: NDArray) -> tuple[NDArray, tuple[NDArray, ...]]:
@@ -259,12 +280,16 @@ class IndependentLaw:
         eye = np.eye(self.n)
         # d/dgamma of eq. ple0: (A + B B^T X - gamma/2)^T X' + X' (...) = X.
         F = Az + BBt @ X - 0.5 * gamma * eye
-        dX = scipy.linalg.solve_continuous_lyapunov(F.T, X)
         # d/dgamma of eq. ARE: A_c^T P' + P' A_c = -(P + 2 X + 2 gamma X'),
         # A_c = A - B B^T P + gamma/2 I (the paper's proof of item 6).
         Ac = Az - BBt @ P + 0.5 * gamma * eye
-        dP = scipy.linalg.solve_continuous_lyapunov(Ac.T, -(P + 2.0 * X + 2.0 * gamma * dX))
-        L = np.linalg.cholesky(P)
+        try:
+            dX = scipy.linalg.solve_continuous_lyapunov(F.T, X)
+            dP = scipy.linalg.solve_continuous_lyapunov(Ac.T,
+                                                        -(P + 2.0 * X + 2.0 * gamma * dX))
+            L = np.linalg.cholesky(P)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise NotSolved(gamma, 'dP/dgamma', exc) from None
         Li = scipy.linalg.solve_triangular(L, eye, lower=True)
         H = 2.0 * self.n * gamma * (Li @ (0.5 * (dP + dP.T)) @ Li.T)
         H = 0.5 * (H + H.T)

@@ -219,3 +219,140 @@ def test_song2017_is_not_recomputed():
     from ptstab_ros.independent import NotRecomputable
     with pytest.raises(NotRecomputable, match='song2017'):
         IndependentLaw(spec, {'gamma0': 0.1, 'T': 10.0, 'T_c': 9.8}, 5.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('index', [0, 2, 6])
+def test_gain_in_random_coordinates_is_within_the_rounding_allowance(index):
+    """
+    B^T P(gamma) against a 60-digit reference on plants in random coordinates.
+
+    The reference: P = Y - X from the paper's Lyapunov forms at 60 digits
+    (test/mp_reference.py, no scipy). Plants A = S J S^-1 (test/general_plants.py, cond(S)
+    10-1e3): a diagonal frame cannot grade their P (cond(P_z) up to 7e16 at these gammas),
+    which is what ROUNDING_FACTOR n eps cond(P_z) of the check's tolerance allows for;
+    measured (2026-12-25) at most 1.4 of those units at these 6 gammas on each of the first 7
+    plants (the allowance is 100; the 8th is not solvable there: the next test).
+    """
+    import general_plants as GP
+    import mp_reference as R
+    import mpmath as mp
+    A, B = GP.plant(*GP.CASES[index])
+    n = A.shape[0]
+    law = reciprocal_law(A.tolist(), B.tolist(), gamma0=1.0)
+    R.DIGITS = 60
+    for gamma in np.geomspace(1.0, 300.0, 6):
+        K, scale, cond = law.gain(float(gamma))
+        with mp.workdps(60):
+            exact = B.T @ np.array(R.P_mp(A, B, float(gamma)).tolist(), dtype=float)
+        units = np.max(np.abs(K - exact) / scale) / (n * np.finfo(float).eps * cond)
+        assert units <= ROUNDING_FACTOR, (gamma, units, cond)
+
+
+def test_a_plant_no_diagonal_frame_grades_is_not_solved_at_large_gamma():
+    """
+    The 7-state plant of general_plants.CASES[7] (cond(S) = 1e3): scipy finds no P(gamma).
+
+    The frames are continued from gamma = ||A||_2 = 207 (inflated by cond(S)), where scipy's
+    Riccati solver refuses in every diagonal frame (the normalized pair is numerically
+    uncontrollable; directly from the plant's coordinates it solves up to gamma = 10 with
+    cond(P_z) = 2e15, and refuses at 30 and 100). That is NotSolved naming the gamma, an
+    ArithmeticError: not the LinAlgError it was, nor a ValueError, which `ptstab check`
+    reads as a bad file. The refined schedule needs psi_f up to gamma = 1e8 gamma0.
+    """
+    import general_plants as GP
+    from ptstab_ros.core.design import Ball, DesignSpec
+    from ptstab_ros.independent import NotSolved
+    A, B = GP.plant(*GP.CASES[7])
+    law = reciprocal_law(A.tolist(), B.tolist(), gamma0=1.0)
+    with pytest.raises(NotSolved, match=r'P\(gamma\) at gamma = 207\.\d+ is not solvable') \
+            as caught:
+        law.gain(1.0)
+    assert not isinstance(caught.value, (ValueError, np.linalg.LinAlgError))
+    assert caught.value.gamma == pytest.approx(np.linalg.norm(A, 2))
+    design = Design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0))
+    spec = {'A': A.tolist(), 'B': B.tolist(), 'u_max': 1.0, 'law': 'xie_zhou',
+            'schedule': 'refined'}
+    results = {'gamma0': design.gamma0, 'T': design.T, 'T_c': design.T_c,
+               'delta_c': design.delta_c}
+    with pytest.raises(NotSolved, match='is not solvable in double precision'):
+        IndependentLaw(spec, results, 5.0)
+
+
+def test_inputs_the_recompute_cannot_solve_are_not_compared(monkeypatch, capsys):
+    """
+    `ptstab check` counts such inputs as not compared: no verdict, not a refusal of the file.
+
+    The law's gain is refused above a gamma inside the fixture's range (some inputs
+    compared, the rest not), then the solver at every gamma (the refined schedule cannot be
+    recomputed: nothing compared, not verified). The other claims, and the exit code, are
+    those of the full recompute.
+    """
+    from ptstab_ros.check import check_run
+    import ptstab_ros.independent as independent
+    src = DATA / 'two_di_dt0.02.mcap'
+    full = analyze_run(src)[0].report
+    assert full['independent_recompute']['not_compared'] == 0
+    original = independent.IndependentLaw.gain
+
+    def refusing(self, gamma):
+        if gamma > 1.0:
+            raise independent.NotSolved(gamma, 'P(gamma)', 'refused by the test')
+        return original(self, gamma)
+    monkeypatch.setattr(independent.IndependentLaw, 'gain', refusing)
+    report = analyze_run(src)[0].report
+    ind = report['independent_recompute']
+    total = full['independent_recompute']['count']
+    assert 0 < ind['count'] < total and ind['count'] + ind['not_compared'] == total
+    assert ind['not_compared_from_gamma'] > 1.0 and ind['holds'] is True
+    assert 'refused by the test' in ind['not_compared_reason']
+    assert report['all_hold'] == full['all_hold']
+    assert check_run(src) == (0 if full['all_hold'] else 1)
+    assert 'not compared (P(gamma) not solvable in double precision from gamma' \
+        in capsys.readouterr().out
+    monkeypatch.setattr(independent.IndependentLaw, 'gain', original)
+
+    def never(self, gamma, D):
+        raise independent.NotSolved(gamma, 'P(gamma)', 'refused by the test')
+    monkeypatch.setattr(independent.IndependentLaw, '_solve', never)
+    report = analyze_run(src)[0].report
+    ind = report['independent_recompute']
+    assert ind['count'] == 0 and ind['holds'] is None and ind['not_compared'] == total
+    assert ind['reason'].startswith('not verified: ')
+    assert report['all_hold'] == full['all_hold']
+    json.dumps(report)
+
+
+@pytest.mark.slow
+def test_a_run_of_that_plant_passes_ptstab_check_with_the_recompute_not_verified(tmp_path):
+    """
+    The same plant's loop certified at 20 ms: `ptstab check` exits 0, the recompute unverified.
+
+    Before NotSolved the check refused the file (exit 2, "independent recompute: Failed to
+    find a finite solution"). The run itself is checked as any other: every input against
+    the law, the certified epsilon at T, the envelope.
+    """
+    import subprocess
+    import sys
+
+    import general_plants as GP
+    import loop_runs
+    from ptstab_ros.core import certificate as C
+    from ptstab_ros.core.design import Ball, DesignSpec
+    from ptstab_ros.core.simulate import simulate
+    A, B = GP.plant(*GP.CASES[7])
+    dt = 0.02
+    design, cert = C.certified_design(DesignSpec(A=A, B=B, omega=Ball(1.0), eta=5.0), dt)
+    x0 = np.zeros(design.n)
+    x0[0] = 0.5
+    sim = simulate(design, x0, dt=dt, t_end=design.T + 1.0)
+    path = loop_runs.write_loop_mcap(tmp_path / 'general.mcap', design, cert, sim, dt)
+    result = subprocess.run([sys.executable, '-m', 'ptstab_ros.cli', 'check', '--json',
+                             str(path)], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-2000:]
+    report = json.loads(result.stdout)
+    assert report['all_hold'] and report['recompute']['holds']
+    assert report['convergence']['holds'] and report['envelope']['holds']
+    ind = report['independent_recompute']
+    assert ind['holds'] is None and ind['count'] == 0 and ind['not_compared'] > 0
+    assert ind['reason'].startswith('not verified: P(gamma) at gamma = ')
