@@ -14,8 +14,8 @@
 #   make bench   run the benchmarks in bench/ (print tables, assert nothing)
 #   make bench-suite BASELINE=<rev>  `make test` of <rev> and of HEAD (3 times) on fresh
 #                clones, back to back, in one table (docs/testing.md)
-#   make check-kernels  the core numerics tests (in-process, slow and xslow ones included) once per
-#                OpenBLAS kernel (OPENBLAS_CORETYPE), a summary line per kernel
+#   make check-kernels  the core numerics tests (in-process, slow and xslow ones included)
+#                once per OpenBLAS kernel (OPENBLAS_CORETYPE), a summary line per kernel
 #   make demo    run the demo
 PYTHON ?= python3.11
 VENV ?= .venv

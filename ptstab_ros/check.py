@@ -138,10 +138,14 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
     groups: dict[int, list] = {}
     for item in recomputed:
         groups.setdefault(id(item[1]), []).append(item)
-    unsolved: list[NotSolved] = []
+    unsolved = 0
+    lowest: NotSolved | None = None   # of the refusals, the one at the smallest gamma
 
     def not_compared(exc: NotSolved, count: int) -> None:
-        unsolved.extend([exc] * count)
+        nonlocal unsolved, lowest
+        unsolved += count
+        if lowest is None or exc.gamma < lowest.gamma:
+            lowest = exc
     try:
         for items in groups.values():
             rec = items[0][1]
@@ -155,7 +159,7 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
                 except NotSolved as exc:   # the refined schedule (or gamma_c) needs it
                     laws[key] = exc
             if isinstance(laws[key], NotSolved):
-                T_c = float(rec.record.results.get('T_c', math.inf))
+                T_c = float(rec.record.results['T_c'])   # IndependentLaw read it
                 not_compared(laws[key], len(select_samples(ts, T_c)))
                 continue
             law = laws[key].at_eta(rec.eta)
@@ -186,11 +190,10 @@ def _independent(run: LoadedRun, recomputed: list) -> dict[str, Any]:
     except (np.linalg.LinAlgError, ArithmeticError) as exc:
         return {**out, 'holds': False,
                 'reason': f'the independent solve failed ({exc}): the law is not verified'}
-    out['not_compared'] = len(unsolved)
-    if unsolved:
-        first = min(unsolved, key=lambda exc: exc.gamma)
-        out['not_compared_from_gamma'] = first.gamma
-        out['not_compared_reason'] = str(first)
+    out['not_compared'] = unsolved
+    if lowest is not None:
+        out['not_compared_from_gamma'] = lowest.gamma
+        out['not_compared_reason'] = str(lowest)
     if not out['count']:
         why = out.get('not_compared_reason', 'no input was selected')
         return {**out, 'reason': f'not verified: {why}'}

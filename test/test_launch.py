@@ -18,6 +18,7 @@ import time
 
 import pytest
 import rosproc
+import yaml
 
 rosproc.require_ros2_tools()
 
@@ -37,6 +38,8 @@ LAUNCH_FILE = rosproc.REPO / 'launch' / 'closed_loop.launch.py'
 # there, as in test_live_changes.py): 3500 steps, a few seconds.
 DOUBLE_INTEGRATORS = rosproc.REPO / 'config' / 'double_integrators.yaml'
 LAUNCH_DT = 0.004
+STOP_TIME = yaml.safe_load(DOUBLE_INTEGRATORS.read_text())['/**']['ros__parameters'][
+    'stop_time']
 RUN_TIMEOUT = 180.0
 NODES = ('plant', 'controller', 'recorder')
 
@@ -102,10 +105,7 @@ async def test_launch_ends_when_the_plant_finishes(launch_service, exits, tmp_pa
     assert exits == dict.fromkeys(NODES, 0)
     report = ptstab_check(tmp_path / 'out' / 'run.mcap', launch_env)
     assert report['all_hold'] is True, report
-    import yaml
-    stop_time = yaml.safe_load(DOUBLE_INTEGRATORS.read_text())['/**']['ros__parameters'][
-        'stop_time']
-    assert report['samples']['states'] == round(stop_time / LAUNCH_DT) + 1, report
+    assert report['samples']['states'] == round(STOP_TIME / LAUNCH_DT) + 1, report
     print(f'launch ended by itself after {time.monotonic() - started:.1f} s')
 
 
